@@ -1,0 +1,3 @@
+from qpik.cli import main
+
+raise SystemExit(main())

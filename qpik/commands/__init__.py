@@ -1,0 +1,1 @@
+"""Sub-commands of the ``qpik`` CLI (see qpik/cli.py)."""

@@ -1,0 +1,106 @@
+"""Rigid-body helpers: SO(3) log/exp, pose errors and target validation (pure numpy)."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from qpik.errors import InvalidTarget
+
+ORTHONORMAL_TOLERANCE = 1e-5  # max |RᵀR − I| entry accepted for a target rotation
+
+
+def so3_log(R: np.ndarray) -> np.ndarray:
+    """Rotation vector ω (rad) with exp([ω]×) = R; robust near 0 and π."""
+    cos = np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)
+    angle = float(np.arccos(cos))
+    axis_sin = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]]) / 2.0
+    if angle < 1e-6:
+        return axis_sin  # sin(θ)·axis ≈ θ·axis
+    if np.pi - angle < 1e-4:
+        # near π: axis from the symmetric part, sign from the skew part
+        B = (R + R.T) / 2.0 - cos * np.eye(3)
+        k = int(np.argmax(np.diag(B)))
+        axis = B[:, k] / np.sqrt(max(B[k, k], 1e-300))
+        if axis @ axis_sin < 0:
+            axis = -axis
+        return angle * axis / np.linalg.norm(axis)
+    return angle / np.sin(angle) * axis_sin
+
+
+def so3_log_many(R: np.ndarray) -> np.ndarray:
+    """Row-wise so3_log of an (N, 3, 3) stack; returns (N, 3)."""
+    return np.array([so3_log(r) for r in R]).reshape(len(R), 3)
+
+
+def so3_exp(w: np.ndarray) -> np.ndarray:
+    """Rotation matrix exp([w]×) (Rodrigues)."""
+    angle = float(np.linalg.norm(w))
+    K = skew(w)
+    if angle < 1e-9:
+        return np.eye(3) + K
+    return np.eye(3) + np.sin(angle) / angle * K + (1.0 - np.cos(angle)) / angle**2 * K @ K
+
+
+def skew(w: np.ndarray) -> np.ndarray:
+    return np.array([[0.0, -w[2], w[1]], [w[2], 0.0, -w[0]], [-w[1], w[0], 0.0]])
+
+
+def pose_error(T_target: np.ndarray, T_current: np.ndarray) -> np.ndarray:
+    """6-vector [p_t − p_c (m); log(R_t R_cᵀ) (rad)], both in the base frame."""
+    return np.concatenate([T_target[:3, 3] - T_current[:3, 3], so3_log(T_target[:3, :3] @ T_current[:3, :3].T)])
+
+
+def pose_problem(T) -> str | None:
+    """Why ``T`` is not a proper homogeneous transform, or None when it is."""
+    try:
+        T = np.asarray(T, dtype=float)
+    except (TypeError, ValueError):
+        return "target is not numeric"
+    if T.shape != (4, 4):
+        return f"target has shape {T.shape}, expected (4, 4)"
+    if not np.all(np.isfinite(T)):
+        return "target contains NaN or infinity"
+    if np.max(np.abs(T[3] - [0.0, 0.0, 0.0, 1.0])) > ORTHONORMAL_TOLERANCE:
+        return f"last row is {T[3].tolist()}, expected [0, 0, 0, 1]"
+    R = T[:3, :3]
+    err = float(np.max(np.abs(R.T @ R - np.eye(3))))
+    if err > ORTHONORMAL_TOLERANCE:
+        return f"rotation is not orthonormal (max |RᵀR − I| = {err:.2e} > {ORTHONORMAL_TOLERANCE:g})"
+    if np.linalg.det(R) < 0:
+        return "rotation is a reflection (det R < 0)"
+    return None
+
+
+def validate_pose(T) -> np.ndarray:
+    """Return ``T`` as a float 4×4 array, or raise :class:`qpik.InvalidTarget` saying why not."""
+    problem = pose_problem(T)
+    if problem is not None:
+        raise InvalidTarget(problem)
+    return np.asarray(T, dtype=float)
+
+
+def quat_to_matrix(q: np.ndarray) -> np.ndarray:
+    """Rotation from a unit quaternion (x, y, z, w)."""
+    x, y, z, w = np.asarray(q, dtype=float) / np.linalg.norm(q)
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+
+
+def matrix_to_quat(R: np.ndarray) -> np.ndarray:
+    """Unit quaternion (x, y, z, w), w ≥ 0, of a rotation matrix."""
+    t = np.trace(R)
+    if t > 0:
+        s = 2.0 * np.sqrt(t + 1.0)
+        q = np.array([(R[2, 1] - R[1, 2]) / s, (R[0, 2] - R[2, 0]) / s, (R[1, 0] - R[0, 1]) / s, 0.25 * s])
+    else:
+        i = int(np.argmax(np.diag(R)))
+        j, k = (i + 1) % 3, (i + 2) % 3
+        s = 2.0 * np.sqrt(1.0 + R[i, i] - R[j, j] - R[k, k])
+        q = np.empty(4)
+        q[i] = 0.25 * s
+        q[j] = (R[j, i] + R[i, j]) / s
+        q[k] = (R[k, i] + R[i, k]) / s
+        q[3] = (R[k, j] - R[j, k]) / s
+    q /= np.linalg.norm(q)
+    return -q if q[3] < 0 else q
