@@ -1,0 +1,132 @@
+"""qpik.sim: the MuJoCo model agrees with the Robot's kinematics and dynamics, and the
+simulated joint impedance controller tracks joint commands."""
+
+import mujoco
+import numpy as np
+import pytest
+
+from qpik import Robot
+from qpik.sim import (SOFT_DAMPING, SOFT_STIFFNESS, Simulator, ViewerUnavailable, build_model, launch_viewer,
+                      mink_configuration, site_pose)
+
+ROBOTS = [("fr3", "flange"), ("fr3", "hand"), ("panda", "flange"), ("panda", "hand")]
+HOME = np.array([0.0, -np.pi / 4, 0.0, -3 * np.pi / 4, 0.0, np.pi / 2, np.pi / 4])
+
+
+def random_q(robot, rng, n):
+    return rng.uniform(robot.joint_limits.position_min, robot.joint_limits.position_max, size=(n, 7))
+
+
+@pytest.mark.parametrize("name,tool", ROBOTS)
+def test_site_poses_equal_robot_fk(name, tool):
+    robot = Robot.load(name, tool=tool)
+    model = build_model(robot)
+    data = mujoco.MjData(model)
+    for q in random_q(robot, np.random.default_rng(1), 30):
+        data.qpos[:] = q
+        mujoco.mj_kinematics(model, data)
+        for frame in robot.tools:
+            np.testing.assert_allclose(site_pose(model, data, frame), robot.fk(q, frame), atol=1e-9, rtol=0)
+
+
+@pytest.mark.parametrize("name,tool", ROBOTS)
+def test_mass_matrix_and_gravity_equal_pinocchio(name, tool):
+    """Inertials (with the hand's payload when the hand is the tool) are the Robot's."""
+    robot = Robot.load(name, tool=tool)
+    model = build_model(robot)
+    data = mujoco.MjData(model)
+    mass = np.zeros((7, 7))
+    for q in random_q(robot, np.random.default_rng(2), 10):
+        data.qpos[:], data.qvel[:] = q, 0.0
+        mujoco.mj_forward(model, data)
+        mujoco.mj_fullM(model, data, mass)
+        np.testing.assert_allclose(mass, robot.kinematics.mass_matrix(q), atol=1e-9, rtol=0)
+        np.testing.assert_allclose(data.qfrc_bias, robot.kinematics.gravity(q), atol=1e-9, rtol=0)
+
+
+def test_model_names_ranges_and_timestep():
+    robot = Robot.load("fr3")
+    model = build_model(robot)
+    assert model.opt.timestep == 1e-3
+    names = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_JOINT, j) for j in range(model.njnt)]
+    assert names == [f"joint{i}" for i in range(1, 8)]
+    np.testing.assert_array_equal(model.jnt_range[:, 0], robot.joint_limits.position_min)
+    np.testing.assert_array_equal(model.jnt_range[:, 1], robot.joint_limits.position_max)
+    assert np.all(model.jnt_limited == 1)
+    assert np.all(model.dof_damping == 0) and np.all(model.dof_armature == 0)
+
+
+@pytest.mark.parametrize("name", ["fr3", "panda"])
+def test_mink_flange_pose_equals_robot_fk(name):
+    robot = Robot.load(name)
+    configuration = mink_configuration(robot)
+    for q in random_q(robot, np.random.default_rng(3), 10):
+        configuration.update(q)
+        T = configuration.get_transform_frame_to_world("flange", "site").as_matrix()
+        np.testing.assert_allclose(T, robot.fk(q, "flange"), atol=1e-9, rtol=0)
+
+
+def test_simulator_holds_still_under_gravity():
+    robot = Robot.load("fr3")
+    sim = Simulator(robot, HOME)
+    for _ in range(200):
+        state = sim.step(HOME, np.zeros(7))
+    np.testing.assert_allclose(state.q, HOME, atol=1e-9)
+    np.testing.assert_allclose(state.dq, 0.0, atol=1e-9)
+    np.testing.assert_allclose(state.tau, robot.kinematics.gravity(HOME), atol=1e-6)
+
+
+def smooth_motion(n, amplitude=0.3, frequency=0.5):
+    """q0 + A (1 − cos ωt) on every joint: starts at rest, peak acceleration A ω² ≈ 3 rad/s²."""
+    t = 1e-3 * np.arange(1, n + 1)[:, None]
+    w = 2 * np.pi * frequency
+    return HOME + amplitude * (1 - np.cos(w * t)), amplitude * w * np.sin(w * t) * np.ones(7)
+
+
+@pytest.mark.parametrize("gains,tolerance", [(None, 3e-3), ((SOFT_STIFFNESS, SOFT_DAMPING), 1.5e-2)])
+def test_simulator_tracks_a_smooth_joint_motion(gains, tolerance):
+    robot = Robot.load("fr3")
+    stiffness, damping = gains or (None, None)
+    sim = Simulator(robot, HOME, stiffness=stiffness, damping=damping)
+    q_c, dq_c = smooth_motion(2000)
+    for a, b in zip(q_c, dq_c):
+        sim.step(a, b)
+    history = sim.history()
+    assert history.q.shape == history.tau.shape == history.q_commanded.shape == (2000, 7)
+    np.testing.assert_allclose(history.time[[0, -1]], [1e-3, 2.0])
+    np.testing.assert_array_equal(history.q_commanded, q_c)
+    error = np.abs(history.q - q_c).max()
+    assert 0 < error < tolerance
+
+
+def test_stiff_default_tracks_better_than_soft_gains():
+    robot = Robot.load("fr3")
+    q_c, dq_c = smooth_motion(1500)
+    errors = []
+    for stiffness, damping in [(None, None), (SOFT_STIFFNESS, SOFT_DAMPING)]:
+        sim = Simulator(robot, HOME, stiffness=stiffness, damping=damping)
+        for a, b in zip(q_c, dq_c):
+            sim.step(a, b)
+        errors.append(np.abs(sim.history().q - q_c).max())
+    assert errors[0] < errors[1] / 2
+
+
+def test_simulator_rejects_bad_input():
+    robot = Robot.load("fr3")
+    with pytest.raises(ValueError, match="q0"):
+        Simulator(robot, np.zeros(6))
+    with pytest.raises(ValueError, match="outside the joint position limits on joints \\[4, 6\\]"):
+        Simulator(robot, np.zeros(7))
+    with pytest.raises(ValueError, match="stiffness"):
+        Simulator(robot, HOME, stiffness=-np.ones(7))
+    sim = Simulator(robot, HOME)
+    with pytest.raises(ValueError, match="q_c"):
+        sim.step(np.full(7, np.nan))
+
+
+def test_viewer_without_display_says_so(monkeypatch):
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    model = build_model(Robot.load("fr3"))
+    with pytest.raises(ViewerUnavailable, match="no display"):
+        launch_viewer(model, mujoco.MjData(model))
