@@ -1,0 +1,171 @@
+"""Cartesian target generators: sampled end-effector paths ``(times, poses)``.
+
+Every generator returns ``times`` (N,) in s, ``times[k] = k·dt`` (default dt = 1 ms), and
+``poses`` (N, 4, 4), homogeneous transforms in the base frame. Orientation is held fixed;
+only the position moves. All but :func:`step` start (and, where stated, end) at rest with
+zero velocity, acceleration and jerk, using the septic rest-to-rest timing law
+:func:`smooth_step`.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING, Sequence
+
+import numpy as np
+
+from qpik.errors import ConfigError
+from qpik.geometry import so3_exp, validate_pose
+
+if TYPE_CHECKING:
+    from qpik.robot import Robot
+
+#: q_home = [0, −π/4, 0, −3π/4, 0, π/2, π/4] (rad), libfranka's usual ready pose
+HOME = np.array([0.0, -math.pi / 4, 0.0, -3 * math.pi / 4, 0.0, math.pi / 2, math.pi / 4])
+_AXES = {"x": 0, "y": 1, "z": 2}
+
+
+def home_configuration(robot: "Robot") -> np.ndarray:
+    """The ready pose q_home (rad); raises ConfigError if it is outside ``robot``'s limits."""
+    jl = robot.joint_limits
+    if np.any(HOME <= jl.position_min) or np.any(HOME >= jl.position_max):
+        raise ConfigError(f"{robot.name}: home configuration {HOME.tolist()} is outside the joint limits")
+    return HOME.copy()
+
+
+def home_pose(robot: "Robot") -> np.ndarray:
+    """End-effector pose (4×4, base frame) of ``robot.ee_frame`` at :func:`home_configuration`."""
+    return robot.fk(home_configuration(robot)).copy()
+
+
+# ---------------------------------------------------------------------- timing law
+def smooth_step(x):
+    """Septic rest-to-rest law s(x) = 35x⁴ − 84x⁵ + 70x⁶ − 20x⁷ on x ∈ [0, 1] (clipped
+    outside): s(0) = 0, s(1) = 1, and s', s'', s''' vanish at both ends."""
+    return smooth_step_derivatives(x)[0]
+
+
+def smooth_step_derivatives(x) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(s, s', s'', s''') of :func:`smooth_step` with respect to x (all 0 outside (0, 1), s = 1 beyond 1):
+
+    s'   = 140x³ − 420x⁴ + 420x⁵ − 140x⁶ = 140 x³ (1 − x)³
+    s''  = 420x² − 1680x³ + 2100x⁴ − 840x⁵
+    s''' = 840x − 5040x² + 8400x³ − 4200x⁴
+    """
+    x = np.asarray(x, dtype=float)
+    inside = (x > 0) & (x < 1)
+    y = np.clip(x, 0.0, 1.0)
+    s = y**4 * (35 - 84 * y + 70 * y**2 - 20 * y**3)
+    ds = np.where(inside, 140 * y**3 * (1 - y) ** 3, 0.0)
+    dds = np.where(inside, 420 * y**2 - 1680 * y**3 + 2100 * y**4 - 840 * y**5, 0.0)
+    ddds = np.where(inside, 840 * y - 5040 * y**2 + 8400 * y**3 - 4200 * y**4, 0.0)
+    return s, ds, dds, ddds
+
+
+# ---------------------------------------------------------------------- helpers
+def _times(duration: float, dt: float) -> np.ndarray:
+    if not (math.isfinite(duration) and duration > 0):
+        raise ValueError(f"duration must be finite and > 0 s, got {duration}")
+    if not (math.isfinite(dt) and 0 < dt <= duration):
+        raise ValueError(f"dt must be finite, > 0 and <= duration, got {dt}")
+    return np.arange(int(round(duration / dt)) + 1) * dt
+
+
+def _plane(plane: str) -> tuple[int, int]:
+    if len(plane) != 2 or plane[0] not in _AXES or plane[1] not in _AXES or plane[0] == plane[1]:
+        raise ValueError(f"plane must be two different axes of 'xyz' such as 'xy' or 'yz', got {plane!r}")
+    return _AXES[plane[0]], _AXES[plane[1]]
+
+
+def _positive(name: str, value: float) -> float:
+    value = float(value)
+    if not (math.isfinite(value) and value > 0):
+        raise ValueError(f"{name} must be finite and > 0, got {value}")
+    return value
+
+
+def _poses(pose: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+    """``pose`` translated by each row of offsets (N, 3), orientation unchanged."""
+    out = np.repeat(pose[None], len(offsets), axis=0)
+    out[:, :3, 3] += offsets
+    return out
+
+
+# ---------------------------------------------------------------------- generators
+def circle(center_pose, radius: float = 0.15, period: float = 2.0, duration: float = 10.0, ramp: float = 2.0,
+           plane: str = "xy", dt: float = 1e-3) -> tuple[np.ndarray, np.ndarray]:
+    """Circle about ``center_pose``'s position in ``plane`` (first axis → second axis), angle
+    φ(t) = 2π t / period, orientation fixed. The radius r(t) = radius · s(t/ramp) · s((duration−t)/ramp)
+    ramps in from 0 over the first ``ramp`` s and back to 0 over the last ``ramp`` s, so the
+    path starts and ends at rest at the centre::
+
+        p(t) = c + r(t) (cos φ(t) e₁ + sin φ(t) e₂)
+
+    Peak speed ≈ 2π radius / period (m/s), centripetal acceleration ≈ radius (2π/period)² (m/s²).
+    Needs duration ≥ 2·ramp."""
+    center = validate_pose(center_pose)
+    radius, period, ramp = _positive("radius", radius), _positive("period", period), _positive("ramp", ramp)
+    if duration < 2 * ramp:
+        raise ValueError(f"duration ({duration} s) must be at least 2·ramp ({2 * ramp} s)")
+    i, j = _plane(plane)
+    t = _times(duration, dt)
+    r = radius * smooth_step(t / ramp) * smooth_step((duration - t) / ramp)
+    phi = 2 * math.pi * t / period
+    offsets = np.zeros((len(t), 3))
+    offsets[:, i] = r * np.cos(phi)
+    offsets[:, j] = r * np.sin(phi)
+    return t, _poses(center, offsets)
+
+
+def figure_eight(center_pose, width: float = 0.2, height: float = 0.15, duration: float = 8.0, plane: str = "yz",
+                 dt: float = 1e-3) -> tuple[np.ndarray, np.ndarray]:
+    """One 2:1 Lissajous figure-eight through ``center_pose``'s position, orientation fixed::
+
+        φ(t) = 2π s(t / duration),   p = c + (width/2) sin φ e₁ + (height/2) sin 2φ e₂
+
+    (e₁, e₂ the axes of ``plane``: width along the first, height along the second). Starts and
+    ends at rest at the centre; peak path parameter rate 2π·35/16 / duration (rad/s)."""
+    center = validate_pose(center_pose)
+    width, height = _positive("width", width), _positive("height", height)
+    i, j = _plane(plane)
+    t = _times(duration, dt)
+    phi = 2 * math.pi * smooth_step(t / duration)
+    offsets = np.zeros((len(t), 3))
+    offsets[:, i] = 0.5 * width * np.sin(phi)
+    offsets[:, j] = 0.5 * height * np.sin(2 * phi)
+    return t, _poses(center, offsets)
+
+
+def line(start_pose, displacement: Sequence[float] = (0.0, 0.5, 0.0), duration: float = 4.0,
+         dt: float = 1e-3) -> tuple[np.ndarray, np.ndarray]:
+    """Straight line p(t) = p₀ + displacement · s(t / duration) (m), orientation fixed, rest to
+    rest. Peak speed 35/16 · |displacement| / duration (m/s). From :func:`home_pose` the
+    default 0.5 m along +y stays inside the workspace of both the FR3 and the Panda (flange
+    and hand; checked by tests/test_paths.py with an IK at samples along the line)."""
+    start = validate_pose(start_pose)
+    d = np.asarray(displacement, dtype=float)
+    if d.shape != (3,) or not np.all(np.isfinite(d)):
+        raise ValueError(f"displacement must be 3 finite numbers (m), got {displacement!r}")
+    t = _times(duration, dt)
+    return t, _poses(start, smooth_step(t / duration)[:, None] * d)
+
+
+def step(pose, offset: Sequence[float], at_time: float, duration: float,
+         dt: float = 1e-3) -> tuple[np.ndarray, np.ndarray]:
+    """Hostile input: hold ``pose`` until ``at_time`` (s), then jump by ``offset`` and hold until
+    ``duration``. ``offset`` is 3 numbers (translation, m) or 6 (translation, then a rotation
+    vector in rad applied in the base frame: R ← exp([w]×) R)."""
+    base = validate_pose(pose)
+    off = np.asarray(offset, dtype=float)
+    if off.shape not in ((3,), (6,)) or not np.all(np.isfinite(off)):
+        raise ValueError(f"offset must be 3 or 6 finite numbers, got {offset!r}")
+    t = _times(duration, dt)
+    if not (0 <= at_time <= duration):
+        raise ValueError(f"at_time must lie in [0, duration], got {at_time}")
+    jumped = base.copy()
+    jumped[:3, 3] += off[:3]
+    if off.shape == (6,):
+        jumped[:3, :3] = so3_exp(off[3:]) @ base[:3, :3]
+    poses = np.repeat(base[None], len(t), axis=0)
+    poses[t >= at_time] = jumped
+    return t, poses
