@@ -1,0 +1,117 @@
+"""The per-tick quadratic program and its solvers.
+
+Decision variables z = [x, t]: x = Δ / s is the next command's deviation from the zero-jerk
+prediction in units of one tick of the jerk limit (s = jerk_max dt³ per joint, so |x| ≤ 1
+is the jerk box and every entry of the problem is O(1)), and t ≥ 0-free slacks (Nm) that let
+the recommended torque rows give way. With the task Jacobian J (6×7), pose error e and the
+posture proposal Δ_des::
+
+    minimise  ‖W (J S x − e)‖² + w_p ‖S x − Δ_des‖² + w_t ‖t‖²         (all divided by s̄²)
+    subject to  x_lo ≤ x ≤ x_hi                      joint intervals (limits/joint.py)
+                c_lo ≤ J S x ≤ c_hi                  Cartesian rows (limits/cartesian.py)
+                τ_lo ≤ (M/dt²) S x − t ≤ τ_hi        torque rows (limits/torque.py)
+
+``OsqpTickSolver`` keeps one OSQP workspace with a fixed dense sparsity pattern and updates
+its values every tick (warm-started); ``QpsolversTickSolver`` hands the same problem to any
+qpsolvers backend by name. Solver tolerance does not decide safety: the controller clips the
+solution to the exact joint intervals and runs the braking filter afterwards.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+
+N_JOINTS = 7
+
+
+@dataclass
+class TickProblem:
+    """One tick's QP in the scaled variables (see module doc)."""
+
+    P: np.ndarray  # (n, n) symmetric
+    q: np.ndarray  # (n,)
+    A: np.ndarray  # (m, n)
+    lower: np.ndarray  # (m,)
+    upper: np.ndarray  # (m,)
+
+
+@dataclass
+class TickSolution:
+    z: np.ndarray | None
+    status: str
+    iterations: int
+
+
+class OsqpTickSolver:
+    """Warm-started OSQP on a fixed dense pattern; only the values change between ticks."""
+
+    name = "osqp"
+
+    def __init__(self, n: int, m: int, eps: float = 1e-9, max_iter: int = 2000):
+        import osqp
+
+        self._osqp = osqp
+        self.n, self.m = n, m
+        self.eps, self.max_iter = eps, max_iter
+        rows, cols = np.triu_indices(n)
+        order = np.lexsort((rows, cols))  # CSC: column-major, rows ascending
+        self._p_rows, self._p_cols = rows[order], cols[order]
+        a_cols, a_rows = np.meshgrid(np.arange(n), np.arange(m))
+        self._a_rows, self._a_cols = a_rows.T.ravel(), a_cols.T.ravel()
+        self._solver = None
+
+    def _csc_P(self, P: np.ndarray) -> sp.csc_matrix:
+        return sp.csc_matrix((P[self._p_rows, self._p_cols], (self._p_rows, self._p_cols)), shape=(self.n, self.n))
+
+    def _csc_A(self, A: np.ndarray) -> sp.csc_matrix:
+        return sp.csc_matrix((A[self._a_rows, self._a_cols], (self._a_rows, self._a_cols)), shape=(self.m, self.n))
+
+    def solve(self, prob: TickProblem) -> TickSolution:
+        if self._solver is None:
+            self._solver = self._osqp.OSQP()
+            self._solver.setup(self._csc_P(prob.P), prob.q, self._csc_A(prob.A), prob.lower, prob.upper,
+                               eps_abs=self.eps, eps_rel=self.eps, max_iter=self.max_iter, polishing=True,
+                               verbose=False, warm_starting=True, adaptive_rho=True)
+        else:
+            self._solver.update(q=prob.q, l=prob.lower, u=prob.upper,
+                                Px=prob.P[self._p_rows, self._p_cols], Ax=prob.A[self._a_rows, self._a_cols])
+        res = self._solver.solve()
+        status = str(res.info.status).lower()
+        ok = "solved" in status and "inaccurate" not in status and res.x is not None and np.all(np.isfinite(res.x))
+        return TickSolution(np.array(res.x) if ok else None, status, int(res.info.iter))
+
+
+class QpsolversTickSolver:
+    """Any qpsolvers backend by name (e.g. "daqp", "proxqp", "osqp"), dense, cold-started."""
+
+    def __init__(self, name: str):
+        import qpsolvers
+
+        if name not in qpsolvers.available_solvers:
+            raise ValueError(f"QP solver {name!r} is not installed; available: {qpsolvers.available_solvers}")
+        self._qpsolvers = qpsolvers
+        self.name = name
+
+    def solve(self, prob: TickProblem) -> TickSolution:
+        G = np.vstack([prob.A, -prob.A])
+        h = np.concatenate([prob.upper, -prob.lower])
+        finite = np.isfinite(h)
+        try:
+            z = self._qpsolvers.solve_qp(prob.P, prob.q, G[finite], h[finite], solver=self.name)
+        except Exception as exc:  # a backend failing must not escape the control loop
+            return TickSolution(None, f"error: {exc}", 0)
+        if z is None or not np.all(np.isfinite(z)):
+            return TickSolution(None, "failed", 0)
+        return TickSolution(np.asarray(z), "solved", 0)
+
+
+def make_solver(name: str, n: int, m: int):
+    """"osqp" (default): warm-started direct OSQP; any other name: that qpsolvers backend."""
+    if name == "osqp":
+        return OsqpTickSolver(n, m)
+    if name.startswith("qpsolvers:"):
+        name = name.split(":", 1)[1]
+    return QpsolversTickSolver(name)
