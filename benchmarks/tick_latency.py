@@ -1,0 +1,155 @@
+"""Per-tick latency of qpik's StreamingIK.step with every constraint on (its defaults:
+joint, braking, Cartesian, elbow and torque rows), pinned to one core, and mink's stock
+solve loop (FrameTask + PostureTask, ConfigurationLimit + VelocityLimit; daqp and osqp)
+measured in the same run, on the smooth circle and on the 0.3 m step, FR3 and Panda.
+
+Reports p50 / p99 / p99.9 / max (µs) over all ticks of ``--repeats`` runs, the median
+over repeats of each run's p99, and for qpik the QP-only time (``Command.solve_time``)
+and QP iterations per tick. Target (issue 3): p99 ≤ 150 µs. Writes
+``bench-output/tick_latency.json|.md`` and the histogram ``bench-output/tick_latency.png``.
+
+    python benchmarks/tick_latency.py [--quick] [--repeats N]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+import warnings
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from benchmarks.common import (  # noqa: E402
+    latency_stats,
+    machine_info,
+    machine_line,
+    pin_core,
+    pinned,
+    print_machine,
+    print_tables,
+    savefig,
+    write_json,
+    write_markdown,
+)
+from benchmarks.peer_solvers import MinkPeer, Peer, QpikPeer  # noqa: E402
+from benchmarks.streams import make_streams  # noqa: E402
+from qpik.robot import Robot  # noqa: E402
+
+TARGET_P99_US = 150.0  # issue 3's budget for qpik's step, every constraint on
+STREAMS = ("circle", "step")
+
+
+def timed_run(peer: Peer, poses: np.ndarray, q_start: np.ndarray) -> tuple[np.ndarray, list[Any]]:
+    """Per-tick wall times (s) of ``peer.step`` and, for qpik, the Command of each tick."""
+    peer.reset(q_start)
+    times = np.empty(len(poses))
+    commands: list[Any] = []
+    clock = time.perf_counter_ns
+    for k, target in enumerate(poses):
+        t0 = clock()
+        peer.step(target)
+        times[k] = (clock() - t0) * 1e-9
+        if isinstance(peer, QpikPeer):
+            commands.append(peer.last_command)
+    return times, commands
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--quick", action="store_true", help="short streams, one repeat")
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--robots", nargs="+", default=["fr3", "panda"])
+    args = parser.parse_args(argv)
+    repeats = 1 if args.quick else max(1, args.repeats)
+    warnings.filterwarnings("ignore", module="qpsolvers")
+    info = print_machine(machine_info())
+    core = pin_core()
+    print(f"pinned to core {core}; {repeats} repeat(s); target p99 ≤ {TARGET_P99_US:.0f} µs for qpik")
+    peers: list[tuple[type[Peer], dict[str, Any]]] = [(QpikPeer, {}), (MinkPeer, {"solver": "daqp"}),
+                                                      (MinkPeer, {"solver": "osqp"})]
+    results, skipped, raw = [], [], {}
+    with pinned(core):
+        for robot_name in args.robots:
+            robot = Robot.load(robot_name)
+            streams = {s.name: s for s in make_streams(robot, quick=args.quick) if s.name in STREAMS}
+            for cls, kwargs in peers:
+                if cls.missing():
+                    skipped.append(f"{cls.__name__}{kwargs or ''}: {', '.join(cls.missing())} not installed")
+                    continue
+                peer = cls(robot, **kwargs)
+                for stream in streams.values():
+                    runs = [timed_run(peer, stream.poses, stream.q_start) for _ in range(repeats)]
+                    times = np.concatenate([t for t, _ in runs])
+                    raw[(robot_name, peer.name, stream.name)] = times
+                    row: dict[str, Any] = {
+                        "robot": robot_name, "peer": peer.name, "stream": stream.name,
+                        "latency_us": latency_stats(times),
+                        "p99_median_over_repeats_us": float(np.median([latency_stats(t)["p99"] for t, _ in runs])),
+                    }
+                    commands = [c for _, cs in runs for c in cs]
+                    if commands:
+                        row["qp_solve_us"] = latency_stats([c.solve_time for c in commands])
+                        iterations = np.array([c.qp_iterations for c in commands])
+                        row["qp_iterations"] = {"median": float(np.median(iterations)),
+                                                "p99": float(np.percentile(iterations, 99)),
+                                                "max": int(iterations.max())}
+                    results.append(row)
+                    print(f"{robot_name:5s} {peer.name:12s} {stream.name:7s} p99 {row['latency_us']['p99']:8.1f} µs")
+    rows = [[r["robot"], r["peer"], r["stream"], r["latency_us"]["p50"], r["latency_us"]["p99"],
+             r["latency_us"]["p99_9"], r["latency_us"]["max"], r["p99_median_over_repeats_us"],
+             r.get("qp_solve_us", {}).get("p99", float("nan")), r.get("qp_iterations", {}).get("median", float("nan"))]
+            for r in results]
+    sections = [print_tables(f"tick latency (µs), pinned to core {core}, {repeats} repeat(s)",
+                             ["robot", "peer", "stream", "p50", "p99", "p99.9", "max", "p99 (median of repeats)",
+                              "QP-only p99", "QP iterations (median)"], rows, machine_line(info))]
+    verdicts = []
+    for r in results:
+        if r["peer"] == QpikPeer.name:
+            met = r["latency_us"]["p99"] <= TARGET_P99_US
+            verdicts.append(f"qpik {r['robot']}/{r['stream']}: p99 {r['latency_us']['p99']:.0f} µs — "
+                            f"{'meets' if met else 'MISSES'} the {TARGET_P99_US:.0f} µs target")
+    for line in verdicts + [f"skipped: {s}" for s in skipped]:
+        print(line)
+    sections += verdicts + [f"skipped: {s}" for s in skipped]
+    write_json("tick_latency", {"machine": info, "pinned_core": core, "repeats": repeats, "quick": args.quick,
+                                "target_p99_us": TARGET_P99_US, "results": results, "skipped": skipped})
+    write_markdown("tick_latency", sections, info)
+    plot(raw)
+    return 0
+
+
+def plot(raw: dict[tuple[str, str, str], np.ndarray]) -> None:
+    """One panel per robot and stream: histogram of per-tick times, one line per peer."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    panels = sorted({(r, s) for r, _, s in raw})
+    if not panels:
+        return
+    fig, axes = plt.subplots(1, len(panels), figsize=(4.6 * len(panels), 3.8), squeeze=False)
+    for ax, (robot, stream) in zip(axes[0], panels):
+        series = {p: t * 1e6 for (r, p, s), t in raw.items() if (r, s) == (robot, stream)}
+        every = np.concatenate(list(series.values()))
+        bins = np.logspace(np.log10(max(every.min(), 1.0)), np.log10(every.max() * 1.01), 70)
+        for peer, us in series.items():
+            ax.hist(us, bins=bins, histtype="step", label=peer, linewidth=1.3)
+        ax.axvline(TARGET_P99_US, color="k", linestyle=":", linewidth=1)
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_title(f"{robot}, {stream}")
+        ax.set_xlabel("per-tick time (µs), pinned")
+    axes[0][0].set_ylabel("ticks")
+    axes[0][0].legend(fontsize=8)
+    savefig(fig, "tick_latency")
+    plt.close(fig)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
