@@ -168,7 +168,7 @@ def run_path(robot_ip: str, times: Any, poses: Any, robot: "Robot", *, franka: A
         control = handle.start_joint_position_control(franka.ControllerMode.JointImpedance)
         _control_loop(control, franka, robot, sampler, frame, solver, stop_requested, max_stop_time, result, log)
         if not result.finished and result.error is not None:
-            handle.stop()
+            _stop_quietly(handle, errors)
     except errors as exc:
         result.error = f"{type(exc).__name__}: {exc}"
     except BaseException:

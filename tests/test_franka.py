@@ -152,3 +152,14 @@ def test_the_names_the_bridge_uses_exist_in_pylibfranka():
     command = franka.JointPositions([0.0] * 7)
     command.motion_finished = True
     assert command.motion_finished and list(command.q) == [0.0] * 7
+
+
+def test_qpik_run_drives_the_robot_through_the_cli(monkeypatch, tmp_path, capsys, fr3, path):
+    fake = FakeFranka(fr3, home_configuration(fr3), drop_probability=0.01, seed=3)
+    monkeypatch.setitem(sys.modules, "pylibfranka", fake)
+    csv = save_cartesian_path(tmp_path / "path.csv", *path)
+    status = main(["run", "--robot-ip", IP, "--targets", str(csv), "--no-realtime"])
+    out = capsys.readouterr().out
+    assert fake.connections == [(IP, fake.RealtimeConfig.kIgnore)]
+    assert fake.finished and status == 0, out
+    assert "finished at rest" in out

@@ -130,3 +130,49 @@ def test_viewer_without_display_says_so(monkeypatch):
     model = build_model(Robot.load("fr3"))
     with pytest.raises(ViewerUnavailable, match="no display"):
         launch_viewer(model, mujoco.MjData(model))
+
+
+# ---------------------------------------------------------------------------- qpik demo
+@pytest.fixture(scope="module")
+def short_demo():
+    """The demo schedule compressed into 2 s of streaming (no files)."""
+    from qpik.demo import run_demo
+
+    return run_demo("fr3", duration=2.0, out=None, quiet=True)
+
+
+def test_demo_commands_are_accepted_and_end_at_rest(short_demo):
+    result = short_demo
+    assert result.report.ok, result.report.table()
+    assert result.at_rest and result.ok
+    assert result.stream_ticks == 2000 and len(result.commands) == 2000 + result.stop_ticks
+    np.testing.assert_array_equal(result.commands[-1], result.commands[-3])
+    assert "ACCEPTED" in result.summary()
+
+
+def test_demo_hostile_segment_is_reported_as_such(short_demo):
+    statuses = short_demo.statuses
+    assert set(statuses) == {"figure-eight", "jump", "out of reach", "return", "figure-eight 2", "stop"}
+    assert "tracking" not in statuses["out of reach"]  # 1 m beyond the reach: never plainly tracking
+    assert statuses["stop"].get("at_rest", 0) == 1
+    assert short_demo.command_position_error.max < short_demo.report.n_ticks  # finite, measured
+    assert np.isfinite(short_demo.solve_time.p999) and short_demo.step_time.max >= short_demo.step_time.p50 > 0
+
+
+def test_demo_with_a_targets_file_writes_plots_and_commands(tmp_path, monkeypatch, capsys):
+    from qpik.cli import main
+    from qpik.io import load_joint_trajectory, save_cartesian_path
+    from qpik.paths import home_pose, line
+
+    monkeypatch.delenv("DISPLAY", raising=False)
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    csv = save_cartesian_path(tmp_path / "line.csv", *line(home_pose(Robot.load("fr3")), (0.0, 0.1, 0.0), duration=0.5))
+    out = tmp_path / "out"
+    status = main(["demo", "--targets", str(csv), "--out", str(out), "--viewer", "--quiet"])
+    assert "no display" in capsys.readouterr().err
+    assert status == 0
+    for name in ("commands.csv", "joints.png", "position_velocity.png", "cartesian.png"):
+        assert (out / name).stat().st_size > 0, name
+    trajectory = load_joint_trajectory(out / "commands.csv")
+    np.testing.assert_array_equal(trajectory.q_start, HOME)
+    assert len(trajectory.commands) > 500
