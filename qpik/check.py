@@ -127,9 +127,11 @@ class Report:
     (N-vectors of norms), ``velocity_lower``/``velocity_upper`` (N×7, the tighter of the
     bounds at the previous and the new command)."""
 
-    def __init__(self, robot: "Robot", conditions: list[ConditionResult], signals: dict[str, Any]):
+    def __init__(self, robot: "Robot", conditions: list[ConditionResult], signals: dict[str, Any],
+                 masks: dict[str, np.ndarray]):
         self.robot = robot
         self.conditions = conditions
+        self._masks = masks
         self._by_name = {c.name: c for c in conditions}
         for key, value in signals.items():
             setattr(self, key, value)
@@ -156,6 +158,12 @@ class Report:
 
     def __iter__(self):
         return iter(self.conditions)
+
+    def mask(self, name: str) -> np.ndarray:
+        """Per-tick violation mask of condition ``name``: (N, 7) for joint conditions, (N, 1)
+        for Cartesian, elbow and end/start ones (start: row 0 only; end: the last row only)."""
+        self[name]  # KeyError with the known names
+        return self._masks[name]
 
     def table(self) -> str:
         """Aligned text table: one row per condition, then a verdict line."""
@@ -269,7 +277,7 @@ def _velocity_ratio(dq: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.
 
 
 def _result(name: str, ratio: np.ndarray, violated: np.ndarray | None = None, joint_offset: int | None = 1,
-            tick_offset: int = 0) -> ConditionResult:
+            tick_offset: int = 0) -> tuple[ConditionResult, np.ndarray]:
     """Summarise per-tick ratios (N,) or (N, J) into a ConditionResult. ``joint_offset`` maps
     column j to joint j + joint_offset (None: Cartesian, no joint)."""
     kind, error = CONDITIONS[name]
@@ -289,9 +297,10 @@ def _result(name: str, ratio: np.ndarray, violated: np.ndarray | None = None, jo
         first_tick, joint = first + tick_offset, joint_of(int(np.argmax(violated[first])))
     else:
         first_tick, joint = None, None
-    return ConditionResult(name=name, kind=kind, passed=not len(bad_ticks), violations=int(len(bad_ticks)),
-                           first_tick=first_tick, joint=joint, worst_ratio=float(ratio[worst_tick, worst_col]),
-                           worst_tick=int(worst_tick) + tick_offset, worst_joint=joint_of(worst_col), error=error)
+    result = ConditionResult(name=name, kind=kind, passed=not len(bad_ticks), violations=int(len(bad_ticks)),
+                             first_tick=first_tick, joint=joint, worst_ratio=float(ratio[worst_tick, worst_col]),
+                             worst_tick=int(worst_tick) + tick_offset, worst_joint=joint_of(worst_col), error=error)
+    return result, violated
 
 
 # ---------------------------------------------------------------------- main entry
@@ -353,7 +362,7 @@ def check_trajectory(robot: "Robot", q: Any, q_start: Any, dt: float = 1e-3, fra
     rest = robot.rest_tolerance
     end_ratio = np.maximum(np.abs(dq[-1]) / rest.velocity, np.abs(ddq[-1]) / rest.acceleration)[None]
 
-    conditions = [
+    results = [
         _result("joint_position", position_ratio),
         _result("joint_velocity", velocity_ratio),
         _result("joint_acceleration", np.abs(ddq) / jl.acceleration_max),
@@ -374,10 +383,17 @@ def check_trajectory(robot: "Robot", q: Any, q_start: Any, dt: float = 1e-3, fra
         _result("start", start_ratio, start_violated),
         _result("end", end_ratio, end_ratio > 1.0, tick_offset=n - 1),
     ]
+    masks = {}
+    for result, violated in results:
+        if result.name in ("start", "end"):  # one row, placed at the first / last tick
+            full = np.zeros((n, violated.shape[1]), dtype=bool)
+            full[0 if result.name == "start" else -1] = violated[0]
+            violated = full
+        masks[result.name] = violated
     signals = dict(
         dt=dt, frame=frame, q_start=q_start, q=q, dq=dq, ddq=ddq, dddq=dddq, tau=tau, tau_rate=tau_rate,
         velocity_lower=np.maximum(lo_prev, lo_new), velocity_upper=np.minimum(up_prev, up_new),
         translation_velocity=v_n, translation_acceleration=a_n, translation_jerk=j_n,
         rotation_velocity=w_n, rotation_acceleration=al_n, rotation_jerk=wj_n,
     )
-    return Report(robot, conditions, signals)
+    return Report(robot, [r for r, _ in results], signals, masks)

@@ -229,7 +229,9 @@ def test_torque_rate_is_recommended_only(fr3):
 
 def test_torque_limit_from_the_config(tmp_path, fr3):
     """With a config whose torque limit is 2 Nm, the compliant motion fails exactly ``torque``."""
-    text = (fr3.source and open(fr3.source).read())
+    from pathlib import Path
+
+    text = Path(fr3.source).read_text()
     lines = [ln if not ln.startswith("torque_max") else "torque_max = [2.0, 2.0, 2.0, 2.0, 2.0, 2.0, 2.0]"
              for ln in text.splitlines()]
     path = tmp_path / "weak.toml"
@@ -403,3 +405,72 @@ def test_hand_frame_sees_more_translation_than_flange(fr3):
     v_explicit = check_trajectory(fr3, q, q_a, frame="hand")["cartesian_translation_velocity"].worst_ratio
     assert v_hand > v_flange > 0
     assert v_explicit == pytest.approx(v_hand, rel=1e-12)
+
+
+# ---------------------------------------------------------------------- CLI and plots
+@pytest.fixture(scope="module")
+def trajectory_files(tmp_path_factory):
+    from qpik.io import save_joint_trajectory
+
+    d = tmp_path_factory.mktemp("cli")
+    fr3 = Robot.load("fr3")
+    good = save_joint_trajectory(d / "good.csv", HOME, compliant_motion(fr3, HOME))
+    q_a, q_b = with_joints(HOME, j1=2.0), with_joints(HOME, j1=2.72)
+    bad = save_joint_trajectory(d / "bad.npz", q_a, septic(q_a, q_b, 0.8))
+    broken = d / "broken.csv"
+    broken.write_text("t,q1,q2,q3,q4,q5,q6,q7\n0.0,0,0,0,0,0,0\n")
+    return good, bad, broken
+
+
+def test_cli_check_exit_codes(trajectory_files, capsys):
+    from qpik.cli import main
+
+    good, bad, broken = trajectory_files
+    assert main(["check", str(good), "--robot", "fr3"]) == 0
+    assert "ACCEPTED" in capsys.readouterr().out
+    assert main(["check", str(bad), "--robot", "fr3"]) == 1
+    out = capsys.readouterr().out
+    assert "joint_velocity" in out and "FAIL" in out and "REJECTED" in out
+    assert main(["check", str(broken), "--robot", "fr3"]) == 2
+    err = capsys.readouterr().err
+    assert "broken.csv, line 2" in err and "7 columns" in err
+
+
+def test_cli_check_json_tool_and_q_start(trajectory_files, capsys):
+    from qpik.cli import main
+
+    good, _, _ = trajectory_files
+    assert main(["check", str(good), "--robot", "fr3", "--tool", "hand", "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["ok"] and data["frame"] == "hand"
+    far = ",".join(repr(float(x)) for x in with_joints(HOME, j1=0.1))
+    assert main(["check", str(good), "--q-start", far]) == 1  # first command far from this start
+    assert "start" in capsys.readouterr().out
+    assert main(["check", str(good), "--q-start", "1,2,3"]) == 2
+    assert main(["check", str(good), "--robot", "nosuchrobot"]) == 2
+
+
+def test_cli_plot_writes_both_figures(trajectory_files, tmp_path, capsys):
+    from qpik.cli import main
+
+    _, bad, _ = trajectory_files
+    out = tmp_path / "figure.png"
+    assert main(["plot", str(bad), "--robot", "fr3", "--out", str(out)]) == 0
+    for path in (out, tmp_path / "figure_pv.png"):
+        assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and path.stat().st_size > 20_000
+
+
+def test_plot_panda_constant_bounds(tmp_path, panda):
+    from qpik.plot import plot_position_velocity
+
+    q = compliant_motion(panda, HOME)
+    path = plot_position_velocity(panda, HOME, q, tmp_path / "pv.png")
+    assert path.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_ten_thousand_ticks_validate(fr3):
+    """Size check of the vectorised path (no timing asserted): a 10 000-tick motion."""
+    q = from_jerk(HOME, acceleration_pulse(jerk_vector(j1=0.2, j4=0.2, j6=-0.2), 100, 4900))
+    assert len(q) > 10_000
+    report = check_trajectory(fr3, q, HOME)
+    assert report.n_ticks == len(q) and report.ok
