@@ -323,6 +323,7 @@ def check_trajectory(robot: "Robot", q: Any, q_start: Any, dt: float = 1e-3, fra
     centre = 0.5 * (jl.position_max + jl.position_min)
     half = 0.5 * (jl.position_max - jl.position_min)
     position_ratio = np.abs(q - centre) / half
+    position_violated = (q >= jl.position_max) | (q <= jl.position_min)  # exact, no rounding in the ratio
 
     # joint velocity, bounds at the previous and at the new command
     lo_prev, up_prev = robot.velocity_bounds(q_prev)
@@ -354,16 +355,17 @@ def check_trajectory(robot: "Robot", q: Any, q_start: Any, dt: float = 1e-3, fra
 
     # start: q_start strictly inside the limits, first command within one jerk-limited step
     start_position = np.abs(q_start - centre) / half
+    start_outside = (q_start >= jl.position_max) | (q_start <= jl.position_min)
     start_step = np.abs(q[0] - q_start) / (jl.jerk_max * dt**3)
     start_ratio = np.maximum(start_position, start_step)[None]
-    start_violated = ((start_position >= 1.0) | (start_step > 1.0))[None]
+    start_violated = (start_outside | (start_position >= 1.0) | (start_step > 1.0))[None]
 
     # end: at rest after the last command
     rest = robot.rest_tolerance
     end_ratio = np.maximum(np.abs(dq[-1]) / rest.velocity, np.abs(ddq[-1]) / rest.acceleration)[None]
 
     results = [
-        _result("joint_position", position_ratio),
+        _result("joint_position", position_ratio, position_violated | (position_ratio >= 1.0)),
         _result("joint_velocity", velocity_ratio),
         _result("joint_acceleration", np.abs(ddq) / jl.acceleration_max),
         _result("joint_jerk", np.abs(dddq) / jl.jerk_max),

@@ -474,3 +474,39 @@ def test_ten_thousand_ticks_validate(fr3):
     assert len(q) > 10_000
     report = check_trajectory(fr3, q, HOME)
     assert report.n_ticks == len(q) and report.ok
+
+
+@pytest.mark.parametrize("name", ["fr3", "panda"])
+def test_a_command_exactly_on_a_position_limit_violates(name):
+    """The spec's inequality is strict; a ratio computed with rounding must not hide q == q_max."""
+    robot = Robot.load(name)
+    jl = robot.joint_limits
+    for i in range(7):
+        for value in (jl.position_min[i], jl.position_max[i]):
+            start = HOME.copy()
+            start[i] = value
+            report = check_trajectory(robot, np.repeat(start[None], 3, axis=0), start)
+            assert not report["joint_position"].passed and report["joint_position"].joint == i + 1
+            assert not report["start"].passed
+
+
+def test_a_value_exactly_on_a_rate_limit_violates(panda):
+    """dt = 2⁻¹⁰ s and dyadic positions make the differences exact: ddq[0] is exactly the
+    Panda's joint-7 limit of 20 rad/s², which the strict inequality rejects."""
+    dt = 2.0**-10
+    start = with_joints(HOME, j7=0.5)
+    first = with_joints(HOME, j7=0.5 + 20.0 * dt**2)
+    report = check_trajectory(panda, np.array([first, first, first]), start, dt=dt)
+    assert report.ddq[0, 6] == panda.joint_limits.acceleration_max[6]
+    c = report["joint_acceleration"]
+    assert not c.passed and c.worst_ratio == 1.0 and (c.first_tick, c.joint) == (0, 7)
+
+
+def test_torque_rate_counts_from_zero_before_the_first_tick(fr3):
+    """τ[-1] = 0: a first command that already accelerates has a torque rate τ[0]/dt."""
+    q = from_jerk(STRETCHED, acceleration_pulse(jerk_vector(j2=1500), 5, 20))[LEAD:]
+    report = check_trajectory(fr3, q, STRETCHED)
+    assert report["start"].passed  # 1500 rad/s³ at tick 0 is within one jerk step
+    c = report["torque_rate"]
+    assert c.first_tick == 0
+    np.testing.assert_allclose(report.tau_rate[0], report.tau[0] / DT)
