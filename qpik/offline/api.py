@@ -1,0 +1,514 @@
+"""``optimize_path``: a whole Cartesian path in, a 1 kHz joint trajectory the robot accepts out.
+
+Pipeline: validate input → knots (fixed: every ``M`` ticks in time; time-optimal:
+equidistant in path parameter) → IK chain seed → NLP (:mod:`qpik.offline.transcription`,
+built once per robot and size, cached) → exact 1 kHz reconstruction
+(:func:`qpik.offline.integration.reconstruct`) → per-tick check against the safe limits
+and the tolerance; where the samples between knots touched a limit, tighten the knots
+around them and re-solve (warm) → validator → :class:`OfflineResult`.
+
+Time-optimal runs two solves: free block lengths ``m_n`` (ticks, real) minimise the
+duration; then the block boundaries are rounded to whole ticks (cumulatively, so the
+duration changes by less than half a tick) and the NLP is re-solved with those lengths
+fixed, which makes the 1 kHz reconstruction exact. The first solve uses limits scaled by
+``1 − rounding_margin`` so the rounded problem stays feasible.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from qpik.geometry import pose_error, so3_log, validate_pose
+from qpik.offline.compliance import Excess, check_safe, joint_limit_table
+from qpik.offline.errors import InvalidTiming, PathUnreachable
+from qpik.offline.integration import advance, differences, reconstruct
+from qpik.offline.result import OfflineResult
+from qpik.offline.seed import arc_parameter, ik_chain, interpolate_poses
+from qpik.offline.transcription import (N_PATH, NU, NX, P_DELTA, P_POSTURE, P_REF_POS, P_REF_ROT, P_W_TIME,
+                                        P_W_TRACK, NP, Transcription, Weights)
+
+if TYPE_CHECKING:
+    from qpik.robot import Robot
+
+DT = 1e-3
+FIXED, TIME_OPTIMAL = "fixed", "time_optimal"
+_CACHE: dict[tuple, Transcription] = {}
+
+
+def transcription(robot: "Robot", n_blocks: int, solver: str = "ipopt", max_iterations: int = 300) -> Transcription:
+    """The cached NLP for ``robot`` with ``n_blocks`` blocks (built on first use)."""
+    key = (robot.source, robot.ee_frame, n_blocks, solver, max_iterations)
+    if key not in _CACHE:
+        it = {"ipopt.max_iter": max_iterations} if solver == "ipopt" else {"fatrop.max_iter": max_iterations}
+        _CACHE[key] = Transcription(robot, n_blocks, DT, solver=solver, solver_options=it)
+        _CACHE[key].first_use = True
+    else:
+        _CACHE[key].first_use = False
+    return _CACHE[key]
+
+
+def bucket(n: int, smallest: int = 50) -> int:
+    """Smallest ``smallest·2^k ≥ n``: fixed-mode problem sizes, so solvers are reused across paths."""
+    size = smallest
+    while size < n:
+        size *= 2
+    return size
+
+
+def optimize_path(robot: "Robot", poses: Any, q_start: Any, times: Any = None, mode: str = FIXED, *,
+                  tolerance: float = 1e-4, orientation_tolerance: float = math.radians(0.05),
+                  ticks_per_block: int = 10, knots: int = 200, q_init: Any = None, solver: str = "ipopt",
+                  weights: Weights = Weights(), max_iterations: int = 300, rounding_margin: float = 0.02,
+                  max_refinements: int = 3, verbose: bool = True) -> OfflineResult:
+    """Optimise the whole joint trajectory that follows ``poses`` (N×4×4, base frame, frame
+    ``robot.ee_frame``) from rest at ``q_start`` (rad) to rest.
+
+    ``mode="fixed"``: ``times`` (N,, s, strictly increasing) say when each pose is due;
+    tracking error is minimised under every limit. ``mode="time_optimal"``: the poses are a
+    geometric path; the shortest duration that keeps every 1 kHz command within
+    ``tolerance`` (m) and ``orientation_tolerance`` (rad) of it is sought, on ``knots``
+    equidistant path samples. ``ticks_per_block`` (fixed mode) sets the knot spacing
+    (ticks of 1 ms). ``q_init`` (N×7, rad) seeds the joint path at the poses instead of
+    the built-in IK chain. ``solver``: "ipopt" (default) or "fatrop".
+
+    Raises :class:`qpik.InvalidTarget` (a pose is not a proper transform),
+    :class:`InvalidTiming` (times missing, not finite or not increasing),
+    :class:`PathUnreachable` (IK fails along the path, or the path does not start at
+    ``fk(q_start)``), ``ValueError`` for other malformed arguments. Solver failure and
+    infeasibility are not raised: the result has ``ok=False`` and a message naming the
+    path sample and the limit."""
+    poses, q_start, times = _validated(robot, poses, q_start, times, mode, tolerance, orientation_tolerance)
+    elbow_below = bool(q_start[3] < robot.q_elbow_flip)
+    if mode == FIXED:
+        problem = _FixedProblem(robot, poses, times, q_start, ticks_per_block, solver, max_iterations)
+    else:
+        problem = _TimeOptimalProblem(robot, poses, q_start, knots, solver, max_iterations)
+    problem.seed(q_init, tolerance, orientation_tolerance)
+    problem.setup_bounds(elbow_below, tolerance, orientation_tolerance, weights)
+    return problem.run(tolerance, orientation_tolerance, weights, elbow_below, rounding_margin, max_refinements,
+                       verbose)
+
+
+# ---------------------------------------------------------------------------- input checks
+def _validated(robot: "Robot", poses: Any, q_start: Any, times: Any, mode: str, tol: float,
+               rot_tol: float) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    if mode not in (FIXED, TIME_OPTIMAL):
+        raise ValueError(f"mode must be {FIXED!r} or {TIME_OPTIMAL!r}, got {mode!r}")
+    if not (tol > 0 and rot_tol > 0):
+        raise ValueError("tolerance and orientation_tolerance must be positive")
+    arr = np.asarray(poses, dtype=float) if not isinstance(poses, np.ndarray) else poses.astype(float)
+    if arr.ndim != 3 or arr.shape[1:] != (4, 4) or len(arr) < 2:
+        raise ValueError(f"poses must be an N×4×4 array with N ≥ 2, got shape {arr.shape}")
+    for k, T in enumerate(arr):
+        try:
+            validate_pose(T)
+        except ValueError as exc:
+            raise type(exc)(f"path sample {k}: {exc}") from None
+    q0 = np.asarray(q_start, dtype=float).reshape(-1)
+    if q0.shape != (7,) or not np.all(np.isfinite(q0)):
+        raise ValueError(f"q_start must be 7 finite joint angles, got {q_start!r}")
+    jl = robot.joint_limits
+    if np.any(q0 <= jl.position_min) or np.any(q0 >= jl.position_max):
+        raise ValueError(f"q_start {np.round(q0, 4).tolist()} is outside the joint position limits")
+    t = None
+    if mode == FIXED:
+        if times is None:
+            raise InvalidTiming("fixed mode needs the time stamps of the poses (times=...)")
+        t = np.asarray(times, dtype=float).reshape(-1)
+        if t.shape != (len(arr),):
+            raise InvalidTiming(f"times has {t.size} entries for {len(arr)} poses")
+        if not np.all(np.isfinite(t)):
+            raise InvalidTiming("times contain NaN or infinity")
+        bad = np.flatnonzero(np.diff(t) <= 0)
+        if len(bad):
+            raise InvalidTiming(f"times must increase strictly: sample {bad[0] + 1} at {t[bad[0] + 1]} s "
+                                f"does not come after {t[bad[0]]} s")
+    e = pose_error(arr[0], robot.fk(q0))
+    if np.linalg.norm(e[:3]) > tol or np.linalg.norm(e[3:]) > rot_tol:
+        raise PathUnreachable(f"the path does not start at fk(q_start): {np.linalg.norm(e[:3]) * 1e3:.3f} mm, "
+                              f"{np.degrees(np.linalg.norm(e[3:])):.3f} deg away")
+    return arr, q0, t
+
+
+# ---------------------------------------------------------------------------- problems
+class _Problem:
+    """What fixed and time-optimal share: knots, bounds, solve/refine loop, verdicts."""
+
+    mode = ""
+
+    def __init__(self, robot: "Robot", poses: np.ndarray, q_start: np.ndarray, n_blocks: int, solver: str,
+                 max_iterations: int):
+        self.robot, self.poses, self.q_start = robot, poses, q_start
+        self.tr = transcription(robot, n_blocks, solver, max_iterations)
+        self.K = n_blocks
+        self.build_time = self.tr.build_time if self.tr.first_use else 0.0
+        self.refs = np.empty((n_blocks + 1, 4, 4))  # reference pose at each knot
+        self.sample_of_knot = np.zeros(n_blocks + 1, dtype=int)  # nearest path sample of each knot
+        self.active_blocks = n_blocks
+
+    # -- seed
+    def seed(self, q_init: Any, tol: float, rot_tol: float) -> None:
+        sl = self.robot.safe_joint_limits
+        if q_init is not None:
+            qi = np.asarray(q_init, dtype=float)
+            if qi.shape != (len(self.poses), 7) or not np.all(np.isfinite(qi)):
+                raise ValueError(f"q_init must be {len(self.poses)}×7 finite joint angles, got shape {qi.shape}")
+            self.q_seed = np.array([qi[i] for i in self.sample_of_knot])
+        else:
+            self.q_seed = ik_chain(self.robot, self.refs, self.q_start, sl.position_min, sl.position_max,
+                                   min(tol, rot_tol) * 1e-3)
+        self.q_seed[0] = self.q_start
+
+    # -- bounds and parameters
+    def setup_bounds(self, elbow_below: bool, tol: float, rot_tol: float, weights: Weights) -> None:
+        robot, K = self.robot, self.K
+        sl = robot.safe_joint_limits
+        caps = joint_limit_table(robot)
+        qlo, qhi = sl.position_min.copy(), sl.position_max.copy()
+        flip, margin = robot.q_elbow_flip, robot.margins.position
+        if elbow_below:
+            qhi[3] = min(qhi[3], flip - margin)
+        else:
+            qlo[3] = max(qlo[3], flip + margin)
+        x_lo = np.concatenate([qlo, -caps["velocity"], -caps["acceleration"]])
+        x_hi = np.concatenate([qhi, caps["velocity"], caps["acceleration"]])
+        self.X_lo = np.tile(x_lo, (K + 1, 1))
+        self.X_hi = np.tile(x_hi, (K + 1, 1))
+        self.X_lo[0] = self.X_hi[0] = np.concatenate([self.q_start, np.zeros(14)])
+        self.U_lo = np.tile(np.concatenate([-caps["jerk"], [1.0]]), (K, 1))
+        self.U_hi = np.tile(np.concatenate([caps["jerk"], [1.0]]), (K, 1))
+        self.params = np.zeros((K + 1, NP))
+        self.params[:, P_REF_POS] = self.refs[:, :3, 3]
+        self.params[:, P_REF_ROT] = self.refs[:, :3, :3].transpose(0, 2, 1).reshape(K + 1, 9)  # column-major
+        self.params[:, P_POSTURE] = self.q_seed
+        self.G_lo = np.zeros((K, NX + N_PATH))
+        self.G_hi = np.zeros((K, NX + N_PATH))
+        self.G_hi[:, NX:NX + 14] = np.inf
+        self.weights = np.array([weights.posture, weights.jerk])
+
+    def initial_guess(self, block_ticks: np.ndarray) -> np.ndarray:
+        """A dynamically consistent start: the block dynamics simulated with a feedback
+        ``jerk = jerk_ff + ω³ (q_ref − q) + 3ω² (dq_ref − dq) + 3ω (ddq_ref − ddq)`` (triple
+        pole at −ω, ω = 1/(3h)) tracking the seed and its finite differences over the knot
+        times, jerk clipped to its bounds; so IPOPT starts with almost closed dynamics gaps."""
+        ticks = np.asarray(block_ticks, dtype=float)
+        h = ticks * DT
+        t = np.concatenate([[0.0], np.cumsum(h)])
+        ref_q = self.q_seed
+        ref_dq = np.gradient(ref_q, t, axis=0)
+        ref_ddq = np.gradient(ref_dq, t, axis=0)
+        ref_dq[0] = ref_ddq[0] = 0.0
+        ref_dq[self.active_blocks:] = ref_ddq[self.active_blocks:] = 0.0
+        X = np.empty((self.K + 1, NX))
+        U = np.empty((self.K, NU))
+        x = np.concatenate([self.q_start, np.zeros(14)])
+        X[0] = x
+        for n in range(self.K):
+            w = 1.0 / (3.0 * h[n])
+            jff = (ref_ddq[n + 1] - ref_ddq[n]) / h[n]
+            jerk = jff + w**3 * (ref_q[n] - x[:7]) + 3 * w**2 * (ref_dq[n] - x[7:14]) + 3 * w * (ref_ddq[n] - x[14:])
+            jerk = np.clip(jerk, self.U_lo[n, :7], self.U_hi[n, :7])
+            x = np.concatenate(advance(x[:7], x[7:14], x[14:], jerk, DT, ticks[n]))
+            X[n + 1] = x
+            U[n] = np.concatenate([jerk, [ticks[n]]])
+        return self.tr.pack(X, U)
+
+    def solve(self, w0: np.ndarray, verbose: bool, label: str) -> dict[str, Any]:
+        lbx = self.tr.pack(self.X_lo, self.U_lo)
+        ubx = self.tr.pack(self.X_hi, self.U_hi)
+        lbg = self.tr.pack_g(self.G_lo, self.T_lo)
+        ubg = self.tr.pack_g(self.G_hi, self.T_hi)
+        return self.tr.solve(w0, self.params, self.weights, lbx, ubx, lbg, ubg, verbose=verbose, label=label)
+
+    # -- verdicts
+    def deviations(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        raise NotImplementedError
+
+    def block_of_tick(self, ticks: np.ndarray) -> np.ndarray:
+        """Block index (0-based) that produced command ``k`` for each k in ``ticks``."""
+        ends = np.cumsum(self.block_ticks)
+        return np.minimum(np.searchsorted(ends, np.asarray(ticks) + 1, side="left"), self.K - 1)
+
+    def tighten(self, excess: list[Excess], dev_p: np.ndarray, dev_r: np.ndarray, tol: float, rot_tol: float,
+                q: np.ndarray, dq: np.ndarray) -> bool:
+        """Tighten the knots next to every tick that exceeded a safe limit or the tolerance.
+        Returns False when nothing could be tightened."""
+        changed = False
+        for e in excess:
+            n = int(self.block_of_tick([e.tick])[0])
+            knots = [k for k in (n, n + 1) if 0 < k <= self.K]
+            amount = 1.5 * (e.value - e.limit) + 1e-6
+            if e.condition == "joint velocity":
+                for k in knots:
+                    self.params[k, P_DELTA][e.joint - 1] += amount
+                changed = True
+            elif e.condition == "joint position":
+                j = e.joint - 1
+                for k in knots:
+                    if q[e.tick, j] > 0.5 * (self.X_lo[k, j] + self.X_hi[k, j]):
+                        self.X_hi[k, j] -= amount
+                    else:
+                        self.X_lo[k, j] += amount
+                changed = True
+            elif e.condition.startswith("Cartesian"):
+                factor = 0.9 * e.limit / e.value
+                blocks = [b for b in (n - 1, n, n + 1) if 0 <= b < self.K]
+                for b in blocks:
+                    if "jerk" in e.condition:
+                        self.U_lo[b, :7] *= factor
+                        self.U_hi[b, :7] *= factor
+                    elif "acceleration" in e.condition:
+                        self.X_lo[b + 1, 14:21] *= factor
+                        self.X_hi[b + 1, 14:21] *= factor
+                    else:
+                        self.params[b + 1, P_DELTA] += (1 - factor) * np.abs(dq[e.tick])
+                changed = True
+        changed |= self.tighten_tracking(dev_p, dev_r, tol, rot_tol)
+        return changed
+
+    def tighten_tracking(self, dev_p: np.ndarray, dev_r: np.ndarray, tol: float, rot_tol: float) -> bool:
+        raise NotImplementedError
+
+    def run(self, tol: float, rot_tol: float, weights: Weights, elbow_below: bool, rounding_margin: float,
+            max_refinements: int, verbose: bool) -> OfflineResult:
+        raise NotImplementedError
+
+    def finish(self, sol: dict[str, Any], tol: float, rot_tol: float, elbow_below: bool, solve_time: float,
+               iterations: int, solves: int, extra_message: str = "") -> OfflineResult:
+        _, U = self.tr.unpack(sol["x"])
+        q = reconstruct(self.q_start, U[:, :7], self.block_ticks, DT)
+        dq, ddq, _ = differences(self.q_start, q, DT)
+        dev_p, dev_r = self.deviations(q)
+        excess = check_safe(self.robot, self.q_start, q, DT, elbow_below)
+        report = _validate(self.robot, q, self.q_start)
+        within = bool(dev_p.max() <= tol and dev_r.max() <= rot_tol)
+        report_ok = report is not None and bool(getattr(report, "ok", False))
+        ok = bool(sol["success"] and report_ok and within)
+        active = self.active_limits(sol)
+        msgs = [extra_message] if extra_message else []
+        if not sol["success"]:
+            msgs.append(f"solver did not succeed ({sol['status']}); most binding: " + "; ".join(active[:3]))
+        if not within:
+            k = int(np.argmax(dev_p / tol + dev_r / rot_tol))
+            n = int(self.block_of_tick([k])[0])
+            msgs.append(f"path deviation exceeds the tolerance (worst at command {k}, t = {(k + 1) * DT:.3f} s, "
+                        f"near path sample {self.sample_of_knot[min(n + 1, self.K)]}); exact tracking is limited by: "
+                        + "; ".join(active[:3]))
+        if report is None:
+            msgs.append("validator qpik.check unavailable: result not validated")
+        elif not report_ok:
+            msgs.append(f"validator found violations: {report}")
+        return OfflineResult(
+            mode=self.mode, t=DT * np.arange(1, len(q) + 1), q=q, dq=dq, ddq=ddq, q_start=self.q_start,
+            duration=len(q) * DT, position_deviation=dev_p, orientation_deviation=dev_r, tolerance=(tol, rot_tol),
+            solver=self.tr.solver_name, status=sol["status"], success=sol["success"], iterations=iterations,
+            build_time=self.build_time, solve_time=solve_time, report=report, ok=ok, message="\n".join(msgs),
+            active_limits=active, excess=excess, solves=solves)
+
+    def active_limits(self, sol: dict[str, Any], count: int = 5) -> list[str]:
+        """The constraints with the largest multipliers, named with their time and path sample."""
+        K = self.K
+        lam_x = np.abs(sol["lam_x"][: (NX + NU) * K].reshape(K, NX + NU))
+        stage_g, _ = self.tr.unpack_g(sol["lam_g"])
+        lam_v = np.abs(stage_g[:, NX:NX + 14])
+        lam_v = np.maximum(lam_v[:, :7], lam_v[:, 7:])
+        groups = [("joint position", lam_x[:, 0:7]), ("joint velocity (elbow/joint cap)", lam_x[:, 7:14]),
+                  ("joint acceleration", lam_x[:, 14:21]), ("joint jerk", lam_x[:, 21:28]),
+                  ("joint velocity", lam_v)]
+        if self.mode == TIME_OPTIMAL:
+            lam_t = np.abs(stage_g[:, NX + 14:])
+            groups += [("path tolerance (position)", lam_t[:, :3]), ("path tolerance (orientation)", lam_t[:, 3:])]
+        rows = []
+        times = np.concatenate([[0.0], np.cumsum(self.block_ticks) * DT])
+        for name, lam in groups:
+            if lam.size == 0:
+                continue
+            for joint in range(lam.shape[1]):
+                n = int(np.argmax(lam[:, joint]))
+                if lam[n, joint] > 1e-6:
+                    rows.append((float(lam[n, joint]), name, joint + 1, n))
+        rows.sort(reverse=True)
+        return [f"{name} {'axis' if 'tolerance' in name else 'joint'} {j} (multiplier {lam:.3g}) at knot {n}, "
+                f"t = {times[n]:.3f} s, path sample {self.sample_of_knot[n]}" for lam, name, j, n in rows[:count]]
+
+
+class _FixedProblem(_Problem):
+    mode = FIXED
+
+    def __init__(self, robot, poses, times, q_start, ticks_per_block, solver, max_iterations):
+        if ticks_per_block < 1:
+            raise ValueError("ticks_per_block must be ≥ 1")
+        self.times = times - times[0]
+        self.M = int(ticks_per_block)
+        needed = max(1, math.ceil(self.times[-1] / (self.M * DT) - 1e-9))
+        super().__init__(robot, poses, q_start, bucket(needed), solver, max_iterations)
+        self.active_blocks = needed
+        knot_t = np.arange(self.K + 1) * self.M * DT
+        self.refs = interpolate_poses(self.times, poses, knot_t)
+        self.sample_of_knot = np.clip(np.searchsorted(self.times, knot_t), 0, len(poses) - 1)
+        self.block_ticks = np.full(self.K, self.M)
+
+    def setup_bounds(self, elbow_below, tol, rot_tol, weights):
+        super().setup_bounds(elbow_below, tol, rot_tol, weights)
+        self.U_lo[:, 7] = self.U_hi[:, 7] = self.M
+        a = self.active_blocks
+        self.X_lo[a:, 7:21] = self.X_hi[a:, 7:21] = 0.0  # at rest from the end of the path
+        self.U_lo[a:, :7] = self.U_hi[a:, :7] = 0.0
+        self.G_lo[:, NX + 14:] = -np.inf
+        self.G_hi[:, NX + 14:] = np.inf
+        self.T_lo, self.T_hi = np.full(6, -np.inf), np.full(6, np.inf)
+        self.params[1:, P_W_TRACK] = weights.tracking
+
+    def deviations(self, q):
+        n = min(len(q), self.active_blocks * self.M)
+        due = interpolate_poses(self.times, self.poses, DT * np.arange(1, len(q) + 1))
+        pos, rot = self.robot.kinematics.fk_many(q, self.robot.ee_frame)
+        dp = np.linalg.norm(due[:, :3, 3] - pos, axis=1)
+        dr = np.array([np.linalg.norm(so3_log(R_d @ R.T)) for R_d, R in zip(due[:, :3, :3], rot)])
+        del n
+        return dp, dr
+
+    def tighten_tracking(self, dev_p, dev_r, tol, rot_tol):
+        bad = np.flatnonzero((dev_p > tol) | (dev_r > rot_tol))
+        if not len(bad):
+            return False
+        blocks = np.unique(self.block_of_tick(bad))
+        self.params[np.clip(np.concatenate([blocks, blocks + 1]), 1, self.K), P_W_TRACK] *= 10.0
+        return True
+
+    def run(self, tol, rot_tol, weights, elbow_below, rounding_margin, max_refinements, verbose):
+        w0 = self.initial_guess(self.block_ticks)
+        total_time, total_iter, solves = 0.0, 0, 0
+        while True:
+            sol = self.solve(w0, verbose, "qpik optimize (fixed)")
+            total_time += sol["time"]
+            total_iter += sol["iterations"]
+            solves += 1
+            result = self.finish(sol, tol, rot_tol, elbow_below, total_time, total_iter, solves)
+            if not sol["success"] or solves > max_refinements:
+                return result
+            # only tracking misses that the limits allow are worth a re-solve: when a limit is
+            # active the miss is the honest best trade-off and the result says which limit
+            needs = bool(result.excess)
+            if not needs and result.max_position_deviation > tol and not result.active_limits:
+                needs = True
+            if not needs or not self.tighten(result.excess, result.position_deviation, result.orientation_deviation,
+                                             tol, rot_tol, result.q, result.dq):
+                return result
+            w0 = sol["x"]
+
+
+class _TimeOptimalProblem(_Problem):
+    mode = TIME_OPTIMAL
+
+    def __init__(self, robot, poses, q_start, knots, solver, max_iterations):
+        if knots < 2:
+            raise ValueError("knots must be ≥ 2")
+        super().__init__(robot, poses, q_start, int(knots), solver, max_iterations)
+        self.s = arc_parameter(poses)
+        s_knots = np.linspace(0.0, 1.0, self.K + 1)
+        self.refs = interpolate_poses(self.s, poses, s_knots)
+        self.sample_of_knot = np.clip(np.searchsorted(self.s, s_knots), 0, len(poses) - 1)
+        self.block_ticks = np.full(self.K, 10)
+        # a dense copy of the path for the nearest-point deviation
+        self.dense = interpolate_poses(self.s, poses, np.linspace(0.0, 1.0, max(20 * self.K, len(poses))))
+
+    def setup_bounds(self, elbow_below, tol, rot_tol, weights):
+        super().setup_bounds(elbow_below, tol, rot_tol, weights)
+        self.box = np.tile(np.concatenate([np.full(3, 0.7 * tol), np.full(3, 0.7 * rot_tol)]), (self.K + 1, 1))
+        self.params[:, P_W_TIME] = weights.time
+
+    def apply_boxes(self):
+        self.G_lo[:, NX + 14:] = -self.box[:-1]
+        self.G_hi[:, NX + 14:] = self.box[:-1]
+        self.T_lo, self.T_hi = -self.box[-1], self.box[-1]
+
+    def deviations(self, q):
+        pos, rot = self.robot.kinematics.fk_many(q, self.robot.ee_frame)
+        path_p = self.dense[:, :3, 3]
+        seg = np.diff(path_p, axis=0)
+        seg_len2 = np.maximum(np.sum(seg**2, axis=1), 1e-300)
+        dp = np.empty(len(q))
+        dr = np.empty(len(q))
+        for k, (p, R) in enumerate(zip(pos, rot)):
+            w = np.clip(np.sum((p - path_p[:-1]) * seg, axis=1) / seg_len2, 0.0, 1.0)
+            d = np.linalg.norm(path_p[:-1] + w[:, None] * seg - p, axis=1)
+            i = int(np.argmin(d))
+            dp[k] = d[i]
+            R_ref = self.dense[i, :3, :3] if w[i] < 0.5 else self.dense[i + 1, :3, :3]
+            dr[k] = np.linalg.norm(so3_log(R_ref @ R.T))
+        return dp, dr
+
+    def tighten_tracking(self, dev_p, dev_r, tol, rot_tol):
+        bad = np.flatnonzero((dev_p > tol) | (dev_r > rot_tol))
+        if not len(bad):
+            return False
+        blocks = np.unique(self.block_of_tick(bad))
+        for b in blocks:
+            k = int(b)
+            ratio = min(tol / max(dev_p[bad].max(), 1e-12), rot_tol / max(dev_r[bad].max(), 1e-12), 1.0)
+            self.box[[k, min(k + 1, self.K)]] *= 0.8 * ratio
+        return True
+
+    def _rounded(self, m: np.ndarray) -> np.ndarray:
+        """Whole ticks per block: cumulative rounding, every block at least one tick."""
+        ends = np.maximum.accumulate(np.round(np.cumsum(m)).astype(int))
+        ends = np.maximum(ends, np.arange(1, len(m) + 1))
+        return np.diff(np.concatenate([[0], ends]))
+
+    def run(self, tol, rot_tol, weights, elbow_below, rounding_margin, max_refinements, verbose):
+        lengths = np.linalg.norm(np.diff(self.q_seed, axis=0), axis=1)
+        cap = float(np.min(self.robot.safe_joint_limits.velocity_max))
+        guess = np.maximum(np.round(lengths / (0.3 * cap) / DT), 5.0)  # ticks per block at 30 % of the speed cap
+        self.block_ticks = guess
+        self.apply_boxes()
+        # phase 1: free block lengths against limits scaled by (1 − rounding_margin)
+        scale = 1.0 - rounding_margin
+        saved = (self.X_lo.copy(), self.X_hi.copy(), self.U_lo.copy(), self.U_hi.copy(), self.params.copy())
+        self.X_lo[1:, 7:] *= scale
+        self.X_hi[1:, 7:] *= scale
+        self.U_lo[:, :7] *= scale
+        self.U_hi[:, :7] *= scale
+        self.params[1:, P_DELTA] += rounding_margin * self.robot.safe_joint_limits.velocity_max
+        self.U_lo[:, 7], self.U_hi[:, 7] = 1.0, 1000.0
+        w0 = self.initial_guess(guess)
+        sol1 = self.solve(w0, verbose, "qpik optimize (time-optimal)")
+        total_time, total_iter, solves = sol1["time"], sol1["iterations"], 1
+        X, U = self.tr.unpack(sol1["x"])
+        continuous = float(np.sum(U[:, 7]) * DT)
+        self.X_lo, self.X_hi, self.U_lo, self.U_hi, self.params = saved
+        if not sol1["success"]:
+            self.block_ticks = np.maximum(np.round(U[:, 7]), 1).astype(int)
+            return self.finish(sol1, tol, rot_tol, elbow_below, total_time, total_iter, solves,
+                               "time-optimal solve failed: no timing found")
+        # phase 2: whole ticks, fixed
+        self.block_ticks = self._rounded(U[:, 7])
+        U[:, 7] = self.block_ticks
+        self.params[:, P_W_TIME] = 0.0
+        w0 = self.tr.pack(X, U)
+        note = f"continuous-time optimum {continuous:.4f} s, rounded to whole ticks: {np.sum(self.block_ticks) * DT:.3f} s"
+        while True:
+            self.U_lo[:, 7] = self.U_hi[:, 7] = self.block_ticks
+            sol = self.solve(w0, verbose, "qpik optimize (whole ticks)")
+            total_time += sol["time"]
+            total_iter += sol["iterations"]
+            solves += 1
+            result = self.finish(sol, tol, rot_tol, elbow_below, total_time, total_iter, solves, note)
+            if not sol["success"] or solves > max_refinements + 1:
+                return result
+            if not self.tighten(result.excess, result.position_deviation, result.orientation_deviation, tol, rot_tol,
+                                result.q, result.dq):
+                return result
+            w0 = sol["x"]
+
+
+def _validate(robot: "Robot", q: np.ndarray, q_start: np.ndarray) -> Any:
+    """The validator's report, or None while qpik.check is not available."""
+    try:
+        from qpik.check import check_trajectory
+    except ImportError:
+        return None
+    return check_trajectory(robot, q, q_start)

@@ -1,0 +1,87 @@
+"""Reference poses along the path and a continuous IK chain to seed the NLP.
+
+* :func:`interpolate_poses` samples the Cartesian path (positions linearly, rotations by
+  slerp via ``exp(s·log(R_aᵀR_b))``) at arbitrary times or path parameters.
+* :func:`ik_chain` solves IK pose after pose, each seeded with the previous solution
+  (damped least squares inside the safe joint limits), so consecutive solutions stay on
+  one branch: a path the arm cannot follow is reported with the first failing sample.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from qpik.geometry import pose_error, so3_exp, so3_log
+from qpik.offline.errors import PathUnreachable
+
+if TYPE_CHECKING:
+    from qpik.robot import Robot
+
+
+def interpolate_poses(grid: np.ndarray, poses: np.ndarray, at: np.ndarray) -> np.ndarray:
+    """Poses (len(at)×4×4) at the values ``at`` of the increasing sample ``grid`` (N,) of
+    ``poses`` (N×4×4); values outside the grid are clamped to its ends."""
+    grid = np.asarray(grid, dtype=float)
+    at = np.clip(np.asarray(at, dtype=float), grid[0], grid[-1])
+    idx = np.clip(np.searchsorted(grid, at, side="right") - 1, 0, len(grid) - 2) if len(grid) > 1 else np.zeros(len(at), int)
+    out = np.repeat(np.eye(4)[None], len(at), axis=0)
+    for k, (i, x) in enumerate(zip(idx, at)):
+        if len(grid) == 1:
+            out[k] = poses[0]
+            continue
+        span = grid[i + 1] - grid[i]
+        w = 0.0 if span <= 0 else (x - grid[i]) / span
+        Ra, Rb = poses[i][:3, :3], poses[i + 1][:3, :3]
+        out[k, :3, :3] = Ra @ so3_exp(w * so3_log(Ra.T @ Rb))
+        out[k, :3, 3] = (1 - w) * poses[i][:3, 3] + w * poses[i + 1][:3, 3]
+    return out
+
+
+def arc_parameter(poses: np.ndarray, rotation_length: float = 0.1) -> np.ndarray:
+    """Normalised path parameter s ∈ [0, 1] of each pose: cumulative translation (m) plus
+    ``rotation_length`` (m/rad) × rotation angle (rad) between consecutive poses."""
+    steps = [np.linalg.norm(pose_error(b, a)[:3]) + rotation_length * np.linalg.norm(pose_error(b, a)[3:])
+             for a, b in zip(poses[:-1], poses[1:])]
+    length = np.concatenate([[0.0], np.cumsum(steps)])
+    if length[-1] <= 0:
+        raise PathUnreachable("the path has zero length: all poses are equal")
+    return length / length[-1]
+
+
+def ik(robot: "Robot", target: np.ndarray, seed: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+       tolerance: float = 1e-10, iterations: int = 100, damping: float = 1e-6) -> tuple[np.ndarray, float]:
+    """Damped least-squares IK of one pose from ``seed``, clamped to [lower, upper].
+
+    Newton step ``Δq = Jᵀ (J Jᵀ + λ I)⁻¹ e`` on ``e = pose_error(target, fk(q))`` (m, rad).
+    Returns the solution and the norm of its remaining error."""
+    q = np.clip(np.asarray(seed, dtype=float).copy(), lower, upper)
+    err = np.inf
+    for _ in range(iterations):
+        e = pose_error(target, robot.fk(q))
+        err = float(np.linalg.norm(e))
+        if err < tolerance:
+            break
+        J = robot.jacobian(q)
+        step = J.T @ np.linalg.solve(J @ J.T + damping * np.eye(6), e)
+        q = np.clip(q + step, lower, upper)
+    return q, err
+
+
+def ik_chain(robot: "Robot", poses: np.ndarray, q_seed: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+             tolerance: float) -> np.ndarray:
+    """IK of every pose (N×4×4), each seeded with the previous solution (the first with
+    ``q_seed``), inside [lower, upper]. Raises :class:`PathUnreachable` naming the first
+    sample whose pose cannot be reached within ``tolerance`` (m / rad)."""
+    out = np.empty((len(poses), 7))
+    q = np.asarray(q_seed, dtype=float)
+    for k, target in enumerate(poses):
+        q, err = ik(robot, target, q, lower, upper)
+        if err > tolerance:
+            at_limit = [i + 1 for i in range(7) if min(q[i] - lower[i], upper[i] - q[i]) < 1e-6]
+            why = f"; joint(s) {at_limit} at their limit" if at_limit else ""
+            raise PathUnreachable(f"path sample {k} (position {np.round(target[:3, 3], 4).tolist()} m) cannot be "
+                                  f"reached continuously from the previous sample: IK error {err:.3g}{why}")
+        out[k] = q
+    return out

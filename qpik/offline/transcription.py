@@ -1,0 +1,165 @@
+"""The offline NLP: multiple shooting on blocks of constant jerk, built once and reused.
+
+Decision variables, stage-wise (the order FATROP needs): for block ``n = 0…K−1`` the knot
+state ``x_n = (q, dq, ddq)`` (rad, rad/s, rad/s²) then the block control
+``u_n = (jerk (rad/s³), m)``, ``m`` the block length in 1 kHz ticks; then ``x_K``.
+
+* ``fixed`` mode: knot ``n`` is at time ``n·M·dt`` and ``m_n = M`` is fixed by its bounds.
+* ``time_optimal`` mode: knot ``n`` is a fixed sample ``s_n`` of the geometric path and
+  ``m_n ∈ [m_min, m_max]`` is free (the block formulas are polynomials in ``m``); the
+  objective adds the duration ``dt·Σ m_n``. A second solve fixes every ``m_n`` to an
+  integer, so the 1 kHz reconstruction is exact (:mod:`qpik.offline.api`).
+
+Dynamics: :func:`qpik.offline.integration.advance` over the block's ``m`` ticks. Path
+constraints of stage ``n``, on ``x_n``:
+
+* velocity: ``dq − lower(q) − δ ≥ 0`` and ``upper(q) − dq − δ ≥ 0`` with
+  ``(lower, upper) = robot.velocity_bounds(q, safe=True)`` (the same function the
+  validator and the streaming controller use) and ``δ`` (rad/s) a per-knot tightening;
+* tracking: ``e = (p − p_ref, vee(R_ref Rᵀ − R R_refᵀ)/2)`` (m, rad) with bounds given at
+  solve time (per-axis boxes ``±tol`` in time-optimal mode, free in fixed mode where it
+  is penalised in the objective instead). The final knot has the tracking rows only.
+
+Joint position (safe limits; joint 4 on the start side of ``q_elbow_flip``),
+acceleration and jerk (safe limits; joint 3 also within the safe elbow limits) are
+simple variable bounds, given at solve time as well, so one built solver serves every
+path of up to ``K`` blocks (shorter fixed-mode paths rest in the remaining blocks).
+The Cartesian limits are not in the NLP (their exact third derivative makes the Hessian
+two orders of magnitude larger): they are checked at every tick after the solve and, if
+touched, the joint limits of the blocks concerned are tightened and the NLP re-solved.
+
+Objective, per stage: ``w_track·(|e_p|²/tol_p² + |e_r|²/tol_r²) + w_posture·|q − q_seed|²
++ w_jerk·|jerk/jerk_max|² + w_time·dt·m`` (weights are parameters, see :class:`Weights`).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
+
+import casadi as ca
+import numpy as np
+
+from qpik.offline.integration import advance
+from qpik.offline.progress import Progress
+from qpik.offline.symbolic import fk_expression, rotation_error
+
+if TYPE_CHECKING:
+    from qpik.robot import Robot
+
+NX, NU, NP = 21, 8, 28
+N_PATH = 20  # 14 velocity rows + 6 tracking rows per stage
+# stage parameter layout
+P_REF_POS, P_REF_ROT, P_POSTURE, P_DELTA, P_W_TRACK, P_W_TIME = slice(0, 3), slice(3, 12), slice(12, 19), slice(19, 26), 26, 27
+
+
+@dataclass(frozen=True)
+class Weights:
+    """Objective weights. ``tracking`` × ((|e_p|/tol_p)² + (|e_r|/tol_r)²) per knot (fixed
+    mode); ``posture`` × |q − q_seed|² (rad²) per knot, so the redundant joint stays near the
+    IK seed; ``jerk`` × |jerk/jerk_max|² per block; ``time`` × duration (s) (time-optimal)."""
+
+    tracking: float = 1.0
+    posture: float = 1e-3
+    jerk: float = 1e-3
+    time: float = 10.0
+
+
+class Transcription:
+    """The NLP and its solver for one robot and ``K`` blocks; built once, solved many times."""
+
+    def __init__(self, robot: "Robot", n_blocks: int, dt: float, solver: str = "ipopt",
+                 scale: tuple[float, float] = (1e-4, 1e-3), solver_options: dict | None = None):
+        t0 = time.perf_counter()
+        self.robot, self.K, self.dt, self.solver_name = robot, n_blocks, dt, solver
+        self.tol_p, self.tol_r = scale
+        jerk_scale = ca.DM(robot.safe_joint_limits.jerk_max)
+
+        x, u, p = ca.SX.sym("x", NX), ca.SX.sym("u", NU), ca.SX.sym("p", NP)
+        q, dq, ddq, jerk, m = x[0:7], x[7:14], x[14:21], u[0:7], u[7]
+        self.F = ca.Function("block", [x, u], [ca.vertcat(*advance(q, dq, ddq, jerk, dt, m))])
+
+        T = fk_expression(robot, q)
+        track = ca.vertcat(T[:3, 3] - p[P_REF_POS], rotation_error(ca.reshape(p[P_REF_ROT], 3, 3), T[:3, :3]))
+        lower, upper = robot.velocity_bounds(q, safe=True)
+        delta = p[P_DELTA]
+        self.G = ca.Function("path", [x, u, p], [ca.vertcat(dq - lower - delta, upper - dq - delta, track)])
+        self.Gt = ca.Function("terminal", [x, p], [track])
+        tracking = p[P_W_TRACK] * (ca.sumsqr(track[:3]) / self.tol_p**2 + ca.sumsqr(track[3:]) / self.tol_r**2)
+        posture = ca.sumsqr(q - p[P_POSTURE])
+        self.track_cost = ca.Function("track_cost", [x, p], [tracking])
+        wts = ca.SX.sym("weights", 2)  # posture, jerk
+        self.L = ca.Function("cost", [x, u, p, wts], [tracking + wts[0] * posture + wts[1] * ca.sumsqr(jerk / jerk_scale)
+                                                      + p[P_W_TIME] * dt * m])
+
+        K = n_blocks
+        Wv = ca.MX.sym("w", NX + NU, K)
+        xK = ca.MX.sym("xK", NX)
+        P = ca.MX.sym("P", NP, K + 1)
+        WTS = ca.MX.sym("WTS", 2)
+        X, U = Wv[:NX, :], Wv[NX:, :]
+        gap = ca.horzcat(X[:, 1:], xK) - self.F.map(K)(X, U)
+        g_path = self.G.map(K)(X, U, P[:, :K])
+        cost = ca.sum2(self.L.map("cost_map", "serial", K, [3], [])(X, U, P[:, :K], WTS)) + self.track_cost(xK, P[:, K])
+        cost += WTS[0] * ca.sumsqr(xK[0:7] - P[P_POSTURE, K])
+        g = ca.vertcat(ca.vec(ca.vertcat(gap, g_path)), self.Gt(xK, P[:, K]))
+        nlp = {"x": ca.vertcat(ca.vec(Wv), xK), "p": ca.vertcat(ca.vec(P), WTS), "f": cost, "g": g}
+        self.n_w, self.n_g = (NX + NU) * K + NX, (NX + N_PATH) * K + 6
+        options = self._options(solver, solver_options or {})
+        self.progress = None
+        if solver == "ipopt":
+            self.progress = Progress(self.n_w, self.n_g, NP * (K + 1) + 2)
+            options["iteration_callback"] = self.progress
+        self.solver = ca.nlpsol("offline", solver, nlp, options)
+        self.build_time = time.perf_counter() - t0
+
+    @staticmethod
+    def _options(solver: str, extra: dict) -> dict:
+        if solver == "ipopt":
+            opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-8,
+                    "ipopt.constr_viol_tol": 1e-9, "ipopt.max_iter": 300, "ipopt.mu_strategy": "adaptive"}
+        elif solver == "fatrop":
+            opts = {"print_time": False, "structure_detection": "auto", "fatrop.print_level": 0,
+                    "fatrop.tol": 1e-8, "fatrop.max_iter": 300}
+        else:
+            raise ValueError(f"unknown solver {solver!r}; use 'ipopt' or 'fatrop'")
+        opts.update(extra)
+        return opts
+
+    # ------------------------------------------------------------------ layout helpers
+    def unpack(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Knot states (K+1)×21 and block controls K×8 from the flat variable vector."""
+        w = np.asarray(w, dtype=float).ravel()
+        body = w[: (NX + NU) * self.K].reshape(self.K, NX + NU)
+        return np.vstack([body[:, :NX], w[-NX:][None]]), body[:, NX:]
+
+    def pack(self, X: np.ndarray, U: np.ndarray) -> np.ndarray:
+        """Flat variable vector from knot states (K+1)×21 and controls K×8."""
+        return np.concatenate([np.hstack([X[:-1], U]).ravel(), X[-1]])
+
+    def unpack_g(self, g: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Stage rows K×(21+20) and the terminal tracking rows (6,) of a constraint vector."""
+        g = np.asarray(g, dtype=float).ravel()
+        return g[:-6].reshape(self.K, NX + N_PATH), g[-6:]
+
+    def pack_g(self, stage: np.ndarray, terminal: np.ndarray) -> np.ndarray:
+        return np.concatenate([np.asarray(stage, dtype=float).ravel(), terminal])
+
+    def solve(self, w0: np.ndarray, params: np.ndarray, weights: np.ndarray, lbx: np.ndarray, ubx: np.ndarray,
+              lbg: np.ndarray, ubg: np.ndarray, verbose: bool = False, label: str = "qpik optimize") -> dict[str, Any]:
+        """Run the solver; ``params`` is (K+1)×28 (see the stage layout), ``weights`` (posture, jerk).
+        With ``verbose`` (IPOPT only) one progress line on stderr is updated every iteration."""
+        p = np.concatenate([np.asarray(params, dtype=float).ravel(), weights])
+        if self.progress is not None:
+            self.progress.start(lbg, ubg, verbose, label)
+        t0 = time.perf_counter()
+        sol = self.solver(x0=w0, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+        elapsed = time.perf_counter() - t0
+        if self.progress is not None:
+            self.progress.finish()
+        stats = self.solver.stats()
+        return {"x": np.array(sol["x"]).ravel(), "lam_x": np.array(sol["lam_x"]).ravel(),
+                "lam_g": np.array(sol["lam_g"]).ravel(), "g": np.array(sol["g"]).ravel(),
+                "f": float(sol["f"]), "time": elapsed, "success": bool(stats.get("success", False)),
+                "status": str(stats.get("return_status", "unknown")), "iterations": int(stats.get("iter_count", -1))}
