@@ -82,8 +82,9 @@ def first_violation(values: np.ndarray, limit: np.ndarray) -> tuple[int, int]:
 
 # ---------------------------------------------------------------------- compliant motion
 def compliant_motion(robot: Robot, q0: np.ndarray) -> np.ndarray:
-    """Jerk-limited rest-to-rest motion of all joints: piecewise-constant jerk at 4 % of each
-    joint's jerk limit, acceleration up to 1.0–1.2 rad/s², alternating directions."""
+    """Jerk-limited rest-to-rest motion of all joints: piecewise-constant jerk of 0.2–0.4 % of
+    each joint's jerk limit (FR3: 10–20 rad/s³) for 60 ticks, so accelerations of 0.6–1.2 rad/s²
+    (Panda joints: up to 2.4), held 0.3 s; alternating directions."""
     signs = np.array([1, -1, 1, 1, -1, -1, 1], dtype=float)
     jerk = 0.04 * robot.joint_limits.jerk_max * signs * np.linspace(0.5, 1.0, 7) * 0.1
     return from_jerk(q0, acceleration_pulse(jerk, ramp=60, hold=300))
@@ -510,3 +511,51 @@ def test_torque_rate_counts_from_zero_before_the_first_tick(fr3):
     c = report["torque_rate"]
     assert c.first_tick == 0
     np.testing.assert_allclose(report.tau_rate[0], report.tau[0] / DT)
+
+
+# ---------------------------------------------------------------------- against a plain reference
+def reference_joint_verdicts(robot: Robot, q: np.ndarray, q_start: np.ndarray) -> dict[str, set[int]]:
+    """Violating ticks of the joint conditions, tick by tick, straight from the spec's
+    inequalities (velocity bounds at the previous and at the new command)."""
+    jl = robot.joint_limits
+    hist = [q_start, q_start, q_start]
+    out = {"joint_position": set(), "joint_velocity": set(), "joint_acceleration": set(), "joint_jerk": set()}
+    dq_prev = ddq_prev = np.zeros(7)
+    for k, qk in enumerate(q):
+        dq = (qk - hist[-1]) / DT
+        ddq = (dq - dq_prev) / DT
+        dddq = (ddq - ddq_prev) / DT
+        if not np.all((jl.position_min < qk) & (qk < jl.position_max)):
+            out["joint_position"].add(k)
+        for at in (hist[-1], qk):
+            lower, upper = robot.velocity_bounds(at)
+            inside = ((lower < dq) | (dq == 0)) & ((dq < upper) | (dq == 0))
+            if not np.all(inside):
+                out["joint_velocity"].add(k)
+        if not np.all(np.abs(ddq) < jl.acceleration_max):
+            out["joint_acceleration"].add(k)
+        if not np.all(np.abs(dddq) < jl.jerk_max):
+            out["joint_jerk"].add(k)
+        hist.append(qk)
+        dq_prev, ddq_prev = dq, ddq
+    return out
+
+
+@pytest.mark.parametrize("seed", range(12))
+def test_joint_conditions_agree_with_a_plain_reference(seed, fr3, panda):
+    """Random jerk sequences of varying scale near the limits: the validator flags exactly the
+    ticks a plain per-tick implementation of the spec flags."""
+    rng = np.random.default_rng(seed)
+    robot = (fr3, panda)[seed % 2]
+    jl = robot.joint_limits
+    scale = rng.choice([0.05, 0.3, 0.9, 1.05, 3.0])
+    jerk = rng.uniform(-1, 1, size=(150, 7)) * jl.jerk_max * scale
+    jerk[rng.random(150) < 0.5] = 0.0
+    start = rng.uniform(jl.position_min + 0.02, jl.position_max - 0.02) if seed % 3 else \
+        np.where(rng.random(7) < 0.5, jl.position_max - 0.01, jl.position_min + 0.01)
+    q = from_jerk(start, jerk)
+    report = check_trajectory(robot, q, start)
+    for name, ticks in reference_joint_verdicts(robot, q, start).items():
+        got = set(np.flatnonzero(report.mask(name).any(axis=1)).tolist())
+        assert got == ticks, (name, sorted(got ^ ticks)[:5])
+        assert report[name].violations == len(ticks)
