@@ -313,17 +313,11 @@ def write_outputs(result: DemoResult, out: Path) -> list[Path]:
     from qpik.plot import plot_joint_signals, plot_position_velocity
 
     out.mkdir(parents=True, exist_ok=True)
-    files = [save_joint_trajectory(out / "commands.csv", result.q_start, result.commands, dt=result.report.dt)]
-    files.append(_as_path(plot_joint_signals(result.robot, result.q_start, result.commands, out / "joints.png"),
-                          out / "joints.png"))
-    files.append(_as_path(plot_position_velocity(result.robot, result.q_start, result.commands,
-                                                 out / "position_velocity.png"), out / "position_velocity.png"))
-    files.append(plot_cartesian(result, out / "cartesian.png"))
-    return files
-
-
-def _as_path(returned: Any, default: Path) -> Path:
-    return Path(returned) if isinstance(returned, (str, Path)) else default
+    robot, q_start, commands, dt = result.robot, result.q_start, result.commands, result.report.dt
+    return [save_joint_trajectory(out / "commands.csv", q_start, commands, dt=dt),
+            plot_joint_signals(robot, q_start, commands, out / "joints.png", dt=dt),
+            plot_position_velocity(robot, q_start, commands, out / "position_velocity.png", dt=dt),
+            plot_cartesian(result, out / "cartesian.png")]
 
 
 def plot_cartesian(result: DemoResult, path: Path) -> Path:
