@@ -16,7 +16,8 @@ velocity caps: neither can express the FR3's position-dependent bounds).
 
 Reported per method and path: duration (s); solve time (s, median of ``--repeats``; for
 TOPP-RA the parametrisation, for ruckig the sum of its ``calculate`` calls, both excluding
-the shared IK chain, which is timed separately); the validator's verdict on the 1 kHz
+the shared IK chain, which is timed separately; for qpik one run, wall time of
+``optimize_path`` including building the NLP and its own IK seed); the validator's verdict on the 1 kHz
 samples (violating ticks ×worst ratio per condition); Cartesian deviation of fk(q) from the
 path (distance to the path polyline, mm; orientation, deg), median and max. For TOPP-RA
 also the uniform slow-down factor c (trajectory q(t/c)) at which its 1 kHz samples first meet
@@ -60,7 +61,8 @@ JOINT_PATH_SAMPLES = 201
 RUCKIG_SPACING = 0.05  # m between ruckig waypoints along the path
 IK_TOLERANCE = 1e-7  # m / rad
 REST_TICKS = 3  # samples of the final pose appended, so the stream ends at rest
-LINE_LENGTHS = (0.1, 0.2, 0.3, 0.4, 0.5)  # m, for the solve-time plot
+LINE_LENGTHS = (0.1, 0.2, 0.3, 0.4, 0.5)  # m, for the solve-time plot (the last = the benchmark line)
+QPIK_SCALING_LENGTHS = (0.1, 0.3)  # m, extra qpik solves for the plot (FR3; 0.5 m comes from the main run)
 
 
 # ---------------------------------------------------------------------------- paths
@@ -204,11 +206,12 @@ def qpik_offline_available() -> bool:
 
 
 def run_qpik(robot: Robot, poses: np.ndarray, q_start: np.ndarray) -> tuple[np.ndarray, float, Any]:
-    """qpik's time-optimal whole-path optimisation: (1 kHz commands, wall solve time s, result)."""
+    """qpik's time-optimal whole-path optimisation: (1 kHz commands, wall time s, result).
+    The wall time includes building the NLP; ``result.build_time``/``solve_time`` split it."""
     from qpik.offline import optimize_path
 
     t0 = time.perf_counter()
-    result = optimize_path(robot, poses, q_start, mode="time_optimal")
+    result = optimize_path(robot, poses, q_start, mode="time_optimal", verbose=False)
     return np.asarray(result.q, dtype=float), time.perf_counter() - t0, result
 
 
@@ -227,13 +230,15 @@ def timed(repeats: int, fn: Callable[[], Any], warm_up: bool = False) -> tuple[A
 
 
 def evaluate(robot: Robot, name: str, commands: np.ndarray, q_start: np.ndarray, poses: np.ndarray,
-             solve_times: list[float], extra: dict[str, Any]) -> dict[str, Any]:
-    return {"robot": robot.name, "method": name, "duration_s": (len(commands) - REST_TICKS) * DT,
+             solve_times: list[float], extra: dict[str, Any], rest_ticks: int = REST_TICKS) -> dict[str, Any]:
+    return {"robot": robot.name, "method": name, "duration_s": (len(commands) - rest_ticks) * DT,
             "solve_time_s": median_and_range(solve_times), "verdict": verdict(robot, commands, q_start),
             "deviation": deviation(robot, commands, poses), **extra}
 
 
 def run_path(robot: Robot, path_name: str, poses: np.ndarray, repeats: int, with_qpik: bool) -> list[dict[str, Any]]:
+    """TOPP-RA and ruckig (``repeats`` timed runs each) and qpik (one run: its NLP takes
+    tens of seconds) on one path."""
     q_start = paths.home_configuration(robot)
     (s, q), ik_times = timed(1, lambda: joint_path(robot, poses, q_start))
     length = float(np.sum(np.linalg.norm(np.diff(poses[:, :3, 3], axis=0), axis=1)))
@@ -251,15 +256,20 @@ def run_path(robot: Robot, path_name: str, poses: np.ndarray, repeats: int, with
                         [r[1] for r in runs], {**common, "waypoints": len(waypoints)}))
 
     if with_qpik:
-        qruns = [run_qpik(robot, poses, q_start) for _ in range(repeats)]
-        commands, _, result = qruns[-1]
-        out.append(evaluate(robot, "qpik offline (time-optimal)", _with_rest(commands), q_start, poses,
-                            [r[1] for r in qruns], {**common, "qpik_report_ok": bool(getattr(result.report, "ok", False))}))
+        commands, wall, result = run_qpik(robot, poses, q_start)
+        # qpik's stream already ends with three identical commands (at rest): no padding
+        out.append(evaluate(robot, "qpik offline (time-optimal)", commands, q_start, poses, [wall],
+                            {**common, "qpik_ok": bool(result.ok), "qpik_status": result.status,
+                             "qpik_message": result.message, "qpik_build_time_s": result.build_time,
+                             "qpik_solve_time_s": result.solve_time, "qpik_iterations": result.iterations},
+                            rest_ticks=0))
     return out
 
 
-def solve_time_scaling(robot: Robot, lengths: tuple[float, ...], with_qpik: bool) -> list[dict[str, Any]]:
-    """Solve time of each method on lines of the given lengths (one run each)."""
+def solve_time_scaling(robot: Robot, lengths: tuple[float, ...], qpik_lengths: tuple[float, ...]
+                       ) -> list[dict[str, Any]]:
+    """Solve time (s) of each method on +y lines of the given lengths (one run each; qpik
+    only at ``qpik_lengths``, its NLP being slow)."""
     home = paths.home_pose(robot)
     q_start = paths.home_configuration(robot)
     rows = []
@@ -268,8 +278,8 @@ def solve_time_scaling(robot: Robot, lengths: tuple[float, ...], with_qpik: bool
         s, q = joint_path(robot, poses, q_start)
         _, t_toppra = timed(1, lambda: toppra_trajectory(robot, s, q), warm_up=True)
         _, t_ruckig = ruckig_trajectory(robot, ruckig_waypoints(q, s, length))
-        row = {"length_m": length, "TOPP-RA": t_toppra[0], "ruckig": t_ruckig}
-        if with_qpik:
+        row = {"length_m": length, "TOPP-RA": t_toppra[0], "ruckig": t_ruckig, "qpik offline": float("nan")}
+        if length in qpik_lengths:
             row["qpik offline"] = run_qpik(robot, poses, q_start)[1]
         rows.append(row)
     return rows
@@ -284,7 +294,9 @@ def plot_scaling(scaling: dict[str, list[dict[str, Any]]]) -> None:
     fig, ax = plt.subplots(figsize=(6.5, 4.2))
     for robot, rows in scaling.items():
         for method in [k for k in rows[0] if k != "length_m"]:
-            ax.plot([r["length_m"] for r in rows], [r[method] for r in rows], marker="o", label=f"{method} ({robot})")
+            pts = [(r["length_m"], r[method]) for r in rows if np.isfinite(r[method])]
+            if pts:
+                ax.plot(*zip(*pts), marker="o", label=f"{method} ({robot})")
     ax.set_yscale("log")
     ax.set_xlabel("line length (m)")
     ax.set_ylabel("solve time (s)")
@@ -317,7 +329,8 @@ def tables(results: list[dict[str, Any]], info: dict[str, Any]) -> list[str]:
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--quick", action="store_true", help="one repeat, FR3 only, three line lengths")
+    parser.add_argument("--quick", action="store_true",
+                        help="one repeat, FR3 only, three line lengths, qpik on the line only")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--robots", nargs="+", default=["fr3", "panda"])
     args = parser.parse_args(argv)
@@ -335,9 +348,13 @@ def main(argv: list[str] | None = None) -> int:
         robot = Robot.load(robot_name)
         for path_name, poses in make_paths(robot).items():
             t0 = time.perf_counter()
-            results.extend(run_path(robot, path_name, poses, repeats, with_qpik))
-            print(f"{robot_name} {path_name}: {time.perf_counter() - t0:.1f} s")
-        scaling[robot_name] = solve_time_scaling(robot, LINE_LENGTHS[::2] if args.quick else LINE_LENGTHS, with_qpik)
+            results.extend(run_path(robot, path_name, poses, repeats, with_qpik and (path_name == "line" or not args.quick)))
+            print(f"{robot_name} {path_name}: {time.perf_counter() - t0:.1f} s", flush=True)
+        qpik_lengths = QPIK_SCALING_LENGTHS if with_qpik and robot_name == "fr3" and not args.quick else ()
+        scaling[robot_name] = solve_time_scaling(robot, LINE_LENGTHS[::2] if args.quick else LINE_LENGTHS, qpik_lengths)
+        for r in results:  # the 0.5 m line of the main run is the scaling's 0.5 m point
+            if r["robot"] == robot_name and r["path"] == "line" and r["method"].startswith("qpik"):
+                scaling[robot_name][-1]["qpik offline"] = r["solve_time_s"]["median"]
     sections = tables(results, info)
     scale_rows = [[robot, row["length_m"], *(row[k] for k in row if k != "length_m")]
                   for robot, rows in scaling.items() for row in rows]
