@@ -305,6 +305,13 @@ def plot_scaling(scaling: dict[str, list[dict[str, Any]]]) -> None:
     plt.close(fig)
 
 
+def _verdict_cell(r: dict[str, Any]) -> str:
+    cell = "accepted" if r["verdict"]["accepted"] else "REJECTED"
+    if "qpik_ok" in r and not r["qpik_ok"]:
+        cell += f" (qpik: {r['qpik_status']})"
+    return cell
+
+
 def tables(results: list[dict[str, Any]], info: dict[str, Any]) -> list[str]:
     caption = machine_line(info)
     rows = []
@@ -314,8 +321,7 @@ def tables(results: list[dict[str, Any]], info: dict[str, Any]) -> list[str]:
                                           if slow["factor"] else "none ≤ ×1024")
         rows.append([r["robot"], r["path"], r["method"], r["duration_s"], r["solve_time_s"]["median"],
                      r["deviation"]["position_median_mm"], r["deviation"]["position_max_mm"],
-                     r["deviation"]["orientation_max_deg"], "accepted" if r["verdict"]["accepted"] else "REJECTED",
-                     jerk_note])
+                     r["deviation"]["orientation_max_deg"], _verdict_cell(r), jerk_note])
     sections = [print_tables("offline: duration, solve time (median), Cartesian deviation, verdict at 1 kHz",
                              ["robot", "path", "method", "duration (s)", "solve (s)", "dev. median (mm)",
                               "dev. max (mm)", "rot. max (°)", "verdict", "TOPP-RA slowed to meet jerk"],

@@ -62,7 +62,7 @@ def timed_run(peer: Peer, poses: np.ndarray, q_start: np.ndarray) -> tuple[np.nd
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--quick", action="store_true", help="short streams, one repeat")
-    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--robots", nargs="+", default=["fr3", "panda"])
     args = parser.parse_args(argv)
     repeats = 1 if args.quick else max(1, args.repeats)
