@@ -312,6 +312,8 @@ class _Problem:
         """The constraints with the largest multipliers, named with their time and path sample."""
         K = self.K
         lam_x = np.abs(sol["lam_x"][: (NX + NU) * K].reshape(K, NX + NU))
+        fixed = np.hstack([self.X_lo[:-1], self.U_lo]) == np.hstack([self.X_hi[:-1], self.U_hi])
+        lam_x[fixed] = 0.0  # start state, rest tail and given block lengths are not limits
         stage_g, _ = self.tr.unpack_g(sol["lam_g"])
         lam_v = np.abs(stage_g[:, NX:NX + 14])
         lam_v = np.maximum(lam_v[:, :7], lam_v[:, 7:])
@@ -418,6 +420,7 @@ class _TimeOptimalProblem(_Problem):
 
     def setup_bounds(self, elbow_below, tol, rot_tol, weights):
         super().setup_bounds(elbow_below, tol, rot_tol, weights)
+        self.X_lo[self.K, 7:21] = self.X_hi[self.K, 7:21] = 0.0  # end at rest
         self.box = np.tile(np.concatenate([np.full(3, 0.7 * tol), np.full(3, 0.7 * rot_tol)]), (self.K + 1, 1))
         self.params[:, P_W_TIME] = weights.time
 
@@ -447,10 +450,7 @@ class _TimeOptimalProblem(_Problem):
         if not len(bad):
             return False
         blocks = np.unique(self.block_of_tick(bad))
-        for b in blocks:
-            k = int(b)
-            ratio = min(tol / max(dev_p[bad].max(), 1e-12), rot_tol / max(dev_r[bad].max(), 1e-12), 1.0)
-            self.box[[k, min(k + 1, self.K)]] *= 0.8 * ratio
+        self.params[np.clip(np.concatenate([blocks, blocks + 1]), 1, self.K), P_W_TRACK] *= 10.0
         return True
 
     def _rounded(self, m: np.ndarray) -> np.ndarray:
@@ -484,10 +484,14 @@ class _TimeOptimalProblem(_Problem):
             self.block_ticks = np.maximum(np.round(U[:, 7]), 1).astype(int)
             return self.finish(sol1, tol, rot_tol, elbow_below, total_time, total_iter, solves,
                                "time-optimal solve failed: no timing found")
-        # phase 2: whole ticks, fixed
+        # phase 2: whole ticks, fixed; tracking moves from hard boxes to the objective (as in
+        # fixed mode), so the rounded problem is always feasible and its miss is measured
         self.block_ticks = self._rounded(U[:, 7])
         U[:, 7] = self.block_ticks
         self.params[:, P_W_TIME] = 0.0
+        self.params[1:, P_W_TRACK] = weights.tracking
+        self.G_lo[:, NX + 14:], self.G_hi[:, NX + 14:] = -np.inf, np.inf
+        self.T_lo, self.T_hi = np.full(6, -np.inf), np.full(6, np.inf)
         w0 = self.tr.pack(X, U)
         note = f"continuous-time optimum {continuous:.4f} s, rounded to whole ticks: {np.sum(self.block_ticks) * DT:.3f} s"
         while True:
@@ -499,6 +503,8 @@ class _TimeOptimalProblem(_Problem):
             result = self.finish(sol, tol, rot_tol, elbow_below, total_time, total_iter, solves, note)
             if not sol["success"] or solves > max_refinements + 1:
                 return result
+            if not result.excess and result.active_limits and result.max_position_deviation > tol:
+                return result  # a limit is active: the miss is the honest best trade-off
             if not self.tighten(result.excess, result.position_deviation, result.orientation_deviation, tol, rot_tol,
                                 result.q, result.dq):
                 return result

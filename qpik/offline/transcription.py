@@ -111,6 +111,9 @@ class Transcription:
         if solver == "ipopt":
             self.progress = Progress(self.n_w, self.n_g, NP * (K + 1) + 2)
             options["iteration_callback"] = self.progress
+        else:  # FATROP's structure detection needs to know which rows are equalities (the gaps)
+            stage = np.concatenate([np.ones(NX, bool), np.zeros(N_PATH, bool)])
+            options["equality"] = np.concatenate([np.tile(stage, K), np.zeros(6, bool)]).tolist()
         self.solver = ca.nlpsol("offline", solver, nlp, options)
         self.build_time = time.perf_counter() - t0
 

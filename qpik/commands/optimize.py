@@ -1,0 +1,89 @@
+"""``qpik optimize``: whole-path offline optimisation of a Cartesian path CSV into a 1 kHz joint trajectory."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+NAME = "optimize"
+HELP = "optimise a Cartesian path (CSV t,x,y,z,qx,qy,qz,qw) into a 1 kHz joint trajectory the robot accepts"
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("path", help="Cartesian path CSV: t,x,y,z,qx,qy,qz,qw (s, m, unit quaternion)")
+    p.add_argument("--robot", default="fr3", help="fr3, panda or a path to a .toml config (default fr3)")
+    p.add_argument("--tool", default="flange", help="end-effector frame: flange or hand")
+    p.add_argument("--out", required=True, help="output joint trajectory (.csv or .npz); first row q_start at t = 0")
+    p.add_argument("--time-optimal", action="store_true", help="ignore the path's times and run it as fast as the limits allow")
+    p.add_argument("--q-start", type=float, nargs=7, metavar="Q", help="start joints (rad); default: IK of the first pose from home")
+    p.add_argument("--tolerance", type=float, default=1e-4, help="allowed position deviation (m, default 1e-4)")
+    p.add_argument("--orientation-tolerance", type=float, default=0.05, help="allowed orientation deviation (deg, default 0.05)")
+    p.add_argument("--knots", type=int, default=200, help="path samples optimised in time-optimal mode (default 200)")
+    p.add_argument("--solver", default="ipopt", choices=["ipopt", "fatrop"])
+    p.add_argument("--plot", help="write q, dq, ddq, dddq against their limits to this PNG (and the deviation to *-deviation.png)")
+    p.add_argument("--quiet", action="store_true", help="no solver progress line")
+
+
+def run(args: argparse.Namespace) -> int:
+    import math
+
+    import numpy as np
+
+    from qpik.io import load_cartesian_path, save_joint_trajectory
+    from qpik.offline import optimize_path
+    from qpik.offline.seed import ik
+    from qpik.paths import home_configuration
+    from qpik.robot import Robot
+
+    robot = Robot.load(args.robot, tool=args.tool)
+    times, poses = load_cartesian_path(args.path)
+    if args.q_start is not None:
+        q_start = np.array(args.q_start)
+    else:
+        sl = robot.safe_joint_limits
+        q_start, err = ik(robot, poses[0], home_configuration(robot), sl.position_min, sl.position_max)
+        if err > 1e-9:
+            print(f"qpik optimize: the first pose is not reachable from the home configuration (IK error {err:.3g})",
+                  file=sys.stderr)
+            return 2
+    result = optimize_path(robot, poses, q_start, times=None if args.time_optimal else times,
+                           mode="time_optimal" if args.time_optimal else "fixed", tolerance=args.tolerance,
+                           orientation_tolerance=math.radians(args.orientation_tolerance), knots=args.knots,
+                           solver=args.solver, verbose=not args.quiet)
+    print(result.summary())
+    save_joint_trajectory(args.out, q_start, result.q)
+    print(f"wrote {args.out}")
+    if args.plot:
+        from qpik.plot import plot_joint_signals
+
+        plot_joint_signals(robot, q_start, result.q, args.plot)
+        dev = plot_deviation(result, args.plot)
+        print(f"wrote {args.plot} and {dev}")
+    return 0 if result.ok else 1
+
+
+def plot_deviation(result, path: str) -> str:
+    """Position (mm) and orientation (deg) deviation from the path against time, with the tolerances."""
+    from pathlib import Path
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    out = Path(path)
+    out = out.with_name(out.stem + "-deviation" + (out.suffix or ".png"))
+    fig, (a, b) = plt.subplots(2, 1, figsize=(10, 6), sharex=True, layout="constrained")
+    a.plot(result.t, result.position_deviation * 1e3)
+    a.axhline(result.tolerance[0] * 1e3, color="r", ls="--", label="tolerance")
+    a.set_ylabel("position deviation (mm)")
+    a.legend()
+    b.plot(result.t, np.degrees(result.orientation_deviation))
+    b.axhline(np.degrees(result.tolerance[1]), color="r", ls="--")
+    b.set_ylabel("orientation deviation (deg)")
+    b.set_xlabel("t (s)")
+    fig.suptitle(f"{result.mode}: {result.duration:.3f} s, {'ok' if result.ok else 'NOT ok'}")
+    fig.savefig(out, dpi=100)
+    plt.close(fig)
+    return str(out)

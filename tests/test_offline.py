@@ -1,0 +1,145 @@
+"""qpik.offline: whole-path optimisation. Every trajectory produced here goes through the validator."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+import qpik
+from qpik import paths
+from qpik.check import check_trajectory
+from qpik.offline import InvalidTiming, PathUnreachable, optimize_path
+from qpik.offline.integration import advance, differences, reconstruct
+from qpik.offline.symbolic import fk_function
+
+
+@pytest.fixture(scope="module", params=["fr3", "panda"])
+def robot(request):
+    return qpik.Robot.load(request.param)
+
+
+@pytest.fixture(scope="module")
+def fr3():
+    return qpik.Robot.load("fr3")
+
+
+def short_line(robot, length=0.1, duration=1.0):
+    t, poses = paths.line(paths.home_pose(robot), displacement=(0.0, length, 0.0), duration=duration)
+    return t[::5], poses[::5]
+
+
+def test_symbolic_fk_equals_pinocchio_fk(robot):
+    rng = np.random.default_rng(1)
+    for tool in ("flange", "hand"):
+        r = qpik.Robot.load(robot.name, tool=tool)
+        fk = fk_function(r)
+        for _ in range(50):
+            q = rng.uniform(r.joint_limits.position_min, r.joint_limits.position_max)
+            p, R = fk(q)
+            T = r.fk(q)
+            assert np.max(np.abs(np.array(p).ravel() - T[:3, 3])) < 1e-12
+            assert np.max(np.abs(np.array(R) - T[:3, :3])) < 1e-12
+
+
+def test_block_formula_is_the_tick_integration_the_robot_differences():
+    rng = np.random.default_rng(2)
+    q0 = rng.normal(size=7)
+    jerks = rng.normal(scale=100.0, size=(4, 7))
+    ticks = np.array([10, 7, 13, 10])
+    q = reconstruct(q0, jerks, ticks, 1e-3, hold=0)
+    state = (q0, np.zeros(7), np.zeros(7))
+    for n in range(4):
+        state = advance(*state, jerks[n], 1e-3, ticks[n])
+        assert np.allclose(state[0], q[np.sum(ticks[:n + 1]) - 1], atol=1e-12)
+    _, _, dddq = differences(q0, q, 1e-3)
+    assert np.allclose(dddq, np.repeat(jerks, ticks, axis=0), atol=1e-3)  # rounding of triple differences
+
+
+def test_fixed_line_tracks_within_tolerance_and_is_accepted(robot):
+    t, poses = short_line(robot)
+    q0 = paths.home_configuration(robot)
+    res = optimize_path(robot, poses, q0, times=t, verbose=False)
+    assert res.success, res.message
+    assert check_trajectory(robot, res.q, q0).ok
+    assert res.report.ok and res.ok
+    assert res.max_position_deviation <= 1e-4 and res.max_orientation_deviation <= math.radians(0.05)
+    assert np.allclose(res.q[-3:], res.q[-1], atol=0.0)  # ends at rest: last three commands identical
+    assert res.duration >= t[-1] - t[0]
+    assert not res.excess
+
+
+def test_solver_is_built_once_and_reused(fr3):
+    t, poses = short_line(fr3, length=0.05)
+    q0 = paths.home_configuration(fr3)
+    optimize_path(fr3, poses, q0, times=t, verbose=False)
+    again = optimize_path(fr3, poses, q0, times=t, verbose=False)
+    assert again.build_time == 0.0 and again.ok
+
+
+def test_too_fast_timing_stays_compliant_and_names_the_limit(fr3):
+    t, poses = paths.line(paths.home_pose(fr3), displacement=(0.0, 0.3, 0.0), duration=0.3)
+    q0 = paths.home_configuration(fr3)
+    res = optimize_path(fr3, poses[::5], q0, times=t[::5], verbose=False)
+    assert check_trajectory(fr3, res.q, q0).ok
+    assert res.max_position_deviation > 1e-4 and not res.ok
+    assert res.active_limits and "limited by" in res.message
+    assert any(word in res.active_limits[0] for word in ("acceleration", "jerk", "velocity"))
+
+
+def test_bad_input_is_rejected_at_the_boundary(fr3):
+    t, poses = short_line(fr3)
+    q0 = paths.home_configuration(fr3)
+    bad = poses.copy()
+    bad[3, :3, :3] *= 2.0
+    with pytest.raises(qpik.InvalidTarget, match="path sample 3"):
+        optimize_path(fr3, bad, q0, times=t, verbose=False)
+    with pytest.raises(InvalidTiming):
+        optimize_path(fr3, poses, q0, verbose=False)
+    t2 = t.copy()
+    t2[5] = t2[4]
+    with pytest.raises(InvalidTiming, match="sample 5"):
+        optimize_path(fr3, poses, q0, times=t2, verbose=False)
+    with pytest.raises(PathUnreachable, match="does not start"):
+        optimize_path(fr3, poses, q0 + 0.1, times=t, verbose=False)
+    with pytest.raises(ValueError, match="mode"):
+        optimize_path(fr3, poses, q0, times=t, mode="fast", verbose=False)
+
+
+def test_path_leaving_the_workspace_names_the_sample(fr3):
+    t, poses = paths.line(paths.home_pose(fr3), displacement=(1.5, 0.0, 0.0), duration=2.0)
+    with pytest.raises(PathUnreachable, match="path sample"):
+        optimize_path(fr3, poses[::20], paths.home_configuration(fr3), times=t[::20], verbose=False)
+
+
+def test_solver_not_converging_gives_ok_false_with_reason(fr3):
+    t, poses = short_line(fr3)
+    q0 = paths.home_configuration(fr3)
+    res = optimize_path(fr3, poses, q0, times=t, max_iterations=1, verbose=False)
+    assert not res.success and not res.ok
+    assert "did not succeed" in res.message
+
+
+def test_progress_line_on_stderr_unless_quiet(fr3, capsys):
+    t, poses = short_line(fr3, length=0.05)
+    q0 = paths.home_configuration(fr3)
+    optimize_path(fr3, poses, q0, times=t, verbose=True)
+    assert "iteration" in capsys.readouterr().err
+    optimize_path(fr3, poses, q0, times=t, verbose=False)
+    assert capsys.readouterr().err == ""
+
+
+def test_cli_optimize_writes_an_accepted_trajectory(fr3, tmp_path, capsys):
+    from qpik.cli import main
+    from qpik.io import load_joint_trajectory, save_cartesian_path
+
+    t, poses = short_line(fr3)
+    src = save_cartesian_path(tmp_path / "path.csv", t, poses)
+    out = tmp_path / "traj.csv"
+    code = main(["optimize", str(src), "--robot", "fr3", "--out", str(out), "--quiet"])
+    text = capsys.readouterr().out
+    assert code == 0, text
+    assert "validator: ok" in text and "deviation" in text
+    traj = load_joint_trajectory(out)
+    assert check_trajectory(fr3, traj.commands, traj.q_start).ok
