@@ -9,7 +9,7 @@ import argparse
 import importlib
 import sys
 
-COMMANDS = ["info", "demo", "run", "check", "plot"]
+COMMANDS = ["info", "demo", "run", "check", "plot", "optimize"]
 
 
 def build_parser() -> argparse.ArgumentParser:
