@@ -3,16 +3,19 @@ simulated robot, validate the commands, and report tracking, timing and limit ma
 
 Target schedule (fractions of ``duration`` D, base frame, around the home pose c):
 
-=============  ===========  ==========================================================
-segment        time         target
-=============  ===========  ==========================================================
-figure-eight   0 – 0.35 D   ``qpik.paths.figure_eight(c, duration=0.35 D)`` (plane yz)
-jump           0.35 – 0.45  c moved by 0.3 m along +x, held
-out of reach   0.45 – 0.55  c moved by 1.0 m along +x (beyond the arm's reach), held
-return         0.55 – 0.65  c, held (the controller recovers)
-figure-eight   0.65 – 1.0   the figure-eight again
-stop           after D      ``ik.stop()``; stepped until at rest with 3 identical commands
-=============  ===========  ==========================================================
+=================  ============  =======================================================
+segment            time          target
+=================  ============  =======================================================
+figure-eight 1     0 – 0.35 D    first half of ``qpik.paths.figure_eight(c, width=0.2,
+                                 height=0.15, duration=0.7 D, plane="yz")``
+jump               0.35 – 0.42   c moved by 0.3 m along +x, held
+out of reach       0.42 – 0.49   c moved by 1.0 m along +x (beyond the arm's reach), held
+return             0.49 – 0.65   c, held (the controller comes back)
+figure-eight 2     0.65 – 1.0    second half of the figure-eight (it resumes at c)
+stop               after D       ``ik.stop()``; stepped until at rest, 3 identical commands
+=================  ============  =======================================================
+
+(D = 10 s gives a 7 s figure-eight, peak speed ≈ 0.33 m/s, and 1.6 s to come back.)
 
 With ``targets`` (a Cartesian CSV, :func:`qpik.io.load_cartesian_path`) the file's path is
 streamed instead (one segment; D defaults to the file's last time), sampled by
@@ -154,10 +157,13 @@ def demo_segments(robot: Robot, duration: float) -> list[Segment]:
     from qpik.paths import figure_eight, home_pose
 
     centre = home_pose(robot)
-    eight = PathSampler(*figure_eight(centre, duration=0.35 * duration, plane="yz"))
-    spans = [("figure-eight", 0.0, 0.35, eight, True), ("jump", 0.35, 0.45, _held(centre, [JUMP, 0, 0]), False),
-             ("out of reach", 0.45, 0.55, _held(centre, [OUT_OF_REACH, 0, 0]), False),
-             ("return", 0.55, 0.65, _held(centre, [0, 0, 0]), False), ("figure-eight 2", 0.65, 1.0, eight, True)]
+    half = 0.35 * duration
+    eight = PathSampler(*figure_eight(centre, width=0.2, height=0.15, duration=2 * half, plane="yz"))
+    spans = [("figure-eight 1", 0.0, 0.35, eight, True),
+             ("jump", 0.35, 0.42, _held(centre, [JUMP, 0, 0]), False),
+             ("out of reach", 0.42, 0.49, _held(centre, [OUT_OF_REACH, 0, 0]), False),
+             ("return", 0.49, 0.65, _held(centre, [0, 0, 0]), False),
+             ("figure-eight 2", 0.65, 1.0, lambda u: eight(u + half), True)]
     return [Segment(name, a * duration, b * duration, target, smooth) for name, a, b, target, smooth in spans]
 
 
