@@ -45,13 +45,15 @@ def package_version(name: str) -> str | None:
 
 
 def machine_info() -> dict[str, Any]:
-    """CPU, core counts, OS, Python and the versions of every package a benchmark may use."""
+    """CPU, core counts, OS, load average, Python and the versions of every package a
+    benchmark may use."""
     return {
         "date_utc": _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
         "cpu": cpu_model(),
         "logical_cores": os.cpu_count(),
         "cores_available": len(os.sched_getaffinity(0)),
         "os": f"{platform.system()} {platform.release()}",
+        "load_average_1_5_15min": list(os.getloadavg()),
         "python": sys.version.split()[0],
         "packages": {name: package_version(name) for name in PACKAGES},
     }
@@ -66,7 +68,9 @@ def machine_line(info: dict[str, Any] | None = None) -> str:
 
 def print_machine(info: dict[str, Any] | None = None) -> dict[str, Any]:
     info = info or machine_info()
-    print(f"machine: {machine_line(info)}; {info['os']}")
+    load = ", ".join(f"{x:.2f}" for x in info["load_average_1_5_15min"])
+    print(f"machine: {machine_line(info)}; {info['os']}; load average {load} (other work on the cores "
+          "shows up in the tails)")
     present = ", ".join(f"{k} {v}" for k, v in info["packages"].items() if v)
     absent = ", ".join(k for k, v in info["packages"].items() if not v)
     print(f"packages: {present}" + (f"; absent: {absent}" if absent else ""))
