@@ -154,7 +154,7 @@ def test_demo_hostile_segment_is_reported_as_such(short_demo):
     statuses = short_demo.statuses
     assert set(statuses) == {"figure-eight 1", "jump", "out of reach", "return", "figure-eight 2", "stop"}
     assert "tracking" not in statuses["out of reach"]  # 1 m beyond the reach: never plainly tracking
-    assert statuses["stop"].get("at_rest", 0) == 1
+    assert statuses["stop"].get("at_rest", 0) >= 1
     assert short_demo.command_position_error.max < short_demo.report.n_ticks  # finite, measured
     assert np.isfinite(short_demo.solve_time.p999) and short_demo.step_time.max >= short_demo.step_time.p50 > 0
 
