@@ -73,15 +73,40 @@ class OsqpTickSolver:
         if self._solver is None:
             self._solver = self._osqp.OSQP()
             self._solver.setup(self._csc_P(prob.P), prob.q, self._csc_A(prob.A), prob.lower, prob.upper,
-                               eps_abs=self.eps, eps_rel=self.eps, max_iter=self.max_iter, polishing=True,
+                               eps_abs=self.eps, eps_rel=self.eps, max_iter=self.max_iter, polishing=False,
                                verbose=False, warm_starting=True, adaptive_rho=True)
         else:
             self._solver.update(q=prob.q, l=prob.lower, u=prob.upper,
                                 Px=prob.P[self._p_rows, self._p_cols], Ax=prob.A[self._a_rows, self._a_cols])
-        res = self._solver.solve()
+        res = self._solver.solve(raise_error=False)
         status = str(res.info.status).lower()
         ok = "solved" in status and "inaccurate" not in status and res.x is not None and np.all(np.isfinite(res.x))
         return TickSolution(np.array(res.x) if ok else None, status, int(res.info.iter))
+
+
+class DaqpTickSolver:
+    """DAQP (dual active-set, dense) called directly: exact on these small problems, no
+    tolerance-dependent noise. Rows of A that are identity rows on x are passed as bounds."""
+
+    name = "daqp"
+
+    def __init__(self, n_bounds: int):
+        import daqp
+        from ctypes import c_int
+
+        self._daqp = daqp
+        self.n_bounds = n_bounds
+        self._c_int = c_int
+
+    def solve(self, prob: TickProblem) -> TickSolution:
+        nb = self.n_bounds
+        upper = np.where(np.isfinite(prob.upper), prob.upper, 1e30)
+        lower = np.where(np.isfinite(prob.lower), prob.lower, -1e30)
+        sense = np.zeros(len(upper), dtype=self._c_int)
+        x, _, exitflag, info = self._daqp.solve(prob.P, prob.q, np.ascontiguousarray(prob.A[nb:]), upper, lower, sense)
+        if exitflag <= 0 or not np.all(np.isfinite(x)):
+            return TickSolution(None, f"daqp exit flag {exitflag}", int(info.get("iterations", 0)))
+        return TickSolution(np.asarray(x), "solved", int(info.get("iterations", 0)))
 
 
 class QpsolversTickSolver:
@@ -108,10 +133,14 @@ class QpsolversTickSolver:
         return TickSolution(np.asarray(z), "solved", 0)
 
 
-def make_solver(name: str, n: int, m: int):
-    """"osqp" (default): warm-started direct OSQP; any other name: that qpsolvers backend."""
+def make_solver(name: str, n: int, m: int, n_bounds: int):
+    """"daqp" (default): DAQP called directly; "osqp": warm-started direct OSQP; any other
+    name (or "qpsolvers:NAME"): that qpsolvers backend. ``n_bounds``: the first rows of A are
+    the identity on the first variables (bounds)."""
     if name == "osqp":
         return OsqpTickSolver(n, m)
+    if name == "daqp":
+        return DaqpTickSolver(n_bounds)
     if name.startswith("qpsolvers:"):
         name = name.split(":", 1)[1]
     return QpsolversTickSolver(name)

@@ -36,6 +36,7 @@ from qpik.reference import CartesianReference, ReferenceLimits
 from qpik.robot import Robot
 
 N = 7
+ELBOW_REQUEST_WEIGHT = 100.0  # joint 3's posture weight relative to the others under an elbow request
 
 
 class Status(str, Enum):
@@ -94,20 +95,20 @@ class Tolerances:
     orientation: float = 1e-3
     reseed_position: float = 2e-4
     reseed_orientation: float = 2e-3
-    unreachable_ticks: int = 50
+    unreachable_ticks: int = 50  # averaging window (ticks) of the "arm fell behind" rate
 
 
 class StreamingIK:
     """Per-tick Cartesian-to-joint controller whose commands meet every necessary FCI condition.
 
     Parameters: ``robot`` (qpik.Robot), ``q_start`` (7, rad; the arm at rest there), ``dt``
-    (s), ``frame`` (end-effector frame, default robot.ee_frame), ``solver`` ("osqp" or any
-    qpsolvers backend name), ``posture`` (7, rad; null-space target, default q_start),
+    (s), ``frame`` (end-effector frame, default robot.ee_frame), ``solver`` ("daqp" (default),
+    "osqp", or any qpsolvers backend name; the other of daqp/osqp is the backup), ``posture`` (7, rad; null-space target, default q_start),
     ``reference_limits`` (the target shaping, default half of the Cartesian limits),
     ``enforce_torque`` (soft recommended torque rows), ``elbow_flip_margin`` (rad).
     """
 
-    def __init__(self, robot: Robot, q_start, dt: float = 1e-3, frame: str | None = None, solver: str = "osqp",
+    def __init__(self, robot: Robot, q_start, dt: float = 1e-3, frame: str | None = None, solver: str = "daqp",
                  posture=None, reference_limits: ReferenceLimits | None = None, enforce_torque: bool = True,
                  elbow_flip_margin: float = 0.05, weights: Weights | None = None, tolerances: Tolerances | None = None):
         q_start = np.asarray(q_start, dtype=float)
@@ -130,7 +131,8 @@ class StreamingIK:
         self.torque = TorqueRows(robot, dt)
         self.scale = self.bounds.jerk * dt**3  # rad per unit of x
         self._scale_ref = float(np.mean(self.scale))
-        self.solver = make_solver(solver, 2 * N, N + 6 + N)
+        self.solver = make_solver(solver, 2 * N, N + 6 + N, N)
+        self.backup_solver = make_solver("osqp" if solver == "daqp" else "daqp", 2 * N, N + 6 + N, N)
         self.posture = q_start.copy() if posture is None else np.asarray(posture, dtype=float).copy()
         self.state = JointState(q_start.copy(), np.zeros(N), np.zeros(N))
         pose = self.kin.fk(q_start, self.frame)
@@ -140,8 +142,9 @@ class StreamingIK:
         self._target = pose.copy()
         self._stopping = False
         self._tick = 0
-        self._behind_ticks = 0
+        self._behind_rate = 0.0  # running mean of 'the arm fell behind the reference'
         self._flip_sign = self.bounds.flip_side
+        self._posture_weights = np.ones(N)  # per joint; an elbow request raises joint 3's
 
     # ------------------------------------------------------------------ public API
     @property
@@ -183,7 +186,7 @@ class StreamingIK:
                 reasons.append(f"invalid target rejected ({problem}); holding the last valid target")
             self._apply_elbow(elbow, reasons)
         if self._stopping:
-            delta, status, solve_time, iterations, restricted = self._brake_tick()
+            delta, status, solve_time, iterations, restricted = self._brake_tick(reasons)
         else:
             delta, status, solve_time, iterations, restricted = self._track_tick(reasons)
         if not target_ok:
@@ -206,60 +209,88 @@ class StreamingIK:
                        tuple(int(j) + 1 for j in np.flatnonzero(restricted)))
 
     # ------------------------------------------------------------------ one tick
-    def _track_tick(self, reasons: list[str]):
-        dt, s, w = self.dt, self.state, self.weights
+    def _constraints(self, reasons: list[str]):
+        """Everything the next command must satisfy, at the zero-jerk prediction q₀."""
+        dt, s = self.dt, self.state
         q0 = s.q + s.v * dt + s.a * dt * dt
         pose0 = self.kin.fk(q0, self.frame)
         J = self.kin.jacobian(q0, self.frame)
-        if self._arm_behind():
-            self._behind_ticks += 1
-            self._reseed_reference()
-        else:
-            self._behind_ticks = 0
-        ref = self.reference.update(self._target)
-        e = pose_error(ref, pose0)
-
         lower, upper, consistent = self.bounds.intervals(s)
         if not consistent:
             reasons.append("joint limits contradict at this state (robot-reported state?); relaxed position first")
+        lower, upper = self.bounds.velocity_overshoot_cut(s, lower, upper)
+        lower, upper, restricted = self.bounds.envelope(s, lower, upper)
+        if restricted.any():
+            reasons.append(f"stopping envelope active on joint(s) {(np.flatnonzero(restricted) + 1).tolist()}")
         c_lo, c_hi = self.cartesian.bounds(self.history, pose0)
         bad_rows = c_lo > c_hi
         if bad_rows.any():
-            reasons.append("Cartesian rows inconsistent; relaxed to the jerk row")
+            reasons.append("Cartesian rows contradict each other; keeping their midpoint")
             mid = 0.5 * (c_lo + c_hi)
-            c_lo, c_hi = np.where(bad_rows, mid - 1e-12, c_lo), np.where(bad_rows, mid + 1e-12, c_hi)
+            c_lo, c_hi = np.where(bad_rows, mid, c_lo), np.where(bad_rows, mid, c_hi)
+        return q0, pose0, J, lower, upper, c_lo, c_hi, restricted
+
+    def _solve(self, prob: TickProblem, lower, upper, fallback_delta, reasons: list[str]):
+        """Solve; clip to the exact joint intervals (solver tolerance never decides safety)."""
+        t0 = time.perf_counter()
+        sol = self.solver.solve(prob)
+        if sol.z is None:
+            reasons.append(f"{self.solver.name} failed ({sol.status}); retried with {self.backup_solver.name}")
+            sol = self.backup_solver.solve(prob)
+        solve_time = time.perf_counter() - t0
+        if sol.z is None:
+            reasons.append(f"QP failed ({sol.status}); braking joint by joint")
+            return np.clip(fallback_delta, lower, upper), False, solve_time, sol.iterations
+        return np.clip(sol.z[:N] * self.scale, lower, upper), True, solve_time, sol.iterations
+
+    def _track_tick(self, reasons: list[str]):
+        w = self.weights
+        behind = self._arm_behind()
+        if behind:
+            self._reseed_reference()
+        self._behind_rate += (float(behind) - self._behind_rate) / self.tol.unreachable_ticks
+        q0, pose0, J, lower, upper, c_lo, c_hi, restricted = self._constraints(reasons)
+        ref = self.reference.update(self._target)
+        e = pose_error(ref, pose0)
         sigma_min = float(np.linalg.svd(J[:3], compute_uv=False)[-1])
         damping = w.posture
         if sigma_min < w.singular_threshold:
             damping += w.singular_damping * (1.0 - sigma_min / w.singular_threshold) ** 2
-        delta_des = self._posture_delta()
-
-        prob = self._assemble(J, e, delta_des, damping, lower, upper, c_lo, c_hi, q0)
-        t0 = time.perf_counter()
-        sol = self.solver.solve(prob)
-        solve_time = time.perf_counter() - t0
-        if sol.z is None:
-            reasons.append(f"QP failed ({sol.status}); braking")
-            delta, restricted = self.bounds.filter(s, self.bounds.brake_delta(s), lower, upper)
-            return delta, Status.FALLBACK, solve_time, sol.iterations, restricted
-        delta, restricted = self.bounds.filter(s, sol.z[:N] * self.scale, lower, upper)
-        if restricted.any():
-            reasons.append(f"stopping envelope active on joint(s) {(np.flatnonzero(restricted) + 1).tolist()}")
-        status = Status.LIMITED
-        if self._behind_ticks >= self.tol.unreachable_ticks:
+        prob = self._assemble(J, e, 1.0, self._posture_delta(), damping, lower, upper, c_lo, c_hi, q0)
+        brake = self.bounds.brake_delta(self.state)
+        delta, solved, solve_time, iterations = self._solve(prob, lower, upper, brake, reasons)
+        if not solved:
+            status = Status.FALLBACK
+        elif self._behind_rate > 0.25:
             status = Status.UNREACHABLE
             reasons.append("target out of reach within the limits; holding as close as possible")
-        elif not self.reference.locked:
-            reasons.append("target moves faster than the reference limits; approaching smoothly")
-        return delta, status, solve_time, sol.iterations, restricted
+        else:
+            status = Status.LIMITED
+            if not self.reference.locked:
+                reasons.append("target moves faster than the reference limits; approaching smoothly")
+        return delta, status, solve_time, iterations, restricted
 
-    def _assemble(self, J, e, delta_des, damping, lower, upper, c_lo, c_hi, q0) -> TickProblem:
+    def _brake_tick(self, reasons: list[str]):
+        """After stop(): follow the joints' brake as closely as every constraint allows; once
+        velocity and acceleration are (numerically) zero, repeat the command exactly."""
+        s = self.state
+        if np.all(np.abs(s.v) < 1e-9) and np.all(np.abs(s.a) < 1e-6):
+            self.state = JointState(s.q, np.zeros(N), np.zeros(N))
+            return np.zeros(N), Status.AT_REST, 0.0, 0, np.zeros(N, bool)
+        q0, pose0, J, lower, upper, c_lo, c_hi, restricted = self._constraints(reasons)
+        brake = self.bounds.brake_delta(s)
+        prob = self._assemble(J, np.zeros(6), 0.0, brake, 1.0, lower, upper, c_lo, c_hi, q0)
+        delta, solved, solve_time, iterations = self._solve(prob, lower, upper, brake, reasons)
+        return delta, (Status.STOPPING if solved else Status.FALLBACK), solve_time, iterations, restricted
+
+    def _assemble(self, J, e, task_weight, delta_des, damping, lower, upper, c_lo, c_hi, q0) -> TickProblem:
         s_ref, S = self._scale_ref, self.scale
-        W = np.repeat([1.0, self.weights.orientation], 3)
+        W = np.repeat([1.0, self.weights.orientation], 3) * np.sqrt(task_weight)
         JS = J * S  # (6, 7): task rows in x
         WJS = W[:, None] * JS
         P = np.zeros((2 * N, 2 * N))
-        P[:N, :N] = (WJS.T @ WJS + damping * np.diag(S * S)) / s_ref**2
+        damping = damping * self._posture_weights
+        P[:N, :N] = (WJS.T @ WJS + np.diag(damping * S * S)) / s_ref**2
         P[N:, N:] = np.eye(N) * self.weights.torque_slack / 1e2
         q = np.zeros(2 * N)
         q[:N] = -(WJS.T @ (W * e) + damping * S * delta_des) / s_ref**2
@@ -285,20 +316,9 @@ class StreamingIK:
         jerk = -3 * wb * s.a - 3 * wb**2 * s.v - wb**3 * (s.q - self.posture)
         return np.clip(jerk, -self.bounds.jerk, self.bounds.jerk) * self.dt**3
 
-    def _brake_tick(self):
-        s = self.state
-        lower, upper, _ = self.bounds.intervals(s)
-        delta, restricted = self.bounds.filter(s, self.bounds.brake_delta(s), lower, upper)
-        return delta, (Status.AT_REST if self.at_rest else Status.STOPPING), 0.0, 0, restricted
-
     def _commit(self, delta: np.ndarray) -> None:
-        """Apply Δ; once the brake has zeroed velocity and acceleration, repeat q exactly."""
+        """Apply Δ and record the command's pose and torque for the next tick's rows."""
         new = self.state.advanced(delta, self.dt)
-        if self._stopping and np.all(np.abs(new.v) < 1e-9) and np.all(np.abs(new.a) < 1e-6):
-            if np.all(np.abs(new.q - self.state.q) < 1e-9 * self.dt):
-                new = JointState(self.state.q.copy(), np.zeros(N), np.zeros(N))
-            else:
-                new = JointState(new.q, (new.q - self.state.q) / self.dt, new.a)
         self.state = new
         self.history.push(self.kin.fk(new.q, self.frame), self.dt)
         self.torque_prev = self.kin.inverse_dynamics(new.q, new.v, new.a)
@@ -334,6 +354,7 @@ class StreamingIK:
                            "(crossing q_elbow_flip means passing the stretched-arm singularity)")
         lim = self.robot.safe_joint_limits
         self.posture[ELBOW_JOINT] = float(np.clip(q3, lim.position_min[ELBOW_JOINT], lim.position_max[ELBOW_JOINT]))
+        self._posture_weights[ELBOW_JOINT] = ELBOW_REQUEST_WEIGHT
 
     def _sync_to_robot(self, q_d, dq_d, ddq_d, period, reasons: list[str]) -> None:
         """Continue from the robot-reported desired state; replay its constant-acceleration

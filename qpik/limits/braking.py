@@ -39,61 +39,62 @@ class BrakeSide:
     curve_gain: np.ndarray
     curve_reference: np.ndarray
 
-    @property
-    def has_curve(self) -> np.ndarray:
-        return self.curve_gain > 0
+    def __post_init__(self):
+        has_curve = self.curve_gain > 0
+        object.__setattr__(self, "has_curve", has_curve)
+        # a side without a curve gets one so far away that it never binds
+        object.__setattr__(self, "_gain", np.where(has_curve, self.curve_gain, 1.0))
+        object.__setattr__(self, "_reference", np.where(has_curve, self.curve_reference, 1e12))
 
 
 def curve_velocity(side: BrakeSide, p: np.ndarray) -> np.ndarray:
-    """Velocity allowed by the side's bound at position p: min(cap, −c + √(k (P_c − p))) (or cap)."""
-    root = np.sqrt(np.maximum(0.0, side.curve_gain * (side.curve_reference - p)))
-    return np.where(side.has_curve, np.minimum(side.cap, -side.curve_offset + root), side.cap)
+    """Velocity allowed by the side's bound at position p: min(cap, −c + √(k (P_c − p)))."""
+    return np.minimum(side.cap, np.sqrt(np.maximum(0.0, side._gain * (side._reference - p))) - side.curve_offset)
 
 
 def brakeable_upper(p, v, a, A, J, side: BrakeSide) -> np.ndarray:
-    """True where the brake from (p, v, a) respects the upper side's limits (see module doc)."""
-    p, v, a = np.asarray(p, float), np.asarray(v, float), np.clip(a, -A, A)
-    s = v + a * np.abs(a) / (2.0 * J)  # velocity once the acceleration is ramped to zero
-    ok = v <= curve_velocity(side, p) + 1e-12
+    """True where the brake from (p, v, a) respects the upper side's limits (see module doc).
+
+    Broadcasts: p, v, a may carry leading candidate axes over the per-joint last axis."""
+    a = np.clip(a, -A, A)
+    inv2J = 0.5 / J
+    s = v + a * np.abs(a) * inv2J  # velocity once the acceleration is ramped to zero
+    tol = 1e-12
+    ok = v <= curve_velocity(side, p) + tol
 
     # s < 0: the brake ends moving down; the upward excursion is bounded by v⁺ t*, where
     # t* is the first zero of v + a t + J t²/2 (the fastest the velocity can turn round).
     vp = np.maximum(v, 0.0)
     t_star = np.maximum(0.0, (-a - np.sqrt(np.maximum(a * a - 2.0 * J * vp, 0.0))) / J)
     peak_down = p + vp * t_star
-    ok_down = (peak_down <= side.position) & (vp <= curve_velocity(side, peak_down) + 1e-12)
+    ok_down = (peak_down <= side.position) & (vp <= curve_velocity(side, peak_down) + tol)
 
     # s ≥ 0: the three-phase brake.
-    a_m = np.minimum(A, np.sqrt(np.maximum(J * v + a * a / 2.0, 0.0)))
-    a_m = np.maximum(a_m, -a)
+    a_m = np.maximum(np.minimum(A, np.sqrt(np.maximum(J * v + 0.5 * a * a, 0.0))), -a)
     a_m_safe = np.maximum(a_m, 1e-12)
-    t2 = np.maximum(0.0, (v + a * a / (2.0 * J) - a_m * a_m / J) / a_m_safe)
+    t2 = np.maximum(0.0, (v + a * a * inv2J - a_m * a_m / J) / a_m_safe)
     t1 = (a + a_m) / J
-    v1 = v + a * t1 - J * t1**2 / 2.0
-    p1 = p + v * t1 + a * t1**2 / 2.0 - J * t1**3 / 6.0
+    v1 = v + t1 * (a - 0.5 * J * t1)
+    p1 = p + t1 * (v + t1 * (0.5 * a - J * t1 / 6.0))
     v2 = v1 - a_m * t2
-    p2 = p1 + v1 * t2 - a_m * t2**2 / 2.0
+    p2 = p1 + t2 * (v1 - 0.5 * a_m * t2)
     t3 = a_m / J
-    p3 = p2 + v2 * t3 - a_m * t3**2 / 2.0 + J * t3**3 / 6.0
-    v_peak = v + np.maximum(a, 0.0) ** 2 / (2.0 * J)
+    p3 = p2 + t3 * (v2 - t3 * (0.5 * a_m - J * t3 / 6.0))
+    v_peak = v + np.maximum(a, 0.0) ** 2 * inv2J
 
-    ok_up = (p3 <= side.position) & (v_peak <= side.cap + 1e-12)
-    # phase 1: velocity ≤ v_peak, position ≤ max(p, p1)
-    ok_up &= v_peak <= curve_velocity(side, np.maximum(p, p1)) + 1e-12
-    # phase 3: velocity ≤ v2, position ≤ p3
-    ok_up &= v2 <= curve_velocity(side, p3) + 1e-12
+    ok_up = (p3 <= side.position) & (v_peak <= side.cap + tol)
+    ok_up &= v_peak <= curve_velocity(side, np.maximum(p, p1)) + tol  # phase 1
+    ok_up &= v2 <= curve_velocity(side, p3) + tol  # phase 3
     # phase 2: the parabola p(v) = p1 + (v1² − v²)/(2 a_m) must stay left of the curve
-    # p_c(v) = P_c − (v + c)²/k for v in [v2, v1]: h(v) = p_c(v) − p(v) ≥ 0, a quadratic in v.
-    k = np.where(side.has_curve, side.curve_gain, 1.0)
-    c = side.curve_offset
-
-    def h(vv):
-        return side.curve_reference - (vv + c) ** 2 / k - (p1 + (v1**2 - vv**2) / (2.0 * a_m_safe))
-
-    alpha = 1.0 / (2.0 * a_m_safe) - 1.0 / k
+    # p_c(v) = P_c − (v + c)²/k for v in [v2, v1]: h(v) = p_c(v) − p(v) ≥ 0, a quadratic in v,
+    # so its minimum over the interval is at an end or at its vertex v* = (c/k)/(1/(2 a_m) − 1/k).
+    k, c = side._gain, side.curve_offset
+    inv2am = 0.5 / a_m_safe
+    alpha = inv2am - 1.0 / k
     v_crit = np.clip(np.where(alpha > 0, (c / k) / np.where(alpha > 0, alpha, 1.0), v1), v2, v1)
-    parabola_ok = (np.minimum(np.minimum(h(v1), h(v2)), h(v_crit)) >= 0.0) | (t2 <= 0.0)
-    ok_up &= np.where(side.has_curve, parabola_ok, True)
+    vv = np.stack(np.broadcast_arrays(v1, v2, v_crit))
+    h = side._reference - (vv + c) ** 2 / k - (p1 + (v1 * v1 - vv * vv) * inv2am)
+    ok_up &= (h.min(axis=0) >= 0.0) | (t2 <= 0.0) | ~side.has_curve
 
     return ok & np.where(s < 0.0, ok_down, ok_up)
 

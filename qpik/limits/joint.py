@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from qpik.limits.braking import BrakeSide, brake_jerk, brakeable
+from qpik.limits.braking import BrakeSide, brake_jerk, brakeable, brakeable_upper
 from qpik.robot import Robot
 
 ELBOW_JOINT = 2  # joint 3 is the elbow signal of libfranka's Cartesian interface
@@ -56,11 +56,13 @@ class JointMotionBounds:
 
     ``elbow_flip_margin`` (rad): joint 4 keeps this distance from ``q_elbow_flip`` on the
     side of ``q_start``; it never gets a range tighter than the start position allows.
-    ``brake_jerk_fraction`` scales the jerk the stopping envelope assumes (≤ 1): a gentler
-    brake keeps the recommended torque-rate limit at the price of a wider envelope."""
+    The stopping envelope assumes a gentler brake than the limits allow:
+    ``envelope_deceleration_fraction`` of the acceleration limit and ``envelope_jerk_fraction``
+    of the jerk limit. The reserve between the two lets the QP brake a joint while keeping the
+    Cartesian and torque-rate rows, and absorbs the discretisation of the brake."""
 
     def __init__(self, robot: Robot, q_start: np.ndarray, dt: float = 1e-3, elbow_flip_margin: float = 0.05,
-                 brake_jerk_fraction: float = 1.0):
+                 envelope_deceleration_fraction: float = 0.5, envelope_jerk_fraction: float = 0.2):
         s = robot.safe_joint_limits
         c = robot.safe_cartesian_limits
         self.robot, self.dt = robot, dt
@@ -71,7 +73,8 @@ class JointMotionBounds:
         self.jerk[ELBOW_JOINT] = min(self.jerk[ELBOW_JOINT], c.elbow_jerk_max)
         velocity_cap[ELBOW_JOINT] = min(velocity_cap[ELBOW_JOINT], c.elbow_velocity_max)
         self.velocity_cap = velocity_cap
-        self.brake_jerk_limit = self.jerk * brake_jerk_fraction
+        self.envelope_deceleration = self.acceleration * envelope_deceleration_fraction
+        self.envelope_jerk = self.jerk * envelope_jerk_fraction
         self.position_min = s.position_min.copy()
         self.position_max = s.position_max.copy()
         self.flip_side = 1.0 if q_start[FLIP_JOINT] > robot.q_elbow_flip else -1.0
@@ -82,6 +85,12 @@ class JointMotionBounds:
             self.position_min[FLIP_JOINT] = min(max(self.position_min[FLIP_JOINT], robot.q_elbow_flip + elbow_flip_margin),
                                                 q_start[FLIP_JOINT])
         self.upper_side, self.lower_side = self._brake_sides(robot)
+        self._side_sign = np.concatenate([np.ones(7), -np.ones(7)])
+        self._env_dec2 = np.tile(self.envelope_deceleration, 2)
+        self._env_jerk2 = np.tile(self.envelope_jerk, 2)
+        u, l = self.upper_side, self.lower_side
+        self._sides2 = BrakeSide(*(np.concatenate([getattr(u, f), getattr(l, f)]) for f in BrakeSide.__dataclass_fields__))
+        self._table_upper, self._table_lower = _cached_table(self)
 
     def _brake_sides(self, robot: Robot) -> tuple[BrakeSide, BrakeSide]:
         model = robot.velocity_model
@@ -131,32 +140,119 @@ class JointMotionBounds:
         return lower, upper, bool(consistent)
 
     def brakeable(self, state: JointState) -> np.ndarray:
-        """Per joint: a stop within acceleration and (brake) jerk limits exists from ``state``."""
-        return brakeable(state.q, state.v, state.a, self.acceleration, self.brake_jerk_limit,
+        """Per joint: a stop within the envelope's deceleration and jerk exists from ``state``."""
+        return brakeable(state.q, state.v, state.a, self.envelope_deceleration, self.envelope_jerk,
                          self.upper_side, self.lower_side)
 
     def brake_delta(self, state: JointState) -> np.ndarray:
         """Δ (rad) of one tick of the brake from ``state`` (see :func:`brake_jerk`)."""
-        return brake_jerk(state.v, state.a, self.acceleration, self.brake_jerk_limit, self.dt) * self.dt**3
+        return brake_jerk(state.v, state.a, self.envelope_deceleration, self.envelope_jerk, self.dt) * self.dt**3
 
-    def filter(self, state: JointState, delta: np.ndarray, lower: np.ndarray, upper: np.ndarray,
-               iterations: int = 3) -> tuple[np.ndarray, np.ndarray]:
-        """Make a proposed Δ safe, independently of how exactly the QP solved it.
+    def envelope(self, state: JointState, lower: np.ndarray, upper: np.ndarray,
+                 grid: int = 32) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Narrow [lower, upper] so that the next state stays brakeable.
 
-        Clips to [lower, upper], then keeps the next state brakeable: joints whose proposal
-        is not are moved towards the brake's Δ (brakeable by construction) by bisection on
-        the monotone predicate, keeping the last verified-brakeable point. Returns the safe Δ
-        and the mask of joints the envelope restricted."""
-        delta = np.clip(delta, lower, upper)
-        ok = self.brakeable(state.advanced(delta, self.dt))
-        if ok.all():
-            return delta, ~ok
-        restricted = ~ok
-        safe = np.clip(self.brake_delta(state), lower, upper)
-        unsafe = delta.copy()
-        for _ in range(iterations):
-            trial = np.where(restricted, 0.5 * (safe + unsafe), delta)
-            trial_ok = self.brakeable(state.advanced(trial, self.dt))
-            safe = np.where(restricted & trial_ok, trial, safe)
-            unsafe = np.where(restricted & ~trial_ok, trial, unsafe)
-        return np.where(restricted, safe, delta), restricted
+        Raising Δ makes the upper side harder and the lower side easier to brake for (the
+        predicate is monotone in Δ, and in position, velocity and acceleration). Sides whose
+        reachable next states lie inside the precomputed always-brakeable table need no check. For
+        the others, a side whose end of the interval is not brakeable is cut at the furthest
+        verified-brakeable point of a ``grid`` between its two ends (one vectorised call).
+        Returns (lower, upper, restricted)."""
+        n = len(lower)
+        near = self._near_limit(state, lower, upper)
+        if not near.any():
+            return lower, upper, np.zeros(n, bool)
+        ends = np.concatenate([upper, lower])  # upper side at Δ = upper, lower side at Δ = lower
+        good = np.concatenate([lower, upper])  # the opposite end: the most braking Δ for that side
+        both = self._side_ok(state, np.stack([ends, good]))
+        search = near & ~both[0]
+        if not search.any():
+            return lower, upper, np.zeros(n, bool)
+        fractions = np.linspace(0.0, 1.0, grid + 2)[1:-1, None]
+        candidates = good + fractions * (ends - good)  # (grid, 2n), from good towards the end
+        cand_ok = self._side_ok(state, candidates)
+        first_bad = np.where(cand_ok.all(axis=0), grid, np.argmin(cand_ok, axis=0))
+        cut = np.where(first_bad > 0, candidates[np.maximum(first_bad - 1, 0), np.arange(2 * n)], good)
+        new_ends = np.where(search, cut, ends)
+        new_upper, new_lower = new_ends[:n], new_ends[n:]
+        restricted = search[:n] | search[n:]
+        # if the two sides conflict, the upper side's cut wins on that joint
+        return np.minimum(new_lower, new_upper), new_upper, restricted
+
+    def velocity_overshoot_cut(self, state: JointState, lower: np.ndarray, upper: np.ndarray):
+        """Cut Δ so the velocity can still be held under the cap while the acceleration is
+        ramped to zero at the envelope's jerk J: v' + max(a', 0)²/(2J) ≤ cap (and mirrored).
+
+        With x = a' (Δ = (x − a) dt², v' = v + a dt + (x − a) dt = v + x dt) this is
+        x ≤ J (−dt + √(dt² + 2 (cap − v)/J)) when cap ≥ v, else x ≤ (cap − v)/dt."""
+        dt, J, cap = self.dt, self.envelope_jerk, self.velocity_cap
+
+        def max_acc(v):
+            room = cap - v
+            return np.where(room >= 0, J * (-dt + np.sqrt(dt * dt + 2.0 * np.maximum(room, 0.0) / J)), room / dt)
+
+        hi = (max_acc(state.v) - state.a) * dt * dt
+        lo = -(max_acc(-state.v) + state.a) * dt * dt
+        return np.maximum(lower, np.minimum(lo, upper)), np.minimum(upper, np.maximum(hi, lower))
+
+    def _always_brakeable_table(self, levels: int = 48, samples: int = 7,
+                                iterations: int = 40) -> tuple[np.ndarray, np.ndarray]:
+        """For speed levels u_l = cap·l/(L−1): the furthest position towards each limit from which
+        EVERY state with v + max(a, 0)²/(2J) ≤ u_l (|a| ≤ A) is brakeable, (L, 7) per side.
+
+        The predicate is monotone in position, velocity and acceleration, so the worst states
+        are the frontier v = u − a²/(2J), a ∈ [0, A]; bisection on position per level and joint."""
+        u = np.linspace(0.0, 1.0, levels)[:, None] * self.velocity_cap  # (L, 7)
+        a = np.linspace(0.0, 1.0, samples)[:, None, None] * self.envelope_deceleration  # (S, 1, 7)
+        v = u[None] - a * a / (2.0 * self.envelope_jerk)  # (S, L, 7)
+        a = np.broadcast_to(a, v.shape)
+        tables = []
+        for side, inner, outer in ((self.upper_side, self.position_min, self.position_max),
+                                   (self.lower_side, -self.position_max, -self.position_min)):
+            inner = np.broadcast_to(inner, u.shape).copy()
+            outer = np.broadcast_to(outer, u.shape).copy()
+            for _ in range(iterations):
+                mid = 0.5 * (inner + outer)
+                ok = brakeable_upper(np.broadcast_to(mid, v.shape), v, a, self.envelope_deceleration,
+                                     self.envelope_jerk, side).all(axis=0)
+                inner, outer = np.where(ok, mid, inner), np.where(ok, outer, mid)
+            tables.append(inner)
+        return tables[0], tables[1]
+
+    def _near_limit(self, state: JointState, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
+        """(2·7,) mask: sides whose reachable next states are not all covered by the table."""
+        dt, J = self.dt, self.envelope_jerk
+        levels = len(self._table_upper)
+        out = []
+        for sign, delta, table in ((1.0, upper, self._table_upper), (-1.0, lower, self._table_lower)):
+            a_new = sign * (state.a + delta / dt**2)
+            v_new = sign * (state.v + state.a * dt + delta / dt)
+            speed = v_new + np.maximum(a_new, 0.0) ** 2 / (2.0 * J)
+            level = np.ceil(np.maximum(speed, 0.0) / self.velocity_cap * (levels - 1)).astype(int)
+            covered = level < levels
+            band = table[np.minimum(level, levels - 1), np.arange(7)]
+            out.append(~covered | (sign * (state.q + (state.v + state.a * dt) * dt + delta) > band))
+        return np.concatenate(out)
+
+    def _side_ok(self, state: JointState, deltas: np.ndarray) -> np.ndarray:
+        """Upper-side check for deltas[..., :n], mirrored lower-side check for deltas[..., n:]."""
+        dt = self.dt
+        sign = self._side_sign
+        a_new = sign * np.tile(state.a, 2) + sign * deltas / dt**2  # mirrored on the lower half
+        v_new = sign * np.tile(state.v, 2) + a_new * dt
+        q_new = sign * np.tile(state.q, 2) + v_new * dt
+        return brakeable_upper(q_new, v_new, a_new, self._env_dec2, self._env_jerk2, self._sides2)
+
+
+_TABLES: dict = {}
+
+
+def _cached_table(bounds: JointMotionBounds) -> tuple[np.ndarray, np.ndarray]:
+    """The always-brakeable tables depend only on the limits: compute once per set of limits."""
+    key = tuple(np.concatenate([bounds.position_min, bounds.position_max, bounds.velocity_cap,
+                                bounds.envelope_deceleration, bounds.envelope_jerk,
+                                bounds.upper_side.curve_offset, bounds.upper_side.curve_gain,
+                                bounds.upper_side.curve_reference, bounds.lower_side.curve_reference]).round(12))
+    if key not in _TABLES:
+        _TABLES[key] = bounds._always_brakeable_table()
+    return _TABLES[key]

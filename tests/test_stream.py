@@ -1,0 +1,148 @@
+"""StreamingIK: tracking, hostile input and stops — every command stream goes through the validator."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import qpik
+from qpik.check import check_trajectory
+from qpik.geometry import pose_error
+from qpik.paths import circle, home_configuration, home_pose
+from qpik.playback import playback
+from qpik.stream import Status, StreamingIK
+from qpik.timing import time_optimal_joint_move
+
+
+def assert_accepted(robot, run) -> None:
+    report = check_trajectory(robot, run.commands, run.q_start)
+    assert report.ok, report.table()
+    assert run.reached_rest
+    assert np.array_equal(run.commands[-1], run.commands[-2]) and np.array_equal(run.commands[-2], run.commands[-3])
+
+
+@pytest.mark.parametrize("name", ["fr3", "panda"])
+def test_smooth_circle_is_tracked_to_a_tenth_of_a_millimetre(name, request):
+    """Horizontal 0.15 m circle, 2 s period, radius ramped in over 2 s; fk(cmd.q) at tick k
+    against the target handed in at tick k."""
+    robot = request.getfixturevalue(name)
+    q0 = home_configuration(robot)
+    times, poses = circle(home_pose(robot), radius=0.15, period=2.0, duration=6.0, ramp=2.0)
+    ik = StreamingIK(robot, q0)
+    run = playback(ik, poses)
+    after_ramp = times > 2.0
+    pos = np.array([c.position_error for c in run.outputs[: len(poses)]])[after_ramp]
+    rot = np.array([c.orientation_error for c in run.outputs[: len(poses)]])[after_ramp]
+    assert pos.max() <= 1e-4
+    assert np.degrees(rot.max()) <= 0.05
+    # the reported error is fk(cmd.q) against the target of the same tick
+    k = len(poses) - 1
+    err = pose_error(poses[k], robot.fk(run.outputs[k].q))
+    assert np.linalg.norm(err[:3]) == pytest.approx(run.outputs[k].position_error, abs=1e-12)
+    assert_accepted(robot, run)
+
+
+@pytest.mark.parametrize("name", ["fr3", "panda"])
+def test_target_step_of_30_cm_is_reached_within_limits(name, request):
+    robot = request.getfixturevalue(name)
+    q0 = home_configuration(robot)
+    start = home_pose(robot)
+    goal = start.copy()
+    goal[1, 3] += 0.3
+    ik = StreamingIK(robot, q0)
+    run = playback(ik, [start] * 50 + [goal] * 4000)
+    errors = np.array([c.position_error for c in run.outputs[50:4050]])
+    reached = np.flatnonzero(errors <= 1e-3)
+    assert reached.size, f"never within 1 mm; closest {errors.min():.4f} m"
+    assert np.all(errors[reached[0]:] <= 1e-3), "left the 1 mm ball again"
+    qpik_time = (reached[0] + 1) * ik.dt
+    optimal = time_optimal_joint_move(robot, q0, run.outputs[4049].q)
+    assert 0 < optimal < qpik_time < 10 * optimal, (qpik_time, optimal)
+    assert_accepted(robot, run)
+
+
+def test_invalid_targets_are_rejected_without_raising(fr3):
+    q0 = home_configuration(fr3)
+    good = home_pose(fr3)
+    skewed = good.copy()
+    skewed[:3, :3] *= 1.01
+    reflected = good.copy()
+    reflected[:3, 0] *= -1
+    bad_targets = [np.full((4, 4), np.nan), np.eye(3), "not a pose", None, skewed, reflected,
+                   np.where(np.eye(4) > 0, np.inf, 0.0)]
+    ik = StreamingIK(fr3, q0)
+    outputs = [ik.step(good)] + [ik.step(t) for t in bad_targets]
+    for cmd in outputs[1:]:
+        assert cmd.status == Status.INVALID_TARGET
+        assert cmd.reason
+    for t in bad_targets:
+        with pytest.raises(qpik.InvalidTarget):
+            qpik.validate_pose(t)
+    assert isinstance(qpik.InvalidTarget("x"), ValueError)
+
+
+def test_bad_start_configuration_raises(fr3):
+    with pytest.raises(ValueError, match="outside the joint position limits"):
+        StreamingIK(fr3, np.zeros(7))  # joint 4 = 0 is beyond its upper limit
+    with pytest.raises(ValueError, match="7 finite"):
+        StreamingIK(fr3, np.full(7, np.nan))
+
+
+def test_stop_brings_the_arm_to_rest_with_three_identical_commands(fr3):
+    q0 = home_configuration(fr3)
+    start = home_pose(fr3)
+    goal = start.copy()
+    goal[:3, 3] += [0.2, -0.2, -0.1]
+    ik = StreamingIK(fr3, q0)
+    run = playback(ik, [goal] * 400, stop_at=250)  # stop mid-motion, at speed
+    speeds = np.abs(np.diff(run.commands[:250], axis=0)).max()
+    assert speeds > 1e-4, "the stop should happen at speed"
+    assert run.stop_ticks > 10
+    statuses = [c.status for c in run.outputs]
+    assert Status.STOPPING in statuses and statuses[-1] == Status.AT_REST
+    assert_accepted(fr3, run)
+
+
+def test_elbow_flip_request_is_refused_and_joint_4_keeps_its_side(fr3):
+    q0 = home_configuration(fr3)
+    target = home_pose(fr3)
+    target[0, 3] += 0.5  # stretches the arm towards full extension
+    ik = StreamingIK(fr3, q0)
+    outputs = [ik.step(target, elbow=(0.0, +1.0)) for _ in range(1500)]
+    assert "refused" in outputs[0].reason
+    q4 = np.array([c.q[3] for c in outputs])
+    assert np.all(q4 < fr3.q_elbow_flip)
+    report = check_trajectory(fr3, np.array([c.q for c in outputs] + [outputs[-1].q] * 0), q0)
+    assert report["elbow_flip"].passed
+
+
+def test_elbow_q3_request_moves_joint_3_in_the_null_space(fr3):
+    q0 = home_configuration(fr3)
+    target = home_pose(fr3)
+    ik = StreamingIK(fr3, q0)
+    outputs = [ik.step(target, elbow=(0.3, -1.0)) for _ in range(3000)]
+    assert outputs[-1].q[2] == pytest.approx(0.3, abs=0.05)
+    assert outputs[-1].position_error < 1e-4
+
+
+def test_other_qpsolvers_backend_gives_the_same_commands(fr3):
+    q0 = home_configuration(fr3)
+    _, poses = circle(home_pose(fr3), radius=0.1, period=2.0, duration=1.0, ramp=1.0)
+    a = playback(StreamingIK(fr3, q0, solver="osqp"), poses)
+    b = playback(StreamingIK(fr3, q0, solver="daqp"), poses)
+    assert np.max(np.abs(a.commands - b.commands)) < 1e-8
+
+
+def test_unknown_solver_is_a_clear_error(fr3):
+    with pytest.raises(ValueError, match="not installed"):
+        StreamingIK(fr3, home_configuration(fr3), solver="no_such_solver")
+
+
+def test_unreachable_target_is_reported(fr3):
+    q0 = home_configuration(fr3)
+    far = home_pose(fr3)
+    far[0, 3] += 1.5
+    ik = StreamingIK(fr3, q0)
+    run = playback(ik, [far] * 2500)
+    assert Status.UNREACHABLE.value in run.statuses
+    assert_accepted(fr3, run)

@@ -1,0 +1,101 @@
+"""Property-based hostile target streams: whatever the caller sends, the robot accepts.
+
+Each example is a 2 000-tick stream built from random segments — holds, jumps of up to
+0.5 m, poses out of reach, the singular stretched pose, 180° orientation flips, noisy
+teleoperation, smooth drifts, invalid targets (NaN, wrong shape, non-orthonormal) — with a
+stop() at a random moment and lost packets (2 ms periods), from a random start
+configuration. The validator must find zero necessary-condition violations in the 1 kHz
+command sequence the robot saw, and the motion must end at rest after stop().
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from qpik.check import check_trajectory
+from qpik.paths import home_configuration
+from qpik.playback import playback
+from qpik.robot import Robot
+from qpik.stream import StreamingIK
+
+TICKS = 2000
+ROBOTS = {name: Robot.load(name) for name in ("fr3", "panda")}
+
+SEGMENTS = ["hold", "jump", "unreachable", "singular", "flip", "teleop", "drift", "invalid"]
+
+
+def _rot_z(angle: float) -> np.ndarray:
+    c, s = np.cos(angle), np.sin(angle)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def _segment(kind: str, base: np.ndarray, length: int, rng: np.random.Generator) -> list:
+    pose = base.copy()
+    if kind == "hold":
+        return [pose] * length
+    if kind == "jump":
+        pose[:3, 3] += rng.uniform(-0.5, 0.5, 3)
+        return [pose] * length
+    if kind == "unreachable":
+        direction = rng.normal(size=3)
+        pose[:3, 3] = direction / np.linalg.norm(direction) * rng.uniform(1.2, 3.0)
+        return [pose] * length
+    if kind == "singular":  # fully stretched straight up: every arm joint aligned
+        pose[:3, :3] = np.eye(3)
+        pose[:3, 3] = [0.0, 0.0, 0.333 + 0.316 + 0.384 + 0.088 + 0.107]
+        return [pose] * length
+    if kind == "flip":
+        pose[:3, :3] = pose[:3, :3] @ _rot_z(np.pi)
+        return [pose] * length
+    if kind == "teleop":
+        out, p = [], pose[:3, 3].copy()
+        for _ in range(length):
+            p = p + rng.normal(0.0, 0.002, 3)
+            T = pose.copy()
+            T[:3, 3] = p
+            out.append(T)
+        return out
+    if kind == "drift":
+        velocity = rng.uniform(-0.5, 0.5, 3)
+        out = []
+        for k in range(length):
+            T = pose.copy()
+            T[:3, 3] += velocity * k * 1e-3
+            out.append(T)
+        return out
+    bad = [np.full((4, 4), np.nan), np.eye(3), pose * 1.5, "garbage", None]
+    return [bad[rng.integers(len(bad))] for _ in range(length)]
+
+
+@st.composite
+def hostile_streams(draw):
+    name = draw(st.sampled_from(sorted(ROBOTS)))
+    seed = draw(st.integers(0, 2**32 - 1))
+    kinds = draw(st.lists(st.sampled_from(SEGMENTS), min_size=1, max_size=6))
+    stop_at = draw(st.one_of(st.none(), st.integers(0, TICKS - 1)))
+    n_lost = draw(st.integers(0, 20))
+    return name, seed, kinds, stop_at, n_lost
+
+
+@settings(max_examples=int(__import__("os").environ.get("QPIK_HOSTILE_EXAMPLES", "200")), deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
+@given(hostile_streams())
+def test_hostile_streams_are_always_accepted(params):
+    name, seed, kinds, stop_at, n_lost = params
+    robot = ROBOTS[name]
+    rng = np.random.default_rng(seed)
+    lim = robot.safe_joint_limits
+    q0 = np.clip(home_configuration(robot) + rng.uniform(-0.4, 0.4, 7), lim.position_min + 0.05, lim.position_max - 0.05)
+    q0[3] = min(q0[3], robot.q_elbow_flip - 0.1)
+    base = robot.fk(q0)
+    cuts = np.sort(rng.choice(np.arange(1, TICKS), size=len(kinds) - 1, replace=False)) if len(kinds) > 1 else []
+    bounds = [0, *cuts, TICKS]
+    targets = []
+    for kind, a, b in zip(kinds, bounds[:-1], bounds[1:]):
+        targets += _segment(kind, base, int(b - a), rng)
+    lost = rng.choice(np.arange(2, TICKS), size=n_lost, replace=False)
+    run = playback(StreamingIK(robot, q0), targets, stop_at=stop_at, lost=lost)
+    report = check_trajectory(robot, run.commands, q0)
+    assert report.ok, f"{name} {kinds} stop_at={stop_at} lost={len(lost)}\n{report.table()}"
+    assert run.reached_rest
