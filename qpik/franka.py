@@ -10,9 +10,11 @@ pylibfranka's external joint position control loop::
                           period=period.to_sec())
             control.writeOnce(JointPositions(cmd.q))
 
-* The controller starts at rest at the measured ``state.q`` of the first read, so the first
-  command satisfies the start condition (``q = q_c``). On that first read the controller's
-  own state is used (the robot has not run a cycle of this motion yet); afterwards every tick
+* The controller starts at rest at ``state.q_d`` of the first read (the robot's desired
+  position, which an idle robot holds at its measured position; libfranka's own motion
+  generators start from it too), so the first command satisfies the start condition
+  (``q = q_c``). On that first tick the controller's own state is used (the robot has not
+  run a cycle of this motion yet); afterwards every tick
   hands the controller the robot's reported previous desired state and the measured period,
   so after lost packets (period 2 ms or more, desired state extrapolated by the robot at
   constant acceleration) it continues from what the robot actually executed.
@@ -202,7 +204,7 @@ def _control_loop(control: Any, franka: Any, robot: "Robot", sampler: PathSample
     from qpik.stream import StreamingIK
 
     state, period = control.readOnce()
-    q_start = np.array(state.q, dtype=float)
+    q_start = np.array(state.q_d, dtype=float)
     result.q_start = q_start
     ik = StreamingIK(robot, q_start, dt=CONTROL_PERIOD, frame=frame, solver=solver)
     t, stop_time = sampler.start, None
