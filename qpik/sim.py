@@ -33,7 +33,7 @@ from __future__ import annotations
 import os
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, fields
 from typing import TYPE_CHECKING, Any
 
 import mujoco
@@ -180,12 +180,6 @@ class SimHistory:
     dq_commanded: np.ndarray
 
 
-@dataclass
-class _Recorder:
-    rows: dict[str, list[np.ndarray]] = field(default_factory=lambda: {k: [] for k in
-                                              ("q", "dq", "tau", "q_commanded", "dq_commanded")})
-
-
 class Simulator:
     """The arm in MuJoCo under a joint impedance controller (module docstring), 1 step per
     command. ``stiffness``/``damping`` (7,) default to :data:`STIFF_STIFFNESS`/:data:`STIFF_DAMPING`."""
@@ -208,7 +202,7 @@ class Simulator:
         self.data.qpos[:] = q0
         mujoco.mj_forward(self.model, self.data)
         self._mass = np.zeros((self.model.nv, self.model.nv))
-        self._record = _Recorder()
+        self._rows: dict[str, list[np.ndarray]] = {f.name: [] for f in fields(SimHistory) if f.name != "time"}
         self._viewer: Any = None
         self._wall_start = 0.0
 
@@ -243,18 +237,16 @@ class Simulator:
         d.qfrc_applied[:] = tau
         mujoco.mj_step(m, d)
         state = SimState(d.qpos.copy(), d.qvel.copy(), tau)
-        rows = self._record.rows
         for key, value in (("q", state.q), ("dq", state.dq), ("tau", tau), ("q_commanded", q_c), ("dq_commanded", dq_c)):
-            rows[key].append(value)
+            self._rows[key].append(value)
         if self._viewer is not None:
             self._sync_viewer()
         return state
 
     def history(self) -> SimHistory:
         """The recorded steps as arrays (row k: the state after step k+1)."""
-        rows = self._record.rows
-        n = len(rows["q"])
-        arrays = {k: np.array(v).reshape(n, DOF) for k, v in rows.items()}
+        n = len(self._rows["q"])
+        arrays = {k: np.array(v).reshape(n, DOF) for k, v in self._rows.items()}
         return SimHistory(time=self.dt * np.arange(1, n + 1), **arrays)
 
     # ------------------------------------------------------------------ viewer
