@@ -93,13 +93,14 @@ def _inertia(link) -> pin.Inertia:
     return pin.Inertia(link.mass, link.com.copy(), link.inertia_matrix)
 
 
-def _add_tool_frames(model: pin.Model, robot: "Robot", flange_parent: int, T_parent_flange: np.ndarray) -> None:
+def _add_tool_frames(model: pin.Model, robot: "Robot", flange_parent: int, T_parent_flange: np.ndarray,
+                     with_payload: bool = True) -> None:
     model.addFrame(pin.Frame("flange", flange_parent, _se3(T_parent_flange), pin.FrameType.OP_FRAME))
     for name, tool in robot.tools.items():
         if name == "flange":
             continue
         model.addFrame(pin.Frame(name, flange_parent, _se3(T_parent_flange @ tool.transform), pin.FrameType.OP_FRAME))
-    if robot.tool.payload:
+    if with_payload and robot.tool.payload:
         T_parent_tool_base = T_parent_flange @ _rot_only(robot.tool.transform)
         for part in robot.payloads[robot.tool.payload]:
             model.appendBodyToJoint(flange_parent, _inertia(part), _se3(T_parent_tool_base))
@@ -132,14 +133,17 @@ def _model_from_dh(robot: "Robot") -> pin.Model:
 
 def _model_from_urdf(robot: "Robot") -> pin.Model:
     """Read a URDF (e.g. example-robot-data's panda.urdf); keeps its 7 arm joints, locks the rest
-    at zero, and takes the frame named ``*link8`` as the flange."""
+    at zero, and takes the frame named ``*link8`` as the flange. Whatever the URDF attaches
+    beyond the flange (e.g. a hand) is its own payload: the config's is not added again."""
     full = pin.buildModelFromUrdf(robot.urdf)
     arm = [f"{p}joint{i}" for i in range(1, 8) for p in ("panda_", "fr3_", "")]
     lock = [j for j in range(1, full.njoints) if full.names[j] not in arm]
     model = pin.buildReducedModel(full, lock, pin.neutral(full)) if lock else full
     flange = next(f for f in model.frames if f.name.endswith("link8"))
     T_parent_flange = flange.placement.homogeneous
-    _add_tool_frames(model, robot, flange.parentJoint, T_parent_flange)
+    beyond_flange = any(f.parentJoint == flange.parentJoint and f.type == pin.FrameType.BODY
+                        and not f.name.endswith(("link7", "link8")) for f in model.frames)
+    _add_tool_frames(model, robot, flange.parentJoint, T_parent_flange, with_payload=not beyond_flange)
     for i in range(7):
         model.addFrame(pin.Frame(f"link{i + 1}", i + 1, pin.SE3.Identity(), pin.FrameType.OP_FRAME))
     return model
