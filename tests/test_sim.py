@@ -176,3 +176,11 @@ def test_demo_with_a_targets_file_writes_plots_and_commands(tmp_path, monkeypatc
     trajectory = load_joint_trajectory(out / "commands.csv")
     np.testing.assert_array_equal(trajectory.q_start, HOME)
     assert len(trajectory.commands) > 500
+
+
+def test_demo_on_the_panda_with_the_hand_is_accepted():
+    from qpik.demo import run_demo
+
+    result = run_demo("panda", duration=1.5, tool="hand", out=None, quiet=True)
+    assert result.robot.name == "panda" and result.robot.ee_frame == "hand"
+    assert result.ok, result.report.table()
