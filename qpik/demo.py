@@ -186,9 +186,10 @@ def _held(pose: np.ndarray, offset: list[float]) -> Callable[[float], np.ndarray
 # ---------------------------------------------------------------------------- the run
 def run_demo(robot_name: str = "fr3", duration: float | None = 10.0, *, tool: str = "flange",
              targets: str | Path | None = None, out: str | Path | None = "demo-output", viewer: bool = False,
-             quiet: bool = False, solver: str = "osqp", dt: float = 1e-3) -> DemoResult:
+             quiet: bool = False, solver: str | None = None, dt: float = 1e-3) -> DemoResult:
     """Run the demo (module docstring) and return its :class:`DemoResult`; ``out=None`` writes
-    no files. ``duration`` None means 10 s for the figure-eight, the file's length for ``targets``."""
+    no files. ``duration`` None means 10 s for the figure-eight, the file's length for ``targets``;
+    ``solver`` None keeps StreamingIK's default QP solver."""
     from qpik.check import check_trajectory
     from qpik.paths import home_configuration
     from qpik.sim import Simulator, ViewerUnavailable
@@ -203,7 +204,7 @@ def run_demo(robot_name: str = "fr3", duration: float | None = 10.0, *, tool: st
     if not (np.isfinite(duration) and duration >= 10 * dt):
         raise ValueError(f"duration must be at least {10 * dt:g} s, got {duration!r}")
     q_start = home_configuration(robot)
-    ik = StreamingIK(robot, q_start, dt=dt, solver=solver)
+    ik = StreamingIK(robot, q_start, dt=dt, **({} if solver is None else {"solver": solver}))
     sim = Simulator(robot, q_start, dt=dt)
     if viewer:
         try:

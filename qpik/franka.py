@@ -148,14 +148,15 @@ class FrankaRunResult:
 
 
 def run_path(robot_ip: str, times: Any, poses: Any, robot: "Robot", *, franka: Any = None,
-             frame: str | None = None, solver: str = "osqp", realtime: bool = True,
+             frame: str | None = None, solver: str | None = None, realtime: bool = True,
              stop_requested: Callable[[], bool] | None = None, max_stop_time: float = 5.0) -> FrankaRunResult:
     """Drive the robot at ``robot_ip`` along the Cartesian path (``times`` s, ``poses`` 4×4 in
     the base frame, of ``frame``, default ``robot.ee_frame``) with :class:`StreamingIK`; see
     the module docstring. ``franka`` is the pylibfranka module (default: imported; tests pass a
-    stand-in). ``realtime=False`` uses ``RealtimeConfig.kIgnore``. If the controller is not at
-    rest ``max_stop_time`` s after ``stop()``, the motion is stopped with ``robot.stop()`` and
-    reported as an error. Bad arguments raise ValueError/QpikError before connecting."""
+    stand-in). ``solver`` None keeps StreamingIK's default QP solver. ``realtime=False`` uses
+    ``RealtimeConfig.kIgnore``. If the controller is not at rest ``max_stop_time`` s after
+    ``stop()``, the motion is stopped with ``robot.stop()`` and reported as an error. Bad
+    arguments raise ValueError/QpikError before connecting."""
     sampler = PathSampler(times, poses)
     if not (math.isfinite(max_stop_time) and max_stop_time > 0):
         raise ValueError(f"max_stop_time must be a positive number of seconds, got {max_stop_time!r}")
@@ -198,7 +199,7 @@ class _Log:
         result.lost_cycles = int(sum(max(0, round(p / CONTROL_PERIOD) - 1) for p in self.periods))
 
 
-def _control_loop(control: Any, franka: Any, robot: "Robot", sampler: PathSampler, frame: str | None, solver: str,
+def _control_loop(control: Any, franka: Any, robot: "Robot", sampler: PathSampler, frame: str | None, solver: str | None,
                   stop_requested: Callable[[], bool] | None, max_stop_time: float,
                   result: FrankaRunResult, log: _Log) -> None:
     from qpik.stream import StreamingIK
@@ -206,7 +207,7 @@ def _control_loop(control: Any, franka: Any, robot: "Robot", sampler: PathSample
     state, period = control.readOnce()
     q_start = np.array(state.q_d, dtype=float)
     result.q_start = q_start
-    ik = StreamingIK(robot, q_start, dt=CONTROL_PERIOD, frame=frame, solver=solver)
+    ik = StreamingIK(robot, q_start, dt=CONTROL_PERIOD, frame=frame, **({} if solver is None else {"solver": solver}))
     t, stop_time = sampler.start, None
     first = True
     while True:
