@@ -103,6 +103,7 @@ class DemoResult:
     measured_position_error: Percentiles
     measured_orientation_error: Percentiles
     joint_tracking_error: float
+    segment_position_error: dict[str, Percentiles]
     solve_time: Percentiles
     step_time: Percentiles
     at_rest: bool
@@ -128,16 +129,17 @@ class DemoResult:
                  f"; recommended (torque) {'ok' if r.recommended_ok else 'violated'}; "
                  f"ended at rest: {'yes' if self.at_rest else 'NO'}",
                  "",
-                 "tracking on the smooth part            p50       p99     p99.9       max",
-                 f"  command  position (mm)        {self.command_position_error.row(1e3)}",
-                 f"  command  orientation (mrad)   {self.command_orientation_error.row(1e3)}",
-                 f"  sim arm  position (mm)        {self.measured_position_error.row(1e3)}",
-                 f"  sim arm  orientation (mrad)   {self.measured_orientation_error.row(1e3)}",
+                 f"{'tracking on the smooth part':<42}{_HEADER}",
+                 _row("command position (mm)", self.command_position_error, 1e3),
+                 *(_row(f"  in {name}", p, 1e3) for name, p in self.segment_position_error.items()),
+                 _row("command orientation (mrad)", self.command_orientation_error, 1e3),
+                 _row("sim arm position (mm)", self.measured_position_error, 1e3),
+                 _row("sim arm orientation (mrad)", self.measured_orientation_error, 1e3),
                  f"  sim arm joint error vs command, max over all ticks: {1e3 * self.joint_tracking_error:.2f} mrad",
                  "",
-                 "tick time (µs)                         p50       p99     p99.9       max",
-                 f"  solve (cmd.solve_time)        {self.solve_time.row(1e6)}",
-                 f"  whole ik.step call            {self.step_time.row(1e6)}",
+                 f"{'tick time (µs)':<42}{_HEADER}",
+                 _row("solve (cmd.solve_time)", self.solve_time, 1e6),
+                 _row("whole ik.step call", self.step_time, 1e6),
                  "",
                  "closest approach to each limit (max value/limit; >= 1 violates)"]
         for c in r.conditions:
@@ -149,6 +151,13 @@ class DemoResult:
         if self.files:
             lines += ["", "wrote " + ", ".join(str(p) for p in self.files)]
         return "\n".join(lines)
+
+
+_HEADER = "      p50       p99     p99.9       max"
+
+
+def _row(label: str, p: Percentiles, scale: float) -> str:
+    return f"  {label:<40}{p.row(scale)}"
 
 
 # ---------------------------------------------------------------------------- schedule
@@ -259,6 +268,8 @@ def run_demo(robot_name: str = "fr3", duration: float | None = 10.0, *, tool: st
         measured_position_error=Percentiles.of(np.linalg.norm(meas_pos - target_pos, axis=1)[smooth]),
         measured_orientation_error=Percentiles.of(meas_rot_err),
         joint_tracking_error=float(np.abs(measured - commands).max()),
+        segment_position_error={s.name: Percentiles.of(np.array(log.position_error)[seg_of_tick == i])
+                                for i, s in enumerate(segments) if s.smooth and len(segments) > 1},
         solve_time=Percentiles.of(log.solve_time), step_time=Percentiles.of(log.step_time),
         at_rest=at_rest, stream_ticks=n_stream, stop_ticks=stop_ticks, wall_time=wall)
     if out is not None:
