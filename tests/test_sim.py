@@ -132,6 +132,34 @@ def test_viewer_without_display_says_so(monkeypatch):
         launch_viewer(model, mujoco.MjData(model))
 
 
+def test_viewer_is_synced_at_about_60_hz_of_simulated_time(monkeypatch):
+    """With a display, open_viewer uses mujoco.viewer.launch_passive (replaced here by a recorder)."""
+    import mujoco.viewer
+
+    class Recorder:
+        def __init__(self):
+            self.syncs, self.closed = 0, False
+
+        def sync(self):
+            self.syncs += 1
+
+        def is_running(self):
+            return True
+
+        def close(self):
+            self.closed = True
+
+    recorder = Recorder()
+    monkeypatch.setenv("DISPLAY", ":0")
+    monkeypatch.setattr(mujoco.viewer, "launch_passive", lambda model, data: recorder)
+    sim = Simulator(Robot.load("fr3"), HOME)
+    sim.open_viewer()
+    for _ in range(170):
+        sim.step(HOME)
+    sim.close_viewer()
+    assert recorder.syncs == 10 and recorder.closed  # every 17 steps (1/60 s rounded to 1 ms ticks)
+
+
 # ---------------------------------------------------------------------------- qpik demo
 @pytest.fixture(scope="module")
 def short_demo():
