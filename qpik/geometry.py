@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from qpik.errors import InvalidTarget
@@ -10,21 +12,26 @@ ORTHONORMAL_TOLERANCE = 1e-5  # max |RᵀR − I| entry accepted for a target ro
 
 
 def so3_log(R: np.ndarray) -> np.ndarray:
-    """Rotation vector ω (rad) with exp([ω]×) = R; robust near 0 and π."""
-    cos = np.clip((np.trace(R) - 1.0) / 2.0, -1.0, 1.0)
-    angle = float(np.arccos(cos))
-    axis_sin = np.array([R[2, 1] - R[1, 2], R[0, 2] - R[2, 0], R[1, 0] - R[0, 1]]) / 2.0
+    """Rotation vector ω (rad) with exp([ω]×) = R; robust near 0 and π (scalar math: this runs
+    several times per 1 kHz tick)."""
+    r00, r01, r02 = float(R[0, 0]), float(R[0, 1]), float(R[0, 2])
+    r10, r11, r12 = float(R[1, 0]), float(R[1, 1]), float(R[1, 2])
+    r20, r21, r22 = float(R[2, 0]), float(R[2, 1]), float(R[2, 2])
+    cos = min(1.0, max(-1.0, (r00 + r11 + r22 - 1.0) / 2.0))
+    angle = math.acos(cos)
+    sx, sy, sz = (r21 - r12) / 2.0, (r02 - r20) / 2.0, (r10 - r01) / 2.0  # sin(θ)·axis
     if angle < 1e-6:
-        return axis_sin  # sin(θ)·axis ≈ θ·axis
-    if np.pi - angle < 1e-4:
+        return np.array([sx, sy, sz])
+    if math.pi - angle < 1e-4:
         # near π: axis from the symmetric part, sign from the skew part
-        B = (R + R.T) / 2.0 - cos * np.eye(3)
+        B = (np.asarray(R, dtype=float) + np.asarray(R, dtype=float).T) / 2.0 - cos * np.eye(3)
         k = int(np.argmax(np.diag(B)))
-        axis = B[:, k] / np.sqrt(max(B[k, k], 1e-300))
-        if axis @ axis_sin < 0:
+        axis = B[:, k] / math.sqrt(max(B[k, k], 1e-300))
+        if axis @ np.array([sx, sy, sz]) < 0:
             axis = -axis
         return angle * axis / np.linalg.norm(axis)
-    return angle / np.sin(angle) * axis_sin
+    f = angle / math.sin(angle)
+    return np.array([f * sx, f * sy, f * sz])
 
 
 def so3_log_many(R: np.ndarray) -> np.ndarray:

@@ -76,8 +76,10 @@ class Kinematics:
 
     def mass_matrix(self, q: np.ndarray) -> np.ndarray:
         """Joint-space inertia M(q) (kg m²), symmetric 7×7."""
-        m = pin.crba(self.model, self.data, np.asarray(q, dtype=float))
-        return np.triu(m) + np.triu(m, 1).T
+        m = pin.crba(self.model, self.data, np.asarray(q, dtype=float)).copy()
+        lower = np.tril_indices(self.model.nv, -1)
+        m[lower] = m.T[lower]  # crba fills the upper triangle
+        return m
 
     def bias_torque(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
         """C(q, dq) dq (Nm), gravity excluded."""

@@ -95,7 +95,8 @@ class Tolerances:
     orientation: float = 1e-3
     reseed_position: float = 2e-4
     reseed_orientation: float = 2e-3
-    unreachable_ticks: int = 50  # averaging window (ticks) of the "arm fell behind" rate
+    unreachable_ticks: int = 200  # no progress towards a still target for this long: unreachable
+    progress: float = 1e-4  # m (orientation counted at 0.1 m/rad) that counts as progress
 
 
 class StreamingIK:
@@ -142,9 +143,11 @@ class StreamingIK:
         self._target = pose.copy()
         self._stopping = False
         self._tick = 0
-        self._behind_rate = 0.0  # running mean of 'the arm fell behind the reference'
+        self._best_error = np.inf  # closest approach to the current target (m, 0.1 m/rad)
+        self._stalled_ticks = 0  # ticks since the last progress towards it
         self._flip_sign = self.bounds.flip_side
         self._posture_weights = np.ones(N)  # per joint; an elbow request raises joint 3's
+        self._allocate_problem()
 
     # ------------------------------------------------------------------ public API
     @property
@@ -180,7 +183,10 @@ class StreamingIK:
         if not self._stopping:
             problem = pose_problem(target)
             if problem is None:
-                self._target = np.asarray(target, dtype=float)
+                target = np.asarray(target, dtype=float)
+                if np.max(np.abs(target - self._target)) > 1e-3:  # a new target: progress restarts
+                    self._best_error, self._stalled_ticks = np.inf, 0
+                self._target = target
             else:
                 target_ok = False
                 reasons.append(f"invalid target rejected ({problem}); holding the last valid target")
@@ -200,6 +206,7 @@ class StreamingIK:
             pos_err = rot_err = float("nan")
         else:
             pos_err = rot_err = float("nan")
+        self._track_progress(pos_err + 0.1 * rot_err)
         if status == Status.LIMITED and pos_err <= self.tol.position and rot_err <= self.tol.orientation:
             status = Status.TRACKING
         self._tick += 1
@@ -230,7 +237,7 @@ class StreamingIK:
             c_lo, c_hi = np.where(bad_rows, mid, c_lo), np.where(bad_rows, mid, c_hi)
         return q0, pose0, J, lower, upper, c_lo, c_hi, restricted
 
-    def _solve(self, prob: TickProblem, lower, upper, fallback_delta, reasons: list[str]):
+    def _solve(self, prob: TickProblem, lower, upper, reasons: list[str]):
         """Solve; clip to the exact joint intervals (solver tolerance never decides safety)."""
         t0 = time.perf_counter()
         sol = self.solver.solve(prob)
@@ -240,28 +247,25 @@ class StreamingIK:
         solve_time = time.perf_counter() - t0
         if sol.z is None:
             reasons.append(f"QP failed ({sol.status}); braking joint by joint")
-            return np.clip(fallback_delta, lower, upper), False, solve_time, sol.iterations
+            return np.clip(self.bounds.brake_delta(self.state), lower, upper), False, solve_time, sol.iterations
         return np.clip(sol.z[:N] * self.scale, lower, upper), True, solve_time, sol.iterations
 
     def _track_tick(self, reasons: list[str]):
         w = self.weights
-        behind = self._arm_behind()
-        if behind:
+        if self._arm_behind():
             self._reseed_reference()
-        self._behind_rate += (float(behind) - self._behind_rate) / self.tol.unreachable_ticks
         q0, pose0, J, lower, upper, c_lo, c_hi, restricted = self._constraints(reasons)
         ref = self.reference.update(self._target)
         e = pose_error(ref, pose0)
-        sigma_min = float(np.linalg.svd(J[:3], compute_uv=False)[-1])
+        sigma_min = float(np.sqrt(max(np.linalg.eigvalsh(J[:3] @ J[:3].T)[0], 0.0)))
         damping = w.posture
         if sigma_min < w.singular_threshold:
             damping += w.singular_damping * (1.0 - sigma_min / w.singular_threshold) ** 2
         prob = self._assemble(J, e, 1.0, self._posture_delta(), damping, lower, upper, c_lo, c_hi, q0)
-        brake = self.bounds.brake_delta(self.state)
-        delta, solved, solve_time, iterations = self._solve(prob, lower, upper, brake, reasons)
+        delta, solved, solve_time, iterations = self._solve(prob, lower, upper, reasons)
         if not solved:
             status = Status.FALLBACK
-        elif self._behind_rate > 0.25:
+        elif self._stalled_ticks > self.tol.unreachable_ticks:
             status = Status.UNREACHABLE
             reasons.append("target out of reach within the limits; holding as close as possible")
         else:
@@ -280,34 +284,44 @@ class StreamingIK:
         q0, pose0, J, lower, upper, c_lo, c_hi, restricted = self._constraints(reasons)
         brake = self.bounds.brake_delta(s)
         prob = self._assemble(J, np.zeros(6), 0.0, brake, 1.0, lower, upper, c_lo, c_hi, q0)
-        delta, solved, solve_time, iterations = self._solve(prob, lower, upper, brake, reasons)
+        delta, solved, solve_time, iterations = self._solve(prob, lower, upper, reasons)
         return delta, (Status.STOPPING if solved else Status.FALLBACK), solve_time, iterations, restricted
 
     def _assemble(self, J, e, task_weight, delta_des, damping, lower, upper, c_lo, c_hi, q0) -> TickProblem:
+        """Fill the preallocated QP arrays (see qpik.qp for the scaled formulation)."""
         s_ref, S = self._scale_ref, self.scale
-        W = np.repeat([1.0, self.weights.orientation], 3) * np.sqrt(task_weight)
+        W = self._task_weights * np.sqrt(task_weight)
         JS = J * S  # (6, 7): task rows in x
         WJS = W[:, None] * JS
-        P = np.zeros((2 * N, 2 * N))
         damping = damping * self._posture_weights
-        P[:N, :N] = (WJS.T @ WJS + np.diag(damping * S * S)) / s_ref**2
-        P[N:, N:] = np.eye(N) * self.weights.torque_slack / 1e2
-        q = np.zeros(2 * N)
+        P, q, A, lo, hi = self._P, self._q, self._A, self._lo, self._hi
+        P[:N, :N] = WJS.T @ WJS
+        P[self._diag, self._diag] += damping * S * S
+        P[:N, :N] /= s_ref**2
         q[:N] = -(WJS.T @ (W * e) + damping * S * delta_des) / s_ref**2
-        A = np.zeros((N + 6 + N, 2 * N))
-        A[:N, :N] = np.eye(N)
         A[N:N + 6, :N] = JS / s_ref
-        lo = np.concatenate([lower / S, c_lo / s_ref, np.full(N, -np.inf)])
-        hi = np.concatenate([upper / S, c_hi / s_ref, np.full(N, np.inf)])
+        lo[:N], hi[:N] = lower / S, upper / S
+        lo[N:N + 6], hi[N:N + 6] = c_lo / s_ref, c_hi / s_ref
         if self.enforce_torque:
             Mdt, t_lo, t_hi = self.torque.rows(q0, self.state.v, self.state.a, self.torque_prev)
-            rate = self.torque.torque_rate_max * self.dt  # Nm per tick: row scale
-            A[N + 6:, :N] = Mdt * S / rate[:, None]
-            A[N + 6:, N:] = -np.eye(N)
-            lo[N + 6:], hi[N + 6:] = t_lo / rate, t_hi / rate
-        else:
-            A[N + 6:, N:] = np.eye(N)
+            A[N + 6:, :N] = Mdt * S / self._rate_scale[:, None]
+            lo[N + 6:], hi[N + 6:] = t_lo / self._rate_scale, t_hi / self._rate_scale
         return TickProblem(P, q, A, lo, hi)
+
+    def _allocate_problem(self) -> None:
+        """The QP arrays, reused every tick; the constant blocks are filled once."""
+        m = N + 6 + N
+        self._task_weights = np.repeat([1.0, self.weights.orientation], 3)
+        self._diag = np.arange(N)
+        self._rate_scale = self.torque.torque_rate_max * self.dt  # Nm per tick: torque row scale
+        self._P = np.zeros((2 * N, 2 * N))
+        self._P[N:, N:] = np.eye(N) * self.weights.torque_slack / 1e2
+        self._q = np.zeros(2 * N)
+        self._A = np.zeros((m, 2 * N))
+        self._A[:N, :N] = np.eye(N)
+        self._A[N + 6:, N:] = -np.eye(N) if self.enforce_torque else np.eye(N)
+        self._lo = np.full(m, -np.inf)
+        self._hi = np.full(m, np.inf)
 
     def _posture_delta(self) -> np.ndarray:
         """Δ (rad) of a critically damped third-order pull towards the posture:
@@ -324,6 +338,14 @@ class StreamingIK:
         self.torque_prev = self.kin.inverse_dynamics(new.q, new.v, new.a)
 
     # ------------------------------------------------------------------ helpers
+    def _track_progress(self, error: float) -> None:
+        if not np.isfinite(error):
+            return
+        if error < self._best_error - self.tol.progress or error <= self.tol.position:
+            self._best_error, self._stalled_ticks = min(error, self._best_error), 0
+        else:
+            self._stalled_ticks += 1
+
     def _arm_behind(self) -> bool:
         """The last command's pose is further from the reference than the re-seed tolerance."""
         err = self.reference.error_to(self.history.pose)

@@ -127,10 +127,12 @@ def test_elbow_q3_request_moves_joint_3_in_the_null_space(fr3):
 
 def test_other_qpsolvers_backend_gives_the_same_commands(fr3):
     q0 = home_configuration(fr3)
-    _, poses = circle(home_pose(fr3), radius=0.1, period=2.0, duration=1.0, ramp=1.0)
-    a = playback(StreamingIK(fr3, q0, solver="osqp"), poses)
-    b = playback(StreamingIK(fr3, q0, solver="daqp"), poses)
-    assert np.max(np.abs(a.commands - b.commands)) < 1e-8
+    _, poses = circle(home_pose(fr3), radius=0.1, period=2.0, duration=2.0, ramp=1.0)
+    runs = [playback(StreamingIK(fr3, q0, solver=name), poses) for name in ("daqp", "osqp", "qpsolvers:daqp")]
+    for run in runs[1:]:
+        assert np.max(np.abs(run.commands - runs[0].commands)) < 1e-8
+    for run in runs:
+        assert_accepted(fr3, run)
 
 
 def test_unknown_solver_is_a_clear_error(fr3):

@@ -73,6 +73,7 @@ class JointMotionBounds:
         self.jerk[ELBOW_JOINT] = min(self.jerk[ELBOW_JOINT], c.elbow_jerk_max)
         velocity_cap[ELBOW_JOINT] = min(velocity_cap[ELBOW_JOINT], c.elbow_velocity_max)
         self.velocity_cap = velocity_cap
+        self._reach = self.jerk * dt**3  # the furthest one tick of jerk moves a joint (rad)
         self.envelope_deceleration = self.acceleration * envelope_deceleration_fraction
         self.envelope_jerk = self.jerk * envelope_jerk_fraction
         self.position_min = s.position_min.copy()
@@ -90,7 +91,10 @@ class JointMotionBounds:
         self._env_jerk2 = np.tile(self.envelope_jerk, 2)
         u, l = self.upper_side, self.lower_side
         self._sides2 = BrakeSide(*(np.concatenate([getattr(u, f), getattr(l, f)]) for f in BrakeSide.__dataclass_fields__))
-        self._table_upper, self._table_lower = _cached_table(self)
+        upper_table, lower_table = _cached_table(self)
+        self._tables = np.concatenate([upper_table, lower_table])  # (2L, 7): upper side, then lower
+        self._joint2 = np.tile(np.arange(7), 2)
+        self._side2 = np.repeat([0, 1], 7)
 
     def _brake_sides(self, robot: Robot) -> tuple[BrakeSide, BrakeSide]:
         model = robot.velocity_model
@@ -119,25 +123,25 @@ class JointMotionBounds:
         dt = self.dt
         q, v, a = state.q, state.v, state.a
         q0 = q + v * dt + a * dt * dt
-        reach = self.jerk * dt**3
-        lo_prev, hi_prev = self.velocity_bounds(q)
-        lo_new, _ = self.velocity_bounds(q0 - reach)
-        _, hi_new = self.velocity_bounds(q0 + reach)
+        reach = self._reach
+        # bounds at the previous position and at both ends of the reachable next positions
+        lo_v, hi_v = self.velocity_bounds(np.stack([q, q0 - reach, q0 + reach]))
         free = v + a * dt
-        candidates = [
-            ((-self.acceleration - a) * dt * dt, (self.acceleration - a) * dt * dt),
-            ((np.maximum(lo_prev, lo_new) - free) * dt, (np.minimum(hi_prev, hi_new) - free) * dt),
-            (self.position_min - q0, self.position_max - q0),
-        ]
-        lower, upper = -reach.copy(), reach.copy()
-        consistent = True
-        for lo, hi in candidates:
-            new_lower, new_upper = np.maximum(lower, lo), np.minimum(upper, hi)
+        lo = np.stack([(-self.acceleration - a) * dt * dt, (np.maximum(lo_v[0], lo_v[1]) - free) * dt,
+                       self.position_min - q0])
+        hi = np.stack([(self.acceleration - a) * dt * dt, (np.minimum(hi_v[0], hi_v[2]) - free) * dt,
+                       self.position_max - q0])
+        lower = np.maximum.reduce(np.vstack([-reach[None], lo]))
+        upper = np.minimum.reduce(np.vstack([reach[None], hi]))
+        if np.all(lower <= upper):
+            return lower, upper, True
+        lower, upper = -reach.copy(), reach.copy()  # relax in priority order
+        for lo_k, hi_k in zip(lo, hi):
+            new_lower, new_upper = np.maximum(lower, lo_k), np.minimum(upper, hi_k)
             empty = new_lower > new_upper
-            consistent &= not empty.any()
             lower = np.where(empty, lower, new_lower)
             upper = np.where(empty, upper, new_upper)
-        return lower, upper, bool(consistent)
+        return lower, upper, False
 
     def brakeable(self, state: JointState) -> np.ndarray:
         """Per joint: a stop within the envelope's deceleration and jerk exists from ``state``."""
@@ -222,17 +226,16 @@ class JointMotionBounds:
     def _near_limit(self, state: JointState, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
         """(2·7,) mask: sides whose reachable next states are not all covered by the table."""
         dt, J = self.dt, self.envelope_jerk
-        levels = len(self._table_upper)
-        out = []
-        for sign, delta, table in ((1.0, upper, self._table_upper), (-1.0, lower, self._table_lower)):
-            a_new = sign * (state.a + delta / dt**2)
-            v_new = sign * (state.v + state.a * dt + delta / dt)
-            speed = v_new + np.maximum(a_new, 0.0) ** 2 / (2.0 * J)
-            level = np.ceil(np.maximum(speed, 0.0) / self.velocity_cap * (levels - 1)).astype(int)
-            covered = level < levels
-            band = table[np.minimum(level, levels - 1), np.arange(7)]
-            out.append(~covered | (sign * (state.q + (state.v + state.a * dt) * dt + delta) > band))
-        return np.concatenate(out)
+        levels = len(self._tables) // 2
+        sign = self._side_sign
+        delta = np.concatenate([upper, lower])
+        a_new = sign * (np.tile(state.a, 2) + delta / dt**2)
+        v_new = sign * np.tile(state.v + state.a * dt, 2) + sign * delta / dt
+        speed = v_new + np.maximum(a_new, 0.0) ** 2 / (2.0 * J[self._joint2])
+        level = np.ceil(np.maximum(speed, 0.0) / self.velocity_cap[self._joint2] * (levels - 1)).astype(int)
+        band = self._tables[np.minimum(level, levels - 1) + self._side2 * levels, self._joint2]
+        q_new = sign * (np.tile(state.q + (state.v + state.a * dt) * dt, 2) + delta)
+        return (level >= levels) | (q_new > band)
 
     def _side_ok(self, state: JointState, deltas: np.ndarray) -> np.ndarray:
         """Upper-side check for deltas[..., :n], mirrored lower-side check for deltas[..., n:]."""
