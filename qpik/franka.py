@@ -204,23 +204,13 @@ def _control_loop(control: Any, franka: Any, robot: "Robot", sampler: PathSample
                   result: FrankaRunResult, log: _Log) -> None:
     from qpik.stream import StreamingIK
 
-    state, period = control.readOnce()
+    state, _ = control.readOnce()
     q_start = np.array(state.q_d, dtype=float)
     result.q_start = q_start
     ik = StreamingIK(robot, q_start, dt=CONTROL_PERIOD, frame=frame, **({} if solver is None else {"solver": solver}))
-    t, stop_time = sampler.start, None
-    first = True
+    t, dt, stop_time = sampler.start, 0.0, None
+    cmd = ik.step(sampler(t))  # first tick: the controller's own rest state at q_start
     while True:
-        if first:
-            dt = 0.0
-            cmd = ik.step(sampler(t))
-        else:
-            state, period = control.readOnce()
-            dt = float(period.to_sec())
-            t += dt
-            cmd = ik.step(sampler(t), q_d=np.asarray(state.q_d, dtype=float), dq_d=np.asarray(state.dq_d, dtype=float),
-                          ddq_d=np.asarray(state.ddq_d, dtype=float), period=dt)
-        first = False
         q = np.array(cmd.q, dtype=float)
         log.commands.append(q)
         log.periods.append(dt)
@@ -230,16 +220,20 @@ def _control_loop(control: Any, franka: Any, robot: "Robot", sampler: PathSample
             ik.stop()
             stop_time = t
         out = franka.JointPositions(q.tolist())
-        at_rest = stop_time is not None and ik.at_rest and last_commands_identical(log.commands, 3)
-        if at_rest:
-            out.motion_finished = True
+        finish = stop_time is not None and ik.at_rest and last_commands_identical(log.commands, 3)
+        out.motion_finished = finish
         control.writeOnce(out)
-        if at_rest:
+        if finish:
             result.finished = True
             return
         if stop_time is not None and t - stop_time > max_stop_time:
             result.error = f"controller not at rest {max_stop_time:g} s after stop(); motion stopped with robot.stop()"
             return
+        state, period = control.readOnce()
+        dt = float(period.to_sec())
+        t += dt
+        cmd = ik.step(sampler(t), q_d=np.asarray(state.q_d, dtype=float), dq_d=np.asarray(state.dq_d, dtype=float),
+                      ddq_d=np.asarray(state.ddq_d, dtype=float), period=dt)
 
 
 def last_commands_identical(commands: list[np.ndarray], n: int = 3) -> bool:

@@ -120,6 +120,19 @@ def test_bridge_reports_a_control_exception_mid_motion(fr3, path):
     assert sum(result.statuses.values()) == 400
 
 
+def test_bridge_never_finishes_a_motion_that_is_not_at_rest(monkeypatch, fr3, path):
+    """If the controller does not reach rest after stop(), no motion_finished is sent: the
+    motion is stopped with robot.stop() and the failure reported."""
+    import qpik.stream
+
+    monkeypatch.setattr(qpik.stream.StreamingIK, "at_rest", property(lambda self: False))
+    fake = FakeFranka(fr3, home_configuration(fr3))
+    result = run_path(IP, *path, fr3, franka=fake, max_stop_time=0.05)
+    assert not result.finished and not fake.finished and fake.stopped
+    assert result.error.startswith("controller not at rest 0.05 s after stop()")
+    assert 1550 <= result.ticks <= 1555  # 1.5 s path, then 0.05 s of stopping, 1 ms ticks
+
+
 def test_bridge_rejects_a_bad_path_before_connecting(fr3):
     fake = FakeFranka(fr3, home_configuration(fr3))
     with pytest.raises(ValueError, match="strictly increasing"):
