@@ -9,7 +9,7 @@ import argparse
 import importlib
 import sys
 
-COMMANDS = ["info", "demo", "run", "check", "plot", "optimize"]
+COMMANDS = ["info", "demo", "stream", "optimize", "check", "plot", "run"]
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -169,3 +169,38 @@ def step(pose, offset: Sequence[float], at_time: float, duration: float,
     poses = np.repeat(base[None], len(t), axis=0)
     poses[t >= at_time] = jumped
     return t, poses
+
+
+def resample(times, poses, dt: float = 1e-3) -> np.ndarray:
+    """Poses at every ``dt`` from times[0] to times[-1]: positions by a natural cubic spline,
+    orientations by a cubic spline of the rotation vector relative to the first sample,
+    w_k = log(R_0ᵀ R_k), unwrapped across ±π so it stays continuous; R(t) = R_0 exp(w(t))
+    passes through every sample. A path sampled at e.g.
+    100 Hz thus reaches the streaming controller with continuous velocity and acceleration."""
+    from scipy.interpolate import CubicSpline
+
+    from qpik.geometry import so3_log
+
+    times = np.asarray(times, dtype=float)
+    poses = np.asarray(poses, dtype=float)
+    ticks = np.arange(times[0], times[-1] + 0.5 * dt, dt)
+    if len(times) < 2:
+        return np.repeat(poses[:1], len(ticks), axis=0)
+    R0 = poses[0, :3, :3]
+    rotvec = np.zeros((len(poses), 3))
+    for k in range(1, len(poses)):
+        w = so3_log(R0.T @ poses[k, :3, :3])
+        angle = np.linalg.norm(w)
+        if angle > 1e-9:  # the same rotation written with the angle 2π away, if closer to w_{k-1}
+            alt = w - 2.0 * np.pi * w / angle
+            if np.linalg.norm(alt - rotvec[k - 1]) < np.linalg.norm(w - rotvec[k - 1]):
+                w = alt
+        rotvec[k] = w
+    spline_p = CubicSpline(times, poses[:, :3, 3], bc_type="natural")
+    spline_w = CubicSpline(times, rotvec, bc_type="natural")
+    out = np.repeat(np.eye(4)[None], len(ticks), axis=0)
+    out[:, :3, 3] = spline_p(ticks)
+    w = spline_w(ticks)
+    for k in range(len(ticks)):
+        out[k, :3, :3] = R0 @ so3_exp(w[k])
+    return out

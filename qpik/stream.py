@@ -36,6 +36,7 @@ from qpik.reference import CartesianReference, ReferenceLimits
 from qpik.robot import Robot
 
 N = 7
+RESEED_MEMORY_TICKS = 100  # an arm that fell behind the reference this recently is held back by a limit
 ELBOW_REQUEST_WEIGHT = 100.0  # joint 3's posture weight relative to the others under an elbow request
 
 
@@ -145,6 +146,7 @@ class StreamingIK:
         self._tick = 0
         self._best_error = np.inf  # closest approach to the current target (m, 0.1 m/rad)
         self._stalled_ticks = 0  # ticks since the last progress towards it
+        self._ticks_since_reseed = 10**9  # ticks since the arm last fell behind the reference
         self._flip_sign = self.bounds.flip_side
         self._posture_weights = np.ones(N)  # per joint; an elbow request raises joint 3's
         self._allocate_problem()
@@ -254,6 +256,9 @@ class StreamingIK:
         w = self.weights
         if self._arm_behind():
             self._reseed_reference()
+            self._ticks_since_reseed = 0
+        else:
+            self._ticks_since_reseed += 1
         q0, pose0, J, lower, upper, c_lo, c_hi, restricted = self._constraints(reasons)
         ref = self.reference.update(self._target)
         e = pose_error(ref, pose0)
@@ -265,7 +270,7 @@ class StreamingIK:
         delta, solved, solve_time, iterations = self._solve(prob, lower, upper, reasons)
         if not solved:
             status = Status.FALLBACK
-        elif self._stalled_ticks > self.tol.unreachable_ticks:
+        elif self._stalled_ticks > self.tol.unreachable_ticks and self._ticks_since_reseed < RESEED_MEMORY_TICKS:
             status = Status.UNREACHABLE
             reasons.append("target out of reach within the limits; holding as close as possible")
         else:
