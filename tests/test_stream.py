@@ -148,3 +148,26 @@ def test_unreachable_target_is_reported(fr3):
     run = playback(ik, [far] * 2500)
     assert Status.UNREACHABLE.value in run.statuses
     assert_accepted(fr3, run)
+
+
+def test_stream_cli_runs_a_path_file_and_writes_an_accepted_trajectory(tmp_path, capsys):
+    from pathlib import Path
+
+    from qpik.cli import main
+
+    examples = Path(__file__).resolve().parent.parent / "examples"
+    out = tmp_path / "traj.csv"
+    assert main(["stream", "--targets", str(examples / "fr3_step.csv"), "--robot", "fr3", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "ACCEPTED" in printed and "step time" in printed
+    assert main(["check", str(out), "--robot", "fr3"]) == 0
+
+
+def test_resampled_path_passes_through_its_samples(fr3):
+    from qpik.paths import resample
+
+    times, poses = circle(home_pose(fr3), radius=0.15, period=2.0, duration=4.0, ramp=1.0)
+    dense = resample(times[::20], poses[::20])
+    assert dense.shape == poses.shape
+    assert np.max(np.abs(dense[::20] - poses[::20])) < 1e-12
+    assert np.max(np.abs(dense[:, :3, 3] - poses[:, :3, 3])) < 1e-5
