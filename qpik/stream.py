@@ -36,6 +36,7 @@ from qpik.reference import CartesianReference, ReferenceLimits
 from qpik.robot import Robot
 
 N = 7
+TORQUE_SLACK_REPORTED = 1e-3  # torque-row slack (in units of the per-tick rate limit) worth reporting
 RESEED_MEMORY_TICKS = 100  # an arm that fell behind the reference this recently is held back by a limit
 ELBOW_REQUEST_WEIGHT = 100.0  # joint 3's posture weight relative to the others under an elbow request
 
@@ -83,7 +84,7 @@ class Weights:
     posture: float = 1e-4
     singular_damping: float = 1e-1
     singular_threshold: float = 0.05  # smallest singular value of J (m) where damping starts
-    torque_slack: float = 1e3
+    torque_slack: float = 1e5
     posture_bandwidth: float = 8.0
 
 
@@ -250,6 +251,9 @@ class StreamingIK:
         if sol.z is None:
             reasons.append(f"QP failed ({sol.status}); braking joint by joint")
             return np.clip(self.bounds.brake_delta(self.state), lower, upper), False, solve_time, sol.iterations
+        relaxed = np.flatnonzero(np.abs(sol.z[N:]) > TORQUE_SLACK_REPORTED) if self.enforce_torque else []
+        if len(relaxed):
+            reasons.append(f"recommended torque / torque-rate limit relaxed on joint(s) {(relaxed + 1).tolist()}")
         return np.clip(sol.z[:N] * self.scale, lower, upper), True, solve_time, sol.iterations
 
     def _track_tick(self, reasons: list[str]):
