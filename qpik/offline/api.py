@@ -7,11 +7,14 @@ built once per robot and size, cached) → exact 1 kHz reconstruction
 and the tolerance; where the samples between knots touched a limit, tighten the knots
 around them and re-solve (warm) → validator → :class:`OfflineResult`.
 
-Time-optimal runs two solves: free block lengths ``m_n`` (ticks, real) minimise the
-duration; then the block boundaries are rounded to whole ticks (cumulatively, so the
-duration changes by less than half a tick) and the NLP is re-solved with those lengths
-fixed, which makes the 1 kHz reconstruction exact. The first solve uses limits scaled by
-``1 − rounding_margin`` so the rounded problem stays feasible.
+Time-optimal runs two problems. Phase 1 (timing): knots at fixed path samples ``s_n``,
+free block lengths ``m_n`` (ticks, real numbers), per-axis tracking boxes at the knots,
+limits scaled by ``1 − rounding_margin``; it minimises the duration ``T*``. Phase 2
+(tracking): the timing law ``s(t)`` of phase 1 (monotone cubic through the knots),
+slowed uniformly by ``c = T/T* ≥ 1`` so that ``T`` is a whole number of blocks, becomes a
+timed reference that the fixed-mode problem tracks on whole 1 ms ticks, which makes the
+1 kHz reconstruction exact. Slowing by ``c`` divides velocity, acceleration and jerk of
+the law by ``c``, ``c²``, ``c³``, and the margin leaves the tracker room to follow it.
 """
 
 from __future__ import annotations
@@ -27,7 +30,7 @@ from qpik.offline.errors import InvalidTiming, PathUnreachable
 from qpik.offline.integration import advance, differences, reconstruct
 from qpik.offline.result import OfflineResult
 from qpik.offline.seed import arc_parameter, ik_chain, interpolate_poses
-from qpik.offline.transcription import (N_PATH, NU, NX, P_DELTA, P_POSTURE, P_REF_POS, P_REF_ROT, P_W_TIME,
+from qpik.offline.transcription import (N_PATH, N_VEL, NU, NX, P_DELTA, P_POSTURE, P_REF_POS, P_REF_ROT, P_W_TIME,
                                         P_W_TRACK, NP, Transcription, Weights)
 
 if TYPE_CHECKING:
@@ -60,8 +63,8 @@ def bucket(n: int, smallest: int = 50) -> int:
 
 def optimize_path(robot: "Robot", poses: Any, q_start: Any, times: Any = None, mode: str = FIXED, *,
                   tolerance: float = 1e-4, orientation_tolerance: float = math.radians(0.05),
-                  ticks_per_block: int = 10, knots: int = 200, q_init: Any = None, solver: str = "ipopt",
-                  weights: Weights = Weights(), max_iterations: int = 300, rounding_margin: float = 0.02,
+                  ticks_per_block: int = 20, knots: int = 100, q_init: Any = None, solver: str = "ipopt",
+                  weights: Weights = Weights(), max_iterations: int = 300, rounding_margin: float = 0.05,
                   max_refinements: int = 3, verbose: bool = True) -> OfflineResult:
     """Optimise the whole joint trajectory that follows ``poses`` (N×4×4, base frame, frame
     ``robot.ee_frame``) from rest at ``q_start`` (rad) to rest.
@@ -84,12 +87,45 @@ def optimize_path(robot: "Robot", poses: Any, q_start: Any, times: Any = None, m
     elbow_below = bool(q_start[3] < robot.q_elbow_flip)
     if mode == FIXED:
         problem = _FixedProblem(robot, poses, times, q_start, ticks_per_block, solver, max_iterations)
-    else:
-        problem = _TimeOptimalProblem(robot, poses, q_start, knots, solver, max_iterations)
-    problem.seed(q_init, tolerance, orientation_tolerance)
-    problem.setup_bounds(elbow_below, tolerance, orientation_tolerance, weights)
-    return problem.run(tolerance, orientation_tolerance, weights, elbow_below, rounding_margin, max_refinements,
-                       verbose)
+        problem.seed(q_init, tolerance, orientation_tolerance)
+        problem.setup_bounds(elbow_below, tolerance, orientation_tolerance, weights)
+        return problem.run(tolerance, orientation_tolerance, elbow_below, max_refinements, verbose)
+    timing = _TimeOptimalProblem(robot, poses, q_start, knots, solver, max_iterations)
+    timing.seed(q_init, tolerance, orientation_tolerance)
+    timing.setup_bounds(elbow_below, tolerance, orientation_tolerance, weights)
+    sol, failed = timing.solve_timing(rounding_margin, verbose)
+    if failed is not None:
+        return failed
+    # phase 2: the phase-1 motion, slowed by c ≥ 1 to whole blocks, projected onto the path
+    # to give the timing law s(t); the fixed-mode problem tracks path(s(t)) on whole ticks
+    X1, U1 = timing.tr.unpack(sol["x"])
+    t_knots = np.concatenate([[0.0], np.cumsum(U1[:, 7])]) * DT
+    block = ticks_per_block * DT
+    duration = math.ceil(t_knots[-1] / block - 1e-9) * block
+    c = duration / t_knots[-1]
+    dense_t = DT * np.arange(0, round(duration / DT) + 1)
+    tau = np.minimum(dense_t / c, t_knots[-1])
+    n = np.clip(np.searchsorted(t_knots, tau, side="right") - 1, 0, timing.K - 1)
+    local = (tau - t_knots[n]) / DT  # ticks into block n (real)
+    q_dense = advance(X1[n, 0:7], X1[n, 7:14], X1[n, 14:21], U1[n, :7], DT, local[:, None])[0]
+    q_dense[0] = q_start
+    s_of_t = np.maximum.accumulate(timing.project(q_dense))
+    s_of_t[0], s_of_t[-1] = 0.0, 1.0
+    ref = interpolate_poses(timing.s, poses, s_of_t)
+    tracker = _FixedProblem(robot, ref, dense_t, q_start, ticks_per_block, solver, max_iterations)
+    tracker.seed(q_dense, tolerance, orientation_tolerance)
+    tracker.setup_bounds(elbow_below, tolerance, orientation_tolerance, weights)
+    tracker.deviations = timing.deviations  # judge against the geometric path, not the timing law
+    tracker.mode = TIME_OPTIMAL
+    result = tracker.run(tolerance, orientation_tolerance, elbow_below, max_refinements, verbose,
+                         note=f"time-optimal timing (free block lengths, limits scaled by {1 - rounding_margin:g}): "
+                              f"{t_knots[-1]:.4f} s ({sol['iterations']} iterations, {sol['time']:.2f} s), slowed by "
+                              f"{c:.5f} to whole {block * 1e3:g} ms blocks")
+    result.build_time += timing.build_time
+    result.solve_time += sol["time"]
+    result.iterations += sol["iterations"]
+    result.solves += 1
+    return result
 
 
 # ---------------------------------------------------------------------------- input checks
@@ -186,7 +222,7 @@ class _Problem:
         self.params[:, P_POSTURE] = self.q_seed
         self.G_lo = np.zeros((K, NX + N_PATH))
         self.G_hi = np.zeros((K, NX + N_PATH))
-        self.G_hi[:, NX:NX + 14] = np.inf
+        self.G_hi[:, NX:NX + N_VEL] = np.inf
         self.weights = np.array([weights.posture, weights.jerk])
 
     def initial_guess(self, block_ticks: np.ndarray) -> np.ndarray:
@@ -240,9 +276,9 @@ class _Problem:
         for e in excess:
             n = int(self.block_of_tick([e.tick])[0])
             knots = [k for k in (n, n + 1) if 0 < k <= self.K]
-            amount = 1.5 * (e.value - e.limit) + 1e-6
+            amount = 2.0 * (e.value - e.limit) + 1e-4
             if e.condition == "joint velocity":
-                for k in knots:
+                for k in [k for k in (n - 1, n, n + 1, n + 2) if 0 < k <= self.K]:
                     self.params[k, P_DELTA][e.joint - 1] += amount
                 changed = True
             elif e.condition == "joint position":
@@ -272,14 +308,11 @@ class _Problem:
     def tighten_tracking(self, dev_p: np.ndarray, dev_r: np.ndarray, tol: float, rot_tol: float) -> bool:
         raise NotImplementedError
 
-    def run(self, tol: float, rot_tol: float, weights: Weights, elbow_below: bool, rounding_margin: float,
-            max_refinements: int, verbose: bool) -> OfflineResult:
-        raise NotImplementedError
-
     def finish(self, sol: dict[str, Any], tol: float, rot_tol: float, elbow_below: bool, solve_time: float,
                iterations: int, solves: int, extra_message: str = "") -> OfflineResult:
         _, U = self.tr.unpack(sol["x"])
-        q = reconstruct(self.q_start, U[:, :7], self.block_ticks, DT)
+        a = self.active_blocks  # the rest tail after it (fixed mode, padded problem) is left out
+        q = reconstruct(self.q_start, U[:a, :7], self.block_ticks[:a], DT)
         dq, ddq, _ = differences(self.q_start, q, DT)
         dev_p, dev_r = self.deviations(q)
         excess = check_safe(self.robot, self.q_start, q, DT, elbow_below)
@@ -314,14 +347,13 @@ class _Problem:
         lam_x = np.abs(sol["lam_x"][: (NX + NU) * K].reshape(K, NX + NU))
         fixed = np.hstack([self.X_lo[:-1], self.U_lo]) == np.hstack([self.X_hi[:-1], self.U_hi])
         lam_x[fixed] = 0.0  # start state, rest tail and given block lengths are not limits
-        stage_g, _ = self.tr.unpack_g(sol["lam_g"])
-        lam_v = np.abs(stage_g[:, NX:NX + 14])
-        lam_v = np.maximum(lam_v[:, :7], lam_v[:, 7:])
+        stage_g = sol["lam_g"][:-6].reshape(K, NX + N_PATH)  # multipliers of the scaled rows
+        lam_v = np.abs(stage_g[:, NX:NX + N_VEL]).reshape(K, 4, 7).max(axis=1)
         groups = [("joint position", lam_x[:, 0:7]), ("joint velocity (elbow/joint cap)", lam_x[:, 7:14]),
                   ("joint acceleration", lam_x[:, 14:21]), ("joint jerk", lam_x[:, 21:28]),
                   ("joint velocity", lam_v)]
         if self.mode == TIME_OPTIMAL:
-            lam_t = np.abs(stage_g[:, NX + 14:])
+            lam_t = np.abs(stage_g[:, NX + N_VEL:])
             groups += [("path tolerance (position)", lam_t[:, :3]), ("path tolerance (orientation)", lam_t[:, 3:])]
         rows = []
         times = np.concatenate([[0.0], np.cumsum(self.block_ticks) * DT])
@@ -359,18 +391,16 @@ class _FixedProblem(_Problem):
         a = self.active_blocks
         self.X_lo[a:, 7:21] = self.X_hi[a:, 7:21] = 0.0  # at rest from the end of the path
         self.U_lo[a:, :7] = self.U_hi[a:, :7] = 0.0
-        self.G_lo[:, NX + 14:] = -np.inf
-        self.G_hi[:, NX + 14:] = np.inf
+        self.G_lo[:, NX + N_VEL:] = -np.inf
+        self.G_hi[:, NX + N_VEL:] = np.inf
         self.T_lo, self.T_hi = np.full(6, -np.inf), np.full(6, np.inf)
         self.params[1:, P_W_TRACK] = weights.tracking
 
     def deviations(self, q):
-        n = min(len(q), self.active_blocks * self.M)
         due = interpolate_poses(self.times, self.poses, DT * np.arange(1, len(q) + 1))
         pos, rot = self.robot.kinematics.fk_many(q, self.robot.ee_frame)
         dp = np.linalg.norm(due[:, :3, 3] - pos, axis=1)
         dr = np.array([np.linalg.norm(so3_log(R_d @ R.T)) for R_d, R in zip(due[:, :3, :3], rot)])
-        del n
         return dp, dr
 
     def tighten_tracking(self, dev_p, dev_r, tol, rot_tol):
@@ -381,7 +411,9 @@ class _FixedProblem(_Problem):
         self.params[np.clip(np.concatenate([blocks, blocks + 1]), 1, self.K), P_W_TRACK] *= 10.0
         return True
 
-    def run(self, tol, rot_tol, weights, elbow_below, rounding_margin, max_refinements, verbose):
+    def run(self, tol: float, rot_tol: float, elbow_below: bool, max_refinements: int, verbose: bool,
+            note: str = "") -> OfflineResult:
+        """Solve, check every tick, tighten and re-solve (at most ``max_refinements`` times)."""
         w0 = self.initial_guess(self.block_ticks)
         total_time, total_iter, solves = 0.0, 0, 0
         while True:
@@ -389,7 +421,7 @@ class _FixedProblem(_Problem):
             total_time += sol["time"]
             total_iter += sol["iterations"]
             solves += 1
-            result = self.finish(sol, tol, rot_tol, elbow_below, total_time, total_iter, solves)
+            result = self.finish(sol, tol, rot_tol, elbow_below, total_time, total_iter, solves, note)
             if not sol["success"] or solves > max_refinements:
                 return result
             # only tracking misses that the limits allow are worth a re-solve: when a limit is
@@ -412,103 +444,76 @@ class _TimeOptimalProblem(_Problem):
         super().__init__(robot, poses, q_start, int(knots), solver, max_iterations)
         self.s = arc_parameter(poses)
         s_knots = np.linspace(0.0, 1.0, self.K + 1)
+        self.s_knots = s_knots
         self.refs = interpolate_poses(self.s, poses, s_knots)
         self.sample_of_knot = np.clip(np.searchsorted(self.s, s_knots), 0, len(poses) - 1)
         self.block_ticks = np.full(self.K, 10)
         # a dense copy of the path for the nearest-point deviation
-        self.dense = interpolate_poses(self.s, poses, np.linspace(0.0, 1.0, max(20 * self.K, len(poses))))
+        self.dense_s = np.linspace(0.0, 1.0, max(20 * self.K, len(poses)))
+        self.dense = interpolate_poses(self.s, poses, self.dense_s)
 
     def setup_bounds(self, elbow_below, tol, rot_tol, weights):
         super().setup_bounds(elbow_below, tol, rot_tol, weights)
+        self.tol_p, self.tol_r, self.elbow_below = tol, rot_tol, elbow_below
         self.X_lo[self.K, 7:21] = self.X_hi[self.K, 7:21] = 0.0  # end at rest
         self.box = np.tile(np.concatenate([np.full(3, 0.7 * tol), np.full(3, 0.7 * rot_tol)]), (self.K + 1, 1))
         self.params[:, P_W_TIME] = weights.time
 
     def apply_boxes(self):
-        self.G_lo[:, NX + 14:] = -self.box[:-1]
-        self.G_hi[:, NX + 14:] = self.box[:-1]
+        self.G_lo[:, NX + N_VEL:] = -self.box[:-1]
+        self.G_hi[:, NX + N_VEL:] = self.box[:-1]
         self.T_lo, self.T_hi = -self.box[-1], self.box[-1]
 
-    def deviations(self, q):
+    def _nearest(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Nearest point of the dense path polyline to fk(q) for each row of q: distance (m),
+        segment index, fraction along it, and the end-effector rotations."""
         pos, rot = self.robot.kinematics.fk_many(q, self.robot.ee_frame)
         path_p = self.dense[:, :3, 3]
         seg = np.diff(path_p, axis=0)
         seg_len2 = np.maximum(np.sum(seg**2, axis=1), 1e-300)
-        dp = np.empty(len(q))
-        dr = np.empty(len(q))
-        for k, (p, R) in enumerate(zip(pos, rot)):
+        dist, index, frac = np.empty(len(q)), np.empty(len(q), int), np.empty(len(q))
+        for k, p in enumerate(pos):
             w = np.clip(np.sum((p - path_p[:-1]) * seg, axis=1) / seg_len2, 0.0, 1.0)
             d = np.linalg.norm(path_p[:-1] + w[:, None] * seg - p, axis=1)
             i = int(np.argmin(d))
-            dp[k] = d[i]
-            R_ref = self.dense[i, :3, :3] if w[i] < 0.5 else self.dense[i + 1, :3, :3]
+            dist[k], index[k], frac[k] = d[i], i, w[i]
+        return dist, index, frac, rot
+
+    def project(self, q: np.ndarray) -> np.ndarray:
+        """Path parameter s of the nearest path point to fk(q) for each row of q."""
+        _, i, w, _ = self._nearest(q)
+        return self.dense_s[i] + w * (self.dense_s[i + 1] - self.dense_s[i])
+
+    def deviations(self, q):
+        dp, index, frac, rot = self._nearest(q)
+        dr = np.empty(len(q))
+        for k, (i, w, R) in enumerate(zip(index, frac, rot)):
+            R_ref = self.dense[i, :3, :3] if w < 0.5 else self.dense[i + 1, :3, :3]
             dr[k] = np.linalg.norm(so3_log(R_ref @ R.T))
         return dp, dr
 
-    def tighten_tracking(self, dev_p, dev_r, tol, rot_tol):
-        bad = np.flatnonzero((dev_p > tol) | (dev_r > rot_tol))
-        if not len(bad):
-            return False
-        blocks = np.unique(self.block_of_tick(bad))
-        self.params[np.clip(np.concatenate([blocks, blocks + 1]), 1, self.K), P_W_TRACK] *= 10.0
-        return True
-
-    def _rounded(self, m: np.ndarray) -> np.ndarray:
-        """Whole ticks per block: cumulative rounding, every block at least one tick."""
-        ends = np.maximum.accumulate(np.round(np.cumsum(m)).astype(int))
-        ends = np.maximum(ends, np.arange(1, len(m) + 1))
-        return np.diff(np.concatenate([[0], ends]))
-
-    def run(self, tol, rot_tol, weights, elbow_below, rounding_margin, max_refinements, verbose):
+    def solve_timing(self, rounding_margin: float, verbose: bool) -> tuple[dict[str, Any], OfflineResult | None]:
+        """Phase 1: minimise the duration with free block lengths (ticks, real) against the
+        limits scaled by ``1 − rounding_margin`` (slack for the whole-tick tracking solve).
+        Returns the solution and, if it failed, an ``ok=False`` result naming why."""
         lengths = np.linalg.norm(np.diff(self.q_seed, axis=0), axis=1)
         cap = float(np.min(self.robot.safe_joint_limits.velocity_max))
         guess = np.maximum(np.round(lengths / (0.3 * cap) / DT), 5.0)  # ticks per block at 30 % of the speed cap
-        self.block_ticks = guess
         self.apply_boxes()
-        # phase 1: free block lengths against limits scaled by (1 − rounding_margin)
         scale = 1.0 - rounding_margin
-        saved = (self.X_lo.copy(), self.X_hi.copy(), self.U_lo.copy(), self.U_hi.copy(), self.params.copy())
         self.X_lo[1:, 7:] *= scale
         self.X_hi[1:, 7:] *= scale
         self.U_lo[:, :7] *= scale
         self.U_hi[:, :7] *= scale
         self.params[1:, P_DELTA] += rounding_margin * self.robot.safe_joint_limits.velocity_max
         self.U_lo[:, 7], self.U_hi[:, 7] = 1.0, 1000.0
-        w0 = self.initial_guess(guess)
-        sol1 = self.solve(w0, verbose, "qpik optimize (time-optimal)")
-        total_time, total_iter, solves = sol1["time"], sol1["iterations"], 1
-        X, U = self.tr.unpack(sol1["x"])
-        continuous = float(np.sum(U[:, 7]) * DT)
-        self.X_lo, self.X_hi, self.U_lo, self.U_hi, self.params = saved
-        if not sol1["success"]:
-            self.block_ticks = np.maximum(np.round(U[:, 7]), 1).astype(int)
-            return self.finish(sol1, tol, rot_tol, elbow_below, total_time, total_iter, solves,
-                               "time-optimal solve failed: no timing found")
-        # phase 2: whole ticks, fixed; tracking moves from hard boxes to the objective (as in
-        # fixed mode), so the rounded problem is always feasible and its miss is measured
-        self.block_ticks = self._rounded(U[:, 7])
-        U[:, 7] = self.block_ticks
-        self.params[:, P_W_TIME] = 0.0
-        self.params[1:, P_W_TRACK] = weights.tracking
-        self.G_lo[:, NX + 14:], self.G_hi[:, NX + 14:] = -np.inf, np.inf
-        self.T_lo, self.T_hi = np.full(6, -np.inf), np.full(6, np.inf)
-        w0 = self.tr.pack(X, U)
-        note = f"continuous-time optimum {continuous:.4f} s, rounded to whole ticks: {np.sum(self.block_ticks) * DT:.3f} s"
-        while True:
-            self.U_lo[:, 7] = self.U_hi[:, 7] = self.block_ticks
-            sol = self.solve(w0, verbose, "qpik optimize (whole ticks)")
-            total_time += sol["time"]
-            total_iter += sol["iterations"]
-            solves += 1
-            result = self.finish(sol, tol, rot_tol, elbow_below, total_time, total_iter, solves, note)
-            if not sol["success"] or solves > max_refinements + 1:
-                return result
-            if not result.excess and result.active_limits and result.max_position_deviation > tol:
-                return result  # a limit is active: the miss is the honest best trade-off
-            if not self.tighten(result.excess, result.position_deviation, result.orientation_deviation, tol, rot_tol,
-                                result.q, result.dq):
-                return result
-            w0 = sol["x"]
+        sol = self.solve(self.initial_guess(guess), verbose, "qpik optimize (time-optimal timing)")
+        if sol["success"]:
+            return sol, None
+        _, U = self.tr.unpack(sol["x"])
+        self.block_ticks = np.maximum(np.round(U[:, 7]), 1).astype(int)
+        return sol, self.finish(sol, self.tol_p, self.tol_r, self.elbow_below, sol["time"], sol["iterations"], 1,
+                                "time-optimal timing solve failed: no timing found that meets every limit")
 
 
 def _validate(robot: "Robot", q: np.ndarray, q_start: np.ndarray) -> Any:

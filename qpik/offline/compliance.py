@@ -22,6 +22,10 @@ if TYPE_CHECKING:
     from qpik.robot import Robot
 
 
+#: relative excess ignored as floating-point rounding of the differenced signals
+ROUNDING = 1e-9
+
+
 @dataclass(frozen=True)
 class Excess:
     """One condition exceeded at one tick: ``value`` beyond ``limit`` (same unit)."""
@@ -72,7 +76,7 @@ def check_safe(robot: "Robot", q_start: np.ndarray, q: np.ndarray, dt: float, el
     found: list[Excess] = []
 
     def add(condition: str, value: np.ndarray, limit: np.ndarray, joint_wise: bool = True) -> None:
-        over = value - limit
+        over = value - limit - ROUNDING * np.abs(limit)
         for idx in np.argwhere(over > 0):
             k = int(idx[0])
             j = int(idx[1]) + 1 if joint_wise else None
@@ -97,6 +101,6 @@ def check_safe(robot: "Robot", q_start: np.ndarray, q: np.ndarray, dt: float, el
               "rotation acceleration": cl.rotation_acceleration_max,
               "translation jerk": cl.translation_jerk_max, "rotation jerk": cl.rotation_jerk_max}
     for name, value in cart.items():
-        for k in np.flatnonzero(value > limits[name]):
+        for k in np.flatnonzero(value > limits[name] * (1 + ROUNDING)):
             found.append(Excess(int(k), f"Cartesian {name}", None, float(value[k]), limits[name]))
     return found

@@ -16,6 +16,8 @@ constraints of stage ``n``, on ``x_n``:
 * velocity: ``dq − lower(q) − δ ≥ 0`` and ``upper(q) − dq − δ ≥ 0`` with
   ``(lower, upper) = robot.velocity_bounds(q, safe=True)`` (the same function the
   validator and the streaming controller use) and ``δ`` (rad/s) a per-knot tightening;
+  the same rows for the velocity at the block's middle tick (``dq`` is quadratic inside a
+  block, so the knots alone do not bound it);
 * tracking: ``e = (p − p_ref, vee(R_ref Rᵀ − R R_refᵀ)/2)`` (m, rad) with bounds given at
   solve time (per-axis boxes ``±tol`` in time-optimal mode, free in fixed mode where it
   is penalised in the objective instead). The final knot has the tracking rows only.
@@ -49,7 +51,8 @@ if TYPE_CHECKING:
     from qpik.robot import Robot
 
 NX, NU, NP = 21, 8, 28
-N_PATH = 20  # 14 velocity rows + 6 tracking rows per stage
+N_PATH = 34  # 14 velocity rows at the knot, 14 at the block's middle tick, 6 tracking rows per stage
+N_VEL = 28
 # stage parameter layout
 P_REF_POS, P_REF_ROT, P_POSTURE, P_DELTA, P_W_TRACK, P_W_TIME = slice(0, 3), slice(3, 12), slice(12, 19), slice(19, 26), 26, 27
 
@@ -76,21 +79,28 @@ class Transcription:
         self.tol_p, self.tol_r = scale
         jerk_scale = ca.DM(robot.safe_joint_limits.jerk_max)
 
-        x, u, p = ca.SX.sym("x", NX), ca.SX.sym("u", NU), ca.SX.sym("p", NP)
+        # scaling: the solver sees jerk / jerk_max and tracking rows / tolerance (order 1)
+        self.u_scale = np.concatenate([robot.safe_joint_limits.jerk_max, [1.0]])
+        self.g_scale = np.concatenate([np.ones(NX + N_VEL), np.full(3, self.tol_p), np.full(3, self.tol_r)])
+        x, us, p = ca.SX.sym("x", NX), ca.SX.sym("u", NU), ca.SX.sym("p", NP)
+        u = us * ca.DM(self.u_scale)
         q, dq, ddq, jerk, m = x[0:7], x[7:14], x[14:21], u[0:7], u[7]
-        self.F = ca.Function("block", [x, u], [ca.vertcat(*advance(q, dq, ddq, jerk, dt, m))])
+        self.F = ca.Function("block", [x, us], [ca.vertcat(*advance(q, dq, ddq, jerk, dt, m))])
 
         T = fk_expression(robot, q)
         track = ca.vertcat(T[:3, 3] - p[P_REF_POS], rotation_error(ca.reshape(p[P_REF_ROT], 3, 3), T[:3, :3]))
         lower, upper = robot.velocity_bounds(q, safe=True)
         delta = p[P_DELTA]
-        self.G = ca.Function("path", [x, u, p], [ca.vertcat(dq - lower - delta, upper - dq - delta, track)])
-        self.Gt = ca.Function("terminal", [x, p], [track])
+        dq_mid = advance(q, dq, ddq, jerk, dt, ca.floor(m / 2))[1]
+        scaled_track = track / ca.DM(self.g_scale[-6:])
+        self.G = ca.Function("path", [x, us, p], [ca.vertcat(dq - lower - delta, upper - dq - delta,
+                                                             dq_mid - lower - delta, upper - dq_mid - delta, scaled_track)])
+        self.Gt = ca.Function("terminal", [x, p], [scaled_track])
         tracking = p[P_W_TRACK] * (ca.sumsqr(track[:3]) / self.tol_p**2 + ca.sumsqr(track[3:]) / self.tol_r**2)
         posture = ca.sumsqr(q - p[P_POSTURE])
         self.track_cost = ca.Function("track_cost", [x, p], [tracking])
         wts = ca.SX.sym("weights", 2)  # posture, jerk
-        self.L = ca.Function("cost", [x, u, p, wts], [tracking + wts[0] * posture + wts[1] * ca.sumsqr(jerk / jerk_scale)
+        self.L = ca.Function("cost", [x, us, p, wts], [tracking + wts[0] * posture + wts[1] * ca.sumsqr(jerk / jerk_scale)
                                                       + p[P_W_TIME] * dt * m])
 
         K = n_blocks
@@ -135,19 +145,21 @@ class Transcription:
         """Knot states (K+1)×21 and block controls K×8 from the flat variable vector."""
         w = np.asarray(w, dtype=float).ravel()
         body = w[: (NX + NU) * self.K].reshape(self.K, NX + NU)
-        return np.vstack([body[:, :NX], w[-NX:][None]]), body[:, NX:]
+        return np.vstack([body[:, :NX], w[-NX:][None]]), body[:, NX:] * self.u_scale
 
     def pack(self, X: np.ndarray, U: np.ndarray) -> np.ndarray:
         """Flat variable vector from knot states (K+1)×21 and controls K×8."""
-        return np.concatenate([np.hstack([X[:-1], U]).ravel(), X[-1]])
+        return np.concatenate([np.hstack([X[:-1], np.asarray(U) / self.u_scale]).ravel(), X[-1]])
 
     def unpack_g(self, g: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Stage rows K×(21+20) and the terminal tracking rows (6,) of a constraint vector."""
+        """Physical stage rows K×(21+34) and terminal tracking rows (6,) of a constraint vector."""
         g = np.asarray(g, dtype=float).ravel()
-        return g[:-6].reshape(self.K, NX + N_PATH), g[-6:]
+        return g[:-6].reshape(self.K, NX + N_PATH) * self.g_scale, g[-6:] * self.g_scale[-6:]
 
     def pack_g(self, stage: np.ndarray, terminal: np.ndarray) -> np.ndarray:
-        return np.concatenate([np.asarray(stage, dtype=float).ravel(), terminal])
+        """Flat constraint bounds from physical stage rows K×(21+34) and terminal rows (6,)."""
+        return np.concatenate([(np.asarray(stage, dtype=float) / self.g_scale).ravel(),
+                               np.asarray(terminal, dtype=float) / self.g_scale[-6:]])
 
     def solve(self, w0: np.ndarray, params: np.ndarray, weights: np.ndarray, lbx: np.ndarray, ubx: np.ndarray,
               lbg: np.ndarray, ubg: np.ndarray, verbose: bool = False, label: str = "qpik optimize") -> dict[str, Any]:
