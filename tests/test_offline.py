@@ -155,3 +155,11 @@ def test_time_optimal_line_is_accepted_and_faster_than_a_slow_timing(robot):
     assert res.max_position_deviation <= 1e-4 and res.max_orientation_deviation <= math.radians(0.05)
     assert np.allclose(res.q[-3:], res.q[-1], atol=0.0)
     assert res.duration < 1.5  # 0.2 m with ≥ 1.7 m/s Cartesian and ≥ 2 rad/s joint speed allowed
+
+
+def test_time_optimal_timing_not_found_names_sample_and_limit(fr3):
+    _, poses = paths.line(paths.home_pose(fr3), displacement=(0.0, 0.2, 0.0), duration=4.0)
+    res = optimize_path(fr3, poses[::40], paths.home_configuration(fr3), mode="time_optimal", knots=30,
+                        max_iterations=3, verbose=False)
+    assert not res.ok and not res.success
+    assert "no timing found" in res.message and "path sample" in res.message

@@ -9,7 +9,7 @@ around them and re-solve (warm) → validator → :class:`OfflineResult`.
 
 Time-optimal runs two problems. Phase 1 (timing): knots at fixed path samples ``s_n``,
 free block lengths ``m_n`` (ticks, real numbers), per-axis tracking boxes at the knots,
-limits scaled by ``1 − rounding_margin``; it minimises the duration ``T*``. Phase 2
+limits scaled by ``1 − timing_margin``; it minimises the duration ``T*``. Phase 2
 (tracking): the timing law ``s(t)`` of phase 1 (monotone cubic through the knots),
 slowed uniformly by ``c = T/T* ≥ 1`` so that ``T`` is a whole number of blocks, becomes a
 timed reference that the fixed-mode problem tracks on whole 1 ms ticks, which makes the
@@ -64,7 +64,7 @@ def bucket(n: int, smallest: int = 50) -> int:
 def optimize_path(robot: "Robot", poses: Any, q_start: Any, times: Any = None, mode: str = FIXED, *,
                   tolerance: float = 1e-4, orientation_tolerance: float = math.radians(0.05),
                   ticks_per_block: int = 20, knots: int = 100, q_init: Any = None, solver: str = "ipopt",
-                  weights: Weights = Weights(), max_iterations: int = 300, rounding_margin: float = 0.05,
+                  weights: Weights = Weights(), max_iterations: int = 300, timing_margin: float = 0.05,
                   max_refinements: int = 3, verbose: bool = True) -> OfflineResult:
     """Optimise the whole joint trajectory that follows ``poses`` (N×4×4, base frame, frame
     ``robot.ee_frame``) from rest at ``q_start`` (rad) to rest.
@@ -73,8 +73,10 @@ def optimize_path(robot: "Robot", poses: Any, q_start: Any, times: Any = None, m
     tracking error is minimised under every limit. ``mode="time_optimal"``: the poses are a
     geometric path; the shortest duration that keeps every 1 kHz command within
     ``tolerance`` (m) and ``orientation_tolerance`` (rad) of it is sought, on ``knots``
-    equidistant path samples. ``ticks_per_block`` (fixed mode) sets the knot spacing
-    (ticks of 1 ms). ``q_init`` (N×7, rad) seeds the joint path at the poses instead of
+    equidistant path samples, with limits scaled by ``1 − timing_margin`` in the timing
+    solve (room for the whole-tick tracking solve). ``ticks_per_block`` sets the knot
+    spacing of the tracking solve (ticks of 1 ms). ``max_refinements``: re-solves after
+    tightening knots where the 1 kHz samples touched a safe limit or the tolerance. ``q_init`` (N×7, rad) seeds the joint path at the poses instead of
     the built-in IK chain. ``solver``: "ipopt" (default) or "fatrop".
 
     Raises :class:`qpik.InvalidTarget` (a pose is not a proper transform),
@@ -93,7 +95,7 @@ def optimize_path(robot: "Robot", poses: Any, q_start: Any, times: Any = None, m
     timing = _TimeOptimalProblem(robot, poses, q_start, knots, solver, max_iterations)
     timing.seed(q_init, tolerance, orientation_tolerance)
     timing.setup_bounds(elbow_below, tolerance, orientation_tolerance, weights)
-    sol, failed = timing.solve_timing(rounding_margin, verbose)
+    sol, failed = timing.solve_timing(timing_margin, verbose)
     if failed is not None:
         return failed
     # phase 2: the phase-1 motion, slowed by c ≥ 1 to whole blocks, projected onto the path
@@ -116,9 +118,10 @@ def optimize_path(robot: "Robot", poses: Any, q_start: Any, times: Any = None, m
     tracker.seed(q_dense, tolerance, orientation_tolerance)
     tracker.setup_bounds(elbow_below, tolerance, orientation_tolerance, weights)
     tracker.deviations = timing.deviations  # judge against the geometric path, not the timing law
+    tracker.sample_of_knot = np.clip(np.searchsorted(timing.s, s_of_t[tracker.sample_of_knot]), 0, len(poses) - 1)
     tracker.mode = TIME_OPTIMAL
     result = tracker.run(tolerance, orientation_tolerance, elbow_below, max_refinements, verbose,
-                         note=f"time-optimal timing (free block lengths, limits scaled by {1 - rounding_margin:g}): "
+                         note=f"time-optimal timing (free block lengths, limits scaled by {1 - timing_margin:g}): "
                               f"{t_knots[-1]:.4f} s ({sol['iterations']} iterations, {sol['time']:.2f} s), slowed by "
                               f"{c:.5f} to whole {block * 1e3:g} ms blocks")
     result.build_time += timing.build_time
@@ -492,20 +495,20 @@ class _TimeOptimalProblem(_Problem):
             dr[k] = np.linalg.norm(so3_log(R_ref @ R.T))
         return dp, dr
 
-    def solve_timing(self, rounding_margin: float, verbose: bool) -> tuple[dict[str, Any], OfflineResult | None]:
+    def solve_timing(self, timing_margin: float, verbose: bool) -> tuple[dict[str, Any], OfflineResult | None]:
         """Phase 1: minimise the duration with free block lengths (ticks, real) against the
-        limits scaled by ``1 − rounding_margin`` (slack for the whole-tick tracking solve).
+        limits scaled by ``1 − timing_margin`` (slack for the whole-tick tracking solve).
         Returns the solution and, if it failed, an ``ok=False`` result naming why."""
         lengths = np.linalg.norm(np.diff(self.q_seed, axis=0), axis=1)
         cap = float(np.min(self.robot.safe_joint_limits.velocity_max))
         guess = np.maximum(np.round(lengths / (0.3 * cap) / DT), 5.0)  # ticks per block at 30 % of the speed cap
         self.apply_boxes()
-        scale = 1.0 - rounding_margin
+        scale = 1.0 - timing_margin
         self.X_lo[1:, 7:] *= scale
         self.X_hi[1:, 7:] *= scale
         self.U_lo[:, :7] *= scale
         self.U_hi[:, :7] *= scale
-        self.params[1:, P_DELTA] += rounding_margin * self.robot.safe_joint_limits.velocity_max
+        self.params[1:, P_DELTA] += timing_margin * self.robot.safe_joint_limits.velocity_max
         self.U_lo[:, 7], self.U_hi[:, 7] = 1.0, 1000.0
         sol = self.solve(self.initial_guess(guess), verbose, "qpik optimize (time-optimal timing)")
         if sol["success"]:

@@ -16,7 +16,7 @@ constraints of stage ``n``, on ``x_n``:
 * velocity: ``dq − lower(q) − δ ≥ 0`` and ``upper(q) − dq − δ ≥ 0`` with
   ``(lower, upper) = robot.velocity_bounds(q, safe=True)`` (the same function the
   validator and the streaming controller use) and ``δ`` (rad/s) a per-knot tightening;
-  the same rows for the velocity at the block's middle tick (``dq`` is quadratic inside a
+  the same rows for the velocity at the block's middle (m/2 ticks) (``dq`` is quadratic inside a
   block, so the knots alone do not bound it);
 * tracking: ``e = (p − p_ref, vee(R_ref Rᵀ − R R_refᵀ)/2)`` (m, rad) with bounds given at
   solve time (per-axis boxes ``±tol`` in time-optimal mode, free in fixed mode where it
@@ -79,28 +79,27 @@ class Transcription:
         self.tol_p, self.tol_r = scale
         jerk_scale = ca.DM(robot.safe_joint_limits.jerk_max)
 
-        # scaling: the solver sees jerk / jerk_max and tracking rows / tolerance (order 1)
-        self.u_scale = np.concatenate([robot.safe_joint_limits.jerk_max, [1.0]])
+        # scaling: the solver sees the tracking rows divided by the tolerance (order 1); scaling
+        # the jerk variables too was measured to slow the fixed-mode solve (57 vs 13 iterations)
         self.g_scale = np.concatenate([np.ones(NX + N_VEL), np.full(3, self.tol_p), np.full(3, self.tol_r)])
-        x, us, p = ca.SX.sym("x", NX), ca.SX.sym("u", NU), ca.SX.sym("p", NP)
-        u = us * ca.DM(self.u_scale)
+        x, u, p = ca.SX.sym("x", NX), ca.SX.sym("u", NU), ca.SX.sym("p", NP)
         q, dq, ddq, jerk, m = x[0:7], x[7:14], x[14:21], u[0:7], u[7]
-        self.F = ca.Function("block", [x, us], [ca.vertcat(*advance(q, dq, ddq, jerk, dt, m))])
+        self.F = ca.Function("block", [x, u], [ca.vertcat(*advance(q, dq, ddq, jerk, dt, m))])
 
         T = fk_expression(robot, q)
         track = ca.vertcat(T[:3, 3] - p[P_REF_POS], rotation_error(ca.reshape(p[P_REF_ROT], 3, 3), T[:3, :3]))
         lower, upper = robot.velocity_bounds(q, safe=True)
         delta = p[P_DELTA]
-        dq_mid = advance(q, dq, ddq, jerk, dt, ca.floor(m / 2))[1]
+        dq_mid = advance(q, dq, ddq, jerk, dt, m / 2)[1]  # guard row; every tick is checked after the solve
         scaled_track = track / ca.DM(self.g_scale[-6:])
-        self.G = ca.Function("path", [x, us, p], [ca.vertcat(dq - lower - delta, upper - dq - delta,
+        self.G = ca.Function("path", [x, u, p], [ca.vertcat(dq - lower - delta, upper - dq - delta,
                                                              dq_mid - lower - delta, upper - dq_mid - delta, scaled_track)])
         self.Gt = ca.Function("terminal", [x, p], [scaled_track])
         tracking = p[P_W_TRACK] * (ca.sumsqr(track[:3]) / self.tol_p**2 + ca.sumsqr(track[3:]) / self.tol_r**2)
         posture = ca.sumsqr(q - p[P_POSTURE])
         self.track_cost = ca.Function("track_cost", [x, p], [tracking])
         wts = ca.SX.sym("weights", 2)  # posture, jerk
-        self.L = ca.Function("cost", [x, us, p, wts], [tracking + wts[0] * posture + wts[1] * ca.sumsqr(jerk / jerk_scale)
+        self.L = ca.Function("cost", [x, u, p, wts], [tracking + wts[0] * posture + wts[1] * ca.sumsqr(jerk / jerk_scale)
                                                       + p[P_W_TIME] * dt * m])
 
         K = n_blocks
@@ -145,11 +144,11 @@ class Transcription:
         """Knot states (K+1)×21 and block controls K×8 from the flat variable vector."""
         w = np.asarray(w, dtype=float).ravel()
         body = w[: (NX + NU) * self.K].reshape(self.K, NX + NU)
-        return np.vstack([body[:, :NX], w[-NX:][None]]), body[:, NX:] * self.u_scale
+        return np.vstack([body[:, :NX], w[-NX:][None]]), body[:, NX:]
 
     def pack(self, X: np.ndarray, U: np.ndarray) -> np.ndarray:
         """Flat variable vector from knot states (K+1)×21 and controls K×8."""
-        return np.concatenate([np.hstack([X[:-1], np.asarray(U) / self.u_scale]).ravel(), X[-1]])
+        return np.concatenate([np.hstack([X[:-1], U]).ravel(), X[-1]])
 
     def unpack_g(self, g: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Physical stage rows K×(21+34) and terminal tracking rows (6,) of a constraint vector."""
