@@ -10,7 +10,10 @@ command sequence the robot saw, and the motion must end at rest after stop().
 
 from __future__ import annotations
 
+import os
+
 import numpy as np
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
@@ -69,20 +72,37 @@ def _segment(kind: str, base: np.ndarray, length: int, rng: np.random.Generator)
     return [bad[rng.integers(len(bad))] for _ in range(length)]
 
 
+SHARDS = 8  # separate test items so pytest-xdist can spread the examples over both cores
+EXAMPLES = int(os.environ.get("QPIK_HOSTILE_EXAMPLES", "200"))
+
+
 @st.composite
-def hostile_streams(draw):
-    name = draw(st.sampled_from(sorted(ROBOTS)))
-    seed = draw(st.integers(0, 2**32 - 1))
+def hostile_streams(draw, shard: int):
+    name = sorted(ROBOTS)[shard % 2]
+    seed = draw(st.integers(shard * 10**8, (shard + 1) * 10**8 - 1))
     kinds = draw(st.lists(st.sampled_from(SEGMENTS), min_size=1, max_size=6))
     stop_at = draw(st.one_of(st.none(), st.integers(0, TICKS - 1)))
     n_lost = draw(st.integers(0, 20))
     return name, seed, kinds, stop_at, n_lost
 
 
-@settings(max_examples=int(__import__("os").environ.get("QPIK_HOSTILE_EXAMPLES", "200")), deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
-@given(hostile_streams())
-def test_hostile_streams_are_always_accepted(params):
-    name, seed, kinds, stop_at, n_lost = params
+@pytest.mark.parametrize("shard", range(SHARDS))
+def test_hostile_streams_are_always_accepted(shard):
+    """EXAMPLES streams in all, split over SHARDS shards (half of them per robot)."""
+    examples = EXAMPLES // SHARDS + (1 if shard < EXAMPLES % SHARDS else 0)
+    if examples == 0:
+        pytest.skip("QPIK_HOSTILE_EXAMPLES leaves this shard empty")
+
+    @settings(max_examples=examples, deadline=None, derandomize=True, database=None,
+              suppress_health_check=[HealthCheck.too_slow])
+    @given(hostile_streams(shard))
+    def check(params):
+        _check_stream(*params)
+
+    check()
+
+
+def _check_stream(name, seed, kinds, stop_at, n_lost):
     robot = ROBOTS[name]
     rng = np.random.default_rng(seed)
     lim = robot.safe_joint_limits
