@@ -10,10 +10,10 @@ around them and re-solve (warm) → validator → :class:`OfflineResult`.
 Time-optimal runs two problems. Phase 1 (timing): knots at fixed path samples ``s_n``,
 free block lengths ``m_n`` (ticks, real numbers), per-axis tracking boxes at the knots,
 limits scaled by ``1 − timing_margin``; it minimises the duration ``T*``. Phase 2
-(tracking): the timing law ``s(t)`` of phase 1 (monotone cubic through the knots),
-slowed uniformly by ``c = T/T* ≥ 1`` so that ``T`` is a whole number of blocks, becomes a
-timed reference that the fixed-mode problem tracks on whole 1 ms ticks, which makes the
-1 kHz reconstruction exact. Slowing by ``c`` divides velocity, acceleration and jerk of
+(tracking): the phase-1 motion, slowed uniformly by ``c = T/T* ≥ 1`` so that ``T`` is a
+whole number of ticks and projected onto the path, gives the timing law ``s(t)``; the
+fixed-mode problem tracks ``path(s(t))`` on whole 1 ms ticks, which makes the 1 kHz
+reconstruction exact. Slowing by ``c`` divides velocity, acceleration and jerk of
 the law by ``c``, ``c²``, ``c³``, and the margin leaves the tracker room to follow it.
 """
 
@@ -102,8 +102,7 @@ def optimize_path(robot: "Robot", poses: Any, q_start: Any, times: Any = None, m
     # to give the timing law s(t); the fixed-mode problem tracks path(s(t)) on whole ticks
     X1, U1 = timing.tr.unpack(sol["x"])
     t_knots = np.concatenate([[0.0], np.cumsum(U1[:, 7])]) * DT
-    block = ticks_per_block * DT
-    duration = math.ceil(t_knots[-1] / block - 1e-9) * block
+    duration = math.ceil(t_knots[-1] / DT - 1e-9) * DT
     c = duration / t_knots[-1]
     dense_t = DT * np.arange(0, round(duration / DT) + 1)
     tau = np.minimum(dense_t / c, t_knots[-1])
@@ -123,7 +122,7 @@ def optimize_path(robot: "Robot", poses: Any, q_start: Any, times: Any = None, m
     result = tracker.run(tolerance, orientation_tolerance, elbow_below, max_refinements, verbose,
                          note=f"time-optimal timing (free block lengths, limits scaled by {1 - timing_margin:g}): "
                               f"{t_knots[-1]:.4f} s ({sol['iterations']} iterations, {sol['time']:.2f} s), slowed by "
-                              f"{c:.5f} to whole {block * 1e3:g} ms blocks")
+                              f"{c:.5f} to whole ticks")
     result.build_time += timing.build_time
     result.solve_time += sol["time"]
     result.iterations += sol["iterations"]
@@ -380,17 +379,19 @@ class _FixedProblem(_Problem):
             raise ValueError("ticks_per_block must be ≥ 1")
         self.times = times - times[0]
         self.M = int(ticks_per_block)
-        needed = max(1, math.ceil(self.times[-1] / (self.M * DT) - 1e-9))
+        total = max(1, math.ceil(self.times[-1] / DT - 1e-9))  # whole ticks covering the path
+        needed = math.ceil(total / self.M)
         super().__init__(robot, poses, q_start, bucket(needed), solver, max_iterations)
         self.active_blocks = needed
-        knot_t = np.arange(self.K + 1) * self.M * DT
+        self.block_ticks = np.full(self.K, self.M)
+        self.block_ticks[needed - 1] = total - (needed - 1) * self.M  # the last block ends with the path
+        knot_t = np.concatenate([[0.0], np.cumsum(self.block_ticks)]) * DT
         self.refs = interpolate_poses(self.times, poses, knot_t)
         self.sample_of_knot = np.clip(np.searchsorted(self.times, knot_t), 0, len(poses) - 1)
-        self.block_ticks = np.full(self.K, self.M)
 
     def setup_bounds(self, elbow_below, tol, rot_tol, weights):
         super().setup_bounds(elbow_below, tol, rot_tol, weights)
-        self.U_lo[:, 7] = self.U_hi[:, 7] = self.M
+        self.U_lo[:, 7] = self.U_hi[:, 7] = self.block_ticks
         a = self.active_blocks
         self.X_lo[a:, 7:21] = self.X_hi[a:, 7:21] = 0.0  # at rest from the end of the path
         self.U_lo[a:, :7] = self.U_hi[a:, :7] = 0.0
