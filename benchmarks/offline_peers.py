@@ -62,7 +62,7 @@ RUCKIG_SPACING = 0.05  # m between ruckig waypoints along the path
 IK_TOLERANCE = 1e-7  # m / rad
 REST_TICKS = 3  # samples of the final pose appended, so the stream ends at rest
 LINE_LENGTHS = (0.1, 0.2, 0.3, 0.4, 0.5)  # m, for the solve-time plot (the last = the benchmark line)
-QPIK_SCALING_LENGTHS = (0.1, 0.3)  # m, extra qpik solves for the plot (FR3; 0.5 m comes from the main run)
+QPIK_SCALING_LENGTHS = (0.1,)  # m, extra qpik solves for the plot (FR3; 0.5 m comes from the main run)
 
 
 # ---------------------------------------------------------------------------- paths

@@ -62,15 +62,21 @@ class Peer:
 
 # ---------------------------------------------------------------------------- qpik
 class QpikPeer(Peer):
-    """qpik's StreamingIK with every constraint on (its defaults), OSQP through qpsolvers."""
+    """qpik's StreamingIK with every constraint on (its defaults); ``solver`` None = its
+    default backend, else any name StreamingIK accepts (e.g. "osqp")."""
 
-    name = "qpik"
     model_note = "qpik Pinocchio model (DH)"
     requires = ("qpik.stream",)
 
-    def __init__(self, robot: Robot, solver: str = "osqp"):
+    def __init__(self, robot: Robot, solver: str | None = None):
         super().__init__(robot)
-        self.solver = solver
+        import inspect
+
+        from qpik.stream import StreamingIK
+
+        default = inspect.signature(StreamingIK).parameters["solver"].default
+        self.solver = solver or default
+        self.name = f"qpik ({self.solver})"
         self.statuses: dict[str, int] = {}
         self.last_command: Any = None
 
@@ -279,6 +285,7 @@ def all_peers() -> list[tuple[type[Peer], dict[str, Any]]]:
     """Every peer the comparison runs, with constructor keyword arguments."""
     return [
         (QpikPeer, {}),
+        (QpikPeer, {"solver": "osqp"}),
         (MinkPeer, {"solver": "daqp"}),
         (MinkPeer, {"solver": "osqp"}),
         (PinkPeer, {"solver": "daqp"}),

@@ -204,7 +204,7 @@ def plot(raw: dict[tuple[str, str], list[np.ndarray]]) -> None:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--quick", action="store_true", help="short streams, one repeat")
-    parser.add_argument("--repeats", type=int, default=2, help="runs per peer, stream and pinning (default 2)")
+    parser.add_argument("--repeats", type=int, default=1, help="runs per peer, stream and pinning (default 1)")
     parser.add_argument("--robots", nargs="+", default=["fr3", "panda"])
     args = parser.parse_args(argv)
     repeats = 1 if args.quick else max(1, args.repeats)

@@ -22,13 +22,16 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from benchmarks.common import machine_info, machine_line, output_dir, print_machine  # noqa: E402
 
 HERE = Path(__file__).resolve().parent
-#: script, whether it takes --quick, the Markdown file it writes (None: none)
-BENCHMARKS: list[tuple[str, bool, str | None]] = [
-    ("tick_latency.py", True, "tick_latency.md"),
-    ("peers.py", True, "peers.md"),
-    ("offline_peers.py", True, "offline_peers.md"),
-    ("offline_scaling.py", True, None),
-    ("tick_work.py", False, None),
+#: script, its arguments for the full run, for --quick, and the Markdown file it writes.
+#: offline_scaling.py (the offline optimiser's own scaling study) is run on a budget that
+#: keeps `make bench` under 15 minutes: FR3, two durations, one repeat.
+BENCHMARKS: list[tuple[str, list[str], list[str], str | None]] = [
+    ("tick_latency.py", [], ["--quick"], "tick_latency.md"),
+    ("peers.py", [], ["--quick"], "peers.md"),
+    ("offline_peers.py", [], ["--quick"], "offline_peers.md"),
+    ("offline_scaling.py", ["--robots", "fr3", "--durations", "1", "2", "--repeats", "1"],
+     ["--robots", "fr3", "--durations", "1", "--repeats", "1"], None),
+    ("tick_work.py", [], [], None),
 ]
 
 
@@ -39,13 +42,14 @@ def main(argv: list[str] | None = None) -> int:
     info = print_machine(machine_info())
     start = time.perf_counter()
     summary: list[tuple[str, float, int]] = []
-    for script, takes_quick, _ in BENCHMARKS:
+    for script, full_args, quick_args, _ in BENCHMARKS:
         path = HERE / script
         if not path.exists():
             print(f"\n##### {script}: not present, skipped")
             continue
-        cmd = [sys.executable, str(path)] + (["--quick"] if args.quick and takes_quick else [])
-        print(f"\n##### {' '.join(Path(c).name if i < 2 else c for i, c in enumerate(cmd))}", flush=True)
+        extra = quick_args if args.quick else full_args
+        print(f"\n##### python benchmarks/{script} {' '.join(extra)}", flush=True)
+        cmd = [sys.executable, str(path), *extra]
         t0 = time.perf_counter()
         rc = subprocess.call(cmd, cwd=HERE.parent)
         summary.append((script, time.perf_counter() - t0, rc))
@@ -56,7 +60,7 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{'total':20s} {total:7.1f} s ({total / 60:.1f} min){' [quick]' if args.quick else ''}")
     parts = [f"# qpik benchmarks\n\nMeasured {machine_line(info)}; `python benchmarks/run_all.py"
              f"{' --quick' if args.quick else ''}` took {total / 60:.1f} min."]
-    for _, _, md in BENCHMARKS:
+    for *_, md in BENCHMARKS:
         if md and (output_dir() / md).exists():
             parts.append((output_dir() / md).read_text())
     (output_dir() / "results.md").write_text("\n\n".join(parts) + "\n")

@@ -1,7 +1,8 @@
 """Per-tick latency of qpik's StreamingIK.step with every constraint on (its defaults:
-joint, braking, Cartesian, elbow and torque rows), pinned to one core, and mink's stock
-solve loop (FrameTask + PostureTask, ConfigurationLimit + VelocityLimit; daqp and osqp)
-measured in the same run, on the smooth circle and on the 0.3 m step, FR3 and Panda.
+joint, braking, Cartesian, elbow and torque rows; its default QP backend and OSQP), pinned
+to one core, and mink's stock solve loop (FrameTask + PostureTask, ConfigurationLimit +
+VelocityLimit; daqp and osqp) measured in the same run, on the smooth circle and on the
+0.3 m step, FR3 and Panda.
 
 Reports p50 / p99 / p99.9 / max (µs) over all ticks of ``--repeats`` runs, the median
 over repeats of each run's p99, and for qpik the QP-only time (``Command.solve_time``)
@@ -70,8 +71,8 @@ def main(argv: list[str] | None = None) -> int:
     info = print_machine(machine_info())
     core = pin_core()
     print(f"pinned to core {core}; {repeats} repeat(s); target p99 ≤ {TARGET_P99_US:.0f} µs for qpik")
-    peers: list[tuple[type[Peer], dict[str, Any]]] = [(QpikPeer, {}), (MinkPeer, {"solver": "daqp"}),
-                                                      (MinkPeer, {"solver": "osqp"})]
+    peers: list[tuple[type[Peer], dict[str, Any]]] = [(QpikPeer, {}), (QpikPeer, {"solver": "osqp"}),
+                                                      (MinkPeer, {"solver": "daqp"}), (MinkPeer, {"solver": "osqp"})]
     results, skipped, raw = [], [], {}
     with pinned(core):
         for robot_name in args.robots:
@@ -109,9 +110,9 @@ def main(argv: list[str] | None = None) -> int:
                               "QP-only p99", "QP iterations (median)"], rows, machine_line(info))]
     verdicts = []
     for r in results:
-        if r["peer"] == QpikPeer.name:
+        if r["peer"].startswith("qpik"):
             met = r["latency_us"]["p99"] <= TARGET_P99_US
-            verdicts.append(f"qpik {r['robot']}/{r['stream']}: p99 {r['latency_us']['p99']:.0f} µs — "
+            verdicts.append(f"{r['peer']} {r['robot']}/{r['stream']}: p99 {r['latency_us']['p99']:.0f} µs — "
                             f"{'meets' if met else 'MISSES'} the {TARGET_P99_US:.0f} µs target")
     for line in verdicts + [f"skipped: {s}" for s in skipped]:
         print(line)
