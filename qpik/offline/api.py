@@ -41,12 +41,13 @@ FIXED, TIME_OPTIMAL = "fixed", "time_optimal"
 _CACHE: dict[tuple, Transcription] = {}
 
 
-def transcription(robot: "Robot", n_blocks: int, solver: str = "ipopt", max_iterations: int = 300) -> Transcription:
+def transcription(robot: "Robot", n_blocks: int, solver: str = "ipopt", max_iterations: int = 300,
+                  scale_jerk: bool = False) -> Transcription:
     """The cached NLP for ``robot`` with ``n_blocks`` blocks (built on first use)."""
-    key = (robot.source, robot.ee_frame, n_blocks, solver, max_iterations)
+    key = (robot.source, robot.ee_frame, n_blocks, solver, max_iterations, scale_jerk)
     if key not in _CACHE:
         it = {"ipopt.max_iter": max_iterations} if solver == "ipopt" else {"fatrop.max_iter": max_iterations}
-        _CACHE[key] = Transcription(robot, n_blocks, DT, solver=solver, solver_options=it)
+        _CACHE[key] = Transcription(robot, n_blocks, DT, solver=solver, solver_options=it, scale_jerk=scale_jerk)
         _CACHE[key].first_use = True
     else:
         _CACHE[key].first_use = False
@@ -177,10 +178,12 @@ class _Problem:
 
     mode = ""
 
+    scale_jerk = False
+
     def __init__(self, robot: "Robot", poses: np.ndarray, q_start: np.ndarray, n_blocks: int, solver: str,
                  max_iterations: int):
         self.robot, self.poses, self.q_start = robot, poses, q_start
-        self.tr = transcription(robot, n_blocks, solver, max_iterations)
+        self.tr = transcription(robot, n_blocks, solver, max_iterations, self.scale_jerk)
         self.K = n_blocks
         self.build_time = self.tr.build_time if self.tr.first_use else 0.0
         self.refs = np.empty((n_blocks + 1, 4, 4))  # reference pose at each knot
@@ -441,6 +444,7 @@ class _FixedProblem(_Problem):
 
 class _TimeOptimalProblem(_Problem):
     mode = TIME_OPTIMAL
+    scale_jerk = True
 
     def __init__(self, robot, poses, q_start, knots, solver, max_iterations):
         if knots < 2:

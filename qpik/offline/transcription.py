@@ -73,18 +73,22 @@ class Transcription:
     """The NLP and its solver for one robot and ``K`` blocks; built once, solved many times."""
 
     def __init__(self, robot: "Robot", n_blocks: int, dt: float, solver: str = "ipopt",
-                 scale: tuple[float, float] = (1e-4, 1e-3), solver_options: dict | None = None):
+                 scale: tuple[float, float] = (1e-4, 1e-3), solver_options: dict | None = None,
+                 scale_jerk: bool = False):
         t0 = time.perf_counter()
         self.robot, self.K, self.dt, self.solver_name = robot, n_blocks, dt, solver
         self.tol_p, self.tol_r = scale
         jerk_scale = ca.DM(robot.safe_joint_limits.jerk_max)
 
-        # scaling: the solver sees the tracking rows divided by the tolerance (order 1); scaling
-        # the jerk variables too was measured to slow the fixed-mode solve (57 vs 13 iterations)
+        # scaling: the solver sees the tracking rows divided by the tolerance (order 1) and, with
+        # ``scale_jerk``, jerk / jerk_max. Measured: jerk scaling makes the time-optimal timing
+        # solve converge (FR3 figure-eight) but slows the fixed-mode solve (57 vs 13 iterations).
+        self.u_scale = np.concatenate([robot.safe_joint_limits.jerk_max, [1.0]]) if scale_jerk else np.ones(NU)
         self.g_scale = np.concatenate([np.ones(NX + N_VEL), np.full(3, self.tol_p), np.full(3, self.tol_r)])
-        x, u, p = ca.SX.sym("x", NX), ca.SX.sym("u", NU), ca.SX.sym("p", NP)
+        x, us, p = ca.SX.sym("x", NX), ca.SX.sym("u", NU), ca.SX.sym("p", NP)
+        u = us * ca.DM(self.u_scale)
         q, dq, ddq, jerk, m = x[0:7], x[7:14], x[14:21], u[0:7], u[7]
-        self.F = ca.Function("block", [x, u], [ca.vertcat(*advance(q, dq, ddq, jerk, dt, m))])
+        self.F = ca.Function("block", [x, us], [ca.vertcat(*advance(q, dq, ddq, jerk, dt, m))])
 
         T = fk_expression(robot, q)
         track = ca.vertcat(T[:3, 3] - p[P_REF_POS], rotation_error(ca.reshape(p[P_REF_ROT], 3, 3), T[:3, :3]))
@@ -92,14 +96,14 @@ class Transcription:
         delta = p[P_DELTA]
         dq_mid = advance(q, dq, ddq, jerk, dt, m / 2)[1]  # guard row; every tick is checked after the solve
         scaled_track = track / ca.DM(self.g_scale[-6:])
-        self.G = ca.Function("path", [x, u, p], [ca.vertcat(dq - lower - delta, upper - dq - delta,
+        self.G = ca.Function("path", [x, us, p], [ca.vertcat(dq - lower - delta, upper - dq - delta,
                                                              dq_mid - lower - delta, upper - dq_mid - delta, scaled_track)])
         self.Gt = ca.Function("terminal", [x, p], [scaled_track])
         tracking = p[P_W_TRACK] * (ca.sumsqr(track[:3]) / self.tol_p**2 + ca.sumsqr(track[3:]) / self.tol_r**2)
         posture = ca.sumsqr(q - p[P_POSTURE])
         self.track_cost = ca.Function("track_cost", [x, p], [tracking])
         wts = ca.SX.sym("weights", 2)  # posture, jerk
-        self.L = ca.Function("cost", [x, u, p, wts], [tracking + wts[0] * posture + wts[1] * ca.sumsqr(jerk / jerk_scale)
+        self.L = ca.Function("cost", [x, us, p, wts], [tracking + wts[0] * posture + wts[1] * ca.sumsqr(jerk / jerk_scale)
                                                       + p[P_W_TIME] * dt * m])
 
         K = n_blocks
@@ -144,11 +148,11 @@ class Transcription:
         """Knot states (K+1)×21 and block controls K×8 from the flat variable vector."""
         w = np.asarray(w, dtype=float).ravel()
         body = w[: (NX + NU) * self.K].reshape(self.K, NX + NU)
-        return np.vstack([body[:, :NX], w[-NX:][None]]), body[:, NX:]
+        return np.vstack([body[:, :NX], w[-NX:][None]]), body[:, NX:] * self.u_scale
 
     def pack(self, X: np.ndarray, U: np.ndarray) -> np.ndarray:
         """Flat variable vector from knot states (K+1)×21 and controls K×8."""
-        return np.concatenate([np.hstack([X[:-1], U]).ravel(), X[-1]])
+        return np.concatenate([np.hstack([X[:-1], np.asarray(U) / self.u_scale]).ravel(), X[-1]])
 
     def unpack_g(self, g: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Physical stage rows K×(21+34) and terminal tracking rows (6,) of a constraint vector."""
