@@ -85,6 +85,8 @@ class VelocityBoundModel:
 
     def __call__(self, q: Any) -> tuple[Any, Any]:
         """(lower, upper) velocity bounds at ``q``: numpy (…, 7) arrays or a CasADi 7-vector."""
+        if isinstance(q, np.ndarray):
+            return self._numpy(q)
         sqrt, fmin, fmax, const = _math_for(q)
         cap, shrink = const(self.cap), const(self.shrink)
         if self.kind == "constant":
@@ -94,6 +96,21 @@ class VelocityBoundModel:
         upper = fmin(cap, fmax(0, -offset + sqrt(fmax(0, gain * (const(self.upper_reference) - q)))))
         lower = fmax(-cap, fmin(0, offset - sqrt(fmax(0, gain * (q - const(self.lower_reference))))))
         return fmin(0, lower + shrink), fmax(0, upper - shrink)
+
+    def _numpy(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The same formulas on numpy arrays (the per-tick path: fewer temporaries)."""
+        if self.kind == "constant":
+            bound = np.broadcast_to(self.cap - self.shrink, q.shape).copy()
+            return -bound, bound
+        upper = np.sqrt(np.maximum(0.0, self.gain * (self.upper_reference - q)))
+        upper -= self.offset
+        np.clip(upper, 0.0, self.cap, out=upper)
+        upper -= self.shrink
+        lower = np.sqrt(np.maximum(0.0, self.gain * (q - self.lower_reference)))
+        np.subtract(self.offset, lower, out=lower)
+        np.clip(lower, -self.cap, 0.0, out=lower)
+        lower += self.shrink
+        return np.minimum(lower, 0.0, out=lower), np.maximum(upper, 0.0, out=upper)
 
 
 def _math_for(x: Any):

@@ -74,6 +74,7 @@ class JointMotionBounds:
         velocity_cap[ELBOW_JOINT] = min(velocity_cap[ELBOW_JOINT], c.elbow_velocity_max)
         self.velocity_cap = velocity_cap
         self._reach = self.jerk * dt**3  # the furthest one tick of jerk moves a joint (rad)
+        self._positions = np.empty((3, 7))  # scratch: where the velocity bounds are evaluated
         self.envelope_deceleration = self.acceleration * envelope_deceleration_fraction
         self.envelope_jerk = self.jerk * envelope_jerk_fraction
         self.position_min = s.position_min.copy()
@@ -125,14 +126,13 @@ class JointMotionBounds:
         q0 = q + v * dt + a * dt * dt
         reach = self._reach
         # bounds at the previous position and at both ends of the reachable next positions
-        lo_v, hi_v = self.velocity_bounds(np.stack([q, q0 - reach, q0 + reach]))
+        self._positions[0], self._positions[1], self._positions[2] = q, q0 - reach, q0 + reach
+        lo_v, hi_v = self.velocity_bounds(self._positions)
         free = v + a * dt
-        lo = np.stack([(-self.acceleration - a) * dt * dt, (np.maximum(lo_v[0], lo_v[1]) - free) * dt,
-                       self.position_min - q0])
-        hi = np.stack([(self.acceleration - a) * dt * dt, (np.minimum(hi_v[0], hi_v[2]) - free) * dt,
-                       self.position_max - q0])
-        lower = np.maximum.reduce(np.vstack([-reach[None], lo]))
-        upper = np.minimum.reduce(np.vstack([reach[None], hi]))
+        lo = ((-self.acceleration - a) * dt * dt, (np.maximum(lo_v[0], lo_v[1]) - free) * dt, self.position_min - q0)
+        hi = ((self.acceleration - a) * dt * dt, (np.minimum(hi_v[0], hi_v[2]) - free) * dt, self.position_max - q0)
+        lower = np.maximum(np.maximum(np.maximum(-reach, lo[0]), lo[1]), lo[2])
+        upper = np.minimum(np.minimum(np.minimum(reach, hi[0]), hi[1]), hi[2])
         if np.all(lower <= upper):
             return lower, upper, True
         lower, upper = -reach.copy(), reach.copy()  # relax in priority order
