@@ -78,17 +78,18 @@ class QpikPeer(Peer):
         self.solver = solver or default
         self.name = f"qpik ({self.solver})"
         self.statuses: dict[str, int] = {}
-        self.last_command: Any = None
+        self.commands: list[Any] = []  # every Command of the current stream
 
     def reset(self, q_start: np.ndarray) -> None:
         from qpik.stream import StreamingIK
 
         self.ik = StreamingIK(self.robot, q_start, dt=DT, solver=self.solver)
         self.statuses = {}
+        self.commands = []
 
     def step(self, target: np.ndarray) -> np.ndarray:
         cmd = self.ik.step(target)
-        self.last_command = cmd
+        self.commands.append(cmd)
         key = str(getattr(cmd.status, "value", cmd.status))
         self.statuses[key] = self.statuses.get(key, 0) + 1
         return cmd.q

@@ -6,6 +6,8 @@ For every peer, robot and stream the benchmark reports:
 
 * per-tick latency p50 / p99 / p99.9 / max (µs): the process pinned to one core
   (``os.sched_setaffinity``), then unpinned; ``--repeats`` runs of each, all ticks pooled;
+  plus the thread CPU time per tick (pinned runs), which excludes preemption by other
+  processes: on a loaded machine the wall-time tail is theirs, the CPU-time tail the peer's;
 * Cartesian tracking error at each tick, fk(command[k]) against target[k]: position (mm)
   and orientation (deg), median and max;
 * the validator's verdict (``qpik.check.check_trajectory``, spec limits) on the resulting
@@ -67,19 +69,24 @@ CONDITION_GROUPS: dict[str, tuple[str, ...]] = {
 VERDICT_KINDS = ("necessary", "start")
 
 
-def run_stream(peer: Peer, stream: Stream) -> tuple[np.ndarray, np.ndarray]:
-    """Feed the stream tick by tick: (commands (N, 7) rad, per-tick wall times (N,) s)."""
+def run_stream(peer: Peer, stream: Stream) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Feed the stream tick by tick: (commands (N, 7) rad, per-tick wall times (N,) s,
+    per-tick CPU times of this thread (N,) s). Wall time includes any preemption by other
+    processes on the core; thread CPU time does not, so its tail is the code's own."""
     peer.reset(stream.q_start)
     n = len(stream.poses)
     commands = np.empty((n, 7))
-    times = np.empty(n)
-    clock = time.perf_counter_ns
+    wall = np.empty(n)
+    cpu = np.empty(n)
+    clock, cpu_clock = time.perf_counter_ns, time.thread_time_ns
     for k in range(n):
+        c0 = cpu_clock()
         t0 = clock()
         q = peer.step(stream.poses[k])
-        times[k] = (clock() - t0) * 1e-9
+        wall[k] = (clock() - t0) * 1e-9
+        cpu[k] = (cpu_clock() - c0) * 1e-9
         commands[k] = q
-    return commands, times
+    return commands, wall, cpu
 
 
 def tracking_error(robot: Robot, commands: np.ndarray, poses: np.ndarray) -> dict[str, float]:
@@ -107,14 +114,16 @@ def verdict(robot: Robot, commands: np.ndarray, q_start: np.ndarray) -> dict[str
 def measure(robot: Robot, peer: Peer, stream: Stream, repeats: int, core: int) -> tuple[dict[str, Any], np.ndarray]:
     """Pinned and unpinned runs of one peer on one stream, tracking error and verdict;
     also the pooled pinned per-tick times (s) for the histograms."""
-    runs: dict[str, list[np.ndarray]] = {"pinned": [], "unpinned": []}
+    runs: dict[str, list[np.ndarray]] = {"pinned": [], "unpinned": [], "cpu": []}
     reference = None
     deterministic = True
     for mode, where in (("pinned", core), ("unpinned", None)):
         with pinned(where):
             for _ in range(repeats):
-                commands, times = run_stream(peer, stream)
-                runs[mode].append(times)
+                commands, wall, cpu = run_stream(peer, stream)
+                runs[mode].append(wall)
+                if mode == "pinned":
+                    runs["cpu"].append(cpu)
                 if reference is None:
                     reference, extra = commands, peer.extra()
                 elif not np.array_equal(commands, reference):
@@ -124,6 +133,7 @@ def measure(robot: Robot, peer: Peer, stream: Stream, repeats: int, core: int) -
         "robot": robot.name, "peer": peer.name, "stream": stream.name, "ticks": len(stream.poses),
         "latency_pinned_us": latency_stats(np.concatenate(runs["pinned"])),
         "latency_unpinned_us": latency_stats(np.concatenate(runs["unpinned"])),
+        "cpu_time_pinned_us": latency_stats(np.concatenate(runs["cpu"])),
         "p99_per_repeat_pinned_us": [latency_stats(t)["p99"] for t in runs["pinned"]],
         "tracking": tracking_error(robot, reference, stream.poses),
         "verdict": verdict(robot, reference, stream.q_start),
@@ -151,12 +161,12 @@ def tables(results: list[dict[str, Any]], info: dict[str, Any], skipped: list[st
         rows = [r for r in results if r["robot"] == robot]
         lat = [[r["peer"], r["stream"], r["latency_pinned_us"]["p50"], r["latency_pinned_us"]["p99"],
                 r["latency_pinned_us"]["p99_9"], r["latency_pinned_us"]["max"], r["latency_unpinned_us"]["p50"],
-                r["latency_unpinned_us"]["p99"], r["latency_unpinned_us"]["p99_9"], r["latency_unpinned_us"]["max"]]
-               for r in rows]
+                r["latency_unpinned_us"]["p99"], r["latency_unpinned_us"]["p99_9"], r["latency_unpinned_us"]["max"],
+                r["cpu_time_pinned_us"]["p50"], r["cpu_time_pinned_us"]["p99"]] for r in rows]
         sections.append(print_tables(
-            f"{robot}: per-tick latency (µs), pinned to one core | unpinned",
-            ["peer", "stream", "p50", "p99", "p99.9", "max", "p50 (u)", "p99 (u)", "p99.9 (u)", "max (u)"], lat,
-            caption))
+            f"{robot}: per-tick latency (µs), wall time pinned to one core | unpinned | thread CPU time (pinned)",
+            ["peer", "stream", "p50", "p99", "p99.9", "max", "p50 (u)", "p99 (u)", "p99.9 (u)", "max (u)",
+             "CPU p50", "CPU p99"], lat, caption))
         trk = [[r["peer"], r["stream"], r["tracking"]["position_median_mm"], r["tracking"]["position_max_mm"],
                 r["tracking"]["orientation_median_deg"], r["tracking"]["orientation_max_deg"],
                 "accepted" if r["verdict"]["accepted"] else "REJECTED"] for r in rows]

@@ -4,8 +4,10 @@ to one core, and mink's stock solve loop (FrameTask + PostureTask, Configuration
 VelocityLimit; daqp and osqp) measured in the same run, on the smooth circle and on the
 0.3 m step, FR3 and Panda.
 
-Reports p50 / p99 / p99.9 / max (µs) over all ticks of ``--repeats`` runs, the median
-over repeats of each run's p99, and for qpik the QP-only time (``Command.solve_time``)
+Reports p50 / p99 / p99.9 / max (µs) of wall time over all ticks of ``--repeats`` runs,
+the median over repeats of each run's p99, the thread CPU time per tick (immune to
+preemption by other processes on the core, whose time slices otherwise set the wall-time
+tail of a loaded machine), and for qpik the QP-only time (``Command.solve_time``)
 and QP iterations per tick. Target (issue 3): p99 ≤ 150 µs. Writes
 ``bench-output/tick_latency.json|.md`` and the histogram ``bench-output/tick_latency.png``.
 
@@ -16,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
 import warnings
 from pathlib import Path
 from typing import Any
@@ -38,26 +39,12 @@ from benchmarks.common import (  # noqa: E402
     write_markdown,
 )
 from benchmarks.peer_solvers import MinkPeer, Peer, QpikPeer  # noqa: E402
+from benchmarks.peers import run_stream  # noqa: E402
 from benchmarks.streams import make_streams  # noqa: E402
 from qpik.robot import Robot  # noqa: E402
 
 TARGET_P99_US = 150.0  # issue 3's budget for qpik's step, every constraint on
 STREAMS = ("circle", "step")
-
-
-def timed_run(peer: Peer, poses: np.ndarray, q_start: np.ndarray) -> tuple[np.ndarray, list[Any]]:
-    """Per-tick wall times (s) of ``peer.step`` and, for qpik, the Command of each tick."""
-    peer.reset(q_start)
-    times = np.empty(len(poses))
-    commands: list[Any] = []
-    clock = time.perf_counter_ns
-    for k, target in enumerate(poses):
-        t0 = clock()
-        peer.step(target)
-        times[k] = (clock() - t0) * 1e-9
-        if isinstance(peer, QpikPeer):
-            commands.append(peer.last_command)
-    return times, commands
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -84,15 +71,19 @@ def main(argv: list[str] | None = None) -> int:
                     continue
                 peer = cls(robot, **kwargs)
                 for stream in streams.values():
-                    runs = [timed_run(peer, stream.poses, stream.q_start) for _ in range(repeats)]
-                    times = np.concatenate([t for t, _ in runs])
+                    runs, commands = [], []
+                    for _ in range(repeats):
+                        _, wall, cpu = run_stream(peer, stream)
+                        runs.append((wall, cpu))
+                        commands += getattr(peer, "commands", [])
+                    times = np.concatenate([w for w, _ in runs])
                     raw[(robot_name, peer.name, stream.name)] = times
                     row: dict[str, Any] = {
                         "robot": robot_name, "peer": peer.name, "stream": stream.name,
                         "latency_us": latency_stats(times),
-                        "p99_median_over_repeats_us": float(np.median([latency_stats(t)["p99"] for t, _ in runs])),
+                        "p99_median_over_repeats_us": float(np.median([latency_stats(w)["p99"] for w, _ in runs])),
+                        "cpu_time_us": latency_stats(np.concatenate([c for _, c in runs])),
                     }
-                    commands = [c for _, cs in runs for c in cs]
                     if commands:
                         row["qp_solve_us"] = latency_stats([c.solve_time for c in commands])
                         iterations = np.array([c.qp_iterations for c in commands])
@@ -103,17 +94,22 @@ def main(argv: list[str] | None = None) -> int:
                     print(f"{robot_name:5s} {peer.name:12s} {stream.name:7s} p99 {row['latency_us']['p99']:8.1f} µs")
     rows = [[r["robot"], r["peer"], r["stream"], r["latency_us"]["p50"], r["latency_us"]["p99"],
              r["latency_us"]["p99_9"], r["latency_us"]["max"], r["p99_median_over_repeats_us"],
+             r["cpu_time_us"]["p50"], r["cpu_time_us"]["p99"], r["cpu_time_us"]["p99_9"],
              r.get("qp_solve_us", {}).get("p99", float("nan")), r.get("qp_iterations", {}).get("median", float("nan"))]
             for r in results]
-    sections = [print_tables(f"tick latency (µs), pinned to core {core}, {repeats} repeat(s)",
+    load = ", ".join(f"{x:.2f}" for x in info["load_average_1_5_15min"])
+    sections = [print_tables(f"tick latency (µs), pinned to core {core}, {repeats} repeat(s); load average {load}",
                              ["robot", "peer", "stream", "p50", "p99", "p99.9", "max", "p99 (median of repeats)",
-                              "QP-only p99", "QP iterations (median)"], rows, machine_line(info))]
+                              "CPU p50", "CPU p99", "CPU p99.9", "QP-only p99", "QP iterations (median)"], rows,
+                             machine_line(info))]
     verdicts = []
     for r in results:
         if r["peer"].startswith("qpik"):
             met = r["latency_us"]["p99"] <= TARGET_P99_US
-            verdicts.append(f"{r['peer']} {r['robot']}/{r['stream']}: p99 {r['latency_us']['p99']:.0f} µs — "
-                            f"{'meets' if met else 'MISSES'} the {TARGET_P99_US:.0f} µs target")
+            cpu_met = r["cpu_time_us"]["p99"] <= TARGET_P99_US
+            verdicts.append(f"{r['peer']} {r['robot']}/{r['stream']}: wall p99 {r['latency_us']['p99']:.0f} µs "
+                            f"{'meets' if met else 'MISSES'} the {TARGET_P99_US:.0f} µs target; CPU-time p99 "
+                            f"{r['cpu_time_us']['p99']:.0f} µs {'meets' if cpu_met else 'misses'} it")
     for line in verdicts + [f"skipped: {s}" for s in skipped]:
         print(line)
     sections += verdicts + [f"skipped: {s}" for s in skipped]
