@@ -67,6 +67,9 @@ CONDITION_GROUPS: dict[str, tuple[str, ...]] = {
     "torque rate*": ("torque_rate",),
 }
 VERDICT_KINDS = ("necessary", "start")
+DT = 1e-3  # s
+SETTLE_JUMP_M = 0.01  # a target move larger than this in one tick is a jump
+SETTLE_TOLERANCE_MM = 1.0
 
 
 def run_stream(peer: Peer, stream: Stream) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -89,14 +92,24 @@ def run_stream(peer: Peer, stream: Stream) -> tuple[np.ndarray, np.ndarray, np.n
     return commands, wall, cpu
 
 
-def tracking_error(robot: Robot, commands: np.ndarray, poses: np.ndarray) -> dict[str, float]:
-    """fk(command[k]) against target[k]: position (mm) and orientation (deg), median and max."""
+def tracking_error(robot: Robot, commands: np.ndarray, poses: np.ndarray) -> dict[str, float | None]:
+    """fk(command[k]) against target[k]: position (mm) and orientation (deg), median and max;
+    and ``settle_1mm_s``: from the last jump of the target (a tick where it moves > 1 cm, as
+    in the step stream) until the position error stays ≤ 1 mm (s; None if no jump or if it
+    never settles)."""
     pos, rot = robot.kinematics.fk_many(commands, robot.ee_frame)
     dp = np.linalg.norm(pos - poses[:, :3, 3], axis=1) * 1e3
     R = np.einsum("nij,nkj->nik", poses[:, :3, :3], rot)
     angle = np.degrees(np.arccos(np.clip((np.trace(R, axis1=1, axis2=2) - 1) / 2, -1.0, 1.0)))
+    jumps = np.flatnonzero(np.linalg.norm(np.diff(poses[:, :3, 3], axis=0), axis=1) > SETTLE_JUMP_M) + 1
+    settle = None
+    if jumps.size:
+        outside = np.flatnonzero(dp[jumps[-1]:] > SETTLE_TOLERANCE_MM)
+        if outside.size == 0 or outside[-1] < len(dp) - jumps[-1] - 1:
+            settle = float((0 if outside.size == 0 else outside[-1] + 1) * DT)
     return {"position_median_mm": float(np.median(dp)), "position_max_mm": float(dp.max()),
-            "orientation_median_deg": float(np.median(angle)), "orientation_max_deg": float(angle.max())}
+            "orientation_median_deg": float(np.median(angle)), "orientation_max_deg": float(angle.max()),
+            "settle_1mm_s": settle}
 
 
 def verdict(robot: Robot, commands: np.ndarray, q_start: np.ndarray) -> dict[str, Any]:
@@ -154,6 +167,13 @@ def condition_cell(conditions: dict[str, Any], names: tuple[str, ...]) -> str:
     return f"{violations} ×{worst:.3g}"
 
 
+def _settle_cell(r: dict[str, Any]) -> str | float:
+    if r["stream"] != "step":
+        return "–"
+    settle = r["tracking"]["settle_1mm_s"]
+    return "never" if settle is None else settle
+
+
 def tables(results: list[dict[str, Any]], info: dict[str, Any], skipped: list[str]) -> list[str]:
     caption = machine_line(info)
     sections = []
@@ -169,11 +189,11 @@ def tables(results: list[dict[str, Any]], info: dict[str, Any], skipped: list[st
              "CPU p50", "CPU p99"], lat, caption))
         trk = [[r["peer"], r["stream"], r["tracking"]["position_median_mm"], r["tracking"]["position_max_mm"],
                 r["tracking"]["orientation_median_deg"], r["tracking"]["orientation_max_deg"],
-                "accepted" if r["verdict"]["accepted"] else "REJECTED"] for r in rows]
+                _settle_cell(r), "accepted" if r["verdict"]["accepted"] else "REJECTED"] for r in rows]
         sections.append(print_tables(
             f"{robot}: tracking error fk(command[k]) vs target[k], and the validator's verdict",
-            ["peer", "stream", "pos. median (mm)", "pos. max (mm)", "rot. median (°)", "rot. max (°)", "verdict"],
-            trk, caption))
+            ["peer", "stream", "pos. median (mm)", "pos. max (mm)", "rot. median (°)", "rot. max (°)",
+             "settle ≤1 mm after step (s)", "verdict"], trk, caption))
         viol = [[r["peer"], r["stream"], *(condition_cell(r["verdict"]["conditions"], names)
                                          for names in CONDITION_GROUPS.values())] for r in rows]
         sections.append(print_tables(
