@@ -39,6 +39,7 @@ if TYPE_CHECKING:
 DT = 1e-3
 FIXED, TIME_OPTIMAL = "fixed", "time_optimal"
 _CACHE: dict[tuple, Transcription] = {}
+RELAXED_TRACKING = 1e-2  # tracking weight factor of the re-solve after a failed fixed-mode solve
 
 
 def transcription(robot: "Robot", n_blocks: int, solver: str = "ipopt", max_iterations: int = 300,
@@ -422,14 +423,27 @@ class _FixedProblem(_Problem):
             note: str = "") -> OfflineResult:
         """Solve, check every tick, tighten and re-solve (at most ``max_refinements`` times)."""
         w0 = self.initial_guess(self.block_ticks)
-        total_time, total_iter, solves = 0.0, 0, 0
+        total_time, total_iter, solves, relaxed = 0.0, 0, 0, False
+        best: OfflineResult | None = None
         while True:
             sol = self.solve(w0, verbose, "qpik optimize (fixed)")
             total_time += sol["time"]
             total_iter += sol["iterations"]
             solves += 1
             result = self.finish(sol, tol, rot_tol, elbow_below, total_time, total_iter, solves, note)
-            if not sol["success"] or solves > max_refinements:
+            if not sol["success"] and not relaxed:
+                # a timing the limits cannot follow makes the tracking term ill-conditioned: re-solve
+                # from the last iterate with a lighter tracking weight (a better-posed trade-off)
+                relaxed = True
+                self.params[1:, P_W_TRACK] *= RELAXED_TRACKING
+                note = (note + "\n" if note else "") + (f"first solve: {sol['status']} after {sol['iterations']} "
+                                                         f"iterations; re-solved with tracking weight x{RELAXED_TRACKING:g}")
+                w0 = sol["x"]
+                continue
+            if not sol["success"]:  # a refinement re-solve failed: keep the last solved result
+                return best if best is not None else result
+            best = result
+            if solves > max_refinements:
                 return result
             # only tracking misses that the limits allow are worth a re-solve: when a limit is
             # active the miss is the honest best trade-off and the result says which limit
