@@ -87,18 +87,23 @@ def _peak_bytes(ik: Any, poses: np.ndarray) -> float:
     return total / len(poses)
 
 
-def measure() -> dict[str, Any]:
-    """Counters per tick for each fixed stream, plus the context they were measured in."""
+def count_work(robot: Robot, q_start: np.ndarray, poses: np.ndarray) -> dict[str, float]:
+    """The three counters per tick of a fresh StreamingIK (defaults) fed ``poses``."""
     from qpik.stream import StreamingIK
 
+    calls, iterations = _count_calls(StreamingIK(robot, q_start), poses)
+    peak = _peak_bytes(StreamingIK(robot, q_start), poses)
+    return {"qp_iterations": iterations, "python_calls": calls, "peak_bytes": peak}
+
+
+def measure() -> dict[str, Any]:
+    """Counters per tick for each fixed stream, plus the context they were measured in."""
     robot = Robot.load(ROBOT)
     out: dict[str, Any] = {"robot": ROBOT, "ticks": {"circle": CIRCLE_TICKS, "step": STEP_TICKS},
-                           "versions": {p: package_version(p) for p in ("numpy", "pin", "osqp", "qpsolvers")},
+                           "versions": {p: package_version(p) for p in ("numpy", "pin", "osqp", "daqp", "qpsolvers")},
                            "python": sys.version.split()[0], "streams": {}}
     for name, (q_start, poses) in fixed_streams(robot).items():
-        calls, iterations = _count_calls(StreamingIK(robot, q_start), poses)
-        peak = _peak_bytes(StreamingIK(robot, q_start), poses)
-        out["streams"][name] = {"qp_iterations": iterations, "python_calls": calls, "peak_bytes": peak}
+        out["streams"][name] = count_work(robot, q_start, poses)
     return out
 
 

@@ -13,6 +13,7 @@ import copy
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
@@ -49,6 +50,29 @@ def test_work_per_tick_within_threshold_of_baseline(current, baseline):
     bad = tick_work.regressions(current, baseline)
     assert not bad, ("per-tick work regressed (refresh the baseline only if intended):\n  " + "\n  ".join(bad)
                      + "\n" + tick_work.report(current, baseline))
+
+
+def test_counters_see_work_added_inside_step(monkeypatch):
+    """Extra work inside StreamingIK.step (here: 40 more numpy calls per tick) must show up
+    in the call counter: the profiler really looks inside step."""
+    from qpik.robot import Robot
+    from qpik.stream import StreamingIK
+
+    robot = Robot.load(tick_work.ROBOT)
+    q_start, poses = tick_work.fixed_streams(robot)["step"]
+    poses = poses[:150]
+    plain = tick_work.count_work(robot, q_start, poses)
+    original = StreamingIK.step
+
+    def heavier_step(self, *args, **kwargs):
+        for _ in range(40):
+            np.linalg.norm(poses[0])
+        return original(self, *args, **kwargs)
+
+    monkeypatch.setattr(StreamingIK, "step", heavier_step)
+    heavier = tick_work.count_work(robot, q_start, poses)
+    assert heavier["python_calls"] >= plain["python_calls"] + 40
+    assert heavier["qp_iterations"] == plain["qp_iterations"]  # same QPs: same iterations
 
 
 def test_guard_flags_a_large_regression_and_tolerates_a_small_one(baseline):
