@@ -18,7 +18,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--q-start", type=float, nargs=7, metavar="Q", help="start joints (rad); default: IK of the first pose from home")
     p.add_argument("--tolerance", type=float, default=1e-4, help="allowed position deviation (m, default 1e-4)")
     p.add_argument("--orientation-tolerance", type=float, default=0.05, help="allowed orientation deviation (deg, default 0.05)")
-    p.add_argument("--knots", type=int, default=200, help="path samples optimised in time-optimal mode (default 200)")
+    p.add_argument("--knots", type=int, default=100, help="path samples optimised in time-optimal mode (default 100)")
     p.add_argument("--solver", default="ipopt", choices=["ipopt", "fatrop"])
     p.add_argument("--plot", help="write q, dq, ddq, dddq against their limits to this PNG (and the deviation to *-deviation.png)")
     p.add_argument("--quiet", action="store_true", help="no solver progress line")
@@ -29,6 +29,7 @@ def run(args: argparse.Namespace) -> int:
 
     import numpy as np
 
+    from qpik.errors import QpikError
     from qpik.io import load_cartesian_path, save_joint_trajectory
     from qpik.offline import optimize_path
     from qpik.offline.seed import ik
@@ -46,10 +47,16 @@ def run(args: argparse.Namespace) -> int:
             print(f"qpik optimize: the first pose is not reachable from the home configuration (IK error {err:.3g})",
                   file=sys.stderr)
             return 2
-    result = optimize_path(robot, poses, q_start, times=None if args.time_optimal else times,
-                           mode="time_optimal" if args.time_optimal else "fixed", tolerance=args.tolerance,
-                           orientation_tolerance=math.radians(args.orientation_tolerance), knots=args.knots,
-                           solver=args.solver, verbose=not args.quiet)
+    try:
+        result = optimize_path(robot, poses, q_start, times=None if args.time_optimal else times,
+                               mode="time_optimal" if args.time_optimal else "fixed", tolerance=args.tolerance,
+                               orientation_tolerance=math.radians(args.orientation_tolerance), knots=args.knots,
+                               solver=args.solver, verbose=not args.quiet)
+    except ValueError as exc:  # bad q_start, tolerances, … (qpik's own errors are reported by qpik.cli)
+        if isinstance(exc, QpikError):
+            raise
+        print(f"qpik optimize: error: {exc}", file=sys.stderr)
+        return 2
     print(result.summary())
     save_joint_trajectory(args.out, q_start, result.q)
     print(f"wrote {args.out}")
