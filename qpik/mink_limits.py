@@ -72,9 +72,7 @@ class JointMotionLimit(mink.Limit):
         """(lower, upper) on Δq (rad)."""
         h = self.history
         b, s = h.bounds, h.state
-        lower, upper, _ = b.intervals(s)
-        lower, upper = b.velocity_overshoot_cut(s, lower, upper)
-        lower, upper, _ = b.envelope(s, lower, upper)
+        lower, upper, _, _ = b.box(s)
         free = h.free_displacement
         return lower + free, upper + free
 

@@ -225,11 +225,9 @@ class StreamingIK:
         q0 = s.q + s.v * dt + s.a * dt * dt
         pose0 = self.kin.fk(q0, self.frame)
         J = self.kin.jacobian(q0, self.frame)
-        lower, upper, consistent = self.bounds.intervals(s)
+        lower, upper, restricted, consistent = self.bounds.box(s)
         if not consistent:
             reasons.append("joint limits contradict at this state (robot-reported state?); relaxed position first")
-        lower, upper = self.bounds.velocity_overshoot_cut(s, lower, upper)
-        lower, upper, restricted = self.bounds.envelope(s, lower, upper)
         if restricted.any():
             reasons.append(f"stopping envelope active on joint(s) {(np.flatnonzero(restricted) + 1).tolist()}")
         c_lo, c_hi = self.cartesian.bounds(self.history, pose0)

@@ -47,56 +47,20 @@ class BrakeSide:
         object.__setattr__(self, "_reference", np.where(has_curve, self.curve_reference, 1e12))
 
 
-def curve_velocity(side: BrakeSide, p: np.ndarray) -> np.ndarray:
-    """Velocity allowed by the side's bound at position p: min(cap, −c + √(k (P_c − p)))."""
-    return np.minimum(side.cap, np.sqrt(np.maximum(0.0, side._gain * (side._reference - p))) - side.curve_offset)
-
-
 def brakeable_upper(p, v, a, A, J, side: BrakeSide) -> np.ndarray:
     """True where the brake from (p, v, a) respects the upper side's limits (see module doc).
 
-    Broadcasts: p, v, a may carry leading candidate axes over the per-joint last axis."""
-    a = np.clip(a, -A, A)
-    inv2J = 0.5 / J
-    s = v + a * np.abs(a) * inv2J  # velocity once the acceleration is ramped to zero
-    tol = 1e-12
-    ok = v <= curve_velocity(side, p) + tol
+    Broadcasts its arguments (e.g. leading candidate axes over the per-joint last axis); the
+    checks themselves are :func:`qpik.limits.kernels.brakeable_upper_scalar`."""
+    from qpik.limits.kernels import brakeable_upper_array
 
-    # s < 0: the brake ends moving down; the upward excursion is bounded by v⁺ t*, where
-    # t* is the first zero of v + a t + J t²/2 (the fastest the velocity can turn round).
-    vp = np.maximum(v, 0.0)
-    t_star = np.maximum(0.0, (-a - np.sqrt(np.maximum(a * a - 2.0 * J * vp, 0.0))) / J)
-    peak_down = p + vp * t_star
-    ok_down = (peak_down <= side.position) & (vp <= curve_velocity(side, peak_down) + tol)
-
-    # s ≥ 0: the three-phase brake.
-    a_m = np.maximum(np.minimum(A, np.sqrt(np.maximum(J * v + 0.5 * a * a, 0.0))), -a)
-    a_m_safe = np.maximum(a_m, 1e-12)
-    t2 = np.maximum(0.0, (v + a * a * inv2J - a_m * a_m / J) / a_m_safe)
-    t1 = (a + a_m) / J
-    v1 = v + t1 * (a - 0.5 * J * t1)
-    p1 = p + t1 * (v + t1 * (0.5 * a - J * t1 / 6.0))
-    v2 = v1 - a_m * t2
-    p2 = p1 + t2 * (v1 - 0.5 * a_m * t2)
-    t3 = a_m / J
-    p3 = p2 + t3 * (v2 - t3 * (0.5 * a_m - J * t3 / 6.0))
-    v_peak = v + np.maximum(a, 0.0) ** 2 * inv2J
-
-    ok_up = (p3 <= side.position) & (v_peak <= side.cap + tol)
-    ok_up &= v_peak <= curve_velocity(side, np.maximum(p, p1)) + tol  # phase 1
-    ok_up &= v2 <= curve_velocity(side, p3) + tol  # phase 3
-    # phase 2: the parabola p(v) = p1 + (v1² − v²)/(2 a_m) must stay left of the curve
-    # p_c(v) = P_c − (v + c)²/k for v in [v2, v1]: h(v) = p_c(v) − p(v) ≥ 0, a quadratic in v,
-    # so its minimum over the interval is at an end or at its vertex v* = (c/k)/(1/(2 a_m) − 1/k).
-    k, c = side._gain, side.curve_offset
-    inv2am = 0.5 / a_m_safe
-    alpha = inv2am - 1.0 / k
-    v_crit = np.clip(np.where(alpha > 0, (c / k) / np.where(alpha > 0, alpha, 1.0), v1), v2, v1)
-    vv = np.stack(np.broadcast_arrays(v1, v2, v_crit))
-    h = side._reference - (vv + c) ** 2 / k - (p1 + (v1 * v1 - vv * vv) * inv2am)
-    ok_up &= (h.min(axis=0) >= 0.0) | (t2 <= 0.0) | ~side.has_curve
-
-    return ok & np.where(s < 0.0, ok_down, ok_up)
+    args = np.broadcast_arrays(np.asarray(p, float), np.asarray(v, float), np.asarray(a, float),
+                               np.asarray(A, float), np.asarray(J, float), side.position, side.cap,
+                               side.curve_offset, side._gain, side.curve_reference, side.has_curve)
+    shape = args[0].shape
+    flat = [np.ascontiguousarray(x).ravel() for x in args]
+    out = np.empty(flat[0].shape, dtype=np.bool_)
+    return brakeable_upper_array(*flat, out).reshape(shape)
 
 
 def brakeable(p, v, a, A, J, upper: BrakeSide, lower_mirrored: BrakeSide) -> np.ndarray:
@@ -122,12 +86,3 @@ def brake_jerk(v, a, A, J, dt) -> np.ndarray:
     j2 = v / dt**2
     deadbeat = (np.abs(j1) <= J) & (np.abs(j2) <= J) & (np.abs(v / dt) <= A)
     return np.where(deadbeat, j1, jerk)
-
-
-def stop_time_estimate(v, a, A, J) -> np.ndarray:
-    """Duration (s) of the continuous brake from (v, a) in the direction it ends moving."""
-    sign = np.where(v + a * np.abs(a) / (2.0 * J) >= 0.0, 1.0, -1.0)
-    v, a = sign * np.asarray(v, float), sign * np.clip(a, -A, A)
-    a_m = np.maximum(np.minimum(A, np.sqrt(np.maximum(J * v + a * a / 2.0, 0.0))), -a)
-    t2 = np.maximum(0.0, (v + a * a / (2.0 * J) - a_m * a_m / J) / np.maximum(a_m, 1e-12))
-    return (a + a_m) / J + t2 + a_m / J

@@ -27,10 +27,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from qpik.limits.braking import BrakeSide, brake_jerk, brakeable, brakeable_upper
+from qpik.limits.kernels import joint_box, velocity_bound
 from qpik.robot import Robot
 
 ELBOW_JOINT = 2  # joint 3 is the elbow signal of libfranka's Cartesian interface
 FLIP_JOINT = 3  # joint 4 passes q_elbow_flip at full extension
+ENVELOPE_GRID = 32  # candidate points when a side's end of the interval has to be cut
 
 
 @dataclass
@@ -74,7 +76,6 @@ class JointMotionBounds:
         velocity_cap[ELBOW_JOINT] = min(velocity_cap[ELBOW_JOINT], c.elbow_velocity_max)
         self.velocity_cap = velocity_cap
         self._reach = self.jerk * dt**3  # the furthest one tick of jerk moves a joint (rad)
-        self._positions = np.empty((3, 7))  # scratch: where the velocity bounds are evaluated
         self.envelope_deceleration = self.acceleration * envelope_deceleration_fraction
         self.envelope_jerk = self.jerk * envelope_jerk_fraction
         self.position_min = s.position_min.copy()
@@ -87,15 +88,12 @@ class JointMotionBounds:
             self.position_min[FLIP_JOINT] = min(max(self.position_min[FLIP_JOINT], robot.q_elbow_flip + elbow_flip_margin),
                                                 q_start[FLIP_JOINT])
         self.upper_side, self.lower_side = self._brake_sides(robot)
-        self._side_sign = np.concatenate([np.ones(7), -np.ones(7)])
-        self._env_dec2 = np.tile(self.envelope_deceleration, 2)
-        self._env_jerk2 = np.tile(self.envelope_jerk, 2)
         u, l = self.upper_side, self.lower_side
-        self._sides2 = BrakeSide(*(np.concatenate([getattr(u, f), getattr(l, f)]) for f in BrakeSide.__dataclass_fields__))
+        self._side_arrays = tuple(np.ascontiguousarray(np.stack([x, y])) for x, y in (
+            (u.position, l.position), (u.curve_offset, l.curve_offset), (u._gain, l._gain),
+            (u.curve_reference, l.curve_reference), (u.has_curve, l.has_curve)))
         upper_table, lower_table = _cached_table(self)
-        self._tables = np.concatenate([upper_table, lower_table])  # (2L, 7): upper side, then lower
-        self._joint2 = np.tile(np.arange(7), 2)
-        self._side2 = np.repeat([0, 1], 7)
+        self._tables = np.ascontiguousarray(np.concatenate([upper_table, lower_table]))  # (2L, 7): upper, lower
 
     def _brake_sides(self, robot: Robot) -> tuple[BrakeSide, BrakeSide]:
         model = robot.velocity_model
@@ -110,38 +108,36 @@ class JointMotionBounds:
         return upper, lower
 
     def velocity_bounds(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Safe velocity bounds (rad/s) at q, with joint 3's elbow cap."""
-        lo, hi = self.robot.velocity_bounds(q, safe=True)
-        return np.maximum(lo, -self.velocity_cap), np.minimum(hi, self.velocity_cap)
+        """Safe velocity bounds (rad/s) at q (7,) as the box kernel evaluates them (with joint
+        3's elbow cap); equal to ``robot.velocity_bounds(q, safe=True)`` within that cap."""
+        sides = (self.velocity_cap,) + self._side_arrays[1:]
+        lo = np.array([velocity_bound(1, i, q[i], *sides) for i in range(7)])
+        hi = np.array([velocity_bound(0, i, q[i], *sides) for i in range(7)])
+        return lo, hi
 
-    def intervals(self, state: JointState) -> tuple[np.ndarray, np.ndarray, bool]:
-        """(lower, upper, consistent): the interval on Δ (rad) satisfying every joint limit.
+    def box(self, state: JointState) -> tuple[np.ndarray, np.ndarray, np.ndarray, bool]:
+        """(lower, upper, restricted, consistent): the interval on Δ (rad) of every joint.
 
-        If the limits contradict each other (only possible from a state this controller did
-        not produce, e.g. a robot-reported state after lost packets), they are relaxed in the
-        order position, velocity, acceleration — jerk is never relaxed — and ``consistent``
-        is False."""
-        dt = self.dt
-        q, v, a = state.q, state.v, state.a
-        q0 = q + v * dt + a * dt * dt
-        reach = self._reach
-        # bounds at the previous position and at both ends of the reachable next positions
-        self._positions[0], self._positions[1], self._positions[2] = q, q0 - reach, q0 + reach
-        lo_v, hi_v = self.velocity_bounds(self._positions)
-        free = v + a * dt
-        lo = ((-self.acceleration - a) * dt * dt, (np.maximum(lo_v[0], lo_v[1]) - free) * dt, self.position_min - q0)
-        hi = ((self.acceleration - a) * dt * dt, (np.minimum(hi_v[0], hi_v[2]) - free) * dt, self.position_max - q0)
-        lower = np.maximum(np.maximum(np.maximum(-reach, lo[0]), lo[1]), lo[2])
-        upper = np.minimum(np.minimum(np.minimum(reach, hi[0]), hi[1]), hi[2])
-        if np.all(lower <= upper):
-            return lower, upper, True
-        lower, upper = -reach.copy(), reach.copy()  # relax in priority order
-        for lo_k, hi_k in zip(lo, hi):
-            new_lower, new_upper = np.maximum(lower, lo_k), np.minimum(upper, hi_k)
-            empty = new_lower > new_upper
-            lower = np.where(empty, lower, new_lower)
-            upper = np.where(empty, upper, new_upper)
-        return lower, upper, False
+        1. The joint limits as intervals (module doc). If they contradict each other (only
+           from a state this controller did not produce, e.g. robot-reported after lost
+           packets), they are relaxed in the order position, velocity, acceleration — jerk is
+           never relaxed — and ``consistent`` is False.
+        2. The velocity-overshoot cut: the velocity must still be holdable under the cap while
+           the acceleration is ramped to zero at the envelope's jerk J, v' + max(a', 0)²/(2J)
+           ≤ cap; with x = a' (Δ = (x − a) dt², v' = v + x dt) that is
+           x ≤ J (−dt + √(dt² + 2 (cap − v)/J)) when cap ≥ v, else x ≤ (cap − v)/dt; mirrored.
+        3. The stopping envelope: raising Δ makes the upper side harder and the lower side
+           easier to brake for (the predicate is monotone in Δ, position, velocity and
+           acceleration). Sides whose reachable next states lie inside the precomputed
+           always-brakeable table need no check; a side whose end of the interval is not
+           brakeable is cut at the furthest verified-brakeable point of a grid between the
+           interval's two ends; ``restricted`` marks those joints.
+        """
+        lower, upper, restricted = np.empty(7), np.empty(7), np.empty(7, dtype=np.bool_)
+        consistent = joint_box(state.q, state.v, state.a, self.dt, self._reach, self.acceleration, self.position_min,
+                               self.position_max, self.velocity_cap, self.envelope_deceleration, self.envelope_jerk,
+                               *self._side_arrays, self._tables, ENVELOPE_GRID, lower, upper, restricted)
+        return lower, upper, restricted, bool(consistent)
 
     def brakeable(self, state: JointState) -> np.ndarray:
         """Per joint: a stop within the envelope's deceleration and jerk exists from ``state``."""
@@ -151,53 +147,6 @@ class JointMotionBounds:
     def brake_delta(self, state: JointState) -> np.ndarray:
         """Δ (rad) of one tick of the brake from ``state`` (see :func:`brake_jerk`)."""
         return brake_jerk(state.v, state.a, self.envelope_deceleration, self.envelope_jerk, self.dt) * self.dt**3
-
-    def envelope(self, state: JointState, lower: np.ndarray, upper: np.ndarray,
-                 grid: int = 32) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Narrow [lower, upper] so that the next state stays brakeable.
-
-        Raising Δ makes the upper side harder and the lower side easier to brake for (the
-        predicate is monotone in Δ, and in position, velocity and acceleration). Sides whose
-        reachable next states lie inside the precomputed always-brakeable table need no check. For
-        the others, a side whose end of the interval is not brakeable is cut at the furthest
-        verified-brakeable point of a ``grid`` between its two ends (one vectorised call).
-        Returns (lower, upper, restricted)."""
-        n = len(lower)
-        near = self._near_limit(state, lower, upper)
-        if not near.any():
-            return lower, upper, np.zeros(n, bool)
-        ends = np.concatenate([upper, lower])  # upper side at Δ = upper, lower side at Δ = lower
-        good = np.concatenate([lower, upper])  # the opposite end: the most braking Δ for that side
-        both = self._side_ok(state, np.stack([ends, good]))
-        search = near & ~both[0]
-        if not search.any():
-            return lower, upper, np.zeros(n, bool)
-        fractions = np.linspace(0.0, 1.0, grid + 2)[1:-1, None]
-        candidates = good + fractions * (ends - good)  # (grid, 2n), from good towards the end
-        cand_ok = self._side_ok(state, candidates)
-        first_bad = np.where(cand_ok.all(axis=0), grid, np.argmin(cand_ok, axis=0))
-        cut = np.where(first_bad > 0, candidates[np.maximum(first_bad - 1, 0), np.arange(2 * n)], good)
-        new_ends = np.where(search, cut, ends)
-        new_upper, new_lower = new_ends[:n], new_ends[n:]
-        restricted = search[:n] | search[n:]
-        # if the two sides conflict, the upper side's cut wins on that joint
-        return np.minimum(new_lower, new_upper), new_upper, restricted
-
-    def velocity_overshoot_cut(self, state: JointState, lower: np.ndarray, upper: np.ndarray):
-        """Cut Δ so the velocity can still be held under the cap while the acceleration is
-        ramped to zero at the envelope's jerk J: v' + max(a', 0)²/(2J) ≤ cap (and mirrored).
-
-        With x = a' (Δ = (x − a) dt², v' = v + a dt + (x − a) dt = v + x dt) this is
-        x ≤ J (−dt + √(dt² + 2 (cap − v)/J)) when cap ≥ v, else x ≤ (cap − v)/dt."""
-        dt, J, cap = self.dt, self.envelope_jerk, self.velocity_cap
-
-        def max_acc(v):
-            room = cap - v
-            return np.where(room >= 0, J * (-dt + np.sqrt(dt * dt + 2.0 * np.maximum(room, 0.0) / J)), room / dt)
-
-        hi = (max_acc(state.v) - state.a) * dt * dt
-        lo = -(max_acc(-state.v) + state.a) * dt * dt
-        return np.maximum(lower, np.minimum(lo, upper)), np.minimum(upper, np.maximum(hi, lower))
 
     def _always_brakeable_table(self, levels: int = 48, samples: int = 7,
                                 iterations: int = 40) -> tuple[np.ndarray, np.ndarray]:
@@ -222,29 +171,6 @@ class JointMotionBounds:
                 inner, outer = np.where(ok, mid, inner), np.where(ok, outer, mid)
             tables.append(inner)
         return tables[0], tables[1]
-
-    def _near_limit(self, state: JointState, lower: np.ndarray, upper: np.ndarray) -> np.ndarray:
-        """(2·7,) mask: sides whose reachable next states are not all covered by the table."""
-        dt, J = self.dt, self.envelope_jerk
-        levels = len(self._tables) // 2
-        sign = self._side_sign
-        delta = np.concatenate([upper, lower])
-        a_new = sign * (np.tile(state.a, 2) + delta / dt**2)
-        v_new = sign * np.tile(state.v + state.a * dt, 2) + sign * delta / dt
-        speed = v_new + np.maximum(a_new, 0.0) ** 2 / (2.0 * J[self._joint2])
-        level = np.ceil(np.maximum(speed, 0.0) / self.velocity_cap[self._joint2] * (levels - 1)).astype(int)
-        band = self._tables[np.minimum(level, levels - 1) + self._side2 * levels, self._joint2]
-        q_new = sign * (np.tile(state.q + (state.v + state.a * dt) * dt, 2) + delta)
-        return (level >= levels) | (q_new > band)
-
-    def _side_ok(self, state: JointState, deltas: np.ndarray) -> np.ndarray:
-        """Upper-side check for deltas[..., :n], mirrored lower-side check for deltas[..., n:]."""
-        dt = self.dt
-        sign = self._side_sign
-        a_new = sign * np.tile(state.a, 2) + sign * deltas / dt**2  # mirrored on the lower half
-        v_new = sign * np.tile(state.v, 2) + a_new * dt
-        q_new = sign * np.tile(state.q, 2) + v_new * dt
-        return brakeable_upper(q_new, v_new, a_new, self._env_dec2, self._env_jerk2, self._sides2)
 
 
 _TABLES: dict = {}
