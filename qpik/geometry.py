@@ -9,6 +9,8 @@ import numpy as np
 from qpik.errors import InvalidTarget
 
 ORTHONORMAL_TOLERANCE = 1e-5  # max |RᵀR − I| entry accepted for a target rotation
+_I3 = np.eye(3)
+_LAST_ROW = np.array([0.0, 0.0, 0.0, 1.0])
 
 
 def so3_log(R: np.ndarray) -> np.ndarray:
@@ -67,10 +69,10 @@ def pose_problem(T) -> str | None:
         return f"target has shape {T.shape}, expected (4, 4)"
     if not np.all(np.isfinite(T)):
         return "target contains NaN or infinity"
-    if np.max(np.abs(T[3] - [0.0, 0.0, 0.0, 1.0])) > ORTHONORMAL_TOLERANCE:
+    if np.max(np.abs(T[3] - _LAST_ROW)) > ORTHONORMAL_TOLERANCE:
         return f"last row is {T[3].tolist()}, expected [0, 0, 0, 1]"
     R = T[:3, :3]
-    err = float(np.max(np.abs(R.T @ R - np.eye(3))))
+    err = float(np.max(np.abs(R.T @ R - _I3)))
     if err > ORTHONORMAL_TOLERANCE:
         return f"rotation is not orthonormal (max |RᵀR − I| = {err:.2e} > {ORTHONORMAL_TOLERANCE:g})"
     if np.linalg.det(R) < 0:

@@ -81,10 +81,6 @@ class Kinematics:
         m[lower] = m.T[lower]  # crba fills the upper triangle
         return m
 
-    def bias_torque(self, q: np.ndarray, dq: np.ndarray) -> np.ndarray:
-        """C(q, dq) dq (Nm), gravity excluded."""
-        return pin.nonLinearEffects(self.model_no_gravity, self.data_no_gravity, np.asarray(q, float),
-                                    np.asarray(dq, float)).copy()
 
 
 def _se3(T: np.ndarray) -> pin.SE3:

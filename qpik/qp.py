@@ -25,6 +25,7 @@ import numpy as np
 import scipy.sparse as sp
 
 N_JOINTS = 7
+INFINITY = 1e30  # what DAQP and OSQP treat as an absent bound
 
 
 @dataclass
@@ -97,13 +98,16 @@ class DaqpTickSolver:
         self._daqp = daqp
         self.n_bounds = n_bounds
         self._c_int = c_int
+        self._sense = None
 
     def solve(self, prob: TickProblem) -> TickSolution:
         nb = self.n_bounds
-        upper = np.where(np.isfinite(prob.upper), prob.upper, 1e30)
-        lower = np.where(np.isfinite(prob.lower), prob.lower, -1e30)
-        sense = np.zeros(len(upper), dtype=self._c_int)
-        x, _, exitflag, info = self._daqp.solve(prob.P, prob.q, np.ascontiguousarray(prob.A[nb:]), upper, lower, sense)
+        if self._sense is None or len(self._sense) != len(prob.upper):
+            self._sense = np.zeros(len(prob.upper), dtype=self._c_int)
+        upper = np.minimum(prob.upper, INFINITY)
+        lower = np.maximum(prob.lower, -INFINITY)
+        x, _, exitflag, info = self._daqp.solve(prob.P, prob.q, np.ascontiguousarray(prob.A[nb:]), upper, lower,
+                                                self._sense)
         if exitflag <= 0 or not np.all(np.isfinite(x)):
             return TickSolution(None, f"daqp exit flag {exitflag}", int(info.get("iterations", 0)))
         return TickSolution(np.asarray(x), "solved", int(info.get("iterations", 0)))

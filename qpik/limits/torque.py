@@ -30,7 +30,7 @@ class TorqueRows:
         """(matrix M/dt² (Nm per rad), lower, upper) so that lower ≤ matrix Δ ≤ upper."""
         dt = self.dt
         M = self.kinematics.mass_matrix(q0)
-        free = M @ a + self.kinematics.bias_torque(q0, v + a * dt)
+        free = self.kinematics.inverse_dynamics(q0, v + a * dt, a)  # M a + C(q₀, v + a dt)(v + a dt)
         lower = np.maximum(-self.torque_max, torque_prev - self.torque_rate_max * dt) - free
         upper = np.minimum(self.torque_max, torque_prev + self.torque_rate_max * dt) - free
         return M / dt**2, lower, upper
