@@ -16,9 +16,7 @@ _LAST_ROW = np.array([0.0, 0.0, 0.0, 1.0])
 def so3_log(R: np.ndarray) -> np.ndarray:
     """Rotation vector ω (rad) with exp([ω]×) = R; robust near 0 and π (scalar math: this runs
     several times per 1 kHz tick)."""
-    r00, r01, r02 = float(R[0, 0]), float(R[0, 1]), float(R[0, 2])
-    r10, r11, r12 = float(R[1, 0]), float(R[1, 1]), float(R[1, 2])
-    r20, r21, r22 = float(R[2, 0]), float(R[2, 1]), float(R[2, 2])
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = np.asarray(R, dtype=float).tolist()
     cos = min(1.0, max(-1.0, (r00 + r11 + r22 - 1.0) / 2.0))
     angle = math.acos(cos)
     sx, sy, sz = (r21 - r12) / 2.0, (r02 - r20) / 2.0, (r10 - r01) / 2.0  # sin(θ)·axis
@@ -42,12 +40,15 @@ def so3_log_many(R: np.ndarray) -> np.ndarray:
 
 
 def so3_exp(w: np.ndarray) -> np.ndarray:
-    """Rotation matrix exp([w]×) (Rodrigues)."""
-    angle = float(np.linalg.norm(w))
-    K = skew(w)
+    """Rotation matrix exp([w]×) (Rodrigues), in scalar math."""
+    x, y, z = np.asarray(w, dtype=float).tolist()
+    angle = math.sqrt(x * x + y * y + z * z)
     if angle < 1e-9:
-        return np.eye(3) + K
-    return np.eye(3) + np.sin(angle) / angle * K + (1.0 - np.cos(angle)) / angle**2 * K @ K
+        return np.array([[1.0, -z, y], [z, 1.0, -x], [-y, x, 1.0]])
+    s, c = math.sin(angle) / angle, (1.0 - math.cos(angle)) / (angle * angle)
+    return np.array([[1.0 - c * (y * y + z * z), c * x * y - s * z, c * x * z + s * y],
+                     [c * x * y + s * z, 1.0 - c * (x * x + z * z), c * y * z - s * x],
+                     [c * x * z - s * y, c * y * z + s * x, 1.0 - c * (x * x + y * y)]])
 
 
 def skew(w: np.ndarray) -> np.ndarray:

@@ -31,6 +31,7 @@ class Kinematics:
         self.model_no_gravity.gravity = pin.Motion.Zero()
         self.data_no_gravity = self.model_no_gravity.createData()
         self.frame_ids = {f.name: i for i, f in enumerate(self.model.frames)}
+        self._lower = np.tril_indices(self.model.nv, -1)
 
     def frame_id(self, frame: str) -> int:
         try:
@@ -77,8 +78,7 @@ class Kinematics:
     def mass_matrix(self, q: np.ndarray) -> np.ndarray:
         """Joint-space inertia M(q) (kg m²), symmetric 7×7."""
         m = pin.crba(self.model, self.data, np.asarray(q, dtype=float)).copy()
-        lower = np.tril_indices(self.model.nv, -1)
-        m[lower] = m.T[lower]  # crba fills the upper triangle
+        m[self._lower] = m.T[self._lower]  # crba fills the upper triangle
         return m
 
 

@@ -39,7 +39,7 @@ if TYPE_CHECKING:
 DT = 1e-3
 FIXED, TIME_OPTIMAL = "fixed", "time_optimal"
 _CACHE: dict[tuple, Transcription] = {}
-RELAXED_TRACKING = 1e-2  # tracking weight factor of the re-solve after a failed fixed-mode solve
+RELAXED_TRACKING = (1e-2, 1e-2)  # tracking weight factors of the re-solves after failed fixed-mode solves
 
 
 def transcription(robot: "Robot", n_blocks: int, solver: str = "ipopt", max_iterations: int = 300,
@@ -279,8 +279,12 @@ class _Problem:
         """Tighten the knots next to every tick that exceeded a safe limit or the tolerance.
         Returns False when nothing could be tightened."""
         changed = False
+        worst: dict[tuple, Excess] = {}  # one tightening per block, condition and joint: the worst tick
         for e in excess:
-            n = int(self.block_of_tick([e.tick])[0])
+            key = (int(self.block_of_tick([e.tick])[0]), e.condition, e.joint)
+            if key not in worst or e.value / e.limit > worst[key].value / worst[key].limit:
+                worst[key] = e
+        for (n, _, _), e in worst.items():
             knots = [k for k in (n, n + 1) if 0 < k <= self.K]
             amount = 2.0 * (e.value - e.limit) + 1e-4
             if e.condition == "joint velocity":
@@ -423,7 +427,7 @@ class _FixedProblem(_Problem):
             note: str = "") -> OfflineResult:
         """Solve, check every tick, tighten and re-solve (at most ``max_refinements`` times)."""
         w0 = self.initial_guess(self.block_ticks)
-        total_time, total_iter, solves, relaxed = 0.0, 0, 0, False
+        total_time, total_iter, solves, relaxed = 0.0, 0, 0, 0
         best: OfflineResult | None = None
         while True:
             sol = self.solve(w0, verbose, "qpik optimize (fixed)")
@@ -431,13 +435,14 @@ class _FixedProblem(_Problem):
             total_iter += sol["iterations"]
             solves += 1
             result = self.finish(sol, tol, rot_tol, elbow_below, total_time, total_iter, solves, note)
-            if not sol["success"] and not relaxed:
+            if not sol["success"] and best is None and relaxed < len(RELAXED_TRACKING):
                 # a timing the limits cannot follow makes the tracking term ill-conditioned: re-solve
                 # from the last iterate with a lighter tracking weight (a better-posed trade-off)
-                relaxed = True
-                self.params[1:, P_W_TRACK] *= RELAXED_TRACKING
-                note = (note + "\n" if note else "") + (f"first solve: {sol['status']} after {sol['iterations']} "
-                                                         f"iterations; re-solved with tracking weight x{RELAXED_TRACKING:g}")
+                factor = RELAXED_TRACKING[relaxed]
+                relaxed += 1
+                self.params[1:, P_W_TRACK] *= factor
+                note = (note + "\n" if note else "") + (f"solve {solves}: {sol['status']} after {sol['iterations']} "
+                                                         f"iterations; re-solved with the tracking weight x{factor:g}")
                 w0 = sol["x"]
                 continue
             if not sol["success"]:  # a refinement re-solve failed: keep the last solved result
