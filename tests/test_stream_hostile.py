@@ -4,7 +4,8 @@ Each example is a 2 000-tick stream built from random segments — holds, jumps 
 0.5 m, poses out of reach, the singular stretched pose, 180° orientation flips, noisy
 teleoperation, smooth drifts, invalid targets (NaN, wrong shape, non-orthonormal) — with a
 stop() at a random moment and lost packets (2 ms periods), from a random start
-configuration. The validator must find zero necessary-condition violations in the 1 kHz
+configuration (sometimes with one joint 5 mrad inside a spec limit, within the safety
+margin). The validator must find zero necessary-condition violations in the 1 kHz
 command sequence the robot saw, and the motion must end at rest after stop().
 """
 
@@ -83,7 +84,8 @@ def hostile_streams(draw, shard: int):
     kinds = draw(st.lists(st.sampled_from(SEGMENTS), min_size=1, max_size=6))
     stop_at = draw(st.one_of(st.none(), st.integers(0, TICKS - 1)))
     n_lost = draw(st.integers(0, 20))
-    return name, seed, kinds, stop_at, n_lost
+    edge = draw(st.one_of(st.none(), st.tuples(st.integers(0, 6), st.sampled_from([-1, 1]))))
+    return name, seed, kinds, stop_at, n_lost, edge
 
 
 @pytest.mark.parametrize("shard", range(SHARDS))
@@ -102,11 +104,14 @@ def test_hostile_streams_are_always_accepted(shard):
     check()
 
 
-def _check_stream(name, seed, kinds, stop_at, n_lost):
+def _check_stream(name, seed, kinds, stop_at, n_lost, edge):
     robot = ROBOTS[name]
     rng = np.random.default_rng(seed)
     lim = robot.safe_joint_limits
     q0 = np.clip(home_configuration(robot) + rng.uniform(-0.4, 0.4, 7), lim.position_min + 0.05, lim.position_max - 0.05)
+    if edge is not None:  # start one joint 5 mrad inside a spec limit (inside the safety margin)
+        joint, side = edge
+        q0[joint] = robot.joint_limits.position_max[joint] - 0.005 if side > 0 else robot.joint_limits.position_min[joint] + 0.005
     q0[3] = min(q0[3], robot.q_elbow_flip - 0.1)
     base = robot.fk(q0)
     cuts = np.sort(rng.choice(np.arange(1, TICKS), size=len(kinds) - 1, replace=False)) if len(kinds) > 1 else []
@@ -117,5 +122,5 @@ def _check_stream(name, seed, kinds, stop_at, n_lost):
     lost = rng.choice(np.arange(2, TICKS), size=n_lost, replace=False)
     run = playback(StreamingIK(robot, q0), targets, stop_at=stop_at, lost=lost)
     report = check_trajectory(robot, run.commands, q0)
-    assert report.ok, f"{name} {kinds} stop_at={stop_at} lost={len(lost)}\n{report.table()}"
+    assert report.ok, f"{name} {kinds} stop_at={stop_at} lost={len(lost)} edge={edge}\n{report.table()}"
     assert run.reached_rest
