@@ -13,7 +13,8 @@ and ``STEP_TICKS`` ticks of the 0.3 m step), three counters are averaged per tic
   was allocated before it (``tracemalloc``, measured in a separate pass so the profiler's
   own allocations are not counted).
 
-All three are deterministic for fixed code and package versions. The guard fails only on a
+All three are deterministic for fixed code and package versions; each stream is run once
+uncounted before counting, so first-use work (imports, numba compilation) is left out. The guard fails only on a
 large relative regression: a counter above ``THRESHOLD`` × the committed baseline
 (``benchmarks/tick_work_baseline.json``). Refresh the baseline after an intended change:
 
@@ -88,9 +89,16 @@ def _peak_bytes(ik: Any, poses: np.ndarray) -> float:
 
 
 def count_work(robot: Robot, q_start: np.ndarray, poses: np.ndarray) -> dict[str, float]:
-    """The three counters per tick of a fresh StreamingIK (defaults) fed ``poses``."""
+    """The three counters per tick of a fresh StreamingIK (defaults) fed ``poses``.
+
+    The stream is run once uncounted first, so one-off work on first use (lazy imports,
+    numba compiling its kernels into an empty cache on a fresh clone) is not counted as
+    per-tick work."""
     from qpik.stream import StreamingIK
 
+    warm = StreamingIK(robot, q_start)
+    for target in poses:
+        warm.step(target)
     calls, iterations = _count_calls(StreamingIK(robot, q_start), poses)
     peak = _peak_bytes(StreamingIK(robot, q_start), poses)
     return {"qp_iterations": iterations, "python_calls": calls, "peak_bytes": peak}
