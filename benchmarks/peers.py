@@ -27,6 +27,7 @@ import argparse
 import sys
 import time
 import warnings
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -70,6 +71,7 @@ VERDICT_KINDS = ("necessary", "start")
 DT = 1e-3  # s
 SETTLE_JUMP_M = 0.01  # a target move larger than this in one tick is a jump
 SETTLE_TOLERANCE_MM = 1.0
+WARM_UP_TICKS = 300
 
 
 def run_stream(peer: Peer, stream: Stream) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -90,6 +92,12 @@ def run_stream(peer: Peer, stream: Stream) -> tuple[np.ndarray, np.ndarray, np.n
         cpu[k] = (cpu_clock() - c0) * 1e-9
         commands[k] = q
     return commands, wall, cpu
+
+
+def warm_up(peer: Peer, stream: Stream) -> None:
+    """One untimed run of the first WARM_UP_TICKS ticks, so one-off first-use costs (lazy
+    imports, JIT compilation, solver set-up) are not reported as per-tick latency."""
+    run_stream(peer, replace(stream, poses=stream.poses[:WARM_UP_TICKS]))
 
 
 def tracking_error(robot: Robot, commands: np.ndarray, poses: np.ndarray) -> dict[str, float | None]:
@@ -127,6 +135,7 @@ def verdict(robot: Robot, commands: np.ndarray, q_start: np.ndarray) -> dict[str
 def measure(robot: Robot, peer: Peer, stream: Stream, repeats: int, core: int) -> tuple[dict[str, Any], np.ndarray]:
     """Pinned and unpinned runs of one peer on one stream, tracking error and verdict;
     also the pooled pinned per-tick times (s) for the histograms."""
+    warm_up(peer, stream)
     runs: dict[str, list[np.ndarray]] = {"pinned": [], "unpinned": [], "cpu": []}
     reference = None
     deterministic = True

@@ -39,7 +39,7 @@ from benchmarks.common import (  # noqa: E402
     write_markdown,
 )
 from benchmarks.peer_solvers import MinkPeer, Peer, QpikPeer  # noqa: E402
-from benchmarks.peers import run_stream  # noqa: E402
+from benchmarks.peers import run_stream, warm_up  # noqa: E402
 from benchmarks.streams import make_streams  # noqa: E402
 from qpik.robot import Robot  # noqa: E402
 
@@ -72,6 +72,7 @@ def main(argv: list[str] | None = None) -> int:
                 peer = cls(robot, **kwargs)
                 for stream in streams.values():
                     runs, commands = [], []
+                    warm_up(peer, stream)
                     for _ in range(repeats):
                         _, wall, cpu = run_stream(peer, stream)
                         runs.append((wall, cpu))
