@@ -94,6 +94,8 @@ class JointMotionBounds:
             (u.curve_reference, l.curve_reference), (u.has_curve, l.has_curve)))
         upper_table, lower_table = _cached_table(self)
         self._tables = np.ascontiguousarray(np.concatenate([upper_table, lower_table]))  # (2L, 7): upper, lower
+        # compile (or load from numba's cache) now, not inside the first 1 ms tick
+        self.box(JointState(np.asarray(q_start, dtype=float).copy(), np.zeros(7), np.zeros(7)))
 
     def _brake_sides(self, robot: Robot) -> tuple[BrakeSide, BrakeSide]:
         model = robot.velocity_model
