@@ -272,7 +272,10 @@ def main(argv: list[str] | None = None) -> int:
                 skipped.append(f"{label} on {robot_name}: {type(exc).__name__}: {exc}")
                 print(f"skip {label} on {robot_name}: {exc}")
                 continue
-            notes[peer.name] = peer.model_note
+            if notes.get(peer.name, peer.model_note) != peer.model_note:  # differs by robot: name both
+                notes[peer.name] = f"{notes[peer.name]}; on {robot_name}: {peer.model_note}"
+            else:
+                notes[peer.name] = peer.model_note
             for stream in streams:
                 t0 = time.perf_counter()
                 try:
