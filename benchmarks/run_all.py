@@ -31,6 +31,8 @@ BENCHMARKS: list[tuple[str, list[str], list[str], str | None]] = [
     ("offline_peers.py", [], ["--quick"], "offline_peers.md"),
     ("offline_scaling.py", ["--robots", "fr3", "--durations", "1", "2", "--repeats", "1"],
      ["--robots", "fr3", "--durations", "1", "--repeats", "1"], None),
+    ("step_response.py", [], ["--quick"], "step_response.md"),
+    ("mink_qpik_limits.py", [], ["--quick"], "mink_qpik_limits.md"),
     ("tick_work.py", [], [], None),
 ]
 
