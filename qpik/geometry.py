@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 
 from qpik.errors import InvalidTarget
@@ -13,25 +14,48 @@ _I3 = np.eye(3)
 _LAST_ROW = np.array([0.0, 0.0, 0.0, 1.0])
 
 
-def so3_log(R: np.ndarray) -> np.ndarray:
-    """Rotation vector ω (rad) with exp([ω]×) = R; robust near 0 and π (scalar math: this runs
-    several times per 1 kHz tick)."""
-    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = np.asarray(R, dtype=float).tolist()
-    cos = min(1.0, max(-1.0, (r00 + r11 + r22 - 1.0) / 2.0))
+@numba.njit(cache=True)
+def so3_log_kernel(R: np.ndarray) -> np.ndarray:
+    """Rotation vector ω (rad) with exp([ω]×) = R, for a float (3, 3) array; robust near 0 and π."""
+    cos = min(1.0, max(-1.0, (R[0, 0] + R[1, 1] + R[2, 2] - 1.0) / 2.0))
     angle = math.acos(cos)
-    sx, sy, sz = (r21 - r12) / 2.0, (r02 - r20) / 2.0, (r10 - r01) / 2.0  # sin(θ)·axis
+    s = np.array([(R[2, 1] - R[1, 2]) / 2.0, (R[0, 2] - R[2, 0]) / 2.0, (R[1, 0] - R[0, 1]) / 2.0])  # sin(θ)·axis
     if angle < 1e-6:
-        return np.array([sx, sy, sz])
+        return s
     if math.pi - angle < 1e-4:
         # near π: axis from the symmetric part, sign from the skew part
-        B = (np.asarray(R, dtype=float) + np.asarray(R, dtype=float).T) / 2.0 - cos * np.eye(3)
-        k = int(np.argmax(np.diag(B)))
-        axis = B[:, k] / math.sqrt(max(B[k, k], 1e-300))
-        if axis @ np.array([sx, sy, sz]) < 0:
+        k = 0
+        best = -1.0
+        for i in range(3):
+            d = R[i, i] - cos
+            if d > best:
+                best, k = d, i
+        axis = np.empty(3)
+        for i in range(3):
+            axis[i] = (R[i, k] + R[k, i]) / 2.0 - (cos if i == k else 0.0)
+        axis /= math.sqrt(max(best, 1e-300))
+        if axis[0] * s[0] + axis[1] * s[1] + axis[2] * s[2] < 0:
             axis = -axis
-        return angle * axis / np.linalg.norm(axis)
-    f = angle / math.sin(angle)
-    return np.array([f * sx, f * sy, f * sz])
+        return angle * axis / math.sqrt(axis[0] ** 2 + axis[1] ** 2 + axis[2] ** 2)
+    return (angle / math.sin(angle)) * s
+
+
+@numba.njit(cache=True)
+def so3_exp_kernel(w: np.ndarray) -> np.ndarray:
+    """Rotation matrix exp([w]×) (Rodrigues) of a float (3,) array."""
+    x, y, z = w[0], w[1], w[2]
+    angle = math.sqrt(x * x + y * y + z * z)
+    if angle < 1e-9:
+        return np.array([[1.0, -z, y], [z, 1.0, -x], [-y, x, 1.0]])
+    s, c = math.sin(angle) / angle, (1.0 - math.cos(angle)) / (angle * angle)
+    return np.array([[1.0 - c * (y * y + z * z), c * x * y - s * z, c * x * z + s * y],
+                     [c * x * y + s * z, 1.0 - c * (x * x + z * z), c * y * z - s * x],
+                     [c * x * z - s * y, c * y * z + s * x, 1.0 - c * (x * x + y * y)]])
+
+
+def so3_log(R: np.ndarray) -> np.ndarray:
+    """Rotation vector ω (rad) with exp([ω]×) = R; robust near 0 and π."""
+    return so3_log_kernel(np.ascontiguousarray(R, dtype=float))
 
 
 def so3_log_many(R: np.ndarray) -> np.ndarray:
@@ -40,15 +64,8 @@ def so3_log_many(R: np.ndarray) -> np.ndarray:
 
 
 def so3_exp(w: np.ndarray) -> np.ndarray:
-    """Rotation matrix exp([w]×) (Rodrigues), in scalar math."""
-    x, y, z = np.asarray(w, dtype=float).tolist()
-    angle = math.sqrt(x * x + y * y + z * z)
-    if angle < 1e-9:
-        return np.array([[1.0, -z, y], [z, 1.0, -x], [-y, x, 1.0]])
-    s, c = math.sin(angle) / angle, (1.0 - math.cos(angle)) / (angle * angle)
-    return np.array([[1.0 - c * (y * y + z * z), c * x * y - s * z, c * x * z + s * y],
-                     [c * x * y + s * z, 1.0 - c * (x * x + z * z), c * y * z - s * x],
-                     [c * x * z - s * y, c * y * z + s * x, 1.0 - c * (x * x + y * y)]])
+    """Rotation matrix exp([w]×) (Rodrigues)."""
+    return so3_exp_kernel(np.ascontiguousarray(w, dtype=float))
 
 
 def skew(w: np.ndarray) -> np.ndarray:

@@ -18,9 +18,12 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import math
+
+import numba
 import numpy as np
 
-from qpik.geometry import so3_exp, so3_log
+from qpik.geometry import so3_exp_kernel, so3_log, so3_log_kernel
 from qpik.robot import Robot
 
 SQRT3 = np.sqrt(3.0)
@@ -77,35 +80,51 @@ class CartesianReference:
 
     def update(self, target: np.ndarray) -> np.ndarray:
         """Advance one tick towards ``target`` (4×4, already validated); returns the new pose."""
-        lim, dt = self.limits, self.dt
-        e = self.error_to(target)
-        target_velocity = np.zeros(6)
-        if self._last_target is not None:
-            step = np.concatenate([target[:3, 3] - self._last_target[:3, 3],
-                                   so3_log(target[:3, :3] @ self._last_target[:3, :3].T)]) / dt
-            if np.all(np.abs(step) <= lim.velocity):
-                target_velocity = step
+        lim = self.limits
+        target = np.ascontiguousarray(target, dtype=float)
+        has_last = self._last_target is not None
+        self.locked = bool(_reference_step(self.position, self.rotation, self.velocity, self.acceleration,
+                                           self._last_target if has_last else target, has_last, target,
+                                           lim.velocity, lim.acceleration, lim.jerk, lim.position_gain,
+                                           lim.velocity_gain, self.dt))
         self._last_target = target
-
-        v, a = self.velocity, self.acceleration
-        jerk = (e - v * dt - a * dt * dt) / dt**3  # lands exactly on the target next tick
-        a_next = a + jerk * dt
-        self.locked = bool(np.all(np.abs(jerk) <= lim.jerk) and np.all(np.abs(a_next) <= lim.acceleration)
-                           and np.all(np.abs(a_next * dt + v) <= lim.velocity))
-        if not self.locked:
-            braking = 0.5 * lim.acceleration
-            speed = np.minimum.reduce([lim.velocity, np.sqrt(2.0 * braking * np.abs(e)), lim.position_gain * np.abs(e)])
-            v_des = np.clip(target_velocity + np.sign(e) * speed, -lim.velocity, lim.velocity)
-            v_coast = v + a * np.abs(a) / (2.0 * lim.jerk)  # velocity once a is ramped to 0
-            a_des = np.clip(lim.velocity_gain * (v_des - v_coast), -lim.acceleration, lim.acceleration)
-            jerk = np.clip((a_des - a) / dt, -lim.jerk, lim.jerk)
-            a_next = np.clip(a + jerk * dt, -lim.acceleration, lim.acceleration)
-        v_next = v + a_next * dt
-        self.acceleration, self.velocity = a_next, v_next
-        if self.locked:
-            self.position = target[:3, 3].copy()
-            self.rotation = target[:3, :3].copy()
-        else:
-            self.position = self.position + v_next[:3] * dt
-            self.rotation = so3_exp(v_next[3:] * dt) @ self.rotation
         return self.pose
+
+
+@numba.njit(cache=True)
+def _reference_step(position, rotation, velocity, acceleration, last_target, has_last, target,
+                    v_max, a_max, j_max, position_gain, velocity_gain, dt):
+    """One tick of the reference (module doc), updating position (3), rotation (3, 3),
+    velocity (6) and acceleration (6) in place; returns whether it is locked on the target."""
+    e = np.empty(6)
+    e[:3] = target[:3, 3] - position
+    e[3:] = so3_log_kernel(np.ascontiguousarray(target[:3, :3]) @ rotation.T)
+    target_velocity = np.zeros(6)
+    if has_last:
+        step = np.empty(6)
+        step[:3] = (target[:3, 3] - last_target[:3, 3]) / dt
+        step[3:] = so3_log_kernel(np.ascontiguousarray(target[:3, :3]) @ np.ascontiguousarray(last_target[:3, :3]).T) / dt
+        if np.all(np.abs(step) <= v_max):
+            target_velocity = step
+    jerk = (e - velocity * dt - acceleration * dt * dt) / dt**3  # lands exactly on the target next tick
+    a_next = acceleration + jerk * dt
+    locked = np.all(np.abs(jerk) <= j_max) and np.all(np.abs(a_next) <= a_max) \
+        and np.all(np.abs(a_next * dt + velocity) <= v_max)
+    if not locked:
+        for i in range(6):
+            speed = min(v_max[i], math.sqrt(2.0 * 0.5 * a_max[i] * abs(e[i])), position_gain * abs(e[i]))
+            v_des = min(max(target_velocity[i] + math.copysign(speed, e[i]) * (e[i] != 0.0), -v_max[i]), v_max[i])
+            v_coast = velocity[i] + acceleration[i] * abs(acceleration[i]) / (2.0 * j_max[i])  # a ramped to 0
+            a_des = min(max(velocity_gain * (v_des - v_coast), -a_max[i]), a_max[i])
+            jerk_i = min(max((a_des - acceleration[i]) / dt, -j_max[i]), j_max[i])
+            a_next[i] = min(max(acceleration[i] + jerk_i * dt, -a_max[i]), a_max[i])
+    v_next = velocity + a_next * dt
+    acceleration[:] = a_next
+    velocity[:] = v_next
+    if locked:
+        position[:] = target[:3, 3]
+        rotation[:, :] = target[:3, :3]
+    else:
+        position += v_next[:3] * dt
+        rotation[:, :] = so3_exp_kernel(v_next[3:] * dt) @ rotation
+    return locked
