@@ -18,9 +18,10 @@ acceleration and jerk bounds. The norm limits are met through their inscribed cu
 
 from __future__ import annotations
 
+import numba
 import numpy as np
 
-from qpik.geometry import so3_log
+from qpik.geometry import so3_log_kernel
 from qpik.robot import Robot
 
 SQRT3 = np.sqrt(3.0)
@@ -43,11 +44,9 @@ class CartesianHistory:
 
     def push(self, pose: np.ndarray, dt: float) -> None:
         """Append the pose of a new command."""
-        v = np.concatenate([pose[:3, 3] - self.position, so3_log(pose[:3, :3] @ self.rotation.T)]) / dt
-        self.acceleration = (v - self.velocity) / dt
-        self.velocity = v
-        self.position = pose[:3, 3].copy()
-        self.rotation = pose[:3, :3].copy()
+        self.velocity, self.acceleration = self.velocity.copy(), self.acceleration.copy()
+        _push(np.ascontiguousarray(pose, dtype=float), self.position, self.rotation, self.velocity,
+              self.acceleration, dt)
 
 
 class CartesianRows:
@@ -62,15 +61,33 @@ class CartesianRows:
 
     def bounds(self, history: CartesianHistory, pose0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """(lower, upper) on J Δ (m and rad) given the prediction's pose ``pose0``."""
-        dt = self.dt
-        free = np.concatenate([pose0[:3, 3] - history.position, so3_log(pose0[:3, :3] @ history.rotation.T)])
-        # v' = (free + JΔ)/dt; a' = (v' − v_k)/dt; j' = (a' − a_k)/dt
-        base_a = history.velocity * dt
-        base_j = history.velocity * dt + history.acceleration * dt * dt
-        lower = np.maximum.reduce([-self.velocity * dt - free,
-                                   -self.acceleration * dt * dt + base_a - free,
-                                   -self.jerk * dt**3 + base_j - free])
-        upper = np.minimum.reduce([self.velocity * dt - free,
-                                   self.acceleration * dt * dt + base_a - free,
-                                   self.jerk * dt**3 + base_j - free])
+        lower, upper = np.empty(6), np.empty(6)
+        _row_bounds(np.ascontiguousarray(pose0, dtype=float), history.position, history.rotation, history.velocity,
+                    history.acceleration, self.velocity, self.acceleration, self.jerk, self.dt, lower, upper)
         return lower, upper
+
+
+@numba.njit(cache=True)
+def _push(pose, position, rotation, velocity, acceleration, dt):
+    """History update in place: v = [Δp; log(R Rₖᵀ)]/dt, a = (v − vₖ)/dt."""
+    v = np.empty(6)
+    v[:3] = (pose[:3, 3] - position) / dt
+    v[3:] = so3_log_kernel(np.ascontiguousarray(pose[:3, :3]) @ rotation.T) / dt
+    acceleration[:] = (v - velocity) / dt
+    velocity[:] = v
+    position[:] = pose[:3, 3]
+    rotation[:, :] = pose[:3, :3]
+
+
+@numba.njit(cache=True)
+def _row_bounds(pose0, position, rotation, velocity, acceleration, v_max, a_max, j_max, dt, lower, upper):
+    """The module doc's rows: with free = [p₀ − pₖ; log(R₀ Rₖᵀ)], v' = (free + JΔ)/dt,
+    a' = (v' − vₖ)/dt, j' = (a' − aₖ)/dt, each bounded per axis; intersected into one row."""
+    free = np.empty(6)
+    free[:3] = pose0[:3, 3] - position
+    free[3:] = so3_log_kernel(np.ascontiguousarray(pose0[:3, :3]) @ rotation.T)
+    for i in range(6):
+        base_a = velocity[i] * dt
+        base_j = base_a + acceleration[i] * dt * dt
+        lower[i] = max(-v_max[i] * dt, -a_max[i] * dt * dt + base_a, -j_max[i] * dt**3 + base_j) - free[i]
+        upper[i] = min(v_max[i] * dt, a_max[i] * dt * dt + base_a, j_max[i] * dt**3 + base_j) - free[i]
