@@ -10,8 +10,6 @@ import numpy as np
 from qpik.errors import InvalidTarget
 
 ORTHONORMAL_TOLERANCE = 1e-5  # max |RᵀR − I| entry accepted for a target rotation
-_I3 = np.eye(3)
-_LAST_ROW = np.array([0.0, 0.0, 0.0, 1.0])
 
 
 @numba.njit(cache=True)
@@ -77,6 +75,14 @@ def pose_error(T_target: np.ndarray, T_current: np.ndarray) -> np.ndarray:
     return np.concatenate([T_target[:3, 3] - T_current[:3, 3], so3_log(T_target[:3, :3] @ T_current[:3, :3].T)])
 
 
+@numba.njit(cache=True)
+def pose_distance(position_a, rotation_a, position_b, rotation_b):
+    """(|p_a − p_b| (m), |log(R_a R_bᵀ)| (rad)) of two poses given as (3,) and (3, 3) arrays."""
+    d = position_a - position_b
+    w = so3_log_kernel(np.ascontiguousarray(rotation_a) @ np.ascontiguousarray(rotation_b).T)
+    return math.sqrt(d[0] ** 2 + d[1] ** 2 + d[2] ** 2), math.sqrt(w[0] ** 2 + w[1] ** 2 + w[2] ** 2)
+
+
 def pose_problem(T) -> str | None:
     """Why ``T`` is not a proper homogeneous transform, or None when it is."""
     try:
@@ -85,17 +91,41 @@ def pose_problem(T) -> str | None:
         return "target is not numeric"
     if T.shape != (4, 4):
         return f"target has shape {T.shape}, expected (4, 4)"
-    if not np.all(np.isfinite(T)):
+    code, err = _transform_defect(np.ascontiguousarray(T), ORTHONORMAL_TOLERANCE)
+    if code == 0:
+        return None
+    if code == 1:
         return "target contains NaN or infinity"
-    if np.max(np.abs(T[3] - _LAST_ROW)) > ORTHONORMAL_TOLERANCE:
+    if code == 2:
         return f"last row is {T[3].tolist()}, expected [0, 0, 0, 1]"
-    R = T[:3, :3]
-    err = float(np.max(np.abs(R.T @ R - _I3)))
-    if err > ORTHONORMAL_TOLERANCE:
+    if code == 3:
         return f"rotation is not orthonormal (max |RᵀR − I| = {err:.2e} > {ORTHONORMAL_TOLERANCE:g})"
-    if np.linalg.det(R) < 0:
-        return "rotation is a reflection (det R < 0)"
-    return None
+    return "rotation is a reflection (det R < 0)"
+
+
+@numba.njit(cache=True)
+def _transform_defect(T, tolerance):
+    """(0, 0) for a proper transform, else (1: not finite | 2: last row | 3: not orthonormal,
+    with max |RᵀR − I| | 4: reflection, ·)."""
+    for i in range(4):
+        for j in range(4):
+            if not math.isfinite(T[i, j]):
+                return 1, 0.0
+    last = max(abs(T[3, 0]), abs(T[3, 1]), abs(T[3, 2]), abs(T[3, 3] - 1.0))
+    if last > tolerance:
+        return 2, last
+    err = 0.0
+    for i in range(3):
+        for j in range(3):
+            dot = T[0, i] * T[0, j] + T[1, i] * T[1, j] + T[2, i] * T[2, j]
+            err = max(err, abs(dot - (1.0 if i == j else 0.0)))
+    if err > tolerance:
+        return 3, err
+    det = (T[0, 0] * (T[1, 1] * T[2, 2] - T[1, 2] * T[2, 1]) - T[0, 1] * (T[1, 0] * T[2, 2] - T[1, 2] * T[2, 0])
+           + T[0, 2] * (T[1, 0] * T[2, 1] - T[1, 1] * T[2, 0]))
+    if det < 0:
+        return 4, det
+    return 0, 0.0
 
 
 def validate_pose(T) -> np.ndarray:

@@ -21,6 +21,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import math
+
+import numba
 import numpy as np
 import scipy.sparse as sp
 
@@ -135,6 +138,47 @@ class QpsolversTickSolver:
         if z is None or not np.all(np.isfinite(z)):
             return TickSolution(None, "failed", 0)
         return TickSolution(np.asarray(z), "solved", 0)
+
+
+@numba.njit(cache=True)
+def fill_tick_problem(P, q, A, lo, hi, J, e, W, S, s_ref, damping, delta_des, lower, upper, c_lo, c_hi,
+                      torque_rows, t_lo, t_hi, rate_scale, enforce_torque):
+    """Write this tick's values into the preallocated arrays (module doc; n = 7 joints):
+
+    P[:n,:n] = ((W J S)ᵀ (W J S) + diag(d S²)) / s̄²,  q[:n] = −((W J S)ᵀ W e + d S Δ_des) / s̄²,
+    A[n:n+6,:n] = J S / s̄ with bounds c/s̄, box rows bounds Δ/S, torque rows (M/dt²) S / rate."""
+    n = S.shape[0]
+    WJS = np.empty((6, n))
+    for r in range(6):
+        for c in range(n):
+            WJS[r, c] = W[r] * J[r, c] * S[c]
+            A[n + r, c] = J[r, c] * S[c] / s_ref
+        lo[n + r], hi[n + r] = c_lo[r] / s_ref, c_hi[r] / s_ref
+    inv = 1.0 / (s_ref * s_ref)
+    for a in range(n):
+        for b in range(a, n):
+            acc = 0.0
+            for r in range(6):
+                acc += WJS[r, a] * WJS[r, b]
+            P[a, b] = acc * inv
+            P[b, a] = acc * inv
+        P[a, a] += damping[a] * S[a] * S[a] * inv
+        acc = 0.0
+        for r in range(6):
+            acc += WJS[r, a] * W[r] * e[r]
+        q[a] = -(acc + damping[a] * S[a] * delta_des[a]) * inv
+        lo[a], hi[a] = lower[a] / S[a], upper[a] / S[a]
+    if enforce_torque:
+        for r in range(n):
+            for c in range(n):
+                A[n + 6 + r, c] = torque_rows[r, c] * S[c] / rate_scale[r]
+            lo[n + 6 + r], hi[n + 6 + r] = t_lo[r] / rate_scale[r], t_hi[r] / rate_scale[r]
+
+
+@numba.njit(cache=True)
+def smallest_singular_value(J):
+    """σ_min of a 3×n matrix: √ of the smallest eigenvalue of J Jᵀ (m per rad for J_p)."""
+    return math.sqrt(max(np.linalg.eigvalsh(np.ascontiguousarray(J) @ np.ascontiguousarray(J).T)[0], 0.0))
 
 
 def make_solver(name: str, n: int, m: int, n_bounds: int):

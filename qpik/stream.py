@@ -27,11 +27,11 @@ from enum import Enum
 
 import numpy as np
 
-from qpik.geometry import pose_error, pose_problem
+from qpik.geometry import pose_distance, pose_error, pose_problem
 from qpik.limits.cartesian import CartesianHistory, CartesianRows
 from qpik.limits.joint import ELBOW_JOINT, JointMotionBounds, JointState
 from qpik.limits.torque import TorqueRows
-from qpik.qp import TickProblem, make_solver
+from qpik.qp import TickProblem, fill_tick_problem, make_solver, smallest_singular_value
 from qpik.reference import CartesianReference, ReferenceLimits
 from qpik.robot import Robot
 
@@ -201,12 +201,9 @@ class StreamingIK:
         if not target_ok:
             status = Status.INVALID_TARGET
         self._commit(delta)
-        pose = self.history.pose
         if target_ok and not self._stopping:
-            err = pose_error(self._target, pose)
-            pos_err, rot_err = float(np.linalg.norm(err[:3])), float(np.linalg.norm(err[3:]))
-        elif self._stopping:
-            pos_err = rot_err = float("nan")
+            h = self.history
+            pos_err, rot_err = pose_distance(self._target[:3, 3], self._target[:3, :3], h.position, h.rotation)
         else:
             pos_err = rot_err = float("nan")
         self._track_progress(pos_err + 0.1 * rot_err)
@@ -264,7 +261,7 @@ class StreamingIK:
         q0, pose0, J, lower, upper, c_lo, c_hi, restricted = self._constraints(reasons)
         ref = self.reference.update(self._target)
         e = pose_error(ref, pose0)
-        sigma_min = float(np.sqrt(max(np.linalg.eigvalsh(J[:3] @ J[:3].T)[0], 0.0)))
+        sigma_min = smallest_singular_value(J[:3])
         damping = w.posture
         if sigma_min < w.singular_threshold:
             damping += w.singular_damping * (1.0 - sigma_min / w.singular_threshold) ** 2
@@ -296,24 +293,15 @@ class StreamingIK:
 
     def _assemble(self, J, e, task_weight, delta_des, damping, lower, upper, c_lo, c_hi, q0) -> TickProblem:
         """Fill the preallocated QP arrays (see qpik.qp for the scaled formulation)."""
-        s_ref, S = self._scale_ref, self.scale
-        W = self._task_weights * np.sqrt(task_weight)
-        JS = J * S  # (6, 7): task rows in x
-        WJS = W[:, None] * JS
-        damping = damping * self._posture_weights
-        P, q, A, lo, hi = self._P, self._q, self._A, self._lo, self._hi
-        P[:N, :N] = WJS.T @ WJS
-        P[self._diag, self._diag] += damping * S * S
-        P[:N, :N] /= s_ref**2
-        q[:N] = -(WJS.T @ (W * e) + damping * S * delta_des) / s_ref**2
-        A[N:N + 6, :N] = JS / s_ref
-        lo[:N], hi[:N] = lower / S, upper / S
-        lo[N:N + 6], hi[N:N + 6] = c_lo / s_ref, c_hi / s_ref
         if self.enforce_torque:
-            Mdt, t_lo, t_hi = self.torque.rows(q0, self.state.v, self.state.a, self.torque_prev)
-            A[N + 6:, :N] = Mdt * S / self._rate_scale[:, None]
-            lo[N + 6:], hi[N + 6:] = t_lo / self._rate_scale, t_hi / self._rate_scale
-        return TickProblem(P, q, A, lo, hi)
+            torque_rows, t_lo, t_hi = self.torque.rows(q0, self.state.v, self.state.a, self.torque_prev)
+        else:
+            torque_rows, t_lo, t_hi = self._no_torque_rows
+        fill_tick_problem(self._P, self._q, self._A, self._lo, self._hi, np.ascontiguousarray(J), e,
+                          self._task_weights * np.sqrt(task_weight), self.scale, self._scale_ref,
+                          damping * self._posture_weights, delta_des, lower, upper, c_lo, c_hi,
+                          torque_rows, t_lo, t_hi, self._rate_scale, self.enforce_torque)
+        return TickProblem(self._P, self._q, self._A, self._lo, self._hi)
 
     def _allocate_problem(self) -> None:
         """The QP arrays, reused every tick; the constant blocks are filled once."""
@@ -329,6 +317,7 @@ class StreamingIK:
         self._A[N + 6:, N:] = -np.eye(N) if self.enforce_torque else np.eye(N)
         self._lo = np.full(m, -np.inf)
         self._hi = np.full(m, np.inf)
+        self._no_torque_rows = (np.zeros((N, N)), np.zeros(N), np.zeros(N))
 
     def _posture_delta(self) -> np.ndarray:
         """Δ (rad) of a critically damped third-order pull towards the posture:
@@ -355,8 +344,9 @@ class StreamingIK:
 
     def _arm_behind(self) -> bool:
         """The last command's pose is further from the reference than the re-seed tolerance."""
-        err = self.reference.error_to(self.history.pose)
-        return bool(np.linalg.norm(err[:3]) > self.tol.reseed_position or np.linalg.norm(err[3:]) > self.tol.reseed_orientation)
+        ref, h = self.reference, self.history
+        pos, rot = pose_distance(ref.position, ref.rotation, h.position, h.rotation)
+        return pos > self.tol.reseed_position or rot > self.tol.reseed_orientation
 
     def _reseed_reference(self) -> None:
         """Restart the reference at the last command's pose, with its Cartesian motion."""
