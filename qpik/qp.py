@@ -11,23 +11,24 @@ posture proposal Δ_des::
                 c_lo ≤ J S x ≤ c_hi                  Cartesian rows (limits/cartesian.py)
                 τ_lo ≤ (M/dt²) S x − t ≤ τ_hi        torque rows (limits/torque.py)
 
+``DaqpTickSolver`` (the default) calls DAQP's dual active-set method directly: exact on these
+small dense problems, one iteration per tick when the active set does not change.
 ``OsqpTickSolver`` keeps one OSQP workspace with a fixed dense sparsity pattern and updates
-its values every tick (warm-started); ``QpsolversTickSolver`` hands the same problem to any
+its values every tick (warm-started). ``QpsolversTickSolver`` hands the same problem to any
 qpsolvers backend by name. Solver tolerance does not decide safety: the controller clips the
-solution to the exact joint intervals and runs the braking filter afterwards.
+solution to the exact joint intervals. ``fill_tick_problem`` writes each tick's values into
+preallocated arrays (compiled with numba).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import math
+from dataclasses import dataclass
 
 import numba
 import numpy as np
 import scipy.sparse as sp
 
-N_JOINTS = 7
 INFINITY = 1e30  # what DAQP and OSQP treat as an absent bound
 
 

@@ -9,11 +9,12 @@ Per tick (dt = 1 ms), with the last command's state (q, v, a) as the robot diffe
    it is re-seeded from the arm's own pose and motion, so it never runs away;
 3. the QP (:mod:`qpik.qp`) picks Δ = q' − (q + v dt + a dt²) to land on the reference, with
    a posture term that damps null-space motion (stronger near singularities), subject to the
-   joint intervals (:mod:`qpik.limits.joint`), the Cartesian rows
-   (:mod:`qpik.limits.cartesian`) and soft torque rows (:mod:`qpik.limits.torque`);
-4. the solution is clipped to the exact joint intervals and filtered so the next state stays
-   brakeable (:mod:`qpik.limits.braking`): from every state the controller produces, a stop
-   within the acceleration and jerk limits exists before any position or velocity bound.
+   joint intervals (:mod:`qpik.limits.joint`) — which include the stopping envelope
+   (:mod:`qpik.limits.braking`): from every state the controller produces, a stop within the
+   acceleration and jerk limits exists before any position or velocity bound — the Cartesian
+   rows (:mod:`qpik.limits.cartesian`) and soft torque rows (:mod:`qpik.limits.torque`);
+4. the solution is clipped to the exact joint intervals, so the solver's tolerance never
+   decides whether a limit holds.
 
 If the QP fails, the joints brake instead (status ``fallback``); ``step`` never raises.
 After ``stop()`` the joints brake to rest and then repeat the same command (``at_rest``).

@@ -16,7 +16,8 @@ position limit P, never exceeds the velocity cap, and (FR3) stays under the velo
 (p, v, a, limits) → (−p, −v, −a, −limits). If every state the controller produces is
 brakeable, a limit-respecting stop exists from it, so the per-tick problem stays feasible.
 
-All functions are vectorised over joints (numpy arrays of equal shape).
+The checks are compiled in :mod:`qpik.limits.kernels`; :func:`brakeable_upper` broadcasts
+them over numpy arrays.
 """
 
 from __future__ import annotations

@@ -54,7 +54,7 @@ class JointState:
 
 
 class JointMotionBounds:
-    """Per-joint intervals on Δ and the braking filter, from one robot's safe limits.
+    """Per-joint intervals on Δ, including the stopping envelope, from one robot's safe limits.
 
     ``elbow_flip_margin`` (rad): joint 4 keeps this distance from ``q_elbow_flip`` on the
     side of ``q_start``; it never gets a range tighter than the start position allows.
