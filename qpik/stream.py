@@ -152,6 +152,7 @@ class StreamingIK:
         self._flip_sign = self.bounds.flip_side
         self._posture_weights = np.ones(N)  # per joint; an elbow request raises joint 3's
         self._allocate_problem()
+        _warm_up_kernels(self)
 
     # ------------------------------------------------------------------ public API
     @property
@@ -399,3 +400,29 @@ class StreamingIK:
             self.history.rotation = self.kin.fk(q_d, self.frame)[:3, :3].copy()
             J = self.kin.jacobian(q_d, self.frame)
             self.history.velocity, self.history.acceleration = J @ dq_d, J @ ddq_d
+
+
+_KERNELS_WARM = False
+
+
+def _warm_up_kernels(ik: "StreamingIK") -> None:
+    """Compile (or load from numba's cache) every per-tick kernel once per process, on copies
+    of the controller's state, so no 1 ms tick ever pays for it."""
+    global _KERNELS_WARM
+    if _KERNELS_WARM:
+        return
+    pose = ik.history.pose
+    pose_problem(pose)
+    pose_error(pose, pose)
+    history = CartesianHistory(pose)
+    # the layouts step() uses: a target's slices against the history, history against reference
+    pose_distance(pose[:3, 3], pose[:3, :3], history.position, history.rotation)
+    pose_distance(history.position, history.rotation, history.position, history.rotation)
+    CartesianReference(pose, ik.reference.limits, ik.dt).update(pose)
+    ik.cartesian.bounds(history, pose)
+    history.push(pose, ik.dt)
+    J = ik.kin.jacobian(ik.state.q, ik.frame)
+    smallest_singular_value(J[:3])
+    zeros = np.zeros(N)
+    ik._assemble(J, np.zeros(6), 1.0, zeros, 1.0, zeros, zeros, np.zeros(6), np.zeros(6), ik.state.q)
+    _KERNELS_WARM = True
