@@ -47,19 +47,19 @@ class OfflineResult:
 
     @property
     def max_position_deviation(self) -> float:
-        return float(np.max(self.position_deviation)) if len(self.position_deviation) else 0.0
+        return _max(self.position_deviation)
 
     @property
     def rms_position_deviation(self) -> float:
-        return float(np.sqrt(np.mean(self.position_deviation**2))) if len(self.position_deviation) else 0.0
+        return _rms(self.position_deviation)
 
     @property
     def max_orientation_deviation(self) -> float:
-        return float(np.max(self.orientation_deviation)) if len(self.orientation_deviation) else 0.0
+        return _max(self.orientation_deviation)
 
     @property
     def rms_orientation_deviation(self) -> float:
-        return float(np.sqrt(np.mean(self.orientation_deviation**2))) if len(self.orientation_deviation) else 0.0
+        return _rms(self.orientation_deviation)
 
     @property
     def commands(self) -> np.ndarray:
@@ -83,3 +83,13 @@ class OfflineResult:
         if self.message:
             lines.append(self.message)
         return "\n".join(lines)
+
+
+def _max(x: np.ndarray) -> float:
+    """Largest entry (0 for an empty array)."""
+    return float(np.max(x)) if len(x) else 0.0
+
+
+def _rms(x: np.ndarray) -> float:
+    """Root mean square (0 for an empty array)."""
+    return float(np.sqrt(np.mean(np.square(x)))) if len(x) else 0.0
