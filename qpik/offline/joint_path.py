@@ -1,0 +1,121 @@
+"""The joint path q(s) of a geometric Cartesian path: IK at dense path samples, then a cubic spline.
+
+The path parameter ``s ∈ [0, 1]`` is :func:`qpik.offline.seed.arc_parameter` (normalised
+translation + 0.1 m/rad × rotation). The path is sampled at ``n + 1`` equidistant values
+``s_i``, the IK chain (:func:`qpik.offline.seed.ik_chain`, continuous from ``q_start``)
+gives ``q_i``, and a not-a-knot cubic spline through ``(s_i, q_i)`` gives ``q(s)`` with
+``q′``, ``q″`` continuous and ``q‴`` piecewise constant (constant on each ``[s_i, s_{i+1}]``).
+Between the samples ``fk(q(s))`` leaves the path by the spline's interpolation error,
+measured by :meth:`JointPath.path_deviation`.
+"""
+
+from __future__ import annotations
+
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from qpik.geometry import so3_log
+from qpik.offline.errors import PathUnreachable
+from qpik.offline.seed import arc_parameter, ik, ik_chain, interpolate_poses
+
+if TYPE_CHECKING:
+    from qpik.robot import Robot
+
+
+class CubicSpline:
+    """Not-a-knot cubic spline through ``(x_i, y_i)`` (x strictly increasing, y (n+1)×d).
+
+    On piece ``i`` with ``t = x − x_i``, ``h_i = x_{i+1} − x_i`` and second derivatives
+    ``M_i`` at the knots::
+
+        y(t) = y_i + b_i t + M_i t²/2 + (M_{i+1} − M_i) t³/(6 h_i),
+        b_i  = (y_{i+1} − y_i)/h_i − h_i (2 M_i + M_{i+1})/6.
+
+    ``M`` solves the continuity of y′ at the interior knots and the not-a-knot conditions
+    (y‴ continuous at ``x_1`` and ``x_{n−1}``)."""
+
+    def __init__(self, x: np.ndarray, y: np.ndarray):
+        x = np.asarray(x, dtype=float)
+        y = np.asarray(y, dtype=float)
+        if x.ndim != 1 or len(x) < 4 or np.any(np.diff(x) <= 0) or y.shape[0] != len(x):
+            raise ValueError("CubicSpline needs ≥ 4 strictly increasing knots and one row of y per knot")
+        n = len(x) - 1
+        h = np.diff(x)
+        slope = np.diff(y, axis=0) / h[:, None]
+        A = np.zeros((n + 1, n + 1))
+        rhs = np.zeros((n + 1,) + y.shape[1:])
+        for i in range(1, n):
+            A[i, i - 1:i + 2] = h[i - 1], 2 * (h[i - 1] + h[i]), h[i]
+            rhs[i] = 6 * (slope[i] - slope[i - 1])
+        # not-a-knot: (M1 − M0)/h0 = (M2 − M1)/h1 and the same at the far end
+        A[0, :3] = 1 / h[0], -1 / h[0] - 1 / h[1], 1 / h[1]
+        A[n, n - 2:] = 1 / h[n - 2], -1 / h[n - 2] - 1 / h[n - 1], 1 / h[n - 1]
+        self.x, self.y, self.h = x, y, h
+        self.M = np.linalg.solve(A, rhs)
+        self.b = slope - h[:, None] * (2 * self.M[:-1] + self.M[1:]) / 6
+        self.d3 = np.diff(self.M, axis=0) / h[:, None]  # y‴ on each piece
+
+    def piece(self, s: np.ndarray, side: str = "right") -> np.ndarray:
+        """Index of the piece holding each ``s``; at a knot, ``side`` picks the piece after
+        ("right") or before ("left") it (y‴ differs between them)."""
+        return np.clip(np.searchsorted(self.x, s, side=side) - 1, 0, len(self.h) - 1)
+
+    def __call__(self, s: np.ndarray, side: str = "right") -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(y, y′, y″, y‴) at ``s`` (len(s)×d each)."""
+        s = np.asarray(s, dtype=float)
+        i = self.piece(s, side)
+        t = (s - self.x[i])[:, None]
+        M0, d3 = self.M[i], self.d3[i]
+        y = self.y[i] + t * (self.b[i] + t * (M0 / 2 + t * d3 / 6))
+        dy = self.b[i] + t * (M0 + t * d3 / 2)
+        return y, dy, M0 + t * d3, d3
+
+
+class JointPath:
+    """``q(s)`` of the Cartesian path ``poses`` (N×4×4) from ``q_start``: ``samples + 1`` IK
+    solutions equidistant in ``s`` and the cubic spline through them.
+
+    ``q_init`` (N×7, rad; optional) seeds the IK at each sample with the joint angles given
+    for the nearest pose instead of the previous sample's solution. Raises
+    :class:`PathUnreachable` naming the first sample the IK cannot reach."""
+
+    def __init__(self, robot: "Robot", poses: np.ndarray, q_start: np.ndarray, samples: int = 200,
+                 q_init: np.ndarray | None = None, ik_tolerance: float = 1e-7):
+        if samples < 3:
+            raise ValueError("the joint path needs at least 3 samples")
+        self.robot, self.poses = robot, poses
+        self.s_poses = arc_parameter(poses)
+        self.s_samples = np.linspace(0.0, 1.0, samples + 1)
+        targets = interpolate_poses(self.s_poses, poses, self.s_samples)
+        sl = robot.safe_joint_limits
+        if q_init is None:
+            q = ik_chain(robot, targets, q_start, sl.position_min, sl.position_max, ik_tolerance)
+        else:
+            nearest = np.clip(np.searchsorted(self.s_poses, self.s_samples), 0, len(poses) - 1)
+            q = np.empty((len(targets), 7))
+            for k, (target, seed) in enumerate(zip(targets, np.asarray(q_init, dtype=float)[nearest])):
+                q[k], err = ik(robot, target, seed, sl.position_min, sl.position_max)
+                if err > ik_tolerance:
+                    raise PathUnreachable(f"path sample {nearest[k]} (s = {self.s_samples[k]:.4f}) cannot be reached "
+                                          f"from the given q_init: IK error {err:.3g}")
+        q[0] = q_start
+        self.q_samples = q
+        self.spline = CubicSpline(self.s_samples, q)
+
+    def __call__(self, s: np.ndarray, side: str = "right") -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(q, q′, q″, q‴) at the path parameters ``s`` (rad and rad per unit s, s², s³)."""
+        return self.spline(np.clip(s, 0.0, 1.0), side)
+
+    def sample_of(self, s: np.ndarray) -> np.ndarray:
+        """Index of the input pose nearest (in s) to each path parameter."""
+        return np.clip(np.searchsorted(self.s_poses, s), 0, len(self.poses) - 1)
+
+    def path_deviation(self, s: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Position (m) and orientation (rad) distance of ``fk(q[k])`` from the path pose at
+        parameter ``s[k]`` (an upper bound on the distance to the nearest path point)."""
+        ref = interpolate_poses(self.s_poses, self.poses, s)
+        pos, rot = self.robot.kinematics.fk_many(q, self.robot.ee_frame)
+        dp = np.linalg.norm(ref[:, :3, 3] - pos, axis=1)
+        dr = np.array([np.linalg.norm(so3_log(R_ref @ R.T)) for R_ref, R in zip(ref[:, :3, :3], rot)])
+        return dp, dr

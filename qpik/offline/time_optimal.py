@@ -1,0 +1,460 @@
+"""Time-optimal mode: fix the joint path, then optimise only its timing (a 1-D problem).
+
+Pipeline of :func:`optimize_time_optimal`:
+
+1. joint path ``q(s)``: IK at dense samples equidistant in the path parameter, cubic spline
+   (:class:`qpik.offline.joint_path.JointPath`); checked densely against the safe joint
+   position limits and the elbow side (joint 4 stays on ``q_start``'s side of
+   ``robot.q_elbow_flip``; joint 3's elbow limits are rate limits, handled below);
+2. timing grid (:func:`timing_grid`): nodes equidistant in an estimate of the time spent
+   along the path (dense where the joint path turns sharply or nears a velocity bound, and
+   at the ends, where the motion starts from and ends at rest), every s-derivative the
+   limits need at the nodes (:mod:`qpik.offline.path_derivatives`);
+3. the timing NLP (:mod:`qpik.offline.timing`, cached per grid size) against the SAFE
+   limits (``robot.safe_joint_limits``, ``robot.safe_cartesian_limits``,
+   ``robot.velocity_bounds(q, safe=True)``, joint 3 also within the safe elbow limits)
+   scaled by ``1 − margin``;
+4. exact 1 kHz output: the duration ``T`` is rounded up to whole ticks, ``T' = ⌈T/dt⌉ dt``,
+   and the law slowed uniformly, ``s'(t) = s(t T/T')`` (velocity, acceleration and jerk
+   divided by c, c², c³ with c = T'/T ≥ 1); ``q_k = q(s'(k dt))``, then two copies of the
+   last command (the last three are identical: at rest);
+5. verify: every tick against the safe limits (:func:`qpik.offline.compliance.check_safe`)
+   and the torques the validator recomputes. The NLP bounds hold at the grid nodes; where a
+   tick between them exceeds a limit, the rows of that limit around it are tightened by the
+   excess and the NLP re-solved warm (at most ``max_refinements`` times); what remains is
+   removed by a uniform slow-down (c from the worst excess: c, √c, ∛c for velocity,
+   acceleration, jerk). The 1 kHz backward differences average the continuous derivatives
+   over the last ticks, so a law within the limits everywhere stays within them at 1 kHz;
+6. the validator (:func:`qpik.check.check_trajectory`, spec limits) on the final commands.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from dataclasses import dataclass, field
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from qpik.offline.compliance import Excess, check_safe, joint_limit_table
+from qpik.offline.integration import differences
+from qpik.offline.joint_path import JointPath
+from qpik.offline.path_derivatives import PathDerivatives, path_derivatives
+from qpik.offline.result import OfflineResult
+from qpik.offline.timing import DYN_ROWS, END_PARAMS, END_ROWS, NODE_PARAMS, NODE_ROWS, NORM_ROWS, SEGMENT_ROWS, timing_problem
+
+if TYPE_CHECKING:
+    from qpik.robot import Robot
+
+DT = 1e-3
+MODE = "time_optimal"
+JOINT_PATH_SAMPLES = 200
+MIN_SEGMENT = 1e-4  # lower bound of a scaled segment duration H (h ≥ 1e-4 T0/N)
+SLOW_DOWN_ROUNDS = 5
+NODE_NAMES = ([f"joint acceleration joint {i}" for i in range(1, 8)] + ["Cartesian translation acceleration",
+              "Cartesian rotation acceleration"] + [f"torque joint {i}" for i in range(1, 8)])
+END_NAMES = ([f"joint jerk joint {i}" for i in range(1, 8)] + ["Cartesian translation jerk", "Cartesian rotation jerk"]
+             + [f"torque rate joint {i}" for i in range(1, 8)])
+
+
+@dataclass
+class _Bounds:
+    """Row bounds as fractions of the safe limits: velocity caps per node, acceleration rows
+    per node, jerk rows per segment end (start, end)."""
+
+    velocity: np.ndarray
+    node: np.ndarray
+    end: np.ndarray
+    notes: list[str] = field(default_factory=list)
+
+
+def optimize_time_optimal(robot: "Robot", poses: np.ndarray, q_start: np.ndarray, *, segments: int = 100,
+                          samples: int = JOINT_PATH_SAMPLES, tolerance: float = 1e-4,
+                          orientation_tolerance: float = math.radians(0.05), margin: float = 0.01,
+                          max_refinements: int = 3, max_iterations: int = 300, q_init: Any = None,
+                          torque: bool = True, solver: str = "fatrop", verbose: bool = True) -> OfflineResult:
+    """Shortest-duration 1 kHz commands along the geometric path ``poses`` (N×4×4, already
+    validated, starting at ``fk(q_start)``) from rest at ``q_start`` to rest.
+
+    ``segments``: timing grid size N; ``samples``: IK samples of the joint path; ``margin``:
+    fraction kept below every safe limit in the NLP; ``torque``: include the recommended
+    torque and torque-rate limits as constraints (else they are only reported by the
+    validator). ``solver``: "fatrop" (default; stage-wise, measured 0.12 s and 31 iterations
+    on the FR3 figure-eight) or "ipopt" (with the progress line; measured to need far more
+    iterations on the same problem). With ``verbose`` each solve reports one line on stderr
+    (IPOPT: updated every iteration). Raises :class:`qpik.offline.PathUnreachable` when the
+    IK chain fails."""
+    if segments < 4:
+        raise ValueError("segments (knots) must be ≥ 4")
+    if not 0 <= margin < 0.5:
+        raise ValueError("margin (timing_margin) must be in [0, 0.5)")
+    path = JointPath(robot, poses, q_start, samples, q_init)
+    elbow_below = bool(q_start[3] < robot.q_elbow_flip)
+    problem = _path_problem(robot, path, elbow_below)
+    if problem is not None:
+        return _failed(robot, q_start, tolerance, orientation_tolerance, problem)
+    grid = timing_grid(robot, path, segments)
+    nlp = timing_problem(segments, max_iterations, solver)
+    law = _TimingLaw(robot, path, grid, torque)
+    law.solver = solver
+    bounds = law.initial_bounds(1.0 - margin)
+    z = law.initial_guess()
+    build = nlp.build_time if nlp.first_use else 0.0
+    solve_time, iterations, solves = 0.0, 0, 0
+    while True:
+        sol = nlp.solve(z, *law.parameters(), *law.variable_bounds(bounds), *law.row_bounds(bounds), verbose=verbose)
+        solve_time += sol["time"]
+        iterations += sol["iterations"]
+        solves += 1
+        z = sol["x"]
+        s = law.sample(z)
+        if verbose and nlp.progress is None:
+            sys.stderr.write(f"qpik optimize (time-optimal timing): {solver} solve {solves}: {sol['status']}, "
+                             f"{sol['iterations']} iterations, duration {len(s) * DT:.3f} s, {sol['time']:.2f} s\n")
+        q = _commands(path, s)
+        excess, report = _verify(robot, q_start, q, elbow_below)
+        if not sol["success"] or not excess or solves > max_refinements or not law.tighten(bounds, excess, s):
+            break
+    slowed = 1.0
+    for _ in range(SLOW_DOWN_ROUNDS):
+        if not sol["success"] or not excess or any(e.condition in _UNFIXABLE for e in excess):
+            break
+        slowed *= _slow_down_factor(excess)
+        s = law.sample(z, slowed)
+        q = _commands(path, s)
+        excess, report = _verify(robot, q_start, q, elbow_below)
+    return _result(robot, path, law, sol, z, s, q, q_start, excess, report, tolerance, orientation_tolerance,
+                   build, solve_time, iterations, solves, slowed, bounds)
+
+
+# ---------------------------------------------------------------------------- joint path checks
+def _path_problem(robot: "Robot", path: JointPath, elbow_below: bool, per_piece: int = 20) -> str | None:
+    """Why the joint path itself breaks a limit no timing can fix (position, elbow side), or None."""
+    s = np.linspace(0.0, 1.0, per_piece * (len(path.s_samples) - 1) + 1)
+    q = path(s)[0]
+    sl = robot.safe_joint_limits
+    for name, bad in (("above", q > sl.position_max), ("below", q < sl.position_min)):
+        if bad.any():
+            k, j = np.argwhere(bad)[0]
+            return (f"no timing can follow this path: at path sample {path.sample_of(s[k:k + 1])[0]} (s = {s[k]:.4f}) "
+                    f"the joint path puts joint {j + 1} at {q[k, j]:.4f} rad, {name} its safe position limit")
+    side = q[:, 3] - robot.q_elbow_flip if elbow_below else robot.q_elbow_flip - q[:, 3]
+    if np.any(side >= 0):
+        k = int(np.argmax(side >= 0))
+        return (f"no timing can follow this path: at path sample {path.sample_of(s[k:k + 1])[0]} (s = {s[k]:.4f}) "
+                f"joint 4 crosses q_elbow_flip = {robot.q_elbow_flip:.4f} rad (the elbow branch would flip)")
+    return None
+
+
+# ---------------------------------------------------------------------------- the timing grid
+def timing_grid(robot: "Robot", path: JointPath, n_segments: int, dense: int = 4000,
+                uniform_share: float = 0.25) -> np.ndarray:
+    """Grid ``0 = s_0 < … < s_N = 1`` equidistant in the estimated time ``∫ ds / ṡ_lim(s)``,
+    blended with ``uniform_share`` of a uniform grid in s. ``ṡ_lim`` (1/s) is the smallest of
+    the joint velocity bounds over |q′|, √(acceleration / |q″|), ∛(jerk / |q‴|) (safe limits,
+    per joint) and the rest-to-rest ramps √(2 s A_s), √(2 (1 − s) A_s) with
+    ``A_s = min(acceleration / |q′|)``; evaluated at the midpoints of ``dense`` intervals."""
+    caps = joint_limit_table(robot)
+    edges = np.linspace(0.0, 1.0, dense + 1)
+    s = (edges[1:] + edges[:-1]) / 2
+    q, d1, d2, d3 = path(s)
+    lower, upper = robot.velocity_bounds(q, safe=True)
+    upper, lower = np.minimum(upper, caps["velocity"]), np.maximum(lower, -caps["velocity"])
+    with np.errstate(divide="ignore", invalid="ignore"):
+        velocity = np.where(d1 > 0, upper / d1, np.where(d1 < 0, lower / d1, np.inf)).min(axis=1)
+        acceleration = np.sqrt(caps["acceleration"] / np.abs(d2)).min(axis=1)
+        jerk = np.cbrt(caps["jerk"] / np.abs(d3)).min(axis=1)
+        ramp = np.sqrt(2 * np.minimum(s, 1 - s) * (caps["acceleration"] / np.abs(d1)).min(axis=1))
+    limit = np.maximum(np.minimum.reduce([velocity, acceleration, jerk, ramp]), 1e-9)
+    density = 1.0 / limit
+    density = (1 - uniform_share) * density / np.sum(density / dense) + uniform_share
+    cumulative = np.concatenate([[0.0], np.cumsum(density)])
+    grid = np.interp(np.linspace(0.0, cumulative[-1], n_segments + 1), cumulative, edges)
+    grid[0], grid[-1] = 0.0, 1.0
+    return grid
+
+
+# ---------------------------------------------------------------------------- the timing law
+class _TimingLaw:
+    """The numbers of one path on one grid: NLP parameters, bounds, initial guess, sampling."""
+
+    def __init__(self, robot: "Robot", path: JointPath, grid: np.ndarray, torque: bool):
+        self.robot, self.path, self.grid, self.torque = robot, path, grid, torque
+        self.N = len(grid) - 1
+        self.right = path_derivatives(robot, path, grid, "right")  # q‴ of the piece after each node
+        self.left = path_derivatives(robot, path, grid, "left")  # … and before it
+        caps = joint_limit_table(robot)
+        self.acc, self.jerk, self.vel = caps["acceleration"], caps["jerk"], caps["velocity"]
+        self.cart = robot.safe_cartesian_limits
+        self.sl = robot.safe_joint_limits
+        self.cap, self.cap_name = self._velocity_caps(self.right)
+        # the grid as a law s(τ) over τ = n/N (equal times): its derivatives seed the NLP
+        self.v0 = np.gradient(grid, 1.0 / self.N)
+        self.v0[[0, -1]] = 0.0
+        self.a0 = np.gradient(self.v0, 1.0 / self.N)
+        self.a0[[0, -1]] = 0.0
+        self.j0 = np.diff(self.a0) * self.N
+        self.T0 = self._nominal_duration()
+
+    # -- limits
+    def _velocity_caps(self, d: PathDerivatives) -> tuple[np.ndarray, list[str]]:
+        """Largest ṡ (1/s) at each node and the limit that sets it: joint velocity bounds at
+        q(s_n) (position-dependent on the FR3), elbow (joint 3) and Cartesian velocity."""
+        lower, upper = self.robot.velocity_bounds(d.q, safe=True)
+        upper, lower = np.minimum(upper, self.vel), np.maximum(lower, -self.vel)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            joint = np.where(d.dq > 0, upper / d.dq, np.where(d.dq < 0, lower / d.dq, np.inf))
+            trans = self.cart.translation_velocity_max / np.linalg.norm(d.p1, axis=1)
+            rot = self.cart.rotation_velocity_max / np.linalg.norm(d.w1, axis=1)
+        table = np.column_stack([joint, trans, rot])
+        names = [f"joint velocity joint {i}" for i in range(1, 8)] + ["Cartesian translation velocity",
+                                                                       "Cartesian rotation velocity"]
+        return table.min(axis=1), [names[i] for i in table.argmin(axis=1)]
+
+    def _node_coefficients(self, d: PathDerivatives, scale: float) -> np.ndarray:
+        """(N+1)×40 acceleration-row coefficients y′/limit, y″/limit, times ``scale``."""
+        tau_max = self.sl.torque_max if self.torque else np.full(7, np.inf)
+        return scale * np.hstack([d.dq / self.acc, d.ddq / self.acc, d.p1 / self.cart.translation_acceleration_max,
+                                  d.p2 / self.cart.translation_acceleration_max,
+                                  d.w1 / self.cart.rotation_acceleration_max,
+                                  d.w2 / self.cart.rotation_acceleration_max, d.m / tau_max, d.c / tau_max])
+
+    def _end_coefficients(self, d: PathDerivatives, scale: float) -> np.ndarray:
+        """rows×60 jerk-row coefficients y′, y″, y‴ over the limit, times ``scale``."""
+        rate = self.sl.torque_rate_max if self.torque else np.full(7, np.inf)
+        jt, jr = self.cart.translation_jerk_max, self.cart.rotation_jerk_max
+        return scale * np.hstack([d.dq / self.jerk, d.ddq / self.jerk, d.dddq / self.jerk, d.p1 / jt, d.p2 / jt,
+                                  d.p3 / jt, d.w1 / jr, d.w2 / jr, d.w3 / jr, d.m / rate, (d.m1 + 2 * d.c) / rate,
+                                  d.c1 / rate])
+
+    def parameters(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(Δs·N, node, start, end) for :meth:`qpik.offline.timing.TimingProblem.solve`, scaled by T0."""
+        T0 = self.T0
+        node = self._node_coefficients(self.right, 1 / T0**2)
+        start = self._end_coefficients(self.right, 1 / T0**3)[:-1]
+        end = self._end_coefficients(self.left, 1 / T0**3)[1:]
+        return np.diff(self.grid) * self.N, node, start, end
+
+    def _nominal_duration(self) -> float:
+        """Duration (s) at which the grid law (equal times between nodes) meets the joint
+        velocity, acceleration and jerk rows at every node (ratios at T = 1 s scaled by T, T², T³)."""
+        r = self.right
+        v, a, j = self.v0, self.a0, np.append(self.j0, 0.0)
+        r_vel = np.max(v / self.cap)
+        acc = np.abs(r.dq * a[:, None] + r.ddq * (v**2)[:, None]) / self.acc
+        jerk = np.abs(r.dq * j[:, None] + 3 * r.ddq * (v * a)[:, None] + r.dddq * (v**3)[:, None]) / self.jerk
+        return float(max(r_vel, math.sqrt(acc.max()), jerk.max() ** (1 / 3), 1e-3))
+
+    def initial_bounds(self, fraction: float) -> _Bounds:
+        N = self.N
+        return _Bounds(np.full(N + 1, fraction), np.full((N + 1, NODE_ROWS), fraction),
+                       np.full((N, 2, END_ROWS), fraction))
+
+    def initial_guess(self) -> np.ndarray:
+        """The grid law itself at duration T0 (scaled: H = 1, v = dτ-derivatives)."""
+        N = self.N
+        z = np.zeros(4 * N + 2)
+        z[0::4], z[1::4] = self.v0, self.a0
+        z[2::4] = self.j0
+        z[3::4] = 1.0
+        return z
+
+    def variable_bounds(self, b: _Bounds) -> tuple[np.ndarray, np.ndarray]:
+        N = self.N
+        lo, hi = np.full(4 * N + 2, -np.inf), np.full(4 * N + 2, np.inf)
+        lo[0::4] = 0.0
+        hi[0::4] = b.velocity * self.cap * self.T0
+        lo[3::4], hi[3::4] = MIN_SEGMENT, 1e3
+        for k in (0, 4 * N):  # rest at both ends
+            lo[k:k + 2] = hi[k:k + 2] = 0.0
+        return lo, hi
+
+    def row_bounds(self, b: _Bounds) -> tuple[np.ndarray, np.ndarray]:
+        N = self.N
+        node_hi = b.node.copy()
+        node_hi[:, list(NORM_ROWS)] **= 2
+        end_hi = b.end.copy()
+        end_hi[:, :, list(NORM_ROWS)] **= 2
+        node_lo, end_lo = -node_hi, -end_hi
+        node_lo[:, list(NORM_ROWS)] = end_lo[:, :, list(NORM_ROWS)] = -np.inf
+        segment_hi = np.hstack([np.zeros((N, DYN_ROWS)), node_hi[:-1], end_hi.reshape(N, 2 * END_ROWS)])
+        segment_lo = np.hstack([np.zeros((N, DYN_ROWS)), node_lo[:-1], end_lo.reshape(N, 2 * END_ROWS)])
+        return (np.concatenate([segment_lo.ravel(), node_lo[-1]]), np.concatenate([segment_hi.ravel(), node_hi[-1]]))
+
+    # -- the solution as a law s(t)
+    def unpack(self, z: np.ndarray, slowed: float = 1.0) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Physical (ṡ, s̈ at the nodes; s⃛ and h of the segments), slowed uniformly by ``slowed``."""
+        T0, N = self.T0 * slowed, self.N
+        return z[0::4] / T0, z[1::4] / T0**2, z[2::4] / T0**3, z[3::4] * T0 / N
+
+    def sample(self, z: np.ndarray, slowed: float = 1.0) -> np.ndarray:
+        """s at every 1 kHz tick k = 1…K of the law, slowed by ``slowed`` and then by the
+        least factor that makes the duration whole ticks; s(K dt) = 1."""
+        v, a, j, h = self.unpack(z, slowed)
+        knots = np.concatenate([[0.0], np.cumsum(h)])
+        ticks = math.ceil(knots[-1] / DT - 1e-9)
+        t = np.arange(1, ticks + 1) * DT * (knots[-1] / (ticks * DT))
+        n = np.clip(np.searchsorted(knots, t, side="right") - 1, 0, self.N - 1)
+        x = t - knots[n]
+        s = self.grid[n] + x * (v[n] + x * (a[n] / 2 + x * j[n] / 6))
+        s = np.maximum.accumulate(np.clip(s, 0.0, 1.0))
+        s[-1] = 1.0
+        return s
+
+    def node_times(self, z: np.ndarray, slowed: float) -> np.ndarray:
+        return np.concatenate([[0.0], np.cumsum(self.unpack(z, slowed)[3])])
+
+    # -- refinement
+    def tighten(self, b: _Bounds, excess: list[Excess], s: np.ndarray) -> bool:
+        """Shrink the bound of each exceeded limit at the nodes around the worst tick of each
+        segment (by that tick's excess ratio, 0.5 % more; once per row and node, however
+        many ticks exceeded it). False when nothing can be tightened (position, elbow side)."""
+        worst: dict[tuple[str, int, int], float] = {}
+        for e in excess:
+            row = _row_of(e)
+            if row is None:
+                continue
+            n = int(np.clip(np.searchsorted(self.grid, s[min(e.tick, len(s) - 1)]) - 1, 0, self.N - 1))
+            key = (*row, n)
+            worst[key] = max(worst.get(key, 1.0), e.value / e.limit)
+        factors: dict[tuple[str, int, int], float] = {}
+        for (kind, index, n), ratio in worst.items():
+            near = range(max(n - 1, 0), min(n + 3, self.N + 1)) if kind != "end" else range(max(n - 1, 0), min(n + 2, self.N))
+            for m in near:
+                factors[(kind, index, m)] = min(factors.get((kind, index, m), 1.0), 0.995 / ratio)
+        for (kind, index, m), factor in factors.items():
+            if kind == "velocity":
+                b.velocity[m] *= factor
+            elif kind == "node":
+                b.node[m, index] *= factor
+            else:
+                b.end[m, :, index] *= factor
+        return bool(factors)
+
+
+_UNFIXABLE = ("joint position", "elbow side (joint 4 crosses q_elbow_flip)")
+
+
+def _row_of(e: Excess) -> tuple[str, int] | None:
+    """Which NLP row bounds the condition of ``e``: ("velocity" | "node" | "end", index)."""
+    c = e.condition
+    if c == "joint velocity" or c.endswith("velocity"):
+        return "velocity", 0
+    if c == "joint acceleration":
+        return "node", e.joint - 1
+    if c == "joint jerk":
+        return "end", e.joint - 1
+    if c.startswith("Cartesian"):
+        index = NORM_ROWS[0] if "translation" in c else NORM_ROWS[1]
+        return ("node", index) if "acceleration" in c else ("end", index)
+    if c == "torque":
+        return "node", 9 + e.joint - 1
+    if c == "torque rate":
+        return "end", 9 + e.joint - 1
+    return None
+
+
+def _slow_down_factor(excess: list[Excess]) -> float:
+    """Uniform slow-down c ≥ 1 that brings each excess within its limit: velocity scales
+    with 1/c, acceleration 1/c², jerk and torque rate 1/c³ (torque: 1/c² bounds its
+    acceleration part), plus 0.1 %."""
+    worst = 1.0
+    for e in excess:
+        ratio = e.value / e.limit
+        c = e.condition
+        order = 3 if ("jerk" in c or c == "torque rate") else 2 if ("acceleration" in c or c == "torque") else 1
+        worst = max(worst, ratio ** (1 / order))
+    return worst * 1.001
+
+
+# ---------------------------------------------------------------------------- 1 kHz commands and checks
+def _commands(path: JointPath, s: np.ndarray) -> np.ndarray:
+    """q(s_k) at every tick, then two copies of the last command (three identical: at rest)."""
+    q = path(s)[0]
+    return np.vstack([q, q[-1:], q[-1:]])
+
+
+def _verify(robot: "Robot", q_start: np.ndarray, q: np.ndarray, elbow_below: bool) -> tuple[list[Excess], Any]:
+    """Excesses of the safe limits at 1 kHz (joint, Cartesian, elbow; torque and torque rate
+    from the validator's recomputed signals) and the validator's report."""
+    from qpik.check import check_trajectory
+
+    excess = check_safe(robot, q_start, q, DT, elbow_below)
+    report = check_trajectory(robot, q, q_start)
+    sl = robot.safe_joint_limits
+    for name, signal, limit in (("torque", report.tau, sl.torque_max), ("torque rate", report.tau_rate, sl.torque_rate_max)):
+        for k, j in np.argwhere(np.abs(signal) > limit):
+            excess.append(Excess(int(k), name, int(j) + 1, float(abs(signal[k, j])), float(limit[j])))
+    return excess, report
+
+
+# ---------------------------------------------------------------------------- results
+def _active_limits(law: _TimingLaw, sol: dict[str, Any], z: np.ndarray, slowed: float, count: int = 5) -> list[str]:
+    """The constraints with the largest multipliers, named with their time and path sample."""
+    N = law.N
+    times = law.node_times(z, slowed)
+    lam = np.abs(sol["lam_g"])
+    rows = []
+    body = lam[:N * SEGMENT_ROWS].reshape(N, SEGMENT_ROWS)
+    node = np.vstack([body[:, DYN_ROWS:DYN_ROWS + NODE_ROWS], lam[N * SEGMENT_ROWS:][None]])
+    ends = body[:, DYN_ROWS + NODE_ROWS:].reshape(N, 2, END_ROWS)
+    for n, i in np.argwhere(node > 1e-8):
+        rows.append((node[n, i], NODE_NAMES[i], n))
+    for n, side, i in np.argwhere(ends > 1e-8):
+        rows.append((ends[n, side, i], END_NAMES[i], n + side))
+    lam_v = np.abs(sol["lam_x"][0::4])
+    for n in np.flatnonzero(lam_v[1:-1] > 1e-8) + 1:
+        rows.append((lam_v[n], law.cap_name[n], n))
+    rows.sort(key=lambda r: -r[0])
+    out, seen = [], set()
+    for value, name, n in rows:
+        if name in seen:
+            continue
+        seen.add(name)
+        sample = int(law.path.sample_of(law.grid[n:n + 1])[0])
+        out.append(f"{name} (multiplier {value:.3g}) at t = {times[n]:.3f} s, s = {law.grid[n]:.4f}, path sample {sample}")
+        if len(out) == count:
+            break
+    return out
+
+
+def _result(robot, path, law, sol, z, s, q, q_start, excess, report, tol, rot_tol, build, solve_time, iterations,
+            solves, slowed, bounds) -> OfflineResult:
+    dq, ddq, _ = differences(q_start, q, DT)
+    s_all = np.concatenate([s, [1.0, 1.0]])
+    dev_p, dev_r = path.path_deviation(s_all, q)
+    within = bool(dev_p.max() <= tol and dev_r.max() <= rot_tol)
+    active = _active_limits(law, sol, z, slowed)
+    messages = [f"timing NLP: {law.N} segments, {len(path.s_samples)} joint-path samples, {solves} solve(s); "
+                f"rounded up to whole ticks" + (f"; slowed uniformly by {slowed:.4f} to clear the 1 kHz check"
+                                                if slowed > 1 else "")]
+    if not sol["success"]:
+        messages.append(f"no timing found that meets every limit (IPOPT: {sol['status']} after {sol['iterations']} "
+                        f"iterations); most binding: " + "; ".join(active[:3]))
+    if excess:
+        worst = max(excess, key=lambda e: e.value / e.limit)
+        sample = int(path.sample_of(s_all[min(worst.tick, len(s_all) - 1):][:1])[0])
+        messages.append(f"safe limit exceeded at 1 kHz: {worst} (path sample {sample})")
+    if not within:
+        k = int(np.argmax(dev_p / tol + dev_r / rot_tol))
+        messages.append(f"path deviation {dev_p[k] * 1e3:.4f} mm / {np.degrees(dev_r[k]):.4f} deg exceeds the tolerance "
+                        f"at command {k} (path sample {int(path.sample_of(s_all[k:k + 1])[0])}): the joint path "
+                        f"spline needs more samples")
+    if not report.ok:
+        messages.append(f"validator found violations: {report}")
+    ok = bool(sol["success"] and report.ok and within)
+    return OfflineResult(mode=MODE, t=DT * np.arange(1, len(q) + 1), q=q, dq=dq, ddq=ddq, q_start=q_start,
+                         duration=len(q) * DT, position_deviation=dev_p, orientation_deviation=dev_r,
+                         tolerance=(tol, rot_tol), solver=law.solver, status=sol["status"], success=sol["success"],
+                         iterations=iterations, build_time=build, solve_time=solve_time, report=report, ok=ok,
+                         message="\n".join(messages), active_limits=active, excess=excess, solves=solves)
+
+
+def _failed(robot: "Robot", q_start: np.ndarray, tol: float, rot_tol: float, message: str) -> OfflineResult:
+    """``ok=False`` with no commands: the joint path already breaks a limit no timing can fix."""
+    empty = np.zeros((0, 7))
+    return OfflineResult(mode=MODE, t=np.zeros(0), q=empty, dq=empty, ddq=empty, q_start=q_start, duration=0.0,
+                         position_deviation=np.zeros(0), orientation_deviation=np.zeros(0), tolerance=(tol, rot_tol),
+                         solver="", status="not solved", success=False, iterations=0, build_time=0.0,
+                         solve_time=0.0, report=None, ok=False, message=message)
