@@ -29,8 +29,9 @@ from qpik.offline.compliance import Excess, check_safe, joint_limit_table
 from qpik.offline.errors import InvalidTiming, PathUnreachable
 from qpik.offline.integration import advance, differences, reconstruct
 from qpik.offline.result import OfflineResult
-from qpik.offline.seed import arc_parameter, ik_chain, interpolate_poses
-from qpik.offline.transcription import (N_PATH, N_VEL, NU, NX, P_DELTA, P_POSTURE, P_REF_POS, P_REF_ROT, P_W_TIME,
+from qpik.offline.seed import ik_chain, interpolate_poses
+from qpik.offline.time_optimal import optimize_time_optimal
+from qpik.offline.transcription import (N_PATH, N_VEL, NU, NX, P_DELTA, P_POSTURE, P_REF_POS, P_REF_ROT,
                                         P_W_TRACK, NP, Transcription, Weights)
 
 if TYPE_CHECKING:
@@ -94,42 +95,12 @@ def optimize_path(robot: "Robot", poses: Any, q_start: Any, times: Any = None, m
         problem.seed(q_init, tolerance, orientation_tolerance)
         problem.setup_bounds(elbow_below, tolerance, orientation_tolerance, weights)
         return problem.run(tolerance, orientation_tolerance, elbow_below, max_refinements, verbose)
-    timing = _TimeOptimalProblem(robot, poses, q_start, knots, solver, max_iterations)
-    timing.seed(q_init, tolerance, orientation_tolerance)
-    timing.setup_bounds(elbow_below, tolerance, orientation_tolerance, weights)
-    sol, failed = timing.solve_timing(timing_margin, verbose)
-    if failed is not None:
-        return failed
-    # phase 2: the phase-1 motion, slowed by c ≥ 1 to whole blocks, projected onto the path
-    # to give the timing law s(t); the fixed-mode problem tracks path(s(t)) on whole ticks
-    X1, U1 = timing.tr.unpack(sol["x"])
-    t_knots = np.concatenate([[0.0], np.cumsum(U1[:, 7])]) * DT
-    duration = math.ceil(t_knots[-1] / DT - 1e-9) * DT
-    c = duration / t_knots[-1]
-    dense_t = DT * np.arange(0, round(duration / DT) + 1)
-    tau = np.minimum(dense_t / c, t_knots[-1])
-    n = np.clip(np.searchsorted(t_knots, tau, side="right") - 1, 0, timing.K - 1)
-    local = (tau - t_knots[n]) / DT  # ticks into block n (real)
-    q_dense = advance(X1[n, 0:7], X1[n, 7:14], X1[n, 14:21], U1[n, :7], DT, local[:, None])[0]
-    q_dense[0] = q_start
-    s_of_t = np.maximum.accumulate(timing.project(q_dense))
-    s_of_t[0], s_of_t[-1] = 0.0, 1.0
-    ref = interpolate_poses(timing.s, poses, s_of_t)
-    tracker = _FixedProblem(robot, ref, dense_t, q_start, ticks_per_block, solver, max_iterations)
-    tracker.seed(q_dense, tolerance, orientation_tolerance)
-    tracker.setup_bounds(elbow_below, tolerance, orientation_tolerance, weights)
-    tracker.deviations = timing.deviations  # judge against the geometric path, not the timing law
-    tracker.sample_of_knot = np.clip(np.searchsorted(timing.s, s_of_t[tracker.sample_of_knot]), 0, len(poses) - 1)
-    tracker.mode = TIME_OPTIMAL
-    result = tracker.run(tolerance, orientation_tolerance, elbow_below, max_refinements, verbose,
-                         note=f"time-optimal timing (free block lengths, limits scaled by {1 - timing_margin:g}): "
-                              f"{t_knots[-1]:.4f} s ({sol['iterations']} iterations, {sol['time']:.2f} s), slowed by "
-                              f"{c:.5f} to whole ticks")
-    result.build_time += timing.build_time
-    result.solve_time += sol["time"]
-    result.iterations += sol["iterations"]
-    result.solves += 1
-    return result
+    # time-optimal: the joint path is fixed first, then only its timing is optimised (a 1-D
+    # NLP, solved with FATROP: ``solver`` applies to fixed mode), see qpik.offline.time_optimal
+    return optimize_time_optimal(robot, poses, q_start, segments=knots, tolerance=tolerance,
+                                 orientation_tolerance=orientation_tolerance, margin=timing_margin,
+                                 max_refinements=max_refinements, max_iterations=max_iterations, q_init=q_init,
+                                 verbose=verbose)
 
 
 # ---------------------------------------------------------------------------- input checks
@@ -459,88 +430,6 @@ class _FixedProblem(_Problem):
                                              tol, rot_tol, result.q, result.dq):
                 return result
             w0 = sol["x"]
-
-
-class _TimeOptimalProblem(_Problem):
-    mode = TIME_OPTIMAL
-    scale_jerk = True
-
-    def __init__(self, robot, poses, q_start, knots, solver, max_iterations):
-        if knots < 2:
-            raise ValueError("knots must be ≥ 2")
-        super().__init__(robot, poses, q_start, int(knots), solver, max_iterations)
-        self.s = arc_parameter(poses)
-        s_knots = np.linspace(0.0, 1.0, self.K + 1)
-        self.s_knots = s_knots
-        self.refs = interpolate_poses(self.s, poses, s_knots)
-        self.sample_of_knot = np.clip(np.searchsorted(self.s, s_knots), 0, len(poses) - 1)
-        self.block_ticks = np.full(self.K, 10)
-        # a dense copy of the path for the nearest-point deviation
-        self.dense_s = np.linspace(0.0, 1.0, max(20 * self.K, len(poses)))
-        self.dense = interpolate_poses(self.s, poses, self.dense_s)
-
-    def setup_bounds(self, elbow_below, tol, rot_tol, weights):
-        super().setup_bounds(elbow_below, tol, rot_tol, weights)
-        self.tol_p, self.tol_r, self.elbow_below = tol, rot_tol, elbow_below
-        self.X_lo[self.K, 7:21] = self.X_hi[self.K, 7:21] = 0.0  # end at rest
-        self.box = np.tile(np.concatenate([np.full(3, 0.7 * tol), np.full(3, 0.7 * rot_tol)]), (self.K + 1, 1))
-        self.params[:, P_W_TIME] = weights.time
-
-    def apply_boxes(self):
-        self.G_lo[:, NX + N_VEL:] = -self.box[:-1]
-        self.G_hi[:, NX + N_VEL:] = self.box[:-1]
-        self.T_lo, self.T_hi = -self.box[-1], self.box[-1]
-
-    def _nearest(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """Nearest point of the dense path polyline to fk(q) for each row of q: distance (m),
-        segment index, fraction along it, and the end-effector rotations."""
-        pos, rot = self.robot.kinematics.fk_many(q, self.robot.ee_frame)
-        path_p = self.dense[:, :3, 3]
-        seg = np.diff(path_p, axis=0)
-        seg_len2 = np.maximum(np.sum(seg**2, axis=1), 1e-300)
-        dist, index, frac = np.empty(len(q)), np.empty(len(q), int), np.empty(len(q))
-        for k, p in enumerate(pos):
-            w = np.clip(np.sum((p - path_p[:-1]) * seg, axis=1) / seg_len2, 0.0, 1.0)
-            d = np.linalg.norm(path_p[:-1] + w[:, None] * seg - p, axis=1)
-            i = int(np.argmin(d))
-            dist[k], index[k], frac[k] = d[i], i, w[i]
-        return dist, index, frac, rot
-
-    def project(self, q: np.ndarray) -> np.ndarray:
-        """Path parameter s of the nearest path point to fk(q) for each row of q."""
-        _, i, w, _ = self._nearest(q)
-        return self.dense_s[i] + w * (self.dense_s[i + 1] - self.dense_s[i])
-
-    def deviations(self, q):
-        dp, index, frac, rot = self._nearest(q)
-        dr = np.empty(len(q))
-        for k, (i, w, R) in enumerate(zip(index, frac, rot)):
-            R_ref = self.dense[i, :3, :3] if w < 0.5 else self.dense[i + 1, :3, :3]
-            dr[k] = np.linalg.norm(so3_log(R_ref @ R.T))
-        return dp, dr
-
-    def solve_timing(self, timing_margin: float, verbose: bool) -> tuple[dict[str, Any], OfflineResult | None]:
-        """Phase 1: minimise the duration with free block lengths (ticks, real) against the
-        limits scaled by ``1 − timing_margin`` (slack for the whole-tick tracking solve).
-        Returns the solution and, if it failed, an ``ok=False`` result naming why."""
-        lengths = np.linalg.norm(np.diff(self.q_seed, axis=0), axis=1)
-        cap = float(np.min(self.robot.safe_joint_limits.velocity_max))
-        guess = np.maximum(np.round(lengths / (0.3 * cap) / DT), 5.0)  # ticks per block at 30 % of the speed cap
-        self.apply_boxes()
-        scale = 1.0 - timing_margin
-        self.X_lo[1:, 7:] *= scale
-        self.X_hi[1:, 7:] *= scale
-        self.U_lo[:, :7] *= scale
-        self.U_hi[:, :7] *= scale
-        self.params[1:, P_DELTA] += timing_margin * self.robot.safe_joint_limits.velocity_max
-        self.U_lo[:, 7], self.U_hi[:, 7] = 1.0, 1000.0
-        sol = self.solve(self.initial_guess(guess), verbose, "qpik optimize (time-optimal timing)")
-        if sol["success"]:
-            return sol, None
-        _, U = self.tr.unpack(sol["x"])
-        self.block_ticks = np.maximum(np.round(U[:, 7]), 1).astype(int)
-        return sol, self.finish(sol, self.tol_p, self.tol_r, self.elbow_below, sol["time"], sol["iterations"], 1,
-                                "time-optimal timing solve failed: no timing found that meets every limit")
 
 
 def _validate(robot: "Robot", q: np.ndarray, q_start: np.ndarray) -> Any:
