@@ -89,6 +89,10 @@ def optimize_time_optimal(robot: "Robot", poses: np.ndarray, q_start: np.ndarray
         raise ValueError("segments (knots) must be ≥ 4")
     if not 0 <= margin < 0.5:
         raise ValueError("margin (timing_margin) must be in [0, 0.5)")
+    if q_init is not None:
+        q_init = np.asarray(q_init, dtype=float)
+        if q_init.shape != (len(poses), 7) or not np.all(np.isfinite(q_init)):
+            raise ValueError(f"q_init must be {len(poses)}×7 finite joint angles, got shape {q_init.shape}")
     path = JointPath(robot, poses, q_start, samples, q_init)
     elbow_below = bool(q_start[3] < robot.q_elbow_flip)
     problem = _path_problem(robot, path, elbow_below)

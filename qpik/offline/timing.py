@@ -136,8 +136,15 @@ class TimingProblem:
         stats = self.solver.stats()
         return {"x": np.array(sol["x"]).ravel(), "lam_x": np.array(sol["lam_x"]).ravel(),
                 "lam_g": np.array(sol["lam_g"]).ravel(), "f": float(sol["f"]), "time": elapsed,
-                "success": bool(stats.get("success", False)), "status": str(stats.get("return_status", "unknown")),
+                "success": bool(stats.get("success", False)), "status": _status(stats),
                 "iterations": int(stats.get("iter_count", -1))}
+
+
+def _status(stats: dict[str, Any]) -> str:
+    """The solver's return status as text (IPOPT's ``return_status``; FATROP's is a number,
+    its ``unified_return_status`` is text)."""
+    status = stats.get("return_status")
+    return status if isinstance(status, str) else str(stats.get("unified_return_status", status))
 
 
 def timing_problem(n_segments: int, max_iterations: int = 300, solver: str = "ipopt") -> TimingProblem:
