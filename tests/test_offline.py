@@ -143,23 +143,3 @@ def test_cli_optimize_writes_an_accepted_trajectory(fr3, tmp_path, capsys):
     assert "validator: ok" in text and "deviation" in text
     traj = load_joint_trajectory(out)
     assert check_trajectory(fr3, traj.commands, traj.q_start).ok
-
-
-def test_time_optimal_line_is_accepted_and_faster_than_a_slow_timing(robot):
-    _, poses = paths.line(paths.home_pose(robot), displacement=(0.0, 0.2, 0.0), duration=4.0)
-    q0 = paths.home_configuration(robot)
-    res = optimize_path(robot, poses[::40], q0, mode="time_optimal", knots=30, verbose=False)
-    assert res.mode == "time_optimal"
-    assert check_trajectory(robot, res.q, q0).ok
-    assert res.ok, res.message
-    assert res.max_position_deviation <= 1e-4 and res.max_orientation_deviation <= math.radians(0.05)
-    assert np.allclose(res.q[-3:], res.q[-1], atol=0.0)
-    assert res.duration < 1.5  # 0.2 m with ≥ 1.7 m/s Cartesian and ≥ 2 rad/s joint speed allowed
-
-
-def test_time_optimal_timing_not_found_names_sample_and_limit(fr3):
-    _, poses = paths.line(paths.home_pose(fr3), displacement=(0.0, 0.2, 0.0), duration=4.0)
-    res = optimize_path(fr3, poses[::40], paths.home_configuration(fr3), mode="time_optimal", knots=30,
-                        max_iterations=3, verbose=False)
-    assert not res.ok and not res.success
-    assert "no timing found" in res.message and "path sample" in res.message

@@ -1,0 +1,183 @@
+"""qpik.offline time-optimal mode: fixed joint path, jerk-limited 1-D timing. Every trajectory
+produced here goes through the validator."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+import qpik
+from qpik import paths
+from qpik.check import check_trajectory
+from qpik.offline import PathUnreachable, optimize_path
+from qpik.offline.compliance import check_safe
+from qpik.offline.joint_path import CubicSpline, JointPath
+from qpik.offline.path_derivatives import path_derivatives
+from qpik.offline.time_optimal import optimize_time_optimal
+
+DT = 1e-3
+
+
+@pytest.fixture(scope="module", params=["fr3", "panda"])
+def robot(request):
+    return qpik.Robot.load(request.param)
+
+
+@pytest.fixture(scope="module")
+def fr3():
+    return qpik.Robot.load("fr3")
+
+
+def line(robot, length=0.2):
+    _, poses = paths.line(paths.home_pose(robot), displacement=(0.0, length, 0.0), duration=4.0)
+    return poses[::40]
+
+
+def eight(robot):
+    _, poses = paths.figure_eight(paths.home_pose(robot), width=0.2, height=0.15, plane="yz")
+    return poses
+
+
+def assert_accepted(robot, res, q0):
+    """The validator accepts the commands, the result says so, and they end at rest."""
+    report = check_trajectory(robot, res.q, q0)
+    assert report.ok, report.table()
+    assert res.ok, res.message
+    assert res.max_position_deviation <= 1e-4 and res.max_orientation_deviation <= math.radians(0.05)
+    assert np.array_equal(res.q[-3:], np.repeat(res.q[-1:], 3, axis=0))
+    assert res.duration == pytest.approx(len(res.q) * DT)
+
+
+# ---------------------------------------------------------------------------- building blocks
+def test_spline_reproduces_a_cubic_and_its_derivatives():
+    x = np.sort(np.random.default_rng(3).uniform(0, 1, 12))
+    coef = np.array([[0.3, -1.0], [2.0, 0.5], [-4.0, 1.0], [5.0, -2.0]])  # y = Σ c_k x^k, two columns
+    y = np.stack([np.polyval(coef[::-1, i], x) for i in range(2)], axis=1)
+    spline = CubicSpline(x, y)
+    at = np.linspace(x[0], x[-1], 57)
+    got = spline(at)
+    for order in range(4):
+        want = np.stack([np.polyval(np.polyder(coef[::-1, i], order), at) for i in range(2)], axis=1)
+        assert np.allclose(got[order], want, atol=1e-8), order
+
+
+def test_joint_path_stays_on_the_cartesian_path_between_samples(fr3):
+    path = JointPath(fr3, eight(fr3), paths.home_configuration(fr3), samples=200)
+    s = np.linspace(0.0, 1.0, 3001)
+    dev_p, dev_r = path.path_deviation(s, path(s)[0])
+    assert dev_p.max() < 1e-5 and dev_r.max() < math.radians(1e-3)  # ≪ 0.1 mm / 0.05°
+
+
+def test_chain_rule_coefficients_match_pinocchio(robot):
+    path = JointPath(robot, line(robot), paths.home_configuration(robot), samples=50)
+    s = np.linspace(0.05, 0.95, 7) + 0.003  # off the spline knots (multiples of 0.02), where q‴ jumps
+    d = path_derivatives(robot, path, s)
+    rng = np.random.default_rng(4)
+    for k in range(len(s)):
+        J = robot.jacobian(d.q[k])
+        assert np.allclose(d.p1[k], J[:3] @ d.dq[k], atol=1e-12)
+        assert np.allclose(d.w1[k], J[3:] @ d.dq[k], atol=1e-12)
+        sd, sdd = rng.uniform(0.2, 2.0), rng.uniform(-5.0, 5.0)
+        tau = robot.inverse_dynamics(d.q[k], d.dq[k] * sd, d.dq[k] * sdd + d.ddq[k] * sd**2)
+        assert np.allclose(d.m[k] * sdd + d.c[k] * sd**2, tau, atol=1e-9)
+    # p″ and p‴ along s: central differences of the exact lower derivative
+    h = 1e-5
+    lo, hi = path_derivatives(robot, path, s - h), path_derivatives(robot, path, s + h)
+    assert np.allclose((hi.p1 - lo.p1) / (2 * h), d.p2, atol=1e-5)
+    assert np.allclose((hi.p2 - lo.p2) / (2 * h), d.p3, atol=1e-4)
+    assert np.allclose((hi.w1 - lo.w1) / (2 * h), d.w2, atol=1e-5)
+
+
+# ---------------------------------------------------------------------------- time-optimal results
+def test_time_optimal_line_is_accepted_and_pushes_a_limit(robot):
+    q0 = paths.home_configuration(robot)
+    res = optimize_path(robot, line(robot), q0, mode="time_optimal", knots=30, verbose=False)
+    assert res.mode == "time_optimal" and res.success
+    assert_accepted(robot, res, q0)
+    assert check_safe(robot, q0, res.q, DT, elbow_below=True) == []
+    # time-optimal: some necessary condition is within 10 % of its spec limit somewhere
+    report = check_trajectory(robot, res.q, q0)
+    rates = [c.worst_ratio for c in report.conditions if c.kind == "necessary" and c.name != "joint_position"
+             and c.name != "elbow_flip"]
+    assert max(rates) > 0.9
+    assert res.active_limits and "path sample" in res.active_limits[0]
+
+
+def test_figure_eight_within_five_percent_of_toppra(fr3):
+    toppra = pytest.importorskip("toppra")
+    q0 = paths.home_configuration(fr3)
+    poses = eight(fr3)
+    res = optimize_path(fr3, poses, q0, mode="time_optimal", timing_margin=0.01, verbose=False)
+    assert_accepted(fr3, res, q0)
+    # TOPP-RA (velocity + acceleration only) on the same joint path, same safe limits
+    path = JointPath(fr3, poses, q0)
+    safe = fr3.safe_joint_limits
+    v, a = np.array(safe.velocity_max), np.array(safe.acceleration_max)
+    constraints = [toppra.constraint.JointVelocityConstraint(np.stack([-v, v], axis=1)),
+                   toppra.constraint.JointAccelerationConstraint(np.stack([-a, a], axis=1))]
+    algorithm = toppra.algorithm.TOPPRA(constraints, toppra.SplineInterpolator(path.s_samples, path.q_samples),
+                                        gridpoints=np.linspace(0, 1, 2 * len(path.s_samples) + 1),
+                                        parametrizer="ParametrizeConstAccel")
+    reference = algorithm.compute_trajectory(0.0, 0.0).duration
+    assert res.duration <= 1.05 * reference, (res.duration, reference)
+
+
+def test_between_node_excess_is_removed_by_tightening_or_uniform_slow_down(fr3):
+    q0 = paths.home_configuration(fr3)
+    poses = eight(fr3)
+    # no margin: the nodes sit on the limits and the ticks between them exceed some
+    refined = optimize_time_optimal(fr3, poses, q0, margin=0.0, max_refinements=3, verbose=False)
+    assert refined.solves > 1
+    assert_accepted(fr3, refined, q0)
+    slowed = optimize_time_optimal(fr3, poses, q0, margin=0.0, max_refinements=0, verbose=False)
+    assert "slowed uniformly" in slowed.message
+    assert_accepted(fr3, slowed, q0)
+    assert check_safe(fr3, q0, slowed.q, DT, elbow_below=True) == []
+
+
+def test_time_optimal_timing_not_found_names_sample_and_limit(fr3):
+    q0 = paths.home_configuration(fr3)
+    res = optimize_path(fr3, line(fr3), q0, mode="time_optimal", knots=30, max_iterations=3, verbose=False)
+    assert not res.ok and not res.success
+    assert "no timing found" in res.message and "path sample" in res.message
+    assert any(word in res.message for word in ("velocity", "acceleration", "jerk", "torque"))
+
+
+def test_path_leaving_the_workspace_names_the_sample(fr3):
+    poses = line(fr3, length=2.0)  # 2 m from the home pose: beyond the arm's reach
+    with pytest.raises(PathUnreachable, match="path sample"):
+        optimize_path(fr3, poses, paths.home_configuration(fr3), mode="time_optimal", verbose=False)
+
+
+def test_bad_arguments_are_rejected(fr3):
+    q0 = paths.home_configuration(fr3)
+    with pytest.raises(ValueError, match="q_init"):
+        optimize_path(fr3, line(fr3), q0, mode="time_optimal", q_init=np.zeros((3, 7)), verbose=False)
+    with pytest.raises(ValueError, match="knots"):
+        optimize_path(fr3, line(fr3), q0, mode="time_optimal", knots=2, verbose=False)
+
+
+def test_progress_on_stderr_unless_quiet(fr3, capsys):
+    q0 = paths.home_configuration(fr3)
+    optimize_path(fr3, line(fr3), q0, mode="time_optimal", knots=30, verbose=True)
+    assert "iterations" in capsys.readouterr().err
+    optimize_path(fr3, line(fr3), q0, mode="time_optimal", knots=30, verbose=False)
+    assert capsys.readouterr().err == ""
+
+
+def test_cli_optimize_time_optimal(fr3, tmp_path, capsys):
+    from qpik.cli import main
+    from qpik.io import load_joint_trajectory, save_cartesian_path
+
+    poses = line(fr3, length=0.1)
+    src = save_cartesian_path(tmp_path / "path.csv", np.arange(len(poses)) * 0.04, poses)
+    out = tmp_path / "traj.csv"
+    code = main(["optimize", str(src), "--robot", "fr3", "--out", str(out), "--time-optimal", "--knots", "30",
+                 "--quiet"])
+    text = capsys.readouterr().out
+    assert code == 0, text
+    assert "mode time_optimal" in text and "validator: ok" in text
+    traj = load_joint_trajectory(out)
+    assert check_trajectory(fr3, traj.commands, traj.q_start).ok
