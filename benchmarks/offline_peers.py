@@ -16,8 +16,11 @@ velocity caps: neither can express the FR3's position-dependent bounds).
 
 Reported per method and path: duration (s); solve time (s, median of ``--repeats``; for
 TOPP-RA the parametrisation, for ruckig the sum of its ``calculate`` calls, both excluding
-the shared IK chain, which is timed separately; for qpik one run, wall time of
-``optimize_path`` including building the NLP and its own IK seed); the validator's verdict on the 1 kHz
+the shared IK chain, which is timed separately; for qpik the wall time of a whole
+``optimize_path`` call with its own IK chain, median of ``--repeats`` warm calls, and the
+first call separately ("first call", building the timing NLP if no earlier path did:
+it is cached per grid size, shared by both robots)); the duration against TOPP-RA's
+("vs TOPP-RA", %); the validator's verdict on the 1 kHz
 samples (violating ticks ×worst ratio per condition); Cartesian deviation of fk(q) from the
 path (distance to the path polyline, mm; orientation, deg), median and max. For TOPP-RA
 also the uniform slow-down factor c (trajectory q(t/c)) at which its 1 kHz samples first meet
@@ -63,6 +66,7 @@ IK_TOLERANCE = 1e-7  # m / rad
 REST_TICKS = 3  # samples of the final pose appended, so the stream ends at rest
 LINE_LENGTHS = (0.1, 0.2, 0.3, 0.4, 0.5)  # m, for the solve-time plot (the last = the benchmark line)
 QPIK_SCALING_LENGTHS = (0.1,)  # m, extra qpik solves for the plot (FR3; 0.5 m comes from the main run)
+QPIK_TIMING_MARGIN = 0.01  # fraction below the safe limits in qpik's timing NLP (optimize_path's timing_margin)
 
 
 # ---------------------------------------------------------------------------- paths
@@ -207,11 +211,13 @@ def qpik_offline_available() -> bool:
 
 def run_qpik(robot: Robot, poses: np.ndarray, q_start: np.ndarray) -> tuple[np.ndarray, float, Any]:
     """qpik's time-optimal whole-path optimisation: (1 kHz commands, wall time s, result).
-    The wall time includes building the NLP; ``result.build_time``/``solve_time`` split it."""
+    The wall time is the whole ``optimize_path`` call (IK chain, spline, timing NLP, 1 kHz
+    sampling, checks, validator), including building the NLP when it is not cached yet;
+    ``result.build_time``/``solve_time`` split it."""
     from qpik.offline import optimize_path
 
     t0 = time.perf_counter()
-    result = optimize_path(robot, poses, q_start, mode="time_optimal", verbose=False)
+    result = optimize_path(robot, poses, q_start, mode="time_optimal", timing_margin=QPIK_TIMING_MARGIN, verbose=False)
     return np.asarray(result.q, dtype=float), time.perf_counter() - t0, result
 
 
@@ -237,8 +243,8 @@ def evaluate(robot: Robot, name: str, commands: np.ndarray, q_start: np.ndarray,
 
 
 def run_path(robot: Robot, path_name: str, poses: np.ndarray, repeats: int, with_qpik: bool) -> list[dict[str, Any]]:
-    """TOPP-RA and ruckig (``repeats`` timed runs each) and qpik (one run: its NLP takes
-    tens of seconds) on one path."""
+    """TOPP-RA and ruckig (``repeats`` timed runs each) and qpik (a first call, which builds
+    its NLP if no earlier path did, then ``repeats`` warm calls) on one path."""
     q_start = paths.home_configuration(robot)
     (s, q), ik_times = timed(1, lambda: joint_path(robot, poses, q_start))
     length = float(np.sum(np.linalg.norm(np.diff(poses[:, :3, 3], axis=0), axis=1)))
@@ -256,13 +262,18 @@ def run_path(robot: Robot, path_name: str, poses: np.ndarray, repeats: int, with
                         [r[1] for r in runs], {**common, "waypoints": len(waypoints)}))
 
     if with_qpik:
-        commands, wall, result = run_qpik(robot, poses, q_start)
+        commands, first, result = run_qpik(robot, poses, q_start)
+        warm = [run_qpik(robot, poses, q_start)[1] for _ in range(repeats)]
         # qpik's stream already ends with three identical commands (at rest): no padding
-        out.append(evaluate(robot, "qpik offline (time-optimal)", commands, q_start, poses, [wall],
+        out.append(evaluate(robot, "qpik offline (time-optimal)", commands, q_start, poses, warm,
                             {**common, "qpik_ok": bool(result.ok), "qpik_status": result.status,
                              "qpik_message": result.message, "qpik_build_time_s": result.build_time,
-                             "qpik_solve_time_s": result.solve_time, "qpik_iterations": result.iterations},
+                             "qpik_first_call_s": first, "qpik_solve_time_s": result.solve_time,
+                             "qpik_iterations": result.iterations, "qpik_solves": result.solves},
                             rest_ticks=0))
+    reference = out[0]["duration_s"]  # TOPP-RA's
+    for r in out:
+        r["vs_toppra_percent"] = 100.0 * (r["duration_s"] / reference - 1.0)
     return out
 
 
@@ -319,11 +330,14 @@ def tables(results: list[dict[str, Any]], info: dict[str, Any]) -> list[str]:
         slow = r.get("jerk_slow_down")
         jerk_note = "–" if not slow else (f"×{slow['factor']:.3f} → {slow['duration']:.3f} s"
                                           if slow["factor"] else "none ≤ ×1024")
-        rows.append([r["robot"], r["path"], r["method"], r["duration_s"], r["solve_time_s"]["median"],
+        first = r.get("qpik_first_call_s")
+        rows.append([r["robot"], r["path"], r["method"], r["duration_s"], f"{r['vs_toppra_percent']:+.1f} %",
+                     r["solve_time_s"]["median"], "–" if first is None else first,
                      r["deviation"]["position_median_mm"], r["deviation"]["position_max_mm"],
                      r["deviation"]["orientation_max_deg"], _verdict_cell(r), jerk_note])
     sections = [print_tables("offline: duration, solve time (median), Cartesian deviation, verdict at 1 kHz",
-                             ["robot", "path", "method", "duration (s)", "solve (s)", "dev. median (mm)",
+                             ["robot", "path", "method", "duration (s)", "vs TOPP-RA", "solve (s)",
+                              "first call (s)", "dev. median (mm)",
                               "dev. max (mm)", "rot. max (°)", "verdict", "TOPP-RA slowed to meet jerk"],
                              rows, caption)]
     viol = [[r["robot"], r["path"], r["method"], *(condition_cell(r["verdict"]["conditions"], names)
