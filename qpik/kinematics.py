@@ -63,6 +63,26 @@ class Kinematics:
         fid = self.frame_id(frame)
         return pin.computeFrameJacobian(self.model, self.data, np.asarray(q, dtype=float), fid, _WORLD_ALIGNED)
 
+    def prediction_terms(self, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray,
+                         frame_id: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Everything the per-tick QP needs at q, in one kinematics pass for pose and Jacobian:
+        the frame's pose (4×4), its Jacobian (6×7, as :meth:`jacobian`), M(q) (kg m², only the
+        upper triangle filled) and M ddq + C(q, dq) dq (Nm, gravity excluded). M and the
+        torque are views of Pinocchio's buffers: use them before the next call."""
+        m, d = self.model, self.data
+        pin.computeJointJacobians(m, d, q)
+        pose = pin.updateFramePlacement(m, d, frame_id).homogeneous
+        J = pin.getFrameJacobian(m, d, frame_id, _WORLD_ALIGNED)
+        M = pin.crba(m, d, q)
+        torque = pin.rnea(self.model_no_gravity, self.data_no_gravity, q, dq, ddq)
+        return pose, J, M, torque
+
+    def command_terms(self, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray, frame_id: int) -> tuple[np.ndarray, np.ndarray]:
+        """The frame's pose (4×4) at q and M ddq + C(q, dq) dq (Nm, gravity excluded, a copy)."""
+        pin.forwardKinematics(self.model, self.data, q)
+        pose = pin.updateFramePlacement(self.model, self.data, frame_id).homogeneous
+        return pose, pin.rnea(self.model_no_gravity, self.data_no_gravity, q, dq, ddq).copy()
+
     def inverse_dynamics(self, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray) -> np.ndarray:
         """τ_jd = M(q) ddq + C(q, dq) dq (Nm), gravity excluded (as libfranka's ``tau_J_d``)."""
         return pin.rnea(self.model_no_gravity, self.data_no_gravity, np.asarray(q, float), np.asarray(dq, float),

@@ -131,7 +131,7 @@ class QpsolversTickSolver:
     def solve(self, prob: TickProblem) -> TickSolution:
         G = np.vstack([prob.A, -prob.A])
         h = np.concatenate([prob.upper, -prob.lower])
-        finite = np.isfinite(h)
+        finite = np.abs(h) < INFINITY  # absent bounds are stored as ±INFINITY
         try:
             z = self._qpsolvers.solve_qp(prob.P, prob.q, G[finite], h[finite], solver=self.name)
         except Exception as exc:  # a backend failing must not escape the control loop

@@ -23,7 +23,7 @@ import math
 import numba
 import numpy as np
 
-from qpik.geometry import so3_exp_kernel, so3_log, so3_log_kernel
+from qpik.geometry import so3_exp_kernel, so3_log_kernel
 from qpik.robot import Robot
 
 SQRT3 = np.sqrt(3.0)
@@ -62,7 +62,8 @@ class CartesianReference:
         self.rotation = pose[:3, :3].copy()
         self.velocity = np.zeros(6)
         self.acceleration = np.zeros(6)
-        self._last_target: np.ndarray | None = None
+        self.last_target = np.eye(4)  # the target of the previous update (valid once has_last)
+        self.has_last = False
         self.locked = True
 
     @property
@@ -71,23 +72,16 @@ class CartesianReference:
         out[:3, :3], out[:3, 3] = self.rotation, self.position
         return out
 
-    def reset(self, pose: np.ndarray) -> None:
-        """Restart at rest at ``pose``."""
-        self.__init__(pose, self.limits, self.dt)
-
-    def error_to(self, target: np.ndarray) -> np.ndarray:
-        return np.concatenate([target[:3, 3] - self.position, so3_log(target[:3, :3] @ self.rotation.T)])
-
     def update(self, target: np.ndarray) -> np.ndarray:
         """Advance one tick towards ``target`` (4×4, already validated); returns the new pose."""
         lim = self.limits
         target = np.ascontiguousarray(target, dtype=float)
-        has_last = self._last_target is not None
         self.locked = bool(_reference_step(self.position, self.rotation, self.velocity, self.acceleration,
-                                           self._last_target if has_last else target, has_last, target,
+                                           self.last_target if self.has_last else target, self.has_last, target,
                                            lim.velocity, lim.acceleration, lim.jerk, lim.position_gain,
                                            lim.velocity_gain, self.dt))
-        self._last_target = target
+        self.last_target[:, :] = target  # a copy: the caller may reuse its array
+        self.has_last = True
         return self.pose
 
 

@@ -16,6 +16,9 @@ Per tick (dt = 1 ms), with the last command's state (q, v, a) as the robot diffe
 4. the solution is clipped to the exact joint intervals, so the solver's tolerance never
    decides whether a limit holds.
 
+Steps 2–4 run compiled (:mod:`qpik.tick_kernel`), around one Pinocchio pass at the
+prediction, the QP solver and one Pinocchio pass at the new command.
+
 If the QP fails, the joints brake instead (status ``fallback``); ``step`` never raises.
 After ``stop()`` the joints brake to rest and then repeat the same command (``at_rest``).
 """
@@ -28,11 +31,11 @@ from enum import Enum
 
 import numpy as np
 
-from qpik.geometry import pose_distance, pose_error, pose_problem
+from qpik import tick_kernel as tk
+from qpik.geometry import pose_problem
 from qpik.limits.cartesian import CartesianHistory, CartesianRows
-from qpik.limits.joint import ELBOW_JOINT, JointMotionBounds, JointState
-from qpik.limits.torque import TorqueRows
-from qpik.qp import TickProblem, fill_tick_problem, make_solver, smallest_singular_value
+from qpik.limits.joint import ELBOW_JOINT, ENVELOPE_GRID, JointMotionBounds, JointState
+from qpik.qp import INFINITY, TickProblem, make_solver
 from qpik.reference import CartesianReference, ReferenceLimits
 from qpik.robot import Robot
 
@@ -79,13 +82,15 @@ class Command:
 class Weights:
     """QP weights: orientation error (m/rad, relative to position), posture (relative to the
     task, per rad²), the extra posture/damping weight at a singularity, slack of the torque
-    rows, and the posture loop's bandwidth (rad/s)."""
+    rows, the posture loop's bandwidth (rad/s), and slack of the Cartesian rows in the
+    fallback QP."""
 
     orientation: float = 0.3
     posture: float = 1e-4
     singular_damping: float = 1e-1
     singular_threshold: float = 0.05  # smallest singular value of J (m) where damping starts
     torque_slack: float = 1e5
+    cartesian_slack: float = 1e6  # only in the fallback QP, when the Cartesian rows are infeasible
     posture_bandwidth: float = 8.0
 
 
@@ -130,27 +135,24 @@ class StreamingIK:
         self.weights = weights or Weights()
         self.tol = tolerances or Tolerances()
         self.enforce_torque = enforce_torque
+        self._frame_id = self.kin.frame_id(self.frame)
         self.bounds = JointMotionBounds(robot, q_start, dt, elbow_flip_margin=elbow_flip_margin)
-        self.cartesian = CartesianRows(robot, dt)
-        self.torque = TorqueRows(robot, dt)
         self.scale = self.bounds.jerk * dt**3  # rad per unit of x
-        self._scale_ref = float(np.mean(self.scale))
         self.solver = make_solver(solver, 2 * N, N + 6 + N, N)
         self.backup_solver = make_solver("osqp" if solver == "daqp" else "daqp", 2 * N, N + 6 + N, N)
-        self.posture = q_start.copy() if posture is None else np.asarray(posture, dtype=float).copy()
         self.state = JointState(q_start.copy(), np.zeros(N), np.zeros(N))
         pose = self.kin.fk(q_start, self.frame)
         self.history = CartesianHistory(pose)
         self.torque_prev = np.zeros(N)
         self.reference = CartesianReference(pose, reference_limits or ReferenceLimits.for_robot(robot), dt)
-        self._target = pose.copy()
+        self._target = pose.copy()  # the last valid target (a copy: callers may reuse their array)
         self._stopping = False
         self._tick = 0
         self._best_error = np.inf  # closest approach to the current target (m, 0.1 m/rad)
         self._stalled_ticks = 0  # ticks since the last progress towards it
         self._ticks_since_reseed = 10**9  # ticks since the arm last fell behind the reference
         self._flip_sign = self.bounds.flip_side
-        self._posture_weights = np.ones(N)  # per joint; an elbow request raises joint 3's
+        self._allocate_tables(q_start if posture is None else np.asarray(posture, dtype=float))
         self._allocate_problem()
         _warm_up_kernels(self)
 
@@ -172,6 +174,11 @@ class StreamingIK:
         self._stopping = False
         self._reseed_reference()
 
+    @property
+    def posture(self) -> np.ndarray:
+        """Null-space posture target (7, rad); a view: writing it changes the target."""
+        return self._joint[tk.J_POSTURE]
+
     def step(self, target=None, elbow=None, *, q_d=None, dq_d=None, ddq_d=None, period: float | None = None) -> Command:
         """The next command for ``target`` (4×4 pose in the base frame). Never raises.
 
@@ -189,86 +196,100 @@ class StreamingIK:
             problem = pose_problem(target)
             if problem is None:
                 target = np.asarray(target, dtype=float)
-                if np.max(np.abs(target - self._target)) > 1e-3:  # a new target: progress restarts
+                if np.abs(target - self._target).max() > 1e-3:  # a new target: progress restarts
                     self._best_error, self._stalled_ticks = np.inf, 0
-                self._target = target
+                self._target[:, :] = target
             else:
                 target_ok = False
                 reasons.append(f"invalid target rejected ({problem}); holding the last valid target")
             self._apply_elbow(elbow, reasons)
         if self._stopping:
-            delta, status, solve_time, iterations, restricted = self._brake_tick(reasons)
+            status, solve_time, iterations, flags = self._brake_tick(reasons)
         else:
-            delta, status, solve_time, iterations, restricted = self._track_tick(reasons)
+            status, solve_time, iterations, flags = self._track_tick(reasons)
         if not target_ok:
             status = Status.INVALID_TARGET
-        self._commit(delta)
-        if target_ok and not self._stopping:
-            h = self.history
-            pos_err, rot_err = pose_distance(self._target[:3, 3], self._target[:3, :3], h.position, h.rotation)
-        else:
-            pos_err = rot_err = float("nan")
+        pos_err, rot_err = self._commit(target_ok and not self._stopping)
         self._track_progress(pos_err + 0.1 * rot_err)
         if status == Status.LIMITED and pos_err <= self.tol.position and rot_err <= self.tol.orientation:
             status = Status.TRACKING
         self._tick += 1
         s = self.state
+        restricted = tuple(int(j) + 1 for j in np.flatnonzero(self._restricted)) if flags & tk.RESTRICTED else ()
         return Command(s.q.copy(), s.v.copy(), s.a.copy(), status, "; ".join(reasons), pos_err, rot_err,
-                       solve_time, time.perf_counter() - t_start, self._tick, iterations,
-                       tuple(int(j) + 1 for j in np.flatnonzero(restricted)))
+                       solve_time, time.perf_counter() - t_start, self._tick, iterations, restricted)
 
     # ------------------------------------------------------------------ one tick
-    def _constraints(self, reasons: list[str]):
-        """Everything the next command must satisfy, at the zero-jerk prediction q₀."""
-        dt, s = self.dt, self.state
-        q0 = s.q + s.v * dt + s.a * dt * dt
-        pose0 = self.kin.fk(q0, self.frame)
-        J = self.kin.jacobian(q0, self.frame)
-        lower, upper, restricted, consistent = self.bounds.box(s)
-        if not consistent:
-            reasons.append("joint limits contradict at this state (robot-reported state?); relaxed position first")
-        if restricted.any():
-            reasons.append(f"stopping envelope active on joint(s) {(np.flatnonzero(restricted) + 1).tolist()}")
-        c_lo, c_hi = self.cartesian.bounds(self.history, pose0)
-        bad_rows = c_lo > c_hi
-        if bad_rows.any():
-            reasons.append("Cartesian rows contradict each other; keeping their midpoint")
-            mid = 0.5 * (c_lo + c_hi)
-            c_lo, c_hi = np.where(bad_rows, mid, c_lo), np.where(bad_rows, mid, c_hi)
-        return q0, pose0, J, lower, upper, c_lo, c_hi, restricted
+    def _prepare(self, mode: int, reasons: list[str]) -> int:
+        """Pinocchio at the zero-jerk prediction, then the compiled QP assembly
+        (:func:`qpik.tick_kernel.prepare_tick`); returns its status bits."""
+        s, ref, h = self.state, self.reference, self.history
+        tk.predict(s.q, s.v, s.a, self.dt, self._q0, self._v0)
+        pose0, J, M, tau_free = self.kin.prediction_terms(self._q0, self._v0, s.a, self._frame_id)
+        b = self.bounds
+        flags = tk.prepare_tick(mode, s.q, s.v, s.a, pose0, J, M, tau_free, self.torque_prev, self._target,
+                                ref.position, ref.rotation, ref.velocity, ref.acceleration, ref.last_target,
+                                ref.has_last, h.position, h.rotation, h.velocity, h.acceleration, self._joint,
+                                b.sides, b.has_curve, b.tables, ENVELOPE_GRID, self._cartesian, self._task_weights,
+                                self._tuning, self.enforce_torque, self._P, self._qv, self._A, self._lo, self._hi,
+                                self._lower, self._upper, self._restricted)
+        if flags:
+            self._explain(flags, reasons)
+        return flags
 
-    def _solve(self, prob: TickProblem, lower, upper, reasons: list[str]):
-        """Solve; clip to the exact joint intervals (solver tolerance never decides safety)."""
+    def _explain(self, flags: int, reasons: list[str]) -> None:
+        if flags & tk.INCONSISTENT:
+            reasons.append("joint limits contradict at this state (robot-reported state?); relaxed position first")
+        if flags & tk.RESTRICTED:
+            reasons.append(f"stopping envelope active on joint(s) {(np.flatnonzero(self._restricted) + 1).tolist()}")
+        if flags & tk.CARTESIAN_CONTRADICT:
+            reasons.append("Cartesian rows contradict each other; keeping their midpoint")
+
+    def _solve_and_apply(self, reasons: list[str]) -> tuple[bool, float, int]:
+        """Solve (backup solver if the first fails), then apply the solution clipped to the
+        exact joint intervals — or one tick of the brake if both failed (solver tolerance
+        never decides safety). Returns (solved, solve time (s), iterations)."""
         t0 = time.perf_counter()
-        sol = self.solver.solve(prob)
+        sol = self.solver.solve(self._problem)
         if sol.z is None:
             reasons.append(f"{self.solver.name} failed ({sol.status}); retried with {self.backup_solver.name}")
-            sol = self.backup_solver.solve(prob)
-        solve_time = time.perf_counter() - t0
+            sol = self.backup_solver.solve(self._problem)
         if sol.z is None:
+            sol = self._solve_cartesian_relaxed(reasons)
+        solve_time = time.perf_counter() - t0
+        solved = sol.z is not None
+        if not solved:
             reasons.append(f"QP failed ({sol.status}); braking joint by joint")
-            return np.clip(self.bounds.brake_delta(self.state), lower, upper), False, solve_time, sol.iterations
-        relaxed = np.flatnonzero(np.abs(sol.z[N:]) > TORQUE_SLACK_REPORTED) if self.enforce_torque else []
-        if len(relaxed):
-            reasons.append(f"recommended torque / torque-rate limit relaxed on joint(s) {(relaxed + 1).tolist()}")
-        return np.clip(sol.z[:N] * self.scale, lower, upper), True, solve_time, sol.iterations
+        s = self.state
+        relaxed = tk.finish_tick(sol.z if solved else self._no_solution, solved, s.q, s.v, s.a, self._lower,
+                                 self._upper, self._joint, self._tuning, self.enforce_torque, self._relaxed)
+        if relaxed:
+            reasons.append("recommended torque / torque-rate limit relaxed on joint(s) "
+                           f"{(np.flatnonzero(self._relaxed) + 1).tolist()}")
+        return solved, solve_time, sol.iterations
+
+    def _solve_cartesian_relaxed(self, reasons: list[str]):
+        """The same QP with the Cartesian rows made soft: slack s (scaled units) on each row,
+        weight ``weights.cartesian_slack`` ‖s‖². Only the joint intervals stay hard, and they
+        are never empty, so this is feasible whenever the stopping envelope and the Cartesian
+        rows contradict each other (e.g. a joint braking at its position limit)."""
+        n, m = 2 * N, N + 6 + N
+        P, qv, A = self._relaxed_P, self._relaxed_q, self._relaxed_A
+        P[:n, :n], qv[:n], A[:, :n] = self._P, self._qv, self._A
+        sol = self._relaxed_solver.solve(TickProblem(P, qv, A, self._lo, self._hi))
+        if sol.z is not None:
+            slack = np.abs(sol.z[n:])
+            reasons.append(f"solved with soft Cartesian rows (largest slack {slack.max():.3g} of one tick of the "
+                           "jerk limit; the rows and the joint intervals may contradict each other)")
+            sol.z = sol.z[:n]
+        return sol
 
     def _track_tick(self, reasons: list[str]):
-        w = self.weights
-        if self._arm_behind():
-            self._reseed_reference()
-            self._ticks_since_reseed = 0
-        else:
-            self._ticks_since_reseed += 1
-        q0, pose0, J, lower, upper, c_lo, c_hi, restricted = self._constraints(reasons)
-        ref = self.reference.update(self._target)
-        e = pose_error(ref, pose0)
-        sigma_min = smallest_singular_value(J[:3])
-        damping = w.posture
-        if sigma_min < w.singular_threshold:
-            damping += w.singular_damping * (1.0 - sigma_min / w.singular_threshold) ** 2
-        prob = self._assemble(J, e, 1.0, self._posture_delta(), damping, lower, upper, c_lo, c_hi, q0)
-        delta, solved, solve_time, iterations = self._solve(prob, lower, upper, reasons)
+        flags = self._prepare(tk.TRACK, reasons)
+        ref = self.reference
+        ref.has_last, ref.locked = True, bool(flags & tk.LOCKED)
+        self._ticks_since_reseed = 0 if flags & tk.RESEEDED else self._ticks_since_reseed + 1
+        solved, solve_time, iterations = self._solve_and_apply(reasons)
         if not solved:
             status = Status.FALLBACK
         elif self._stalled_ticks > self.tol.unreachable_ticks and self._ticks_since_reseed < RESEED_MEMORY_TICKS:
@@ -276,64 +297,83 @@ class StreamingIK:
             reasons.append("target out of reach within the limits; holding as close as possible")
         else:
             status = Status.LIMITED
-            if not self.reference.locked:
+            if not ref.locked:
                 reasons.append("target moves faster than the reference limits; approaching smoothly")
-        return delta, status, solve_time, iterations, restricted
+        return status, solve_time, iterations, flags
 
     def _brake_tick(self, reasons: list[str]):
         """After stop(): follow the joints' brake as closely as every constraint allows; once
         velocity and acceleration are (numerically) zero, repeat the command exactly."""
         s = self.state
         if np.all(np.abs(s.v) < 1e-9) and np.all(np.abs(s.a) < 1e-6):
-            self.state = JointState(s.q, np.zeros(N), np.zeros(N))
-            return np.zeros(N), Status.AT_REST, 0.0, 0, np.zeros(N, bool)
-        q0, pose0, J, lower, upper, c_lo, c_hi, restricted = self._constraints(reasons)
-        brake = self.bounds.brake_delta(s)
-        prob = self._assemble(J, np.zeros(6), 0.0, brake, 1.0, lower, upper, c_lo, c_hi, q0)
-        delta, solved, solve_time, iterations = self._solve(prob, lower, upper, reasons)
-        return delta, (Status.STOPPING if solved else Status.FALLBACK), solve_time, iterations, restricted
+            s.v[:] = 0.0
+            s.a[:] = 0.0
+            return Status.AT_REST, 0.0, 0, 0
+        flags = self._prepare(tk.BRAKE, reasons)
+        solved, solve_time, iterations = self._solve_and_apply(reasons)
+        return (Status.STOPPING if solved else Status.FALLBACK), solve_time, iterations, flags
 
-    def _assemble(self, J, e, task_weight, delta_des, damping, lower, upper, c_lo, c_hi, q0) -> TickProblem:
-        """Fill the preallocated QP arrays (see qpik.qp for the scaled formulation)."""
-        if self.enforce_torque:
-            torque_rows, t_lo, t_hi = self.torque.rows(q0, self.state.v, self.state.a, self.torque_prev)
-        else:
-            torque_rows, t_lo, t_hi = self._no_torque_rows
-        fill_tick_problem(self._P, self._q, self._A, self._lo, self._hi, np.ascontiguousarray(J), e,
-                          self._task_weights * np.sqrt(task_weight), self.scale, self._scale_ref,
-                          damping * self._posture_weights, delta_des, lower, upper, c_lo, c_hi,
-                          torque_rows, t_lo, t_hi, self._rate_scale, self.enforce_torque)
-        return TickProblem(self._P, self._q, self._A, self._lo, self._hi)
+    def _commit(self, measure: bool) -> tuple[float, float]:
+        """Record the new command's pose and torque for the next tick's rows; with
+        ``measure``, its distance (m, rad) to the target handed in at this tick (else NaN)."""
+        s = self.state
+        pose, self.torque_prev = self.kin.command_terms(s.q, s.v, s.a, self._frame_id)
+        h = self.history
+        return tk.record_tick(pose, h.position, h.rotation, h.velocity, h.acceleration, self.dt, self._target,
+                              measure)
+
+    def _allocate_tables(self, posture: np.ndarray) -> None:
+        """The kernels' parameter tables (:mod:`qpik.tick_kernel` names their rows)."""
+        b, s, w, dt = self.bounds, self.robot.safe_joint_limits, self.weights, self.dt
+        joint = np.zeros((tk.N_JOINT_ROWS, N))
+        joint[tk.J_REACH], joint[tk.J_ACCELERATION] = b.reach, b.acceleration
+        joint[tk.J_POSITION_MIN], joint[tk.J_POSITION_MAX] = b.position_min, b.position_max
+        joint[tk.J_VELOCITY_CAP] = b.velocity_cap
+        joint[tk.J_ENVELOPE_DECELERATION], joint[tk.J_ENVELOPE_JERK] = b.envelope_deceleration, b.envelope_jerk
+        joint[tk.J_JERK], joint[tk.J_SCALE] = b.jerk, self.scale
+        joint[tk.J_POSTURE], joint[tk.J_POSTURE_WEIGHT] = posture, 1.0  # an elbow request raises joint 3's
+        joint[tk.J_TORQUE_MAX], joint[tk.J_TORQUE_RATE_MAX] = s.torque_max, s.torque_rate_max
+        joint[tk.J_RATE_SCALE] = s.torque_rate_max * dt  # Nm per tick: torque row scale
+        self._joint = joint
+        rows = CartesianRows(self.robot, dt)
+        lim = self.reference.limits
+        self._cartesian = np.ascontiguousarray(np.stack([rows.velocity, rows.acceleration, rows.jerk,
+                                                         lim.velocity, lim.acceleration, lim.jerk]))
+        tuning = np.zeros(tk.N_TUNING)
+        tuning[tk.T_DT], tuning[tk.T_SCALE_REF] = dt, float(np.mean(self.scale))
+        tuning[tk.T_REF_POSITION_GAIN], tuning[tk.T_REF_VELOCITY_GAIN] = lim.position_gain, lim.velocity_gain
+        tuning[tk.T_RESEED_POSITION] = self.tol.reseed_position
+        tuning[tk.T_RESEED_ORIENTATION] = self.tol.reseed_orientation
+        tuning[tk.T_POSTURE], tuning[tk.T_SINGULAR_DAMPING] = w.posture, w.singular_damping
+        tuning[tk.T_SINGULAR_THRESHOLD], tuning[tk.T_POSTURE_BANDWIDTH] = w.singular_threshold, w.posture_bandwidth
+        tuning[tk.T_TORQUE_SLACK_REPORTED] = TORQUE_SLACK_REPORTED
+        self._tuning = tuning
+        self._task_weights = np.repeat([1.0, w.orientation], 3)
 
     def _allocate_problem(self) -> None:
-        """The QP arrays, reused every tick; the constant blocks are filled once."""
+        """The QP arrays and tick buffers, reused every tick; the constant blocks are filled once."""
         m = N + 6 + N
-        self._task_weights = np.repeat([1.0, self.weights.orientation], 3)
-        self._diag = np.arange(N)
-        self._rate_scale = self.torque.torque_rate_max * self.dt  # Nm per tick: torque row scale
         self._P = np.zeros((2 * N, 2 * N))
         self._P[N:, N:] = np.eye(N) * self.weights.torque_slack / 1e2
-        self._q = np.zeros(2 * N)
+        self._qv = np.zeros(2 * N)
         self._A = np.zeros((m, 2 * N))
         self._A[:N, :N] = np.eye(N)
         self._A[N + 6:, N:] = -np.eye(N) if self.enforce_torque else np.eye(N)
-        self._lo = np.full(m, -np.inf)
-        self._hi = np.full(m, np.inf)
-        self._no_torque_rows = (np.zeros((N, N)), np.zeros(N), np.zeros(N))
-
-    def _posture_delta(self) -> np.ndarray:
-        """Δ (rad) of a critically damped third-order pull towards the posture:
-        jerk = −3ω a − 3ω² v − ω³ (q − q_posture), clipped to the jerk box."""
-        s, wb = self.state, self.weights.posture_bandwidth
-        jerk = -3 * wb * s.a - 3 * wb**2 * s.v - wb**3 * (s.q - self.posture)
-        return np.clip(jerk, -self.bounds.jerk, self.bounds.jerk) * self.dt**3
-
-    def _commit(self, delta: np.ndarray) -> None:
-        """Apply Δ and record the command's pose and torque for the next tick's rows."""
-        new = self.state.advanced(delta, self.dt)
-        self.state = new
-        self.history.push(self.kin.fk(new.q, self.frame), self.dt)
-        self.torque_prev = self.kin.inverse_dynamics(new.q, new.v, new.a)
+        self._lo = np.full(m, -INFINITY)
+        self._hi = np.full(m, INFINITY)
+        self._problem = TickProblem(self._P, self._qv, self._A, self._lo, self._hi)
+        # the fallback QP with soft Cartesian rows: variables [x, t, s], s on rows N…N+5
+        self._relaxed_P = np.zeros((2 * N + 6, 2 * N + 6))
+        self._relaxed_P[2 * N:, 2 * N:] = np.eye(6) * self.weights.cartesian_slack
+        self._relaxed_q = np.zeros(2 * N + 6)
+        self._relaxed_A = np.zeros((m, 2 * N + 6))
+        self._relaxed_A[N:N + 6, 2 * N:] = np.eye(6)
+        self._relaxed_solver = make_solver("daqp", 2 * N + 6, m, N)
+        self._q0, self._v0 = np.zeros(N), np.zeros(N)
+        self._lower, self._upper = np.zeros(N), np.zeros(N)
+        self._restricted = np.zeros(N, dtype=np.bool_)
+        self._relaxed = np.zeros(N, dtype=np.bool_)
+        self._no_solution = np.zeros(2 * N)
 
     # ------------------------------------------------------------------ helpers
     def _track_progress(self, error: float) -> None:
@@ -344,20 +384,13 @@ class StreamingIK:
         else:
             self._stalled_ticks += 1
 
-    def _arm_behind(self) -> bool:
-        """The last command's pose is further from the reference than the re-seed tolerance."""
-        ref, h = self.reference, self.history
-        pos, rot = pose_distance(ref.position, ref.rotation, h.position, h.rotation)
-        return pos > self.tol.reseed_position or rot > self.tol.reseed_orientation
-
     def _reseed_reference(self) -> None:
         """Restart the reference at the last command's pose, with its Cartesian motion."""
-        pose = self.history.pose
-        ref = self.reference
+        h, ref = self.history, self.reference
         lim = ref.limits
-        ref.position, ref.rotation = pose[:3, 3].copy(), pose[:3, :3].copy()
-        ref.velocity = np.clip(self.history.velocity, -lim.velocity, lim.velocity)
-        ref.acceleration = np.clip(self.history.acceleration, -lim.acceleration, lim.acceleration)
+        ref.position[:], ref.rotation[:, :] = h.position, h.rotation
+        ref.velocity[:] = np.clip(h.velocity, -lim.velocity, lim.velocity)
+        ref.acceleration[:] = np.clip(h.acceleration, -lim.acceleration, lim.acceleration)
 
     def _apply_elbow(self, elbow, reasons: list[str]) -> None:
         if elbow is None:
@@ -374,8 +407,9 @@ class StreamingIK:
             reasons.append(f"elbow flip {flip:+.0f} refused: the motion started on side {self._flip_sign:+.0f} "
                            "(crossing q_elbow_flip means passing the stretched-arm singularity)")
         lim = self.robot.safe_joint_limits
-        self.posture[ELBOW_JOINT] = float(np.clip(q3, lim.position_min[ELBOW_JOINT], lim.position_max[ELBOW_JOINT]))
-        self._posture_weights[ELBOW_JOINT] = ELBOW_REQUEST_WEIGHT
+        self._joint[tk.J_POSTURE, ELBOW_JOINT] = float(np.clip(q3, lim.position_min[ELBOW_JOINT],
+                                                               lim.position_max[ELBOW_JOINT]))
+        self._joint[tk.J_POSTURE_WEIGHT, ELBOW_JOINT] = ELBOW_REQUEST_WEIGHT
 
     def _sync_to_robot(self, q_d, dq_d, ddq_d, period, reasons: list[str]) -> None:
         """Continue from the robot-reported desired state; replay its constant-acceleration
@@ -396,8 +430,8 @@ class StreamingIK:
             reasons.append(f"{missed} tick(s) lost; continuing from the robot's extrapolation")
         if np.max(np.abs(self.state.q - q_d)) > 1e-9 or np.max(np.abs(self.state.v - dq_d)) > 1e-6:
             self.state = JointState(q_d.copy(), dq_d.copy(), ddq_d.copy())
-            self.history.position = self.kin.fk(q_d, self.frame)[:3, 3].copy()
-            self.history.rotation = self.kin.fk(q_d, self.frame)[:3, :3].copy()
+            pose = self.kin.fk(q_d, self.frame)
+            self.history.position, self.history.rotation = pose[:3, 3].copy(), pose[:3, :3].copy()
             J = self.kin.jacobian(q_d, self.frame)
             self.history.velocity, self.history.acceleration = J @ dq_d, J @ ddq_d
 
@@ -406,23 +440,30 @@ _KERNELS_WARM = False
 
 
 def _warm_up_kernels(ik: "StreamingIK") -> None:
-    """Compile (or load from numba's cache) every per-tick kernel once per process, on copies
-    of the controller's state, so no 1 ms tick ever pays for it."""
+    """Compile (or load from numba's cache) every per-tick kernel once per process, with the
+    argument layouts step() uses, on copies of everything they write — so no 1 ms tick ever
+    pays for it and the controller's state is untouched."""
     global _KERNELS_WARM
     if _KERNELS_WARM:
         return
-    pose = ik.history.pose
+    s, ref, h, b = ik.state.copy(), ik.reference, ik.history, ik.bounds
+    pose = ik.kin.fk(s.q, ik.frame)
     pose_problem(pose)
-    pose_error(pose, pose)
-    history = CartesianHistory(pose)
-    # the layouts step() uses: a target's slices against the history, history against reference
-    pose_distance(pose[:3, 3], pose[:3, :3], history.position, history.rotation)
-    pose_distance(history.position, history.rotation, history.position, history.rotation)
-    CartesianReference(pose, ik.reference.limits, ik.dt).update(pose)
-    ik.cartesian.bounds(history, pose)
-    history.push(pose, ik.dt)
-    J = ik.kin.jacobian(ik.state.q, ik.frame)
-    smallest_singular_value(J[:3])
-    zeros = np.zeros(N)
-    ik._assemble(J, np.zeros(6), 1.0, zeros, 1.0, zeros, zeros, np.zeros(6), np.zeros(6), ik.state.q)
+    hist = tuple(x.copy() for x in (h.position, h.rotation, h.velocity, h.acceleration))
+    refs = tuple(x.copy() for x in (ref.position, ref.rotation, ref.velocity, ref.acceleration, ref.last_target))
+    q0, v0 = s.q.copy(), s.v.copy()
+    tk.predict(s.q, s.v, s.a, ik.dt, q0, v0)
+    pose0, J, M, tau = ik.kin.prediction_terms(q0, v0, s.a, ik._frame_id)
+    lower, upper = ik._lower.copy(), ik._upper.copy()
+    restricted, relaxed = ik._restricted.copy(), ik._relaxed.copy()
+    arrays = [x.copy() for x in (ik._P, ik._qv, ik._A, ik._lo, ik._hi)]
+    for mode in (tk.TRACK, tk.BRAKE):
+        tk.prepare_tick(mode, s.q, s.v, s.a, pose0, J, M, tau, ik.torque_prev.copy(), ik._target.copy(), *refs,
+                        ref.has_last, *hist, ik._joint.copy(), b.sides, b.has_curve, b.tables, ENVELOPE_GRID,
+                        ik._cartesian, ik._task_weights, ik._tuning, ik.enforce_torque, *arrays, lower, upper,
+                        restricted)
+    tk.finish_tick(ik._no_solution, True, s.q, s.v, s.a, lower, upper, ik._joint, ik._tuning, ik.enforce_torque,
+                   relaxed)
+    pose, _ = ik.kin.command_terms(s.q, s.v, s.a, ik._frame_id)
+    tk.record_tick(pose, *hist, ik.dt, ik._target.copy(), True)
     _KERNELS_WARM = True

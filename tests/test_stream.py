@@ -171,3 +171,56 @@ def test_resampled_path_passes_through_its_samples(fr3):
     assert dense.shape == poses.shape
     assert np.max(np.abs(dense[::20] - poses[::20])) < 1e-12
     assert np.max(np.abs(dense[:, :3, 3] - poses[:, :3, 3])) < 1e-5
+
+
+def test_a_reused_target_buffer_filled_with_nan_does_not_reach_the_arm(fr3):
+    """Callers often write each target into one array. A held target must be a copy: after
+    the buffer turns NaN, the arm keeps following the last valid pose, within every limit."""
+    q0 = home_configuration(fr3)
+    buffer = home_pose(fr3).copy()
+
+    def one_buffer():
+        for k in range(1500):
+            if k < 500:
+                s = k / 499
+                buffer[:3, 3] = home_pose(fr3)[:3, 3] + [0.0, 0.1 * s * s * (3 - 2 * s), 0.0]  # rest to rest
+            else:
+                buffer[:] = np.nan
+            yield buffer
+
+    run = playback(StreamingIK(fr3, q0), one_buffer())
+    assert all(c.status == Status.INVALID_TARGET for c in run.outputs[500:1500])
+    assert np.all(np.isfinite(run.commands))
+    goal = home_pose(fr3)[:3, 3] + [0.0, 0.1, 0.0]
+    assert np.linalg.norm(fr3.fk(run.commands[-1])[:3, 3] - goal) < 1e-4
+    assert_accepted(fr3, run)
+
+
+def test_cartesian_relaxed_fallback_alone_gives_accepted_commands(fr3, monkeypatch):
+    """With both regular solvers failing every tick, the soft-Cartesian fallback QP carries a
+    whole circle: its commands are accepted and track like the regular QP's."""
+    from qpik.qp import TickSolution
+
+    q0 = home_configuration(fr3)
+    _, poses = circle(home_pose(fr3), radius=0.05, period=2.0, duration=3.0, ramp=1.0)
+    ik = StreamingIK(fr3, q0)
+    failing = lambda prob: TickSolution(None, "forced failure", 0)  # noqa: E731
+    monkeypatch.setattr(ik.solver, "solve", failing)
+    monkeypatch.setattr(ik.backup_solver, "solve", failing)
+    run = playback(ik, list(poses))
+    solved = [c for c in run.outputs if c.status != Status.AT_REST]
+    assert len(solved) >= len(poses) and all("soft Cartesian rows" in c.reason for c in solved)
+    assert Status.FALLBACK not in run.statuses
+    assert max(c.position_error for c in run.outputs) < 2e-3
+    assert_accepted(fr3, run)
+
+
+def test_envelope_against_cartesian_rows_is_resolved_without_a_violation():
+    """Found by the hostile streams: joint 2, started inside the safety margin and pulled back
+    towards its limit by an unreachable target, must brake at full jerk while the Cartesian
+    jerk rows cannot all be met. Both QP solvers report infeasible there; the soft-Cartesian
+    fallback keeps the commands acceptable (the joint-by-joint brake alone broke the
+    Cartesian jerk limit by 28 %)."""
+    from test_stream_hostile import _check_stream
+
+    _check_stream("fr3", 220783096, ["unreachable", "unreachable", "drift", "drift"], None, 2, (1, 1))

@@ -16,8 +16,8 @@ position limit P, never exceeds the velocity cap, and (FR3) stays under the velo
 (p, v, a, limits) → (−p, −v, −a, −limits). If every state the controller produces is
 brakeable, a limit-respecting stop exists from it, so the per-tick problem stays feasible.
 
-The checks are compiled in :mod:`qpik.limits.kernels`; :func:`brakeable_upper` broadcasts
-them over numpy arrays.
+The checks and the brake are compiled in :mod:`qpik.limits.kernels`; :func:`brakeable_upper`
+and :func:`brake_jerk` broadcast them over numpy arrays.
 """
 
 from __future__ import annotations
@@ -77,13 +77,9 @@ def brake_jerk(v, a, A, J, dt) -> np.ndarray:
     as the jerk bound allows; when (v, a) can be zeroed in two ticks it does so exactly
     (deadbeat), after which the command holds still.
     """
-    v, a = np.asarray(v, float), np.asarray(a, float)
-    v_next = v + a * dt
-    a_ref = -np.sign(v_next) * np.minimum(A, np.sqrt(2.0 * J * np.abs(v_next)))
-    a_new = np.clip(np.clip(a_ref, a - J * dt, a + J * dt), -A, A)
-    jerk = (a_new - a) / dt
-    # deadbeat: a1 = −v/dt, then a2 = 0 gives v1 = v2 = 0
-    j1 = (-v / dt - a) / dt
-    j2 = v / dt**2
-    deadbeat = (np.abs(j1) <= J) & (np.abs(j2) <= J) & (np.abs(v / dt) <= A)
-    return np.where(deadbeat, j1, jerk)
+    from qpik.limits.kernels import brake_jerk_array
+
+    args = np.broadcast_arrays(np.asarray(v, float), np.asarray(a, float), np.asarray(A, float), np.asarray(J, float))
+    shape = args[0].shape
+    flat = [np.ascontiguousarray(x).ravel() for x in args]
+    return brake_jerk_array(*flat, float(dt), np.empty(flat[0].shape)).reshape(shape)

@@ -75,7 +75,7 @@ class JointMotionBounds:
         self.jerk[ELBOW_JOINT] = min(self.jerk[ELBOW_JOINT], c.elbow_jerk_max)
         velocity_cap[ELBOW_JOINT] = min(velocity_cap[ELBOW_JOINT], c.elbow_velocity_max)
         self.velocity_cap = velocity_cap
-        self._reach = self.jerk * dt**3  # the furthest one tick of jerk moves a joint (rad)
+        self.reach = self.jerk * dt**3  # the furthest one tick of jerk moves a joint (rad)
         self.envelope_deceleration = self.acceleration * envelope_deceleration_fraction
         self.envelope_jerk = self.jerk * envelope_jerk_fraction
         self.position_min = s.position_min.copy()
@@ -89,11 +89,14 @@ class JointMotionBounds:
                                                 q_start[FLIP_JOINT])
         self.upper_side, self.lower_side = self._brake_sides(robot)
         u, l = self.upper_side, self.lower_side
-        self._side_arrays = tuple(np.ascontiguousarray(np.stack([x, y])) for x, y in (
+        # the kernels' form of the two sides: (4, 2, 7) position, curve offset, gain, reference
+        # (row 0 upper, row 1 mirrored lower) and (2, 7) has_curve
+        self.sides = np.ascontiguousarray(np.stack([np.stack([x, y]) for x, y in (
             (u.position, l.position), (u.curve_offset, l.curve_offset), (u._gain, l._gain),
-            (u.curve_reference, l.curve_reference), (u.has_curve, l.has_curve)))
+            (u.curve_reference, l.curve_reference))]))
+        self.has_curve = np.ascontiguousarray(np.stack([u.has_curve, l.has_curve]))
         upper_table, lower_table = _cached_table(self)
-        self._tables = np.ascontiguousarray(np.concatenate([upper_table, lower_table]))  # (2L, 7): upper, lower
+        self.tables = np.ascontiguousarray(np.concatenate([upper_table, lower_table]))  # (2L, 7): upper, lower
         # compile (or load from numba's cache) now, not inside the first 1 ms tick
         self.box(JointState(np.asarray(q_start, dtype=float).copy(), np.zeros(7), np.zeros(7)))
 
@@ -112,7 +115,7 @@ class JointMotionBounds:
     def velocity_bounds(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Safe velocity bounds (rad/s) at q (7,) as the box kernel evaluates them (with joint
         3's elbow cap); equal to ``robot.velocity_bounds(q, safe=True)`` within that cap."""
-        sides = (self.velocity_cap,) + self._side_arrays[1:]
+        sides = (self.velocity_cap, self.sides[1], self.sides[2], self.sides[3], self.has_curve)
         lo = np.array([velocity_bound(1, i, q[i], *sides) for i in range(7)])
         hi = np.array([velocity_bound(0, i, q[i], *sides) for i in range(7)])
         return lo, hi
@@ -136,9 +139,10 @@ class JointMotionBounds:
            interval's two ends; ``restricted`` marks those joints.
         """
         lower, upper, restricted = np.empty(7), np.empty(7), np.empty(7, dtype=np.bool_)
-        consistent = joint_box(state.q, state.v, state.a, self.dt, self._reach, self.acceleration, self.position_min,
+        consistent = joint_box(state.q, state.v, state.a, self.dt, self.reach, self.acceleration, self.position_min,
                                self.position_max, self.velocity_cap, self.envelope_deceleration, self.envelope_jerk,
-                               *self._side_arrays, self._tables, ENVELOPE_GRID, lower, upper, restricted)
+                               self.sides[0], self.sides[1], self.sides[2], self.sides[3], self.has_curve,
+                               self.tables, ENVELOPE_GRID, lower, upper, restricted)
         return lower, upper, restricted, bool(consistent)
 
     def brakeable(self, state: JointState) -> np.ndarray:

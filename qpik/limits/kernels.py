@@ -1,4 +1,4 @@
-"""Compiled (numba) per-tick kernels: the braking predicate and the joint box.
+"""Compiled (numba) per-tick kernels: the braking predicate, the brake and the joint box.
 
 The math is documented where it is used — :mod:`qpik.limits.braking` (the three-phase brake
 and its checks) and :mod:`qpik.limits.joint` (intervals on Δ, the velocity-overshoot cut,
@@ -73,6 +73,28 @@ def brakeable_upper_array(p, v, a, A, J, P, cap, offset, gain, reference, has_cu
     for i in range(p.shape[0]):
         out[i] = brakeable_upper_scalar(p[i], v[i], a[i], A[i], J[i], P[i], cap[i], offset[i], gain[i],
                                         reference[i], has_curve[i])
+    return out
+
+
+@numba.njit(cache=True)
+def brake_jerk_scalar(v, a, A, J, dt):
+    """Jerk (rad/s³) of one tick of the discrete brake from (v, a) (see braking.brake_jerk)."""
+    j1 = (-v / dt - a) / dt  # deadbeat: a1 = −v/dt, then a2 = 0 gives v1 = v2 = 0
+    j2 = v / (dt * dt)
+    if abs(j1) <= J and abs(j2) <= J and abs(v / dt) <= A:
+        return j1
+    v_next = v + a * dt
+    sign = 1.0 if v_next > 0.0 else (-1.0 if v_next < 0.0 else 0.0)
+    a_ref = -sign * min(A, math.sqrt(2.0 * J * abs(v_next)))
+    a_new = min(max(min(max(a_ref, a - J * dt), a + J * dt), -A), A)
+    return (a_new - a) / dt
+
+
+@numba.njit(cache=True)
+def brake_jerk_array(v, a, A, J, dt, out):
+    """Element-wise :func:`brake_jerk_scalar` over equally shaped flat arrays."""
+    for i in range(v.shape[0]):
+        out[i] = brake_jerk_scalar(v[i], a[i], A[i], J[i], dt)
     return out
 
 

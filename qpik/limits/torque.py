@@ -13,24 +13,19 @@ the problem infeasible, and the controller reports when they were relaxed.
 
 from __future__ import annotations
 
-import numpy as np
-
-from qpik.robot import Robot
+import numba
 
 
-class TorqueRows:
-    def __init__(self, robot: Robot, dt: float = 1e-3):
-        s = robot.safe_joint_limits
-        self.kinematics = robot.kinematics
-        self.dt = dt
-        self.torque_max = s.torque_max
-        self.torque_rate_max = s.torque_rate_max
+@numba.njit(cache=True)
+def torque_rows(M_upper, free, torque_prev, torque_max, torque_rate_max, dt, rows, lower, upper):
+    """Write ``rows`` = M/dt² (Nm per rad; M symmetric, read from its upper triangle as
+    Pinocchio's CRBA fills it) and the bounds (Nm) so that ``lower ≤ rows Δ ≤ upper``.
 
-    def rows(self, q0: np.ndarray, v: np.ndarray, a: np.ndarray, torque_prev: np.ndarray):
-        """(matrix M/dt² (Nm per rad), lower, upper) so that lower ≤ matrix Δ ≤ upper."""
-        dt = self.dt
-        M = self.kinematics.mass_matrix(q0)
-        free = self.kinematics.inverse_dynamics(q0, v + a * dt, a)  # M a + C(q₀, v + a dt)(v + a dt)
-        lower = np.maximum(-self.torque_max, torque_prev - self.torque_rate_max * dt) - free
-        upper = np.minimum(self.torque_max, torque_prev + self.torque_rate_max * dt) - free
-        return M / dt**2, lower, upper
+    ``free`` = τ_free (Nm) = RNEA(q₀, v + a dt, a) without gravity; ``torque_prev`` = τ_k."""
+    n = free.shape[0]
+    inv = 1.0 / (dt * dt)
+    for r in range(n):
+        for c in range(n):
+            rows[r, c] = (M_upper[r, c] if r <= c else M_upper[c, r]) * inv
+        lower[r] = max(-torque_max[r], torque_prev[r] - torque_rate_max[r] * dt) - free[r]
+        upper[r] = min(torque_max[r], torque_prev[r] + torque_rate_max[r] * dt) - free[r]

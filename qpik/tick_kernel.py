@@ -1,0 +1,188 @@
+"""StreamingIK's compiled tick: one call before the QP, one after it, one after the new pose.
+
+A 1 kHz controller written in Python spends its time in the interpreter, not in arithmetic:
+composed from small numpy calls the tick cost ~150 Python-level calls (~100 µs). Here the
+per-tick math is composed in compiled code instead. It is *not* re-implemented: the kernels
+of the modules that own and document it are called —
+
+* :func:`qpik.limits.kernels.joint_box`: the intervals on Δ (rad) of every joint, with the
+  stopping envelope (:mod:`qpik.limits.joint`);
+* :func:`qpik.limits.cartesian._row_bounds`: the Cartesian velocity/acceleration/jerk rows
+  on J Δ (m, rad);
+* :func:`qpik.reference._reference_step`: the jerk-limited reference chasing the target;
+* :func:`qpik.limits.torque.torque_rows`: the soft torque and torque-rate rows;
+* :func:`qpik.qp.fill_tick_problem`: the scaled QP arrays;
+* :func:`qpik.limits.kernels.brake_jerk_scalar`: the joints' brake.
+
+Per tick (module doc of :mod:`qpik.stream` for the control law): Pinocchio evaluates the
+pose, Jacobian, inertia and bias torque at the zero-jerk prediction q₀ = q + (v + a dt) dt,
+:func:`prepare_tick` builds the QP, the solver runs, :func:`finish_tick` clips the solution
+into the exact joint intervals and advances the command state (q, v, a) in place, Pinocchio
+evaluates the new command's pose and torque, and :func:`record_tick` appends that pose to
+the Cartesian history the validator differences.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+from qpik.geometry import pose_distance, so3_log_kernel
+from qpik.limits.cartesian import _push, _row_bounds
+from qpik.limits.kernels import brake_jerk_scalar, joint_box
+from qpik.limits.torque import torque_rows
+from qpik.qp import fill_tick_problem, smallest_singular_value
+from qpik.reference import _reference_step
+
+TRACK, BRAKE = 0, 1  # prepare_tick modes
+# status bits returned by prepare_tick
+INCONSISTENT = 1  # the joint limits contradicted each other at this state; relaxed (joint.py)
+RESTRICTED = 2  # the stopping envelope cut at least one joint's interval
+CARTESIAN_CONTRADICT = 4  # Cartesian rows contradicted each other; their midpoint was kept
+LOCKED = 8  # the reference landed on the target (deadbeat)
+RESEEDED = 16  # the arm had fallen behind the reference; it was re-seeded from the arm
+
+# rows of the per-joint parameter table ``joint`` (each (7,))
+(J_REACH, J_ACCELERATION, J_POSITION_MIN, J_POSITION_MAX, J_VELOCITY_CAP, J_ENVELOPE_DECELERATION,
+ J_ENVELOPE_JERK, J_JERK, J_SCALE, J_POSTURE, J_POSTURE_WEIGHT, J_TORQUE_MAX, J_TORQUE_RATE_MAX,
+ J_RATE_SCALE) = range(14)
+N_JOINT_ROWS = 14
+# entries of the scalar parameter vector ``tuning``
+(T_DT, T_SCALE_REF, T_REF_POSITION_GAIN, T_REF_VELOCITY_GAIN, T_RESEED_POSITION, T_RESEED_ORIENTATION,
+ T_POSTURE, T_SINGULAR_DAMPING, T_SINGULAR_THRESHOLD, T_POSTURE_BANDWIDTH, T_TORQUE_SLACK_REPORTED) = range(11)
+N_TUNING = 11
+# rows of ``cartesian`` ((6, 6): per axis [x, y, z, rx, ry, rz])
+C_VELOCITY, C_ACCELERATION, C_JERK, R_VELOCITY, R_ACCELERATION, R_JERK = range(6)
+
+
+@numba.njit(cache=True)
+def predict(q, v, a, dt, q0, v0):
+    """Zero-jerk prediction: q₀ = q + (v + a dt) dt (rad), v₀ = v + a dt (rad/s), written to q0, v0."""
+    for i in range(q.shape[0]):
+        v0[i] = v[i] + a[i] * dt
+        q0[i] = q[i] + v0[i] * dt
+
+
+@numba.njit(cache=True)
+def prepare_tick(mode, q, v, a, pose0, J, M, tau_free, torque_prev, target,
+                 ref_position, ref_rotation, ref_velocity, ref_acceleration, ref_last_target, ref_has_last,
+                 hist_position, hist_rotation, hist_velocity, hist_acceleration,
+                 joint, sides, has_curve, tables, grid, cartesian, task_weights, tuning, enforce_torque,
+                 P, qv, A, lo, hi, lower, upper, restricted):
+    """Build this tick's QP in the preallocated arrays P, qv, A, lo, hi (see :mod:`qpik.qp`);
+    write the joint intervals on Δ (rad) to lower/upper and the envelope-cut joints to
+    ``restricted``. Returns the status bits (module constants).
+
+    ``mode`` TRACK: if the last command's pose is further from the reference than the
+    re-seed tolerance (m, rad), the reference restarts there with the command's Cartesian
+    velocity and acceleration (clipped to its limits); then it moves one tick towards
+    ``target``; the task is its pose error e = [p_ref − p₀; log(R_ref R₀ᵀ)] (m, rad) at
+    the prediction; the posture proposal is the critically damped third-order pull
+    jerk = −3ω a − 3ω² v − ω³ (q − q_posture) (clipped to the jerk box) × dt³, damped by
+    w_posture + w_singular (1 − σ_min/σ_0)² below σ_0 (σ_min of J_p, m/rad).
+    ``mode`` BRAKE: no task; the proposal is one tick of the joints' brake, weight 1.
+    ``pose0``, ``J`` (6×7, base frame), ``M`` (upper triangle), ``tau_free`` (Nm): Pinocchio
+    at the prediction; ``torque_prev`` (Nm): the last command's torque."""
+    n = q.shape[0]
+    dt = tuning[T_DT]
+    flags = 0
+    if mode == TRACK:
+        pos_gap, rot_gap = pose_distance(ref_position, ref_rotation, hist_position, hist_rotation)
+        if pos_gap > tuning[T_RESEED_POSITION] or rot_gap > tuning[T_RESEED_ORIENTATION]:
+            flags |= RESEEDED
+            ref_position[:] = hist_position
+            ref_rotation[:, :] = hist_rotation
+            for i in range(6):
+                ref_velocity[i] = min(max(hist_velocity[i], -cartesian[R_VELOCITY, i]), cartesian[R_VELOCITY, i])
+                ref_acceleration[i] = min(max(hist_acceleration[i], -cartesian[R_ACCELERATION, i]),
+                                          cartesian[R_ACCELERATION, i])
+    if not joint_box(q, v, a, dt, joint[J_REACH], joint[J_ACCELERATION], joint[J_POSITION_MIN],
+                     joint[J_POSITION_MAX], joint[J_VELOCITY_CAP], joint[J_ENVELOPE_DECELERATION],
+                     joint[J_ENVELOPE_JERK], sides[0], sides[1], sides[2], sides[3], has_curve, tables, grid,
+                     lower, upper, restricted):
+        flags |= INCONSISTENT
+    for i in range(n):
+        if restricted[i]:
+            flags |= RESTRICTED
+    c_lo, c_hi = np.empty(6), np.empty(6)
+    _row_bounds(pose0, hist_position, hist_rotation, hist_velocity, hist_acceleration, cartesian[C_VELOCITY],
+                cartesian[C_ACCELERATION], cartesian[C_JERK], dt, c_lo, c_hi)
+    for i in range(6):
+        if c_lo[i] > c_hi[i]:
+            flags |= CARTESIAN_CONTRADICT
+            c_lo[i] = c_hi[i] = 0.5 * (c_lo[i] + c_hi[i])
+    e = np.zeros(6)
+    W = np.zeros(6)
+    delta_des = np.empty(n)
+    damping = np.empty(n)
+    if mode == TRACK:
+        last = ref_last_target if ref_has_last else target
+        if _reference_step(ref_position, ref_rotation, ref_velocity, ref_acceleration, last, ref_has_last, target,
+                           cartesian[R_VELOCITY], cartesian[R_ACCELERATION], cartesian[R_JERK],
+                           tuning[T_REF_POSITION_GAIN], tuning[T_REF_VELOCITY_GAIN], dt):
+            flags |= LOCKED
+        ref_last_target[:, :] = target
+        e[:3] = ref_position - pose0[:3, 3]
+        e[3:] = so3_log_kernel(ref_rotation @ np.ascontiguousarray(pose0[:3, :3]).T)
+        W[:] = task_weights
+        sigma = smallest_singular_value(J[:3])
+        weight = tuning[T_POSTURE]
+        if sigma < tuning[T_SINGULAR_THRESHOLD]:
+            weight += tuning[T_SINGULAR_DAMPING] * (1.0 - sigma / tuning[T_SINGULAR_THRESHOLD]) ** 2
+        wb = tuning[T_POSTURE_BANDWIDTH]
+        for i in range(n):
+            jerk = -3.0 * wb * a[i] - 3.0 * wb * wb * v[i] - wb**3 * (q[i] - joint[J_POSTURE, i])
+            delta_des[i] = min(max(jerk, -joint[J_JERK, i]), joint[J_JERK, i]) * dt**3
+            damping[i] = weight * joint[J_POSTURE_WEIGHT, i]
+    else:
+        for i in range(n):
+            delta_des[i] = brake_jerk_scalar(v[i], a[i], joint[J_ENVELOPE_DECELERATION, i],
+                                             joint[J_ENVELOPE_JERK, i], dt) * dt**3
+            damping[i] = joint[J_POSTURE_WEIGHT, i]
+    rows, t_lo, t_hi = np.zeros((n, n)), np.zeros(n), np.zeros(n)
+    if enforce_torque:
+        torque_rows(M, tau_free, torque_prev, joint[J_TORQUE_MAX], joint[J_TORQUE_RATE_MAX], dt, rows, t_lo, t_hi)
+    fill_tick_problem(P, qv, A, lo, hi, J, e, W, joint[J_SCALE], tuning[T_SCALE_REF], damping, delta_des, lower,
+                      upper, c_lo, c_hi, rows, t_lo, t_hi, joint[J_RATE_SCALE], enforce_torque)
+    return flags
+
+
+@numba.njit(cache=True)
+def finish_tick(z, solved, q, v, a, lower, upper, joint, tuning, enforce_torque, relaxed):
+    """Apply the tick: Δ = clip(z[:7] · S, lower, upper) (rad) — the QP solution scaled back
+    and clipped to the exact joint intervals, so the solver's tolerance never decides a
+    limit — or, if the QP was not ``solved``, one tick of the brake clipped likewise. Then the
+    command state advances in place: a' = a + Δ/dt², v' = v + a' dt, q' = q + v' dt.
+    ``relaxed[i]``: the torque slack of joint i exceeded the reported threshold. Returns the
+    number of relaxed joints."""
+    n = q.shape[0]
+    dt = tuning[T_DT]
+    count = 0
+    for i in range(n):
+        if solved:
+            delta = z[i] * joint[J_SCALE, i]
+            relaxed[i] = enforce_torque and abs(z[n + i]) > tuning[T_TORQUE_SLACK_REPORTED]
+        else:
+            delta = brake_jerk_scalar(v[i], a[i], joint[J_ENVELOPE_DECELERATION, i], joint[J_ENVELOPE_JERK, i],
+                                      dt) * dt**3
+            relaxed[i] = False
+        delta = min(max(delta, lower[i]), upper[i])
+        count += relaxed[i]
+        a[i] += delta / (dt * dt)
+        v[i] += a[i] * dt
+        q[i] += v[i] * dt
+    return count
+
+
+@numba.njit(cache=True)
+def record_tick(pose, hist_position, hist_rotation, hist_velocity, hist_acceleration, dt, target, measure):
+    """Push the new command's pose onto the Cartesian history (in place, see
+    :func:`qpik.limits.cartesian._push`); with ``measure``, return its distance to ``target``
+    (m, rad), else (NaN, NaN)."""
+    _push(pose, hist_position, hist_rotation, hist_velocity, hist_acceleration, dt)
+    if not measure:
+        return math.nan, math.nan
+    return pose_distance(np.ascontiguousarray(target[:3, 3]), np.ascontiguousarray(target[:3, :3]),
+                         hist_position, hist_rotation)
