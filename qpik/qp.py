@@ -39,8 +39,8 @@ class TickProblem:
     P: np.ndarray  # (n, n) symmetric
     q: np.ndarray  # (n,)
     A: np.ndarray  # (m, n)
-    lower: np.ndarray  # (m,)
-    upper: np.ndarray  # (m,)
+    lower: np.ndarray  # (m,), an absent bound is −INFINITY
+    upper: np.ndarray  # (m,), an absent bound is +INFINITY
 
 
 @dataclass
@@ -108,11 +108,9 @@ class DaqpTickSolver:
         nb = self.n_bounds
         if self._sense is None or len(self._sense) != len(prob.upper):
             self._sense = np.zeros(len(prob.upper), dtype=self._c_int)
-        upper = np.minimum(prob.upper, INFINITY)
-        lower = np.maximum(prob.lower, -INFINITY)
-        x, _, exitflag, info = self._daqp.solve(prob.P, prob.q, np.ascontiguousarray(prob.A[nb:]), upper, lower,
-                                                self._sense)
-        if exitflag <= 0 or not np.all(np.isfinite(x)):
+        x, _, exitflag, info = self._daqp.solve(prob.P, prob.q, np.ascontiguousarray(prob.A[nb:]), prob.upper,
+                                                prob.lower, self._sense)
+        if exitflag <= 0 or not math.isfinite(x.sum()):
             return TickSolution(None, f"daqp exit flag {exitflag}", int(info.get("iterations", 0)))
         return TickSolution(np.asarray(x), "solved", int(info.get("iterations", 0)))
 
