@@ -15,6 +15,7 @@ import json
 import os
 import platform
 import sys
+import time
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import Any
@@ -94,6 +95,39 @@ def pinned(core: int | None) -> Iterator[set[int]]:
 def pin_core() -> int:
     """The core the pinned runs use: the last available one (core 0 takes most interrupts)."""
     return max(os.sched_getaffinity(0))
+
+
+def interruption_probe(seconds: float = 2.0, threshold_us: float = 20.0) -> dict[str, float]:
+    """What the machine itself takes from a busy loop on the current core: a loop that only
+    reads the clock (~0.1 µs per turn) records every gap longer than ``threshold_us``
+    (preemption, interrupts, the hypervisor). Returned: gaps per second above 50 and 100 µs,
+    the longest gap (µs), and the share of 1 ms windows that lost ≥ 50 µs / ≥ 100 µs in
+    total — the floor under any 1 kHz loop's p99 on this machine."""
+    clock = time.perf_counter_ns
+    limit = int(threshold_us * 1e3)
+    start = prev = clock()
+    end = start + int(seconds * 1e9)
+    gaps: list[tuple[int, int]] = []
+    while prev < end:
+        now = clock()
+        if now - prev > limit:
+            gaps.append((prev - start, now - prev))
+        prev = now
+    windows = np.zeros(int(np.ceil(seconds * 1e3)) + 1)
+    for at, length in gaps:
+        windows[min(at // 1_000_000, len(windows) - 1)] += length / 1e3
+    lengths = np.array([g for _, g in gaps]) / 1e3
+    return {"seconds": seconds, "gaps_over_50us_per_s": float(np.sum(lengths > 50) / seconds),
+            "gaps_over_100us_per_s": float(np.sum(lengths > 100) / seconds),
+            "longest_gap_us": float(lengths.max()) if lengths.size else 0.0,
+            "windows_losing_50us": float(np.mean(windows >= 50)), "windows_losing_100us": float(np.mean(windows >= 100))}
+
+
+def interruption_line(probe: dict[str, float]) -> str:
+    return (f"interruption probe ({probe['seconds']:.0f} s busy loop on this core): "
+            f"{probe['gaps_over_50us_per_s']:.0f} gaps > 50 µs per s, {probe['gaps_over_100us_per_s']:.0f} > 100 µs; "
+            f"longest {probe['longest_gap_us']:.0f} µs; {100 * probe['windows_losing_50us']:.2f} % of 1 ms windows "
+            f"lost ≥ 50 µs, {100 * probe['windows_losing_100us']:.2f} % lost ≥ 100 µs")
 
 
 # ---------------------------------------------------------------------------- statistics

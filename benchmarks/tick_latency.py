@@ -8,7 +8,10 @@ Reports p50 / p99 / p99.9 / max (µs) of wall time over all ticks of ``--repeats
 the median over repeats of each run's p99, the thread CPU time per tick (immune to
 preemption by other processes on the core, whose time slices otherwise set the wall-time
 tail of a loaded machine), and for qpik the QP-only time (``Command.solve_time``)
-and QP iterations per tick. Target (issue 3): p99 ≤ 150 µs. Writes
+and QP iterations per tick. Target (issue 3): p99 ≤ 150 µs. Before the runs, an
+interruption probe (``benchmarks.common.interruption_probe``) measures what the machine
+itself takes from a busy loop on the pinned core: when more than 1 % of 1 ms windows lose
+≥ 100 µs, no 1 kHz loop can show a p99 within 100 µs of its median there. Writes
 ``bench-output/tick_latency.json|.md`` and the histogram ``bench-output/tick_latency.png``.
 
     python benchmarks/tick_latency.py [--quick] [--repeats N]
@@ -27,6 +30,8 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from benchmarks.common import (  # noqa: E402
+    interruption_line,
+    interruption_probe,
     latency_stats,
     machine_info,
     machine_line,
@@ -62,6 +67,8 @@ def main(argv: list[str] | None = None) -> int:
                                                       (MinkPeer, {"solver": "daqp"}), (MinkPeer, {"solver": "osqp"})]
     results, skipped, raw = [], [], {}
     with pinned(core):
+        probe = interruption_probe(1.0 if args.quick else 3.0)
+        print(interruption_line(probe))
         for robot_name in args.robots:
             robot = Robot.load(robot_name)
             streams = {s.name: s for s in make_streams(robot, quick=args.quick) if s.name in STREAMS}
@@ -102,7 +109,7 @@ def main(argv: list[str] | None = None) -> int:
     sections = [print_tables(f"tick latency (µs), pinned to core {core}, {repeats} repeat(s); load average {load}",
                              ["robot", "peer", "stream", "p50", "p99", "p99.9", "max", "p99 (median of repeats)",
                               "CPU p50", "CPU p99", "CPU p99.9", "QP-only p99", "QP iterations (median)"], rows,
-                             machine_line(info))]
+                             machine_line(info) + "; " + interruption_line(probe))]
     verdicts = []
     for r in results:
         if r["peer"].startswith("qpik"):
@@ -114,7 +121,8 @@ def main(argv: list[str] | None = None) -> int:
     for line in verdicts + [f"skipped: {s}" for s in skipped]:
         print(line)
     sections += verdicts + [f"skipped: {s}" for s in skipped]
-    write_json("tick_latency", {"machine": info, "pinned_core": core, "repeats": repeats, "quick": args.quick,
+    write_json("tick_latency", {"machine": info, "pinned_core": core, "interruption_probe": probe,
+                                "repeats": repeats, "quick": args.quick,
                                 "target_p99_us": TARGET_P99_US, "results": results, "skipped": skipped})
     write_markdown("tick_latency", sections, info)
     plot(raw)
