@@ -24,14 +24,14 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from qpik.geometry import pose_error, so3_log, validate_pose
-from qpik.offline.compliance import Excess, check_safe, joint_limit_table
+from qpik.geometry import pose_error, validate_pose
+from qpik.offline.compliance import Excess, check_safe, joint_limit_table, rotation_logs
 from qpik.offline.errors import InvalidTiming, PathUnreachable
-from qpik.offline.integration import advance, differences, reconstruct
+from qpik.offline.integration import advance, differences, fit_jerks, reconstruct
 from qpik.offline.result import OfflineResult
 from qpik.offline.seed import ik_chain, interpolate_poses
 from qpik.offline.time_optimal import optimize_time_optimal
-from qpik.offline.transcription import (N_PATH, N_VEL, NU, NX, P_DELTA, P_POSTURE, P_REF_POS, P_REF_ROT,
+from qpik.offline.transcription import (N_VEL, NU, NX, P_DELTA, P_POSTURE, P_REF_POS, P_REF_ROT,
                                         P_W_TRACK, NP, Transcription, Weights)
 
 if TYPE_CHECKING:
@@ -44,29 +44,32 @@ RELAXED_TRACKING = (1e-2, 1e-2)  # tracking weight factors of the re-solves afte
 
 
 def transcription(robot: "Robot", n_blocks: int, solver: str = "ipopt", max_iterations: int = 300,
-                  scale_jerk: bool = False) -> Transcription:
+                  scale_jerk: bool = False, fixed_lengths: bool = False) -> Transcription:
     """The cached NLP for ``robot`` with ``n_blocks`` blocks (built on first use)."""
-    key = (robot.source, robot.ee_frame, n_blocks, solver, max_iterations, scale_jerk)
+    key = (robot.source, robot.ee_frame, n_blocks, solver, max_iterations, scale_jerk, fixed_lengths)
     if key not in _CACHE:
         it = {"ipopt.max_iter": max_iterations} if solver == "ipopt" else {"fatrop.max_iter": max_iterations}
-        _CACHE[key] = Transcription(robot, n_blocks, DT, solver=solver, solver_options=it, scale_jerk=scale_jerk)
+        _CACHE[key] = Transcription(robot, n_blocks, DT, solver=solver, solver_options=it, scale_jerk=scale_jerk,
+                                    fixed_lengths=fixed_lengths)
         _CACHE[key].first_use = True
     else:
         _CACHE[key].first_use = False
     return _CACHE[key]
 
 
-def bucket(n: int, smallest: int = 50) -> int:
-    """Smallest ``smallest·2^k ≥ n``: fixed-mode problem sizes, so solvers are reused across paths."""
-    size = smallest
-    while size < n:
-        size *= 2
-    return size
+def bucket(n: int, smallest: int = 10) -> int:
+    """Smallest ``round(smallest·2^(k/2)) ≥ n`` (10, 14, 20, 28, 40, 57, 80, 113, 160, …): the
+    fixed-mode problem sizes, so solvers are reused across paths; steps of √2 keep the rest
+    blocks that pad a path to its size few (see :class:`_FixedProblem`)."""
+    k = 0
+    while round(smallest * 2 ** (k / 2)) < n:
+        k += 1
+    return round(smallest * 2 ** (k / 2))
 
 
 def optimize_path(robot: "Robot", poses: Any, q_start: Any, times: Any = None, mode: str = FIXED, *,
                   tolerance: float = 1e-4, orientation_tolerance: float = math.radians(0.05),
-                  ticks_per_block: int = 20, knots: int = 100, q_init: Any = None, solver: str = "ipopt",
+                  ticks_per_block: int = 50, knots: int = 100, q_init: Any = None, solver: str = "ipopt",
                   weights: Weights = Weights(), max_iterations: int = 300, timing_margin: float = 0.05,
                   max_refinements: int = 3, verbose: bool = True) -> OfflineResult:
     """Optimise the whole joint trajectory that follows ``poses`` (N×4×4, base frame, frame
@@ -77,8 +80,9 @@ def optimize_path(robot: "Robot", poses: Any, q_start: Any, times: Any = None, m
     geometric path; the shortest duration that keeps every 1 kHz command within
     ``tolerance`` (m) and ``orientation_tolerance`` (rad) of it is sought, on ``knots``
     equidistant path samples, with limits scaled by ``1 − timing_margin`` in the timing
-    solve (room for the whole-tick tracking solve). ``ticks_per_block`` sets the knot
-    spacing of the tracking solve (ticks of 1 ms). ``max_refinements``: re-solves after
+    solve (room for the whole-tick tracking solve). ``ticks_per_block`` bounds the knot
+    spacing of the tracking solve (ticks of 1 ms; the blocks are made as long as that bound
+    allows while filling one of the cached problem sizes, :func:`bucket`). ``max_refinements``: re-solves after
     tightening knots where the 1 kHz samples touched a safe limit or the tolerance. ``q_init`` (N×7, rad) seeds the joint path at the poses instead of
     the built-in IK chain. ``solver``: "ipopt" (default) or "fatrop".
 
@@ -151,11 +155,12 @@ class _Problem:
     mode = ""
 
     scale_jerk = False
+    fixed_lengths = False  # block lengths given (fixed mode): the transcription without tracking rows
 
     def __init__(self, robot: "Robot", poses: np.ndarray, q_start: np.ndarray, n_blocks: int, solver: str,
                  max_iterations: int):
         self.robot, self.poses, self.q_start = robot, poses, q_start
-        self.tr = transcription(robot, n_blocks, solver, max_iterations, self.scale_jerk)
+        self.tr = transcription(robot, n_blocks, solver, max_iterations, self.scale_jerk, self.fixed_lengths)
         self.K = n_blocks
         self.build_time = self.tr.build_time if self.tr.first_use else 0.0
         self.refs = np.empty((n_blocks + 1, 4, 4))  # reference pose at each knot
@@ -197,8 +202,8 @@ class _Problem:
         self.params[:, P_REF_POS] = self.refs[:, :3, 3]
         self.params[:, P_REF_ROT] = self.refs[:, :3, :3].transpose(0, 2, 1).reshape(K + 1, 9)  # column-major
         self.params[:, P_POSTURE] = self.q_seed
-        self.G_lo = np.zeros((K, NX + N_PATH))
-        self.G_hi = np.zeros((K, NX + N_PATH))
+        self.G_lo = np.zeros((K, NX + self.tr.n_path))
+        self.G_hi = np.zeros((K, NX + self.tr.n_path))
         self.G_hi[:, NX:NX + N_VEL] = np.inf
         self.weights = np.array([weights.posture, weights.jerk])
 
@@ -328,7 +333,7 @@ class _Problem:
         lam_x = np.abs(sol["lam_x"][: (NX + NU) * K].reshape(K, NX + NU))
         fixed = np.hstack([self.X_lo[:-1], self.U_lo]) == np.hstack([self.X_hi[:-1], self.U_hi])
         lam_x[fixed] = 0.0  # start state, rest tail and given block lengths are not limits
-        stage_g = sol["lam_g"][:-6].reshape(K, NX + N_PATH)  # multipliers of the scaled rows
+        stage_g = sol["lam_g"][: (NX + self.tr.n_path) * K].reshape(K, NX + self.tr.n_path)  # of the scaled rows
         lam_v = np.abs(stage_g[:, NX:NX + N_VEL]).reshape(K, 4, 7).max(axis=1)
         groups = [("joint position", lam_x[:, 0:7]), ("joint velocity (elbow/joint cap)", lam_x[:, 7:14]),
                   ("joint acceleration", lam_x[:, 14:21]), ("joint jerk", lam_x[:, 21:28]),
@@ -352,15 +357,19 @@ class _Problem:
 
 class _FixedProblem(_Problem):
     mode = FIXED
+    fixed_lengths = True
+    scale_jerk = True  # jerk / jerk_max as the solver's variable: no inertia correction (measured)
 
     def __init__(self, robot, poses, times, q_start, ticks_per_block, solver, max_iterations):
         if ticks_per_block < 1:
             raise ValueError("ticks_per_block must be ≥ 1")
         self.times = times - times[0]
-        self.M = int(ticks_per_block)
         total = max(1, math.ceil(self.times[-1] / DT - 1e-9))  # whole ticks covering the path
+        size = bucket(math.ceil(total / int(ticks_per_block)))
+        # blocks of at most ticks_per_block ticks that fill the problem size: (almost) no rest blocks
+        self.M = math.ceil(total / size)
         needed = math.ceil(total / self.M)
-        super().__init__(robot, poses, q_start, bucket(needed), solver, max_iterations)
+        super().__init__(robot, poses, q_start, size, solver, max_iterations)
         self.active_blocks = needed
         self.block_ticks = np.full(self.K, self.M)
         self.block_ticks[needed - 1] = total - (needed - 1) * self.M  # the last block ends with the path
@@ -374,16 +383,31 @@ class _FixedProblem(_Problem):
         a = self.active_blocks
         self.X_lo[a:, 7:21] = self.X_hi[a:, 7:21] = 0.0  # at rest from the end of the path
         self.U_lo[a:, :7] = self.U_hi[a:, :7] = 0.0
-        self.G_lo[:, NX + N_VEL:] = -np.inf
-        self.G_hi[:, NX + N_VEL:] = np.inf
-        self.T_lo, self.T_hi = np.full(6, -np.inf), np.full(6, np.inf)
+        self.T_lo, self.T_hi = np.zeros(0), np.zeros(0)  # no tracking rows: tracking is in the objective
         self.params[1:, P_W_TRACK] = weights.tracking
+
+    def initial_guess(self, block_ticks: np.ndarray) -> np.ndarray:
+        """The block jerks whose reconstruction passes through the seed at every knot, from
+        rest to rest (:func:`qpik.offline.integration.fit_jerks`): dynamically consistent and
+        on the path at the knots, so IPOPT starts next to the optimum. When those jerks
+        exceed their bounds (a timing the limits cannot follow) the feedback simulation of
+        :meth:`_Problem.initial_guess` is used instead."""
+        a = self.active_blocks
+        jerks, states = fit_jerks(self.q_start, self.q_seed[:a + 1], block_ticks[:a], DT)
+        if np.any(jerks < self.U_lo[:a, :7]) or np.any(jerks > self.U_hi[:a, :7]):
+            return super().initial_guess(block_ticks)
+        X = np.repeat(states[-1:], self.K + 1, axis=0)
+        X[:a + 1] = states
+        U = np.zeros((self.K, NU))
+        U[:a, :7] = jerks
+        U[:, 7] = block_ticks
+        return self.tr.pack(X, U)
 
     def deviations(self, q):
         due = interpolate_poses(self.times, self.poses, DT * np.arange(1, len(q) + 1))
         pos, rot = self.robot.kinematics.fk_many(q, self.robot.ee_frame)
         dp = np.linalg.norm(due[:, :3, 3] - pos, axis=1)
-        dr = np.array([np.linalg.norm(so3_log(R_d @ R.T)) for R_d, R in zip(due[:, :3, :3], rot)])
+        dr = np.linalg.norm(rotation_logs(rot, np.ascontiguousarray(due[:, :3, :3])), axis=1)
         return dp, dr
 
     def tighten_tracking(self, dev_p, dev_r, tol, rot_tol):

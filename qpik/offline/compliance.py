@@ -13,9 +13,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
+import numba
 import numpy as np
 
-from qpik.geometry import so3_log
+from qpik.geometry import so3_log_kernel
 from qpik.offline.integration import differences
 
 if TYPE_CHECKING:
@@ -51,12 +52,21 @@ def joint_limit_table(robot: "Robot") -> dict[str, np.ndarray]:
     return {"acceleration": acc, "jerk": jerk, "velocity": vel}
 
 
+@numba.njit(cache=True)
+def rotation_logs(R_from: np.ndarray, R_to: np.ndarray) -> np.ndarray:
+    """Rotation vectors ``log(R_to[k] R_from[k]ᵀ)`` (N×3, rad, base frame) of two N×3×3 stacks."""
+    out = np.empty((len(R_from), 3))
+    for k in range(len(R_from)):
+        out[k] = so3_log_kernel(np.ascontiguousarray(R_to[k]) @ np.ascontiguousarray(R_from[k]).T)
+    return out
+
+
 def cartesian_signals(robot: "Robot", q_start: np.ndarray, q: np.ndarray, dt: float) -> dict[str, np.ndarray]:
     """Norms (N,) of the end effector's translation/rotation velocity, acceleration and jerk."""
     full = np.vstack([np.repeat(np.asarray(q_start, dtype=float)[None], 3, axis=0), q])
     pos, rot = robot.kinematics.fk_many(full, robot.ee_frame)
     v = np.diff(pos, axis=0) / dt
-    w = np.array([so3_log(b @ a.T) for a, b in zip(rot[:-1], rot[1:])]) / dt
+    w = rotation_logs(rot[:-1], rot[1:]) / dt
     out = {}
     for name, sig in (("translation", v), ("rotation", w)):
         acc = np.diff(sig, axis=0) / dt

@@ -23,6 +23,8 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+from scipy.sparse import coo_matrix, csc_matrix, hstack, vstack
+from scipy.sparse.linalg import splu
 
 
 def advance(q: Any, dq: Any, ddq: Any, jerk: Any, dt: float, ticks: Any) -> tuple[Any, Any, Any]:
@@ -46,15 +48,11 @@ def reconstruct(q_start: np.ndarray, jerks: np.ndarray, ticks: np.ndarray, dt: f
     ``q_start``. ``hold`` copies of the last position end the trajectory, so the last
     ``hold + 1`` commands are identical (the robot repeats the final command)."""
     jerk = np.repeat(np.asarray(jerks, dtype=float), np.asarray(ticks, dtype=int), axis=0)
-    q = np.empty((len(jerk) + hold, 7))
-    qk, dqk, ddqk = np.asarray(q_start, dtype=float).copy(), np.zeros(7), np.zeros(7)
-    for k, jk in enumerate(jerk):
-        ddqk = ddqk + dt * jk
-        dqk = dqk + dt * ddqk
-        qk = qk + dt * dqk
-        q[k] = qk
-    q[len(jerk):] = qk
-    return q
+    # running sums in tick order: the same floating-point additions as the tick loop
+    ddq = np.cumsum(dt * jerk, axis=0)
+    dq = np.cumsum(dt * ddq, axis=0)
+    q = np.cumsum(np.vstack([np.asarray(q_start, dtype=float)[None], dt * dq]), axis=0)[1:]
+    return np.vstack([q, np.repeat(q[-1:] if len(q) else np.asarray(q_start, dtype=float)[None], hold, axis=0)])
 
 
 def differences(q_start: np.ndarray, q: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -65,3 +63,60 @@ def differences(q_start: np.ndarray, q: np.ndarray, dt: float) -> tuple[np.ndarr
     ddq = np.diff(dq, axis=0) / dt
     dddq = np.diff(ddq, axis=0) / dt
     return dq[2:], ddq[1:], dddq
+
+
+def block_matrices(ticks: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """``(A, b)`` of one block of ``ticks`` samples for one joint: ``x⁺ = A x + b·jerk`` with
+    ``x = (q, dq, ddq)`` (the formulas of :func:`advance`, which are linear in the state and the jerk)."""
+    i = float(ticks)
+    A = np.array([[1.0, i * dt, dt**2 * i * (i + 1) / 2], [0.0, 1.0, i * dt], [0.0, 0.0, 1.0]])
+    b = np.array([dt**3 * i * (i + 1) * (i + 2) / 6, dt**2 * i * (i + 1) / 2, i * dt])
+    return A, b
+
+
+def fit_jerks(q_start: np.ndarray, q_knots: np.ndarray, ticks: np.ndarray, dt: float,
+              regularisation: float = 1e-12) -> tuple[np.ndarray, np.ndarray]:
+    """Block jerks that pass the reconstruction through the knot positions ``q_knots`` ((B+1)×7,
+    rad; row 0 is ``q_start``) from rest to rest.
+
+    Per joint, with ``x_n = (q, dq, ddq)`` at knot ``n`` and block ``n`` of ``ticks[n]`` samples::
+
+        min  Σ_{n=1..B} (q_n − q̂_n)² + ε Σ_n (dt³ j_n)²
+        s.t. x_{n+1} = A_n x_n + b_n j_n,   x_0 = (q_start, 0, 0),   dq_B = ddq_B = 0
+
+    (``ε`` = ``regularisation``; ``dt³ j`` is the jerk's share of one tick's position step,
+    which keeps the problem well scaled). The equality-constrained least squares is solved
+    through its sparse KKT system, one factorisation for all seven joints. Returns the jerks
+    (B×7, rad/s³) and the knot states ((B+1)×21, ``(q, dq, ddq)``) they produce: a dynamically
+    consistent guess for the NLP."""
+    ticks = np.asarray(ticks, dtype=float)
+    B = len(ticks)
+    n_x = 3 * B  # states x_1..x_B, then jerks j_0..j_{B-1} (scaled by dt³)
+    rows, cols, vals = [], [], []
+    for n in range(B):
+        A, b = block_matrices(ticks[n], dt)
+        for r in range(3):
+            rows.append(3 * n + r), cols.append(3 * n + r), vals.append(1.0)  # x_{n+1}
+            if n > 0:
+                for c in range(3):
+                    rows.append(3 * n + r), cols.append(3 * (n - 1) + c), vals.append(-A[r, c])
+            rows.append(3 * n + r), cols.append(n_x + n), vals.append(-b[r] / dt**3)
+    n_z = n_x + B
+    E = coo_matrix((vals, (rows, cols)), shape=(3 * B, n_z))
+    end = coo_matrix(([1.0, 1.0], ([0, 1], [3 * (B - 1) + 1, 3 * (B - 1) + 2])), shape=(2, n_z))
+    C = vstack([E, end]).tocsc()
+    h = np.zeros(n_z)
+    h[0:n_x:3] = 1.0
+    h[n_x:] = regularisation
+    H = coo_matrix((h, (np.arange(n_z), np.arange(n_z))), shape=(n_z, n_z))
+    kkt = csc_matrix(vstack([hstack([H, C.T]), hstack([C, coo_matrix((C.shape[0], C.shape[0]))])]))
+    q_start = np.asarray(q_start, dtype=float)
+    rhs = np.zeros((n_z + C.shape[0], 7))
+    rhs[0:n_x:3] = q_knots[1:B + 1]
+    A0, _ = block_matrices(ticks[0], dt)
+    rhs[n_z:n_z + 3] = np.outer(A0[:, 0], q_start)  # x_1 − b_0 j_0 = A_0 x_0 with x_0 = (q_start, 0, 0)
+    sol = splu(kkt).solve(rhs)
+    jerks = sol[n_x:n_z] / dt**3
+    states = np.vstack([np.concatenate([q_start, np.zeros(14)]),
+                        sol[:n_x].reshape(B, 21)])
+    return jerks, states

@@ -11,9 +11,10 @@ from __future__ import annotations
 
 from typing import TYPE_CHECKING
 
+import numba
 import numpy as np
 
-from qpik.geometry import pose_error, so3_exp, so3_log
+from qpik.geometry import pose_error, so3_exp_kernel, so3_log_kernel
 from qpik.offline.errors import PathUnreachable
 
 if TYPE_CHECKING:
@@ -22,20 +23,33 @@ if TYPE_CHECKING:
 
 def interpolate_poses(grid: np.ndarray, poses: np.ndarray, at: np.ndarray) -> np.ndarray:
     """Poses (len(at)×4×4) at the values ``at`` of the increasing sample ``grid`` (N,) of
-    ``poses`` (N×4×4); values outside the grid are clamped to its ends."""
+    ``poses`` (N×4×4); values outside the grid are clamped to its ends. Between samples
+    ``i`` and ``i+1``, at fraction ``w``: ``p = (1−w) p_i + w p_{i+1}``,
+    ``R = R_i exp(w log(R_iᵀ R_{i+1}))``; at a sample (``w = 0``) the pose is copied exactly."""
     grid = np.asarray(grid, dtype=float)
+    poses = np.ascontiguousarray(poses, dtype=float)
     at = np.clip(np.asarray(at, dtype=float), grid[0], grid[-1])
-    idx = np.clip(np.searchsorted(grid, at, side="right") - 1, 0, len(grid) - 2) if len(grid) > 1 else np.zeros(len(at), int)
-    out = np.repeat(np.eye(4)[None], len(at), axis=0)
-    for k, (i, x) in enumerate(zip(idx, at)):
-        if len(grid) == 1:
-            out[k] = poses[0]
+    if len(grid) == 1:
+        return np.repeat(poses[:1], len(at), axis=0)
+    idx = np.clip(np.searchsorted(grid, at, side="right") - 1, 0, len(grid) - 2)
+    span = grid[idx + 1] - grid[idx]
+    w = np.where(span > 0, (at - grid[idx]) / np.where(span > 0, span, 1.0), 0.0)
+    return _interpolate(poses, idx, w)
+
+
+@numba.njit(cache=True)
+def _interpolate(poses: np.ndarray, idx: np.ndarray, w: np.ndarray) -> np.ndarray:
+    out = np.zeros((len(idx), 4, 4))
+    for k in range(len(idx)):
+        i, x = idx[k], w[k]
+        out[k, 3, 3] = 1.0
+        if x == 0.0:
+            out[k, :3, :] = poses[i, :3, :]
             continue
-        span = grid[i + 1] - grid[i]
-        w = 0.0 if span <= 0 else (x - grid[i]) / span
-        Ra, Rb = poses[i][:3, :3], poses[i + 1][:3, :3]
-        out[k, :3, :3] = Ra @ so3_exp(w * so3_log(Ra.T @ Rb))
-        out[k, :3, 3] = (1 - w) * poses[i][:3, 3] + w * poses[i + 1][:3, 3]
+        Ra = np.ascontiguousarray(poses[i, :3, :3])
+        Rb = np.ascontiguousarray(poses[i + 1, :3, :3])
+        out[k, :3, :3] = Ra @ so3_exp_kernel(x * so3_log_kernel(Ra.T @ Rb))
+        out[k, :3, 3] = (1 - x) * poses[i, :3, 3] + x * poses[i + 1, :3, 3]
     return out
 
 

@@ -19,8 +19,10 @@ constraints of stage ``n``, on ``x_n``:
   the same rows for the velocity at the block's middle (m/2 ticks) (``dq`` is quadratic inside a
   block, so the knots alone do not bound it);
 * tracking: ``e = (p − p_ref, vee(R_ref Rᵀ − R R_refᵀ)/2)`` (m, rad) with bounds given at
-  solve time (per-axis boxes ``±tol`` in time-optimal mode, free in fixed mode where it
-  is penalised in the objective instead). The final knot has the tracking rows only.
+  solve time (per-axis boxes ``±tol`` in time-optimal mode). The final knot has the
+  tracking rows only. A ``fixed_lengths`` transcription (fixed mode: every ``m_n`` given)
+  penalises tracking in the objective and has no tracking rows (``n_path = 28``, no
+  terminal rows): fewer rows in IPOPT's KKT system.
 
 Joint position (safe limits; joint 4 on the start side of ``q_elbow_flip``),
 acceleration and jerk (safe limits; joint 3 also within the safe elbow limits) are
@@ -61,10 +63,13 @@ P_REF_POS, P_REF_ROT, P_POSTURE, P_DELTA, P_W_TRACK, P_W_TIME = slice(0, 3), sli
 class Weights:
     """Objective weights. ``tracking`` × ((|e_p|/tol_p)² + (|e_r|/tol_r)²) per knot (fixed
     mode); ``posture`` × |q − q_seed|² (rad²) per knot, so the redundant joint stays near the
-    IK seed; ``jerk`` × |jerk/jerk_max|² per block; ``time`` × duration (s) (time-optimal)."""
+    IK seed; ``jerk`` × |jerk/jerk_max|² per block; ``time`` × duration (s) (time-optimal).
+    The posture weight also gives the redundant direction curvature: with 1e-3 IPOPT crept
+    along it (FR3 4 s line: 38 iterations, inertia corrections) and with 1.0 it needs 5,
+    while tracking ((1e-4 m)⁻² per m²) still dominates."""
 
     tracking: float = 1.0
-    posture: float = 1e-3
+    posture: float = 1.0
     jerk: float = 1e-3
     time: float = 10.0
 
@@ -74,9 +79,12 @@ class Transcription:
 
     def __init__(self, robot: "Robot", n_blocks: int, dt: float, solver: str = "ipopt",
                  scale: tuple[float, float] = (1e-4, 1e-3), solver_options: dict | None = None,
-                 scale_jerk: bool = False):
+                 scale_jerk: bool = False, fixed_lengths: bool = False):
         t0 = time.perf_counter()
         self.robot, self.K, self.dt, self.solver_name = robot, n_blocks, dt, solver
+        self.fixed_lengths = fixed_lengths
+        # fixed mode penalises tracking in the objective: its stages have the velocity rows only
+        self.n_path, self.n_terminal = (N_VEL, 0) if fixed_lengths else (N_PATH, 6)
         self.tol_p, self.tol_r = scale
         jerk_scale = ca.DM(robot.safe_joint_limits.jerk_max)
 
@@ -85,6 +93,7 @@ class Transcription:
         # solve converge (FR3 figure-eight) but slows the fixed-mode solve (57 vs 13 iterations).
         self.u_scale = np.concatenate([robot.safe_joint_limits.jerk_max, [1.0]]) if scale_jerk else np.ones(NU)
         self.g_scale = np.concatenate([np.ones(NX + N_VEL), np.full(3, self.tol_p), np.full(3, self.tol_r)])
+        self.g_scale = self.g_scale[:NX + self.n_path]
         x, us, p = ca.SX.sym("x", NX), ca.SX.sym("u", NU), ca.SX.sym("p", NP)
         u = us * ca.DM(self.u_scale)
         q, dq, ddq, jerk, m = x[0:7], x[7:14], x[14:21], u[0:7], u[7]
@@ -95,10 +104,10 @@ class Transcription:
         lower, upper = robot.velocity_bounds(q, safe=True)
         delta = p[P_DELTA]
         dq_mid = advance(q, dq, ddq, jerk, dt, m / 2)[1]  # guard row; every tick is checked after the solve
-        scaled_track = track / ca.DM(self.g_scale[-6:])
-        self.G = ca.Function("path", [x, us, p], [ca.vertcat(dq - lower - delta, upper - dq - delta,
-                                                             dq_mid - lower - delta, upper - dq_mid - delta, scaled_track)])
-        self.Gt = ca.Function("terminal", [x, p], [scaled_track])
+        scaled_track = track / ca.DM([self.tol_p] * 3 + [self.tol_r] * 3)
+        rows = [dq - lower - delta, upper - dq - delta, dq_mid - lower - delta, upper - dq_mid - delta]
+        self.G = ca.Function("path", [x, us, p], [ca.vertcat(*rows, *([] if fixed_lengths else [scaled_track]))])
+        self.Gt = ca.Function("terminal", [x, p], [scaled_track[:self.n_terminal]])
         tracking = p[P_W_TRACK] * (ca.sumsqr(track[:3]) / self.tol_p**2 + ca.sumsqr(track[3:]) / self.tol_r**2)
         posture = ca.sumsqr(q - p[P_POSTURE])
         self.track_cost = ca.Function("track_cost", [x, p], [tracking])
@@ -118,23 +127,32 @@ class Transcription:
         cost += WTS[0] * ca.sumsqr(xK[0:7] - P[P_POSTURE, K])
         g = ca.vertcat(ca.vec(ca.vertcat(gap, g_path)), self.Gt(xK, P[:, K]))
         nlp = {"x": ca.vertcat(ca.vec(Wv), xK), "p": ca.vertcat(ca.vec(P), WTS), "f": cost, "g": g}
-        self.n_w, self.n_g = (NX + NU) * K + NX, (NX + N_PATH) * K + 6
-        options = self._options(solver, solver_options or {})
+        self.n_w, self.n_g = (NX + NU) * K + NX, (NX + self.n_path) * K + self.n_terminal
+        options = self._options(solver, solver_options or {}, warm=fixed_lengths)
         self.progress = None
         if solver == "ipopt":
             self.progress = Progress(self.n_w, self.n_g, NP * (K + 1) + 2)
             options["iteration_callback"] = self.progress
         else:  # FATROP's structure detection needs to know which rows are equalities (the gaps)
-            stage = np.concatenate([np.ones(NX, bool), np.zeros(N_PATH, bool)])
-            options["equality"] = np.concatenate([np.tile(stage, K), np.zeros(6, bool)]).tolist()
+            stage = np.concatenate([np.ones(NX, bool), np.zeros(self.n_path, bool)])
+            options["equality"] = np.concatenate([np.tile(stage, K), np.zeros(self.n_terminal, bool)]).tolist()
         self.solver = ca.nlpsol("offline", solver, nlp, options)
         self.build_time = time.perf_counter() - t0
 
     @staticmethod
-    def _options(solver: str, extra: dict) -> dict:
+    def _options(solver: str, extra: dict, warm: bool = False) -> dict:
+        """Solver options. ``warm`` (fixed mode, whose initial guess is already on the path at
+        every knot, see :meth:`qpik.offline.api._FixedProblem.initial_guess`): IPOPT starts at the
+        guess with a small barrier parameter (1e-6) and small bound multipliers instead of
+        re-centring it (measured on the FR3 8 s figure-eight, 40-tick blocks: 9 iterations
+        instead of 40 with the adaptive barrier, whose first steps leave the optimum)."""
         if solver == "ipopt":
             opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-8,
                     "ipopt.constr_viol_tol": 1e-9, "ipopt.max_iter": 300, "ipopt.mu_strategy": "adaptive"}
+            if warm:
+                opts.update({"expand": True, "ipopt.tol": 1e-6, "ipopt.mu_strategy": "monotone", "ipopt.mu_init": 1e-6,
+                             "ipopt.warm_start_init_point": "yes", "ipopt.warm_start_bound_push": 1e-6,
+                             "ipopt.warm_start_mult_bound_push": 1e-6})
         elif solver == "fatrop":
             opts = {"print_time": False, "structure_detection": "auto", "fatrop.print_level": 0,
                     "fatrop.tol": 1e-8, "fatrop.max_iter": 300}
@@ -155,14 +173,15 @@ class Transcription:
         return np.concatenate([np.hstack([X[:-1], np.asarray(U) / self.u_scale]).ravel(), X[-1]])
 
     def unpack_g(self, g: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Physical stage rows K×(21+34) and terminal tracking rows (6,) of a constraint vector."""
+        """Physical stage rows K×(21+n_path) and terminal tracking rows (n_terminal,) of a constraint vector."""
         g = np.asarray(g, dtype=float).ravel()
-        return g[:-6].reshape(self.K, NX + N_PATH) * self.g_scale, g[-6:] * self.g_scale[-6:]
+        body = g[: (NX + self.n_path) * self.K]
+        return body.reshape(self.K, NX + self.n_path) * self.g_scale, g[len(body):] * self.g_scale[NX + N_VEL:]
 
     def pack_g(self, stage: np.ndarray, terminal: np.ndarray) -> np.ndarray:
-        """Flat constraint bounds from physical stage rows K×(21+34) and terminal rows (6,)."""
+        """Flat constraint bounds from physical stage rows K×(21+n_path) and terminal rows (n_terminal,)."""
         return np.concatenate([(np.asarray(stage, dtype=float) / self.g_scale).ravel(),
-                               np.asarray(terminal, dtype=float) / self.g_scale[-6:]])
+                               np.asarray(terminal, dtype=float) / self.g_scale[NX + N_VEL:]])
 
     def solve(self, w0: np.ndarray, params: np.ndarray, weights: np.ndarray, lbx: np.ndarray, ubx: np.ndarray,
               lbg: np.ndarray, ubg: np.ndarray, verbose: bool = False, label: str = "qpik optimize") -> dict[str, Any]:
