@@ -22,7 +22,7 @@ parameters for
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING
 
 import casadi as ca
@@ -102,6 +102,16 @@ def path_derivatives(robot: "Robot", joint_path: "JointPath", s: np.ndarray, sid
     span = (hi - lo)[:, None]
     return PathDerivatives(s=s, q=q, dq=dq, ddq=ddq, dddq=dddq, p1=p1, p2=p2, p3=p3, w1=w1, w2=w2, w3=w3,
                            m=m, c=c, m1=(m_hi - m_lo) / span, c1=(c_hi - c_lo) / span)
+
+
+def third_derivatives(robot: "Robot", joint_path: "JointPath", d: PathDerivatives, side: str) -> PathDerivatives:
+    """``d`` with ``q‴, p‴, w″`` taken from the spline piece on ``side`` of each point (they
+    jump at the spline's knots; everything else is continuous there)."""
+    dddq = joint_path(d.s, side)[3]
+    n = len(d.s)
+    cart = cartesian_function(robot).map(n)(d.q.T, d.dq.T, d.ddq.T, dddq.T)
+    p3, w3 = (np.array(cart[i]).T.reshape(n, 3) for i in (2, 5))
+    return replace(d, dddq=dddq, p3=p3, w3=w3)
 
 
 def _torque_coefficients(robot: "Robot", q: np.ndarray, dq: np.ndarray, ddq: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -40,9 +40,10 @@ import numpy as np
 from qpik.offline.compliance import Excess, check_safe, joint_limit_table
 from qpik.offline.integration import differences
 from qpik.offline.joint_path import JointPath
-from qpik.offline.path_derivatives import PathDerivatives, path_derivatives
+from qpik.offline.path_derivatives import PathDerivatives, path_derivatives, third_derivatives
 from qpik.offline.result import OfflineResult
-from qpik.offline.timing import DYN_ROWS, END_PARAMS, END_ROWS, NODE_PARAMS, NODE_ROWS, NORM_ROWS, SEGMENT_ROWS, timing_problem
+from qpik.offline.timing import (DYN_ROWS, END_ROWS, NODE_ROWS, NORM_ROWS, SEGMENT_ROWS, SOLVER_VARIANTS,
+                                 timing_problem)
 
 if TYPE_CHECKING:
     from qpik.robot import Robot
@@ -61,10 +62,11 @@ END_NAMES = ([f"joint jerk joint {i}" for i in range(1, 8)] + ["Cartesian transl
 @dataclass
 class _Bounds:
     """Row bounds as fractions of the safe limits: velocity caps per node, acceleration rows
-    per node, jerk rows per segment end (start, end)."""
+    per node and per segment middle, jerk rows per segment end (start, end)."""
 
     velocity: np.ndarray
     node: np.ndarray
+    mid: np.ndarray
     end: np.ndarray
     notes: list[str] = field(default_factory=list)
 
@@ -87,6 +89,8 @@ def optimize_time_optimal(robot: "Robot", poses: np.ndarray, q_start: np.ndarray
     IK chain fails."""
     if segments < 4:
         raise ValueError("segments (knots) must be ≥ 4")
+    if solver not in SOLVER_VARIANTS:
+        raise ValueError(f"unknown timing solver {solver!r}; use 'fatrop' or 'ipopt'")
     if not 0 <= margin < 0.5:
         raise ValueError("margin (timing_margin) must be in [0, 0.5)")
     if q_init is not None:
@@ -99,27 +103,40 @@ def optimize_time_optimal(robot: "Robot", poses: np.ndarray, q_start: np.ndarray
     if problem is not None:
         return _failed(robot, q_start, tolerance, orientation_tolerance, problem)
     grid = timing_grid(robot, path, segments)
-    nlp = timing_problem(segments, max_iterations, solver)
     law = _TimingLaw(robot, path, grid, torque)
     law.solver = solver
     bounds = law.initial_bounds(1.0 - margin)
     z = law.initial_guess()
-    build = nlp.build_time if nlp.first_use else 0.0
-    solve_time, iterations, solves = 0.0, 0, 0
+    build, solve_time, iterations, solves = 0.0, 0.0, 0, 0
+    best = None  # (solution, samples, commands, excess, report) of the last successful solve
     while True:
-        sol = nlp.solve(z, *law.parameters(), *law.variable_bounds(bounds), *law.row_bounds(bounds), verbose=verbose)
-        solve_time += sol["time"]
-        iterations += sol["iterations"]
-        solves += 1
+        for variant in range(len(SOLVER_VARIANTS[solver])):  # on failure, the next variant from the same start
+            nlp = timing_problem(segments, max_iterations, solver, variant)
+            build += nlp.build_time if nlp.first_use else 0.0
+            sol = nlp.solve(z, *law.parameters(), *law.variable_bounds(bounds), *law.row_bounds(bounds),
+                            verbose=verbose)
+            solve_time += sol["time"]
+            iterations += sol["iterations"]
+            solves += 1
+            if verbose and nlp.progress is None:
+                sys.stderr.write(f"qpik optimize (time-optimal timing): {solver} solve {solves}: {sol['status']}, "
+                                 f"{sol['iterations']} iterations, duration {law.node_times(sol['x'], 1.0)[-1]:.3f} s, "
+                                 f"{sol['time']:.2f} s\n")
+            if sol["success"]:
+                break
+        if not sol["success"] and best is not None:  # a refinement failed: keep the last solved law
+            break
         z = sol["x"]
         s = law.sample(z)
-        if verbose and nlp.progress is None:
-            sys.stderr.write(f"qpik optimize (time-optimal timing): {solver} solve {solves}: {sol['status']}, "
-                             f"{sol['iterations']} iterations, duration {len(s) * DT:.3f} s, {sol['time']:.2f} s\n")
         q = _commands(path, s)
         excess, report = _verify(robot, q_start, q, elbow_below)
+        if sol["success"]:
+            best = (sol, s, q, excess, report)
         if not sol["success"] or not excess or solves > max_refinements or not law.tighten(bounds, excess, s):
             break
+    if best is not None:
+        sol, s, q, excess, report = best
+        z = sol["x"]
     slowed = 1.0
     for _ in range(SLOW_DOWN_ROUNDS):
         if not sol["success"] or not excess or any(e.condition in _UNFIXABLE for e in excess):
@@ -187,7 +204,8 @@ class _TimingLaw:
         self.robot, self.path, self.grid, self.torque = robot, path, grid, torque
         self.N = len(grid) - 1
         self.right = path_derivatives(robot, path, grid, "right")  # q‴ of the piece after each node
-        self.left = path_derivatives(robot, path, grid, "left")  # … and before it
+        self.left = third_derivatives(robot, path, self.right, "left")  # … and before it
+        self.middle = path_derivatives(robot, path, (grid[1:] + grid[:-1]) / 2)
         caps = joint_limit_table(robot)
         self.acc, self.jerk, self.vel = caps["acceleration"], caps["jerk"], caps["velocity"]
         self.cart = robot.safe_cartesian_limits
@@ -200,6 +218,10 @@ class _TimingLaw:
         self.a0[[0, -1]] = 0.0
         self.j0 = np.diff(self.a0) * self.N
         self.T0 = self._nominal_duration()
+        self.inactive_node = self._inactive_acceleration_rows(self.right, self.cap)
+        self.inactive_mid = self._inactive_acceleration_rows(self.middle, np.maximum(self.cap[:-1], self.cap[1:]))
+        self.inactive_end = np.stack([self._inactive_jerk_rows(self.right, self.cap)[:-1],
+                                      self._inactive_jerk_rows(self.left, self.cap)[1:]], axis=1)
 
     # -- limits
     def _velocity_caps(self, d: PathDerivatives) -> tuple[np.ndarray, list[str]]:
@@ -232,13 +254,53 @@ class _TimingLaw:
                                   d.p3 / jt, d.w1 / jr, d.w2 / jr, d.w3 / jr, d.m / rate, (d.m1 + 2 * d.c) / rate,
                                   d.c1 / rate])
 
-    def parameters(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
-        """(Δs·N, node, start, end) for :meth:`qpik.offline.timing.TimingProblem.solve`, scaled by T0."""
+    def parameters(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(Δs·N, node, mid, start, end) for :meth:`qpik.offline.timing.TimingProblem.solve`, scaled by T0."""
         T0 = self.T0
         node = self._node_coefficients(self.right, 1 / T0**2)
+        mid = self._node_coefficients(self.middle, 1 / T0**2)
         start = self._end_coefficients(self.right, 1 / T0**3)[:-1]
         end = self._end_coefficients(self.left, 1 / T0**3)[1:]
-        return np.diff(self.grid) * self.N, node, start, end
+        return np.diff(self.grid) * self.N, node, mid, start, end
+
+    def _acceleration_bound(self, d: PathDerivatives, cap: np.ndarray) -> np.ndarray:
+        """Upper bound on |s̈| (1/s²) the joint acceleration rows allow at ṡ ≤ cap:
+        min over joints of (A + |q″| cap²) / |q′|."""
+        with np.errstate(divide="ignore"):
+            return np.min((self.acc + np.abs(d.ddq) * (cap**2)[:, None]) / np.abs(d.dq), axis=1)
+
+    def _inactive_acceleration_rows(self, d: PathDerivatives, cap: np.ndarray, share: float = 0.5) -> np.ndarray:
+        """Cartesian and torque acceleration-type rows that cannot reach ``share`` of their
+        limit at any ṡ ≤ cap, |s̈| ≤ the joint rows' bound: left out of the NLP (the 1 kHz
+        check still judges them). Joint rows are always kept. Boolean (n, 16)."""
+        sdd = self._acceleration_bound(d, cap)
+        c = self._node_coefficients(d, 1.0)
+        sd2 = (cap**2)[:, None]
+        bound = np.zeros((len(cap), NODE_ROWS))
+        for row, (first, second) in ((7, (14, 17)), (8, (20, 23))):
+            bound[:, row] = (np.linalg.norm(c[:, first:first + 3], axis=1) * sdd
+                             + np.linalg.norm(c[:, second:second + 3], axis=1) * cap**2)
+        bound[:, 9:] = np.abs(c[:, 26:33]) * sdd[:, None] + np.abs(c[:, 33:40]) * sd2
+        inactive = bound < share
+        inactive[:, :7] = False
+        return inactive
+
+    def _inactive_jerk_rows(self, d: PathDerivatives, cap: np.ndarray, share: float = 0.5) -> np.ndarray:
+        """The same for the jerk-type rows, with |s⃛| bounded by the joint jerk rows:
+        min over joints of (J + 3|q″| cap |s̈| + |q‴| cap³) / |q′|. Boolean (n, 16)."""
+        sdd = self._acceleration_bound(d, cap)
+        with np.errstate(divide="ignore"):
+            sddd = np.min((self.jerk + 3 * np.abs(d.ddq) * (cap * sdd)[:, None] + np.abs(d.dddq) * (cap**3)[:, None])
+                          / np.abs(d.dq), axis=1)
+        c = self._end_coefficients(d, 1.0)
+        terms = np.column_stack([sddd, 3 * cap * sdd, cap**3])
+        bound = np.zeros((len(cap), END_ROWS))
+        for row, first in ((7, 21), (8, 30)):
+            bound[:, row] = sum(np.linalg.norm(c[:, first + 3 * k:first + 3 * k + 3], axis=1) * terms[:, k] for k in range(3))
+        bound[:, 9:] = sum(np.abs(c[:, 39 + 7 * k:46 + 7 * k]) * terms[:, k:k + 1] for k in range(3))
+        inactive = bound < share
+        inactive[:, :7] = False
+        return inactive
 
     def _nominal_duration(self) -> float:
         """Duration (s) at which the grid law (equal times between nodes) meets the joint
@@ -253,7 +315,7 @@ class _TimingLaw:
     def initial_bounds(self, fraction: float) -> _Bounds:
         N = self.N
         return _Bounds(np.full(N + 1, fraction), np.full((N + 1, NODE_ROWS), fraction),
-                       np.full((N, 2, END_ROWS), fraction))
+                       np.full((N, NODE_ROWS), fraction), np.full((N, 2, END_ROWS), fraction))
 
     def initial_guess(self) -> np.ndarray:
         """The grid law itself at duration T0 (scaled: H = 1, v = dτ-derivatives)."""
@@ -276,14 +338,17 @@ class _TimingLaw:
 
     def row_bounds(self, b: _Bounds) -> tuple[np.ndarray, np.ndarray]:
         N = self.N
-        node_hi = b.node.copy()
-        node_hi[:, list(NORM_ROWS)] **= 2
-        end_hi = b.end.copy()
-        end_hi[:, :, list(NORM_ROWS)] **= 2
-        node_lo, end_lo = -node_hi, -end_hi
-        node_lo[:, list(NORM_ROWS)] = end_lo[:, :, list(NORM_ROWS)] = -np.inf
-        segment_hi = np.hstack([np.zeros((N, DYN_ROWS)), node_hi[:-1], end_hi.reshape(N, 2 * END_ROWS)])
-        segment_lo = np.hstack([np.zeros((N, DYN_ROWS)), node_lo[:-1], end_lo.reshape(N, 2 * END_ROWS)])
+        node_hi, mid_hi, end_hi = b.node.copy(), b.mid.copy(), b.end.copy()
+        for x in (node_hi, mid_hi, end_hi):
+            x[..., list(NORM_ROWS)] **= 2
+        node_lo, mid_lo, end_lo = -node_hi, -mid_hi, -end_hi
+        for x in (node_lo, mid_lo, end_lo):
+            x[..., list(NORM_ROWS)] = -np.inf
+        for lo, hi, inactive in ((node_lo, node_hi, self.inactive_node), (mid_lo, mid_hi, self.inactive_mid),
+                                 (end_lo, end_hi, self.inactive_end)):
+            lo[inactive], hi[inactive] = -np.inf, np.inf
+        segment_hi = np.hstack([np.zeros((N, DYN_ROWS)), node_hi[:-1], mid_hi, end_hi.reshape(N, 2 * END_ROWS)])
+        segment_lo = np.hstack([np.zeros((N, DYN_ROWS)), node_lo[:-1], mid_lo, end_lo.reshape(N, 2 * END_ROWS)])
         return (np.concatenate([segment_lo.ravel(), node_lo[-1]]), np.concatenate([segment_hi.ravel(), node_hi[-1]]))
 
     # -- the solution as a law s(t)
@@ -332,6 +397,8 @@ class _TimingLaw:
                 b.velocity[m] *= factor
             elif kind == "node":
                 b.node[m, index] *= factor
+                if m < self.N:
+                    b.mid[m, index] *= factor
             else:
                 b.end[m, :, index] *= factor
         return bool(factors)
@@ -402,7 +469,8 @@ def _active_limits(law: _TimingLaw, sol: dict[str, Any], z: np.ndarray, slowed: 
     rows = []
     body = lam[:N * SEGMENT_ROWS].reshape(N, SEGMENT_ROWS)
     node = np.vstack([body[:, DYN_ROWS:DYN_ROWS + NODE_ROWS], lam[N * SEGMENT_ROWS:][None]])
-    ends = body[:, DYN_ROWS + NODE_ROWS:].reshape(N, 2, END_ROWS)
+    node[:-1] = np.maximum(node[:-1], body[:, DYN_ROWS + NODE_ROWS:DYN_ROWS + 2 * NODE_ROWS])  # segment middles
+    ends = body[:, DYN_ROWS + 2 * NODE_ROWS:].reshape(N, 2, END_ROWS)
     for n, i in np.argwhere(node > 1e-8):
         rows.append((node[n, i], NODE_NAMES[i], n))
     for n, side, i in np.argwhere(ends > 1e-8):
@@ -434,7 +502,7 @@ def _result(robot, path, law, sol, z, s, q, q_start, excess, report, tol, rot_to
                 f"rounded up to whole ticks" + (f"; slowed uniformly by {slowed:.4f} to clear the 1 kHz check"
                                                 if slowed > 1 else "")]
     if not sol["success"]:
-        messages.append(f"no timing found that meets every limit (IPOPT: {sol['status']} after {sol['iterations']} "
+        messages.append(f"no timing found that meets every limit ({law.solver}: {sol['status']} after {sol['iterations']} "
                         f"iterations); most binding: " + "; ".join(active[:3]))
     if excess:
         worst = max(excess, key=lambda e: e.value / e.limit)

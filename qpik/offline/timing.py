@@ -21,6 +21,9 @@ divided by the limit:
   ``robot.velocity_bounds(q(s_n), safe=True)`` and the Cartesian velocity limits);
 * at each node: joint acceleration ``q′ s̈ + q″ ṡ²`` (7 rows), Cartesian translation and
   rotation acceleration ``|y′ s̈ + y″ ṡ²|²`` (2 rows, bound r²), torque ``m s̈ + c ṡ²`` (7);
+  the same 16 rows at each segment's middle in time (state after h/2, coefficients at the
+  middle ``(s_n + s_{n+1})/2`` of its path interval): the acceleration bulges between
+  nodes where the path turns sharply;
 * at both ends of each segment (with that segment's s⃛): joint jerk ``q′ s⃛ + 3q″ ṡ s̈ +
   q‴ ṡ³`` (7), Cartesian jerk norms² (2), torque rate ``m s⃛ + (m′ + 2c) ṡ s̈ + c′ ṡ³`` (7).
 
@@ -44,9 +47,12 @@ END_PARAMS = 60  # q′ q″ q‴ (21) /J, p′ p″ p‴ (9) /J_t, w w′ w″ 
 NODE_ROWS = 16  # 7 joint acceleration, translation, rotation, 7 torque
 END_ROWS = 16  # 7 joint jerk, translation, rotation, 7 torque rate
 DYN_ROWS = 3
-SEGMENT_ROWS = DYN_ROWS + NODE_ROWS + 2 * END_ROWS  # rows of segment n: dynamics, node n, both ends
+SEGMENT_ROWS = DYN_ROWS + 2 * NODE_ROWS + 2 * END_ROWS  # rows of segment n: dynamics, node n, middle, both ends
 NORM_ROWS = (7, 8)  # rows within a node/end block that are squared norms (bound r²)
 _CACHE: dict[tuple, "TimingProblem"] = {}
+#: solver options tried in turn when a solve fails (FATROP: a smaller initial barrier
+#: parameter converged on the cases where the default stalled)
+SOLVER_VARIANTS: dict[str, tuple[dict[str, Any], ...]] = {"fatrop": ({}, {"fatrop.mu_init": 1e-2}), "ipopt": ({},)}
 
 
 def _node_rows(v: ca.SX, a: ca.SX, c: ca.SX) -> ca.SX:
@@ -73,16 +79,18 @@ class TimingProblem:
     """The timing NLP on ``N`` segments, built once; :meth:`solve` runs IPOPT on a path's numbers.
 
     Variable layout (length 4N + 2): ``[v_0, a_0, j_0, H_0, v_1, …, v_N, a_N]``. Constraint
-    layout per segment n: 3 dynamics rows, the 16 acceleration rows of node n, the 16 jerk
-    rows at its start, the 16 at its end; then the 16 acceleration rows of node N."""
+    layout per segment n: 3 dynamics rows, the 16 acceleration rows of node n, the 16 at its
+    middle, the 16 jerk rows at its start, the 16 at its end; then the 16 acceleration rows
+    of node N."""
 
-    def __init__(self, n_segments: int, max_iterations: int = 300, solver: str = "ipopt"):
+    def __init__(self, n_segments: int, max_iterations: int = 300, solver: str = "ipopt", variant: int = 0):
         t0 = time.perf_counter()
         N = self.N = int(n_segments)
         self.solver_name = solver
         z = ca.SX.sym("z", 4 * N + 2)
         ds = ca.SX.sym("ds", N)  # Δs_n · N
         node_c = ca.SX.sym("node", NODE_PARAMS, N + 1)
+        mid_c = ca.SX.sym("mid", NODE_PARAMS, N)
         start_c = ca.SX.sym("start", END_PARAMS, N)
         end_c = ca.SX.sym("end", END_PARAMS, N)
         v, a = z[0::4], z[1::4]
@@ -94,12 +102,14 @@ class TimingProblem:
             h = H[n] / N  # h / T0
             v_end = v[n] + h * a[n] + h**2 * j[n] / 2
             a_end = a[n] + h * j[n]
+            v_mid = v[n] + h * a[n] / 2 + h**2 * j[n] / 8
+            a_mid = a[n] + h * j[n] / 2
             rows += [v[n + 1] - v_end, a[n + 1] - a_end, N * (h * v[n] + h**2 * a[n] / 2 + h**3 * j[n] / 6) - ds[n],
-                     _node_rows(v[n], a[n], node_c[:, n]), _end_rows(v[n], a[n], j[n], start_c[:, n]),
+                     _node_rows(v[n], a[n], node_c[:, n]), _node_rows(v_mid, a_mid, mid_c[:, n]), _end_rows(v[n], a[n], j[n], start_c[:, n]),
                      _end_rows(v_end, a_end, j[n], end_c[:, n])]
         rows.append(_node_rows(v[N], a[N], node_c[:, N]))
         g = ca.vertcat(*rows)
-        p = ca.vertcat(ds, ca.vec(node_c), ca.vec(start_c), ca.vec(end_c))
+        p = ca.vertcat(ds, ca.vec(node_c), ca.vec(mid_c), ca.vec(start_c), ca.vec(end_c))
         self.n_x, self.n_g, self.n_p = z.numel(), g.numel(), p.numel()
         nlp = {"x": z, "p": p, "f": ca.sum1(H) / N, "g": g}
         self.progress = None
@@ -116,16 +126,17 @@ class TimingProblem:
                        "equality": np.concatenate([np.tile(stage, N), np.zeros(NODE_ROWS, bool)]).tolist()}
         else:
             raise ValueError(f"unknown solver {solver!r}; use 'ipopt' or 'fatrop'")
+        options.update(SOLVER_VARIANTS[solver][variant])
         self.solver = ca.nlpsol("timing", solver, nlp, options)
         self.build_time = time.perf_counter() - t0
         self.first_use = True
 
-    def solve(self, z0: np.ndarray, ds: np.ndarray, node: np.ndarray, start: np.ndarray, end: np.ndarray,
+    def solve(self, z0: np.ndarray, ds: np.ndarray, node: np.ndarray, mid: np.ndarray, start: np.ndarray, end: np.ndarray,
               lbx: np.ndarray, ubx: np.ndarray, lbg: np.ndarray, ubg: np.ndarray, verbose: bool = False,
               label: str = "qpik optimize (time-optimal timing)") -> dict[str, Any]:
-        """Run IPOPT. ``ds`` (N,) = Δs_n·N; ``node`` (N+1)×40, ``start``/``end`` N×60 row
-        coefficients (already divided by the limits and scaled by T0, see the module docs)."""
-        p = np.concatenate([ds, node.ravel(), start.ravel(), end.ravel()])
+        """Run the solver. ``ds`` (N,) = Δs_n·N; ``node`` (N+1)×40, ``mid`` N×40, ``start``/``end``
+        N×60 row coefficients (already divided by the limits and scaled by T0, see the module docs)."""
+        p = np.concatenate([ds, node.ravel(), mid.ravel(), start.ravel(), end.ravel()])
         if self.progress is not None:
             self.progress.start(lbg, ubg, verbose, label)
         t0 = time.perf_counter()
@@ -147,11 +158,12 @@ def _status(stats: dict[str, Any]) -> str:
     return status if isinstance(status, str) else str(stats.get("unified_return_status", status))
 
 
-def timing_problem(n_segments: int, max_iterations: int = 300, solver: str = "ipopt") -> TimingProblem:
-    """The cached :class:`TimingProblem` for ``n_segments`` and ``solver`` (built on first use)."""
-    key = (int(n_segments), int(max_iterations), solver)
+def timing_problem(n_segments: int, max_iterations: int = 300, solver: str = "ipopt", variant: int = 0) -> TimingProblem:
+    """The cached :class:`TimingProblem` for ``n_segments``, ``solver`` and its options
+    ``SOLVER_VARIANTS[solver][variant]`` (built on first use)."""
+    key = (int(n_segments), int(max_iterations), solver, int(variant))
     if key in _CACHE:
         _CACHE[key].first_use = False
     else:
-        _CACHE[key] = TimingProblem(n_segments, max_iterations, solver)
+        _CACHE[key] = TimingProblem(n_segments, max_iterations, solver, variant)
     return _CACHE[key]
