@@ -11,7 +11,8 @@ import qpik
 from qpik import paths
 from qpik.check import check_trajectory
 from qpik.offline import InvalidTiming, PathUnreachable, optimize_path
-from qpik.offline.integration import advance, differences, reconstruct
+from qpik.offline.api import bucket
+from qpik.offline.integration import advance, differences, fit_jerks, reconstruct
 from qpik.offline.symbolic import fk_function
 
 
@@ -55,6 +56,63 @@ def test_block_formula_is_the_tick_integration_the_robot_differences():
         assert np.allclose(state[0], q[np.sum(ticks[:n + 1]) - 1], atol=1e-12)
     _, _, dddq = differences(q0, q, 1e-3)
     assert np.allclose(dddq, np.repeat(jerks, ticks, axis=0), atol=1e-3)  # rounding of triple differences
+
+
+def test_jerk_fit_passes_through_the_knots_from_rest_to_rest():
+    rng = np.random.default_rng(3)
+    ticks = np.array([40] * 19 + [23])
+    s = np.concatenate([[0.0], np.cumsum(ticks)]) / ticks.sum()
+    # a smooth rest-to-rest motion (velocity, acceleration and jerk zero at both ends), 0.78 s
+    knots = np.outer(35 * s**4 - 84 * s**5 + 70 * s**6 - 20 * s**7, rng.normal(size=7)) + rng.normal(size=7)
+    jerks, states = fit_jerks(knots[0], knots, ticks, 1e-3)
+    q = reconstruct(knots[0], jerks, ticks, 1e-3, hold=0)
+    ends = np.cumsum(ticks) - 1
+    assert np.allclose(states[1:, :7], q[ends], atol=1e-12)  # the states are the reconstruction's
+    assert np.max(np.abs(q[ends] - knots[1:])) < 1e-3 * np.ptp(knots, axis=0).max()  # least squares, close
+    assert np.max(np.abs(states[-1, 7:])) < 1e-12  # dq = ddq = 0 at the end: at rest
+    dq, ddq, _ = differences(knots[0], q, 1e-3)
+    assert np.max(np.abs(dq[-1])) < 1e-9 and np.max(np.abs(ddq[-1])) < 1e-9
+
+
+def test_problem_sizes_are_filled_by_blocks_of_at_most_the_requested_length():
+    sizes = [bucket(n) for n in range(1, 700)]
+    assert sorted(set(sizes))[:9] == [10, 14, 20, 28, 40, 57, 80, 113, 160]
+    for n, size in zip(range(1, 700), sizes):
+        assert size >= n and (size <= 10 or size < 1.5 * n)
+    from qpik.offline.api import _FixedProblem
+
+    fr3 = qpik.Robot.load("fr3")
+    q0 = paths.home_configuration(fr3)
+    for duration, per_block in ((8.0, 50), (4.0, 50), (1.3, 50), (0.3, 50), (2.0, 20)):
+        t, poses = paths.line(paths.home_pose(fr3), displacement=(0.0, 0.05, 0.0), duration=duration)
+        p = _FixedProblem(fr3, poses[::10], t[::10], q0, per_block, "ipopt", 300)
+        total = round(duration / 1e-3)
+        assert p.M <= per_block and p.block_ticks[:p.active_blocks].sum() == total
+        assert p.K - p.active_blocks <= max(1, 0.45 * p.active_blocks)  # few rest blocks (√2 steps)
+
+
+@pytest.mark.parametrize("name", ["fr3", "panda"])
+def test_issue_paths_track_within_0_1_mm_and_are_accepted(name):
+    # the issue's fixed-mode targets: the 8 s figure-eight and the 4 s line, both robots
+    robot = qpik.Robot.load(name)
+    q0 = paths.home_configuration(robot)
+    for t, poses in (paths.figure_eight(paths.home_pose(robot), duration=8.0),
+                     paths.line(paths.home_pose(robot), duration=4.0)):
+        res = optimize_path(robot, poses, q0, times=t, verbose=False)
+        assert res.ok, res.message
+        assert check_trajectory(robot, res.q, q0).ok
+        assert res.max_position_deviation <= 1e-4 and res.max_orientation_deviation <= math.radians(0.05)
+        assert not res.excess and res.solves == 1  # no refinement re-solve needed
+
+
+def test_stream_seed_gives_an_accepted_trajectory(fr3):
+    t, poses = short_line(fr3)
+    q0 = paths.home_configuration(fr3)
+    res = optimize_path(fr3, poses, q0, times=t, q_init="stream", verbose=False)
+    assert res.ok, res.message
+    assert check_trajectory(fr3, res.q, q0).ok
+    with pytest.raises(ValueError, match="stream"):
+        optimize_path(fr3, poses, q0, times=t, q_init="streaming", verbose=False)
 
 
 def test_fixed_line_tracks_within_tolerance_and_is_accepted(robot):

@@ -29,7 +29,7 @@ from qpik.offline.compliance import Excess, check_safe, joint_limit_table, rotat
 from qpik.offline.errors import InvalidTiming, PathUnreachable
 from qpik.offline.integration import advance, differences, fit_jerks, reconstruct
 from qpik.offline.result import OfflineResult
-from qpik.offline.seed import ik_chain, interpolate_poses
+from qpik.offline.seed import ik_chain, interpolate_poses, stream_commands
 from qpik.offline.time_optimal import optimize_time_optimal
 from qpik.offline.transcription import (N_VEL, NU, NX, P_DELTA, P_POSTURE, P_REF_POS, P_REF_ROT,
                                         P_W_TRACK, NP, Transcription, Weights)
@@ -84,7 +84,9 @@ def optimize_path(robot: "Robot", poses: Any, q_start: Any, times: Any = None, m
     spacing of the tracking solve (ticks of 1 ms; the blocks are made as long as that bound
     allows while filling one of the cached problem sizes, :func:`bucket`). ``max_refinements``: re-solves after
     tightening knots where the 1 kHz samples touched a safe limit or the tolerance. ``q_init`` (N×7, rad) seeds the joint path at the poses instead of
-    the built-in IK chain. ``solver``: "ipopt" (default) or "fatrop".
+    the built-in IK chain; ``q_init="stream"`` (fixed mode) seeds it from
+    :class:`qpik.StreamingIK` run over the path at 1 kHz (its commands at the knots, each
+    polished onto the path by IK). ``solver``: "ipopt" (default) or "fatrop".
 
     Raises :class:`qpik.InvalidTarget` (a pose is not a proper transform),
     :class:`InvalidTiming` (times missing, not finite or not increasing),
@@ -170,7 +172,17 @@ class _Problem:
     # -- seed
     def seed(self, q_init: Any, tol: float, rot_tol: float) -> None:
         sl = self.robot.safe_joint_limits
-        if q_init is not None:
+        if isinstance(q_init, str):
+            if q_init != "stream":
+                raise ValueError(f"q_init must be an N×7 array, None or 'stream', got {q_init!r}")
+            # the streaming controller's commands at the knot ticks, each polished onto the path
+            # by IK (its own start): the stream's redundancy resolution, on the path at the knots
+            ticks = np.cumsum(self.block_ticks)
+            commands = stream_commands(self.robot, self.times, self.poses, self.q_start, int(ticks[-1]), DT)
+            knots = np.vstack([self.q_start[None], commands[ticks - 1]])
+            self.q_seed = ik_chain(self.robot, self.refs, self.q_start, sl.position_min, sl.position_max,
+                                   min(tol, rot_tol) * 1e-3, seeds=knots)
+        elif q_init is not None:
             qi = np.asarray(q_init, dtype=float)
             if qi.shape != (len(self.poses), 7) or not np.all(np.isfinite(qi)):
                 raise ValueError(f"q_init must be {len(self.poses)}×7 finite joint angles, got shape {qi.shape}")

@@ -84,14 +84,15 @@ def ik(robot: "Robot", target: np.ndarray, seed: np.ndarray, lower: np.ndarray, 
 
 
 def ik_chain(robot: "Robot", poses: np.ndarray, q_seed: np.ndarray, lower: np.ndarray, upper: np.ndarray,
-             tolerance: float) -> np.ndarray:
+             tolerance: float, seeds: np.ndarray | None = None) -> np.ndarray:
     """IK of every pose (N×4×4), each seeded with the previous solution (the first with
-    ``q_seed``), inside [lower, upper]. Raises :class:`PathUnreachable` naming the first
-    sample whose pose cannot be reached within ``tolerance`` (m / rad)."""
+    ``q_seed``), or with ``seeds[k]`` (N×7) when given, inside [lower, upper]. Raises
+    :class:`PathUnreachable` naming the first sample whose pose cannot be reached within
+    ``tolerance`` (m / rad)."""
     out = np.empty((len(poses), 7))
     q = np.asarray(q_seed, dtype=float)
     for k, target in enumerate(poses):
-        q, err = ik(robot, target, q, lower, upper)
+        q, err = ik(robot, target, q if seeds is None else seeds[k], lower, upper)
         if err > tolerance:
             at_limit = [i + 1 for i in range(7) if min(q[i] - lower[i], upper[i] - q[i]) < 1e-6]
             why = f"; joint(s) {at_limit} at their limit" if at_limit else ""
@@ -99,3 +100,17 @@ def ik_chain(robot: "Robot", poses: np.ndarray, q_seed: np.ndarray, lower: np.nd
                                   f"reached continuously from the previous sample: IK error {err:.3g}{why}")
         out[k] = q
     return out
+
+
+def stream_commands(robot: "Robot", times: np.ndarray, poses: np.ndarray, q_start: np.ndarray, ticks: int,
+                    dt: float) -> np.ndarray:
+    """The streaming controller's commands (``ticks``×7, rad) for the timed path: a
+    :class:`qpik.StreamingIK` from rest at ``q_start`` is stepped at ``dt`` with the pose due
+    at each tick (``interpolate_poses(times, poses, (k+1)·dt)``); row ``k`` is its command for
+    time ``(k+1)·dt``. Every row meets the controller's limits; it lags the path where its
+    reference shaping or a limit holds it back."""
+    from qpik.stream import StreamingIK
+
+    controller = StreamingIK(robot, q_start, dt=dt)
+    targets = interpolate_poses(times, poses, dt * np.arange(1, ticks + 1))
+    return np.array([controller.step(target).q for target in targets]).reshape(ticks, 7)
