@@ -1,15 +1,20 @@
 """Solve time of qpik's offline optimiser against path duration.
 
 For each robot and each duration (1, 2, 4, 8, 16 s) the figure-eight (0.2 m × 0.15 m,
-vertical yz plane, orientation fixed, from the home pose) is optimised in ``fixed`` mode
-(``--repeats`` times; the first call of each problem size also builds the NLP, reported
-separately as build time). Printed per row: blocks (10 ms knots, bucketed), median solve
-time and range, IPOPT iterations, build time, deviation (mm / deg, max over every 1 kHz
-command) and the validator's verdict. The time-optimal mode is run once on the
-figure-eight with ``--time-optimal`` (duration, deviation, solve time). JSON goes to
-``bench-output/offline_scaling.json``.
+vertical yz plane, orientation fixed, from the home pose) is optimised in ``fixed`` mode,
+and the 0.5 m line over 4 s (``--lines``). Each row is called ``--repeats`` + 1 times: the
+first call also builds the NLP of its problem size (once per robot and size; reported as
+``build`` and ``first call``), the others reuse it. Printed per row: blocks × ticks per
+block, the build time, the first call's wall time, the wall time per call after it
+(median and range: everything ``optimize_path`` does, from input checks and the IK seed
+through IPOPT to the 1 kHz reconstruction, the safe-limit check and the validator), the
+solver's share (median), IPOPT iterations and solves, deviation (mm / deg, max over every
+1 kHz command) and the validator's verdict. ``--q-init stream`` seeds from the streaming
+controller. The time-optimal mode is run once on the figure-eight with
+``--time-optimal``. JSON goes to ``bench-output/offline_scaling.json``.
 
     python benchmarks/offline_scaling.py [--robots fr3 panda] [--durations 1 2 4 8 16] [--repeats 3]
+                                         [--lines 4] [--ticks-per-block 50] [--q-init stream]
                                          [--solver ipopt|fatrop] [--time-optimal]
 """
 
@@ -30,21 +35,29 @@ from qpik.offline import optimize_path  # noqa: E402
 from qpik.robot import Robot  # noqa: E402
 
 
-def run_fixed(robot: Robot, duration: float, repeats: int, solver: str) -> dict:
-    t, poses = paths.figure_eight(paths.home_pose(robot), duration=duration)
+def run_fixed(robot: Robot, path: str, duration: float, repeats: int, solver: str, ticks_per_block: int,
+              q_init: str | None) -> dict:
+    """Optimise ``path`` ("figure-eight" or "line") over ``duration`` s ``repeats`` + 1 times."""
+    if path == "line":
+        t, poses = paths.line(paths.home_pose(robot), duration=duration)
+    else:
+        t, poses = paths.figure_eight(paths.home_pose(robot), duration=duration)
     q0 = paths.home_configuration(robot)
     walls, solves, results = [], [], []
     for _ in range(repeats + 1):  # the first call may build the solver of this size
         t0 = time.perf_counter()
-        res = optimize_path(robot, poses, q0, times=t, solver=solver, verbose=False)
+        res = optimize_path(robot, poses, q0, times=t, solver=solver, ticks_per_block=ticks_per_block,
+                            q_init=q_init, verbose=False)
         walls.append(time.perf_counter() - t0)
         solves.append(res.solve_time)
         results.append(res)
     res = results[-1]
-    return {"robot": robot.name, "duration": duration, "blocks": int(np.ceil(duration / 0.01)),
-            "solve_median": float(np.median(solves[1:])), "solve_min": float(np.min(solves[1:])),
-            "solve_max": float(np.max(solves[1:])), "wall_median": float(np.median(walls[1:])),
-            "build": results[0].build_time, "iterations": res.iterations, "status": res.status,
+    return {"robot": robot.name, "path": path, "duration": duration, "blocks": res.blocks,
+            "ticks_per_block": res.ticks_per_block, "q_init": q_init or "ik chain",
+            "build": results[0].build_time, "first_call": walls[0],
+            "wall_median": float(np.median(walls[1:])), "wall_min": float(np.min(walls[1:])),
+            "wall_max": float(np.max(walls[1:])), "solve_median": float(np.median(solves[1:])),
+            "iterations": res.iterations, "solves": res.solves, "status": res.status,
             "max_dev_mm": res.max_position_deviation * 1e3, "max_dev_deg": float(np.degrees(res.max_orientation_deviation)),
             "validator_ok": bool(res.report is not None and res.report.ok), "ok": res.ok}
 
@@ -66,18 +79,26 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--durations", nargs="+", type=float, default=[1.0, 2.0, 4.0, 8.0, 16.0])
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--solver", default="ipopt", choices=["ipopt", "fatrop"])
+    ap.add_argument("--lines", nargs="*", type=float, default=[4.0], help="durations (s) of the 0.5 m line")
+    ap.add_argument("--ticks-per-block", type=int, default=50)
+    ap.add_argument("--q-init", choices=["stream"], default=None, help="seed from the streaming controller")
     ap.add_argument("--time-optimal", action="store_true")
     ap.add_argument("--knots", type=int, default=200)
     args = ap.parse_args(argv)
     info = print_machine(machine_info())
-    rows = [run_fixed(Robot.load(name), d, args.repeats, args.solver) for name in args.robots for d in args.durations]
-    headers = ["robot", "duration (s)", "blocks", "solve median (s)", "solve min–max (s)", "wall median (s)",
-               "build (s)", "iterations", "max dev (mm)", "max dev (deg)", "validator", "ok"]
-    table = [[r["robot"], r["duration"], r["blocks"], f"{r['solve_median']:.3f}",
-              f"{r['solve_min']:.3f}–{r['solve_max']:.3f}", f"{r['wall_median']:.3f}", f"{r['build']:.2f}",
-              r["iterations"], f"{r['max_dev_mm']:.5f}", f"{r['max_dev_deg']:.5f}",
-              "ok" if r["validator_ok"] else "REJECTED", r["ok"]] for r in rows]
-    print_tables(f"qpik offline, fixed mode, figure-eight, solver {args.solver}", headers, table)
+    cases = [("figure-eight", d) for d in args.durations] + [("line", d) for d in args.lines]
+    rows = [run_fixed(Robot.load(name), path, d, args.repeats, args.solver, args.ticks_per_block, args.q_init)
+            for name in args.robots for path, d in cases]
+    headers = ["robot", "path", "duration (s)", "blocks × ticks", "build (s)", "first call (s)",
+               "wall per call, median (s)", "wall min–max (s)", "solver (s)", "iterations (solves)", "max dev (mm)",
+               "max dev (deg)", "validator", "ok"]
+    table = [[r["robot"], r["path"], r["duration"], f"{r['blocks']} × {r['ticks_per_block']}", f"{r['build']:.2f}",
+              f"{r['first_call']:.2f}", f"{r['wall_median']:.3f}", f"{r['wall_min']:.3f}–{r['wall_max']:.3f}",
+              f"{r['solve_median']:.3f}", f"{r['iterations']} ({r['solves']})", f"{r['max_dev_mm']:.5f}",
+              f"{r['max_dev_deg']:.5f}", "ok" if r["validator_ok"] else "REJECTED", r["ok"]] for r in rows]
+    print_tables(f"qpik offline, fixed mode, solver {args.solver}, seed {rows[0]['q_init'] if rows else ''}",
+                 headers, table, caption=f"median of {args.repeats} calls after the first; build once per robot "
+                                         "and problem size")
     timed = []
     if args.time_optimal:
         timed = [run_time_optimal(Robot.load(name), args.solver, args.knots) for name in args.robots]

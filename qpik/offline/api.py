@@ -337,7 +337,7 @@ class _Problem:
             duration=len(q) * DT, position_deviation=dev_p, orientation_deviation=dev_r, tolerance=(tol, rot_tol),
             solver=self.tr.solver_name, status=sol["status"], success=sol["success"], iterations=iterations,
             build_time=self.build_time, solve_time=solve_time, report=report, ok=ok, message="\n".join(msgs),
-            active_limits=active, excess=excess, solves=solves)
+            active_limits=active, excess=excess, solves=solves, blocks=a, ticks_per_block=int(self.block_ticks[0]))
 
     def active_limits(self, sol: dict[str, Any], count: int = 5) -> list[str]:
         """The constraints with the largest multipliers, named with their time and path sample."""

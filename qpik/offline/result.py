@@ -44,6 +44,8 @@ class OfflineResult:
     active_limits: list[str] = field(default_factory=list)
     excess: list[Excess] = field(default_factory=list)
     solves: int = 1
+    blocks: int = 0  # fixed mode: blocks of constant jerk the path was optimised on (0: not reported)
+    ticks_per_block: int = 0  # fixed mode: their length in 1 kHz ticks (the last one may be shorter)
 
     @property
     def max_position_deviation(self) -> float:
