@@ -181,3 +181,15 @@ def test_cli_optimize_time_optimal(fr3, tmp_path, capsys):
     assert "mode time_optimal" in text and "validator: ok" in text
     traj = load_joint_trajectory(out)
     assert check_trajectory(fr3, traj.commands, traj.q_start).ok
+
+
+def test_q_init_seeds_the_joint_path(fr3):
+    from qpik.offline.seed import ik_chain
+
+    q0 = paths.home_configuration(fr3)
+    poses = line(fr3)
+    sl = fr3.safe_joint_limits
+    q_init = ik_chain(fr3, poses, q0, sl.position_min, sl.position_max, 1e-7)
+    res = optimize_path(fr3, poses, q0, mode="time_optimal", knots=30, q_init=q_init, verbose=False)
+    assert_accepted(fr3, res, q0)
+    assert "elbow: joint 4 stays on the start side" in res.message

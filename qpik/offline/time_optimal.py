@@ -498,9 +498,12 @@ def _result(robot, path, law, sol, z, s, q, q_start, excess, report, tol, rot_to
     dev_p, dev_r = path.path_deviation(s_all, q)
     within = bool(dev_p.max() <= tol and dev_r.max() <= rot_tol)
     active = _active_limits(law, sol, z, slowed)
+    side = np.sign(q_start[3] - robot.q_elbow_flip) * (q[:, 3] - robot.q_elbow_flip)  # > 0: the start side
     messages = [f"timing NLP: {law.N} segments, {len(path.s_samples)} joint-path samples, {solves} solve(s); "
                 f"rounded up to whole ticks" + (f"; slowed uniformly by {slowed:.4f} to clear the 1 kHz check"
-                                                if slowed > 1 else "")]
+                                                if slowed > 1 else ""),
+                (f"elbow: joint 4 stays on the start side of q_elbow_flip (closest {side.min():.3f} rad)" if side.min() > 0
+                 else "elbow: joint 4 crosses q_elbow_flip") + "; joint 3's elbow rate limits are among the joint limits"]
     if not sol["success"]:
         messages.append(f"no timing found that meets every limit ({law.solver}: {sol['status']} after {sol['iterations']} "
                         f"iterations); most binding: " + "; ".join(active[:3]))

@@ -1,4 +1,4 @@
-"""The timing NLP: the fastest jerk-limited law s(t) along a fixed joint path (CasADi/IPOPT).
+"""The timing NLP: the fastest jerk-limited law s(t) along a fixed joint path (CasADi; FATROP or IPOPT).
 
 Grid: path parameters ``0 = s_0 < … < s_N = 1`` (numbers). Unknowns, scaled by a nominal
 duration ``T0`` (a parameter) so that all are of order one::
