@@ -32,7 +32,7 @@ from __future__ import annotations
 
 import math
 import sys
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -68,7 +68,6 @@ class _Bounds:
     node: np.ndarray
     mid: np.ndarray
     end: np.ndarray
-    notes: list[str] = field(default_factory=list)
 
 
 def optimize_time_optimal(robot: "Robot", poses: np.ndarray, q_start: np.ndarray, *, segments: int = 100,
@@ -126,6 +125,11 @@ def optimize_time_optimal(robot: "Robot", poses: np.ndarray, q_start: np.ndarray
                 break
         if not sol["success"] and best is not None:  # a refinement failed: keep the last solved law
             break
+        if not sol["success"] and law.torque:  # the recommended torque rows may be what fails: drop them
+            law.torque = False
+            law.notes.append(f"no timing found with the recommended torque and torque-rate limits as constraints "
+                             f"({sol['status']}); solved without them, the validator reports them")
+            continue
         z = sol["x"]
         s = law.sample(z)
         q = _commands(path, s)
@@ -146,7 +150,7 @@ def optimize_time_optimal(robot: "Robot", poses: np.ndarray, q_start: np.ndarray
         q = _commands(path, s)
         excess, report = _verify(robot, q_start, q, elbow_below)
     return _result(robot, path, law, sol, z, s, q, q_start, excess, report, tolerance, orientation_tolerance,
-                   build, solve_time, iterations, solves, slowed, bounds)
+                   build, solve_time, iterations, solves, slowed)
 
 
 # ---------------------------------------------------------------------------- joint path checks
@@ -202,6 +206,7 @@ class _TimingLaw:
 
     def __init__(self, robot: "Robot", path: JointPath, grid: np.ndarray, torque: bool):
         self.robot, self.path, self.grid, self.torque = robot, path, grid, torque
+        self.notes: list[str] = []
         self.N = len(grid) - 1
         self.right = path_derivatives(robot, path, grid, "right")  # q‴ of the piece after each node
         self.left = third_derivatives(robot, path, self.right, "left")  # … and before it
@@ -491,8 +496,10 @@ def _active_limits(law: _TimingLaw, sol: dict[str, Any], z: np.ndarray, slowed: 
     return out
 
 
-def _result(robot, path, law, sol, z, s, q, q_start, excess, report, tol, rot_tol, build, solve_time, iterations,
-            solves, slowed, bounds) -> OfflineResult:
+def _result(robot: "Robot", path: JointPath, law: _TimingLaw, sol: dict[str, Any], z: np.ndarray, s: np.ndarray,
+            q: np.ndarray, q_start: np.ndarray, excess: list[Excess], report: Any, tol: float, rot_tol: float,
+            build: float, solve_time: float, iterations: int, solves: int, slowed: float) -> OfflineResult:
+    """The :class:`OfflineResult` of the final law: deviations at every command, verdicts, messages."""
     dq, ddq, _ = differences(q_start, q, DT)
     s_all = np.concatenate([s, [1.0, 1.0]])
     dev_p, dev_r = path.path_deviation(s_all, q)
@@ -504,6 +511,7 @@ def _result(robot, path, law, sol, z, s, q, q_start, excess, report, tol, rot_to
                                                 if slowed > 1 else ""),
                 (f"elbow: joint 4 stays on the start side of q_elbow_flip (closest {side.min():.3f} rad)" if side.min() > 0
                  else "elbow: joint 4 crosses q_elbow_flip") + "; joint 3's elbow rate limits are among the joint limits"]
+    messages += law.notes
     if not sol["success"]:
         messages.append(f"no timing found that meets every limit ({law.solver}: {sol['status']} after {sol['iterations']} "
                         f"iterations); most binding: " + "; ".join(active[:3]))
