@@ -1,10 +1,14 @@
 """qpik: Cartesian targets to joint commands that a Franka Panda / FR3 always accepts."""
 
-from qpik.check import Report, check_trajectory
-from qpik.errors import ConfigError, InvalidTarget, QpikError, TrajectoryFileError
-from qpik.geometry import validate_pose
-from qpik.robot import Robot
-from qpik.stream import Command, Status, StreamingIK
+from qpik.kernel_cache import refresh_stale_kernels
+
+refresh_stale_kernels()  # before any compiled kernel is loaded from numba's disk cache
+
+from qpik.check import Report, check_trajectory  # noqa: E402
+from qpik.errors import ConfigError, InvalidTarget, QpikError, TrajectoryFileError  # noqa: E402
+from qpik.geometry import validate_pose  # noqa: E402
+from qpik.robot import Robot  # noqa: E402
+from qpik.stream import Command, Status, StreamingIK  # noqa: E402
 
 __all__ = ["Robot", "StreamingIK", "Command", "Status", "check_trajectory", "Report", "optimize_path", "OfflineResult",
            "validate_pose", "InvalidTarget", "ConfigError", "QpikError", "TrajectoryFileError"]

@@ -7,8 +7,9 @@ and of the rotation vector, base frame) is a triple integrator with
     |v| ≤ velocity, |a| ≤ acceleration, |jerk| ≤ jerk      (per axis: m or rad, per s^n).
 
 *Locked*: when landing exactly on the target at the next tick needs a jerk, acceleration and
-velocity inside those bounds, the reference does so (deadbeat: a smooth target is followed
-with zero lag). *Approaching* otherwise (a jump, an unreachable pose, noise): a cascade aims
+velocity inside those bounds, and staying on it the tick after (the target moving on at its
+last velocity and acceleration) needs a jerk inside the bound too, the reference does so (deadbeat: a smooth
+target is followed with zero lag). *Approaching* otherwise (a jump, an unreachable pose, noise): a cascade aims
 the relative approach speed at ``min(velocity, √(2 b |e|), k_p |e|)`` (b = half the
 acceleration bound), the acceleration at the velocity error (anticipating the jerk ramp) and
 the jerk at the acceleration error, each clipped to its bound.
@@ -63,6 +64,7 @@ class CartesianReference:
         self.velocity = np.zeros(6)
         self.acceleration = np.zeros(6)
         self.last_target = np.eye(4)  # the target of the previous update (valid once has_last)
+        self.target_velocity = np.zeros(6)  # its velocity estimate (0 when it jumped)
         self.has_last = False
         self.locked = True
 
@@ -77,7 +79,8 @@ class CartesianReference:
         lim = self.limits
         target = np.ascontiguousarray(target, dtype=float)
         self.locked = bool(_reference_step(self.position, self.rotation, self.velocity, self.acceleration,
-                                           self.last_target if self.has_last else target, self.has_last, target,
+                                           self.last_target if self.has_last else target, self.target_velocity,
+                                           self.has_last, target,
                                            lim.velocity, lim.acceleration, lim.jerk, lim.position_gain,
                                            lim.velocity_gain, self.dt))
         self.last_target[:, :] = target  # a copy: the caller may reuse its array
@@ -86,10 +89,11 @@ class CartesianReference:
 
 
 @numba.njit(cache=True)
-def _reference_step(position, rotation, velocity, acceleration, last_target, has_last, target,
+def _reference_step(position, rotation, velocity, acceleration, last_target, target_velocity_in, has_last, target,
                     v_max, a_max, j_max, position_gain, velocity_gain, dt):
     """One tick of the reference (module doc), updating position (3), rotation (3, 3),
-    velocity (6) and acceleration (6) in place; returns whether it is locked on the target."""
+    velocity (6), acceleration (6) and the target's velocity estimate (6) in place; returns
+    whether it is locked on the target."""
     e = np.empty(6)
     e[:3] = target[:3, 3] - position
     e[3:] = so3_log_kernel(np.ascontiguousarray(target[:3, :3]) @ rotation.T)
@@ -100,10 +104,20 @@ def _reference_step(position, rotation, velocity, acceleration, last_target, has
         step[3:] = so3_log_kernel(np.ascontiguousarray(target[:3, :3]) @ np.ascontiguousarray(last_target[:3, :3]).T) / dt
         if np.all(np.abs(step) <= v_max):
             target_velocity = step
+    target_acceleration = (target_velocity - target_velocity_in) / dt
+    if not np.all(np.abs(target_acceleration) <= a_max):
+        target_acceleration[:] = 0.0
+    target_velocity_in[:] = target_velocity
     jerk = (e - velocity * dt - acceleration * dt * dt) / dt**3  # lands exactly on the target next tick
     a_next = acceleration + jerk * dt
+    v_land = a_next * dt + velocity
+    # ... and can stay on it: the tick after, a target moving on with velocity u and
+    # acceleration α needs jerk (u − v_land)/dt² + (α − a_next)/dt. Without this check a
+    # landing with the wrong velocity overshoots and re-locks forever (a µm limit cycle at a
+    # still target); on a smooth target that is being tracked the term is ≈ 0.
+    jerk_after = (target_velocity - v_land) / (dt * dt) + (target_acceleration - a_next) / dt
     locked = np.all(np.abs(jerk) <= j_max) and np.all(np.abs(a_next) <= a_max) \
-        and np.all(np.abs(a_next * dt + velocity) <= v_max)
+        and np.all(np.abs(v_land) <= v_max) and np.all(np.abs(jerk_after) <= j_max)
     if not locked:
         for i in range(6):
             speed = min(v_max[i], math.sqrt(2.0 * 0.5 * a_max[i] * abs(e[i])), position_gain * abs(e[i]))

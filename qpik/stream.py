@@ -229,7 +229,7 @@ class StreamingIK:
         b = self.bounds
         flags = tk.prepare_tick(mode, s.q, s.v, s.a, pose0, J, M, tau_free, self.torque_prev, self._target,
                                 ref.position, ref.rotation, ref.velocity, ref.acceleration, ref.last_target,
-                                ref.has_last, h.position, h.rotation, h.velocity, h.acceleration, self._joint,
+                                ref.target_velocity, ref.has_last, h.position, h.rotation, h.velocity, h.acceleration, self._joint,
                                 b.sides, b.has_curve, b.tables, ENVELOPE_GRID, self._cartesian, self._task_weights,
                                 self._tuning, self.enforce_torque, self._P, self._qv, self._A, self._lo, self._hi,
                                 self._lower, self._upper, self._restricted)
@@ -450,7 +450,8 @@ def _warm_up_kernels(ik: "StreamingIK") -> None:
     pose = ik.kin.fk(s.q, ik.frame)
     pose_problem(pose)
     hist = tuple(x.copy() for x in (h.position, h.rotation, h.velocity, h.acceleration))
-    refs = tuple(x.copy() for x in (ref.position, ref.rotation, ref.velocity, ref.acceleration, ref.last_target))
+    refs = tuple(x.copy() for x in (ref.position, ref.rotation, ref.velocity, ref.acceleration, ref.last_target,
+                                    ref.target_velocity))
     q0, v0 = s.q.copy(), s.v.copy()
     tk.predict(s.q, s.v, s.a, ik.dt, q0, v0)
     pose0, J, M, tau = ik.kin.prediction_terms(q0, v0, s.a, ik._frame_id)

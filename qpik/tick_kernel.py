@@ -67,7 +67,8 @@ def predict(q, v, a, dt, q0, v0):
 
 @numba.njit(cache=True)
 def prepare_tick(mode, q, v, a, pose0, J, M, tau_free, torque_prev, target,
-                 ref_position, ref_rotation, ref_velocity, ref_acceleration, ref_last_target, ref_has_last,
+                 ref_position, ref_rotation, ref_velocity, ref_acceleration, ref_last_target, ref_target_velocity,
+                 ref_has_last,
                  hist_position, hist_rotation, hist_velocity, hist_acceleration,
                  joint, sides, has_curve, tables, grid, cartesian, task_weights, tuning, enforce_torque,
                  P, qv, A, lo, hi, lower, upper, restricted):
@@ -119,7 +120,8 @@ def prepare_tick(mode, q, v, a, pose0, J, M, tau_free, torque_prev, target,
     damping = np.empty(n)
     if mode == TRACK:
         last = ref_last_target if ref_has_last else target
-        if _reference_step(ref_position, ref_rotation, ref_velocity, ref_acceleration, last, ref_has_last, target,
+        if _reference_step(ref_position, ref_rotation, ref_velocity, ref_acceleration, last, ref_target_velocity,
+                           ref_has_last, target,
                            cartesian[R_VELOCITY], cartesian[R_ACCELERATION], cartesian[R_JERK],
                            tuning[T_REF_POSITION_GAIN], tuning[T_REF_VELOCITY_GAIN], dt):
             flags |= LOCKED
