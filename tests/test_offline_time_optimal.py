@@ -193,3 +193,18 @@ def test_q_init_seeds_the_joint_path(fr3):
     res = optimize_path(fr3, poses, q0, mode="time_optimal", knots=30, q_init=q_init, verbose=False)
     assert_accepted(fr3, res, q0)
     assert "elbow: joint 4 stays on the start side" in res.message
+
+
+def test_zero_velocity_bound_along_the_path_names_sample_and_limit(monkeypatch):
+    robot = qpik.Robot.load("fr3")
+    bounds = robot.velocity_bounds
+
+    def no_positive_velocity(q, safe=False):  # a (hypothetical) robot whose bounds forbid moving up
+        lower, upper = bounds(q, safe)
+        return lower, upper * 0.0
+
+    monkeypatch.setattr(robot, "velocity_bounds", no_positive_velocity)
+    res = optimize_path(robot, line(robot), paths.home_configuration(robot), mode="time_optimal", knots=30,
+                        verbose=False)
+    assert not res.ok and len(res.q) == 0
+    assert "path sample" in res.message and "joint velocity joint" in res.message

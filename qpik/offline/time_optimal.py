@@ -104,6 +104,12 @@ def optimize_time_optimal(robot: "Robot", poses: np.ndarray, q_start: np.ndarray
     grid = timing_grid(robot, path, segments)
     law = _TimingLaw(robot, path, grid, torque)
     law.solver = solver
+    stuck = np.flatnonzero(law.cap[1:-1] <= 0) + 1
+    if len(stuck):
+        n = int(stuck[0])
+        return _failed(robot, q_start, tolerance, orientation_tolerance,
+                       f"no timing can follow this path: at path sample {int(path.sample_of(grid[n:n + 1])[0])} "
+                       f"(s = {grid[n]:.4f}) the {law.cap_name[n]} bound is zero in the direction of motion")
     bounds = law.initial_bounds(1.0 - margin)
     z = law.initial_guess()
     build, solve_time, iterations, solves = 0.0, 0.0, 0, 0
@@ -312,7 +318,8 @@ class _TimingLaw:
         velocity, acceleration and jerk rows at every node (ratios at T = 1 s scaled by T, T², T³)."""
         r = self.right
         v, a, j = self.v0, self.a0, np.append(self.j0, 0.0)
-        r_vel = np.max(v / self.cap)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            r_vel = np.max(v / self.cap)
         acc = np.abs(r.dq * a[:, None] + r.ddq * (v**2)[:, None]) / self.acc
         jerk = np.abs(r.dq * j[:, None] + 3 * r.ddq * (v * a)[:, None] + r.dddq * (v**3)[:, None]) / self.jerk
         return float(max(r_vel, math.sqrt(acc.max()), jerk.max() ** (1 / 3), 1e-3))
@@ -400,12 +407,15 @@ class _TimingLaw:
         for (kind, index, m), factor in factors.items():
             if kind == "velocity":
                 b.velocity[m] *= factor
-            elif kind == "node":
+            elif kind == "node":  # a row left out as unreachable is put back where it was exceeded
                 b.node[m, index] *= factor
+                self.inactive_node[m, index] = False
                 if m < self.N:
                     b.mid[m, index] *= factor
+                    self.inactive_mid[m, index] = False
             else:
                 b.end[m, :, index] *= factor
+                self.inactive_end[m, :, index] = False
         return bool(factors)
 
 
