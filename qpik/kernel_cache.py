@@ -19,9 +19,11 @@ from types import ModuleType
 from numba.core.caching import FunctionCache
 from numba.core.registry import CPUDispatcher
 
+# checked at `import qpik` (the streaming controller's kernels) ...
 KERNEL_MODULES = ("qpik.geometry", "qpik.reference", "qpik.qp", "qpik.tick_kernel", "qpik.limits.kernels",
                   "qpik.limits.cartesian", "qpik.limits.torque")
-STAMP_NAME = "qpik-kernel-sources.sha256"
+# ... and at `import qpik.offline` (which alone pulls in CasADi); geometry is a callee of both
+OFFLINE_KERNEL_MODULES = ("qpik.geometry", "qpik.offline.seed", "qpik.offline.compliance")
 
 
 def cached_kernels(modules: list[ModuleType]) -> list[CPUDispatcher]:
@@ -32,13 +34,15 @@ def cached_kernels(modules: list[ModuleType]) -> list[CPUDispatcher]:
 
 def refresh_stale_kernels(module_names: tuple[str, ...] = KERNEL_MODULES) -> bool:
     """Flush every cached kernel of ``module_names`` if any of their source files changed
-    since the last check (SHA-256 over all of them). Returns whether it flushed."""
+    since the last check (SHA-256 over all of them, one stamp per set of modules). Returns
+    whether it flushed."""
     modules = [importlib.import_module(name) for name in module_names]
     digest = hashlib.sha256(b"".join(Path(m.__file__).read_bytes() for m in modules)).hexdigest()
     kernels = cached_kernels(modules)
     if not kernels:
         return False
-    stamp = Path(kernels[0]._cache._cache_path) / STAMP_NAME
+    set_name = hashlib.sha256(" ".join(module_names).encode()).hexdigest()[:12]
+    stamp = Path(kernels[0]._cache._cache_path) / f"qpik-kernel-sources-{set_name}.sha256"
     try:
         if stamp.read_text() == digest:
             return False

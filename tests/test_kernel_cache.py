@@ -8,7 +8,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from qpik.kernel_cache import KERNEL_MODULES, cached_kernels
+from qpik.kernel_cache import KERNEL_MODULES, OFFLINE_KERNEL_MODULES, cached_kernels
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -18,8 +18,8 @@ def test_every_module_with_cached_kernels_is_fingerprinted():
     for path in (ROOT / "qpik").rglob("*.py"):
         if re.search(r"^@numba\.njit\(cache=True\)", path.read_text(), flags=re.M):
             decorated.add(".".join(path.relative_to(ROOT).with_suffix("").parts))
-    assert decorated == set(KERNEL_MODULES)
-    for name in KERNEL_MODULES:
+    assert decorated == set(KERNEL_MODULES) | set(OFFLINE_KERNEL_MODULES)
+    for name in KERNEL_MODULES + OFFLINE_KERNEL_MODULES:
         assert cached_kernels([importlib.import_module(name)]), name
 
 
