@@ -18,7 +18,9 @@ def test_every_module_with_cached_kernels_is_fingerprinted():
     for path in (ROOT / "qpik").rglob("*.py"):
         if re.search(r"^@numba\.njit\(cache=True\)", path.read_text(), flags=re.M):
             decorated.add(".".join(path.relative_to(ROOT).with_suffix("").parts))
-    assert decorated == set(KERNEL_MODULES) | set(OFFLINE_KERNEL_MODULES)
+    listed = set(KERNEL_MODULES) | set(OFFLINE_KERNEL_MODULES)
+    assert decorated == listed, (f"modules with cached numba kernels not listed in qpik/kernel_cache.py: "
+                                 f"{sorted(decorated - listed)}; listed without kernels: {sorted(listed - decorated)}")
     for name in KERNEL_MODULES + OFFLINE_KERNEL_MODULES:
         assert cached_kernels([importlib.import_module(name)]), name
 
