@@ -42,8 +42,8 @@ from qpik.offline.integration import differences
 from qpik.offline.joint_path import JointPath
 from qpik.offline.path_derivatives import PathDerivatives, path_derivatives, third_derivatives
 from qpik.offline.result import OfflineResult
-from qpik.offline.timing import (DYN_ROWS, END_ROWS, NODE_ROWS, NORM_ROWS, SEGMENT_ROWS, SOLVER_VARIANTS,
-                                 timing_problem)
+from qpik.offline.timing import (DYN_ROWS, END_ROWS, NODE_ROWS, NORM_ROWS, REST_ROWS, SEGMENT_ROWS,
+                                 SOLVER_VARIANTS, timing_problem)
 
 if TYPE_CHECKING:
     from qpik.robot import Robot
@@ -53,6 +53,7 @@ MODE = "time_optimal"
 JOINT_PATH_SAMPLES = 200
 MIN_SEGMENT = 1e-4  # lower bound of a scaled segment duration H (h ≥ 1e-4 T0/N)
 SLOW_DOWN_ROUNDS = 5
+SLOW_DOWN_INSTEAD = 0.01  # a uniform slow-down by at most this fraction replaces a re-solve (measured: saves the second solve on both figure-eights, costs <= 0.5 % of duration)
 NODE_NAMES = ([f"joint acceleration joint {i}" for i in range(1, 8)] + ["Cartesian translation acceleration",
               "Cartesian rotation acceleration"] + [f"torque joint {i}" for i in range(1, 8)])
 END_NAMES = ([f"joint jerk joint {i}" for i in range(1, 8)] + ["Cartesian translation jerk", "Cartesian rotation jerk"]
@@ -142,7 +143,8 @@ def optimize_time_optimal(robot: "Robot", poses: np.ndarray, q_start: np.ndarray
         excess, report = _verify(robot, q_start, q, elbow_below)
         if sol["success"]:
             best = (sol, s, q, excess, report)
-        if not sol["success"] or not excess or solves > max_refinements or not law.tighten(bounds, excess, s):
+        if (not sol["success"] or not excess or solves > max_refinements
+                or _slow_down_factor(excess) <= 1 + SLOW_DOWN_INSTEAD or not law.tighten(bounds, excess, s)):
             break
     if best is not None:
         sol, s, q, excess, report = best
@@ -344,8 +346,7 @@ class _TimingLaw:
         lo[0::4] = 0.0
         hi[0::4] = b.velocity * self.cap * self.T0
         lo[3::4], hi[3::4] = MIN_SEGMENT, 1e3
-        for k in (0, 4 * N):  # rest at both ends
-            lo[k:k + 2] = hi[k:k + 2] = 0.0
+        lo[[0, 4 * N]] = -np.inf  # rest at both ends: equality rows of the NLP
         return lo, hi
 
     def row_bounds(self, b: _Bounds) -> tuple[np.ndarray, np.ndarray]:
@@ -361,7 +362,9 @@ class _TimingLaw:
             lo[inactive], hi[inactive] = -np.inf, np.inf
         segment_hi = np.hstack([np.zeros((N, DYN_ROWS)), node_hi[:-1], mid_hi, end_hi.reshape(N, 2 * END_ROWS)])
         segment_lo = np.hstack([np.zeros((N, DYN_ROWS)), node_lo[:-1], mid_lo, end_lo.reshape(N, 2 * END_ROWS)])
-        return (np.concatenate([segment_lo.ravel(), node_lo[-1]]), np.concatenate([segment_hi.ravel(), node_hi[-1]]))
+        rest = np.zeros(REST_ROWS)
+        return (np.concatenate([rest, segment_lo.ravel(), node_lo[-1], rest]),
+                np.concatenate([rest, segment_hi.ravel(), node_hi[-1], rest]))
 
     # -- the solution as a law s(t)
     def unpack(self, z: np.ndarray, slowed: float = 1.0) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -480,7 +483,7 @@ def _active_limits(law: _TimingLaw, sol: dict[str, Any], z: np.ndarray, slowed: 
     """The constraints with the largest multipliers, named with their time and path sample."""
     N = law.N
     times = law.node_times(z, slowed)
-    lam = np.abs(sol["lam_g"])
+    lam = np.abs(sol["lam_g"][REST_ROWS:-REST_ROWS])
     rows = []
     body = lam[:N * SEGMENT_ROWS].reshape(N, SEGMENT_ROWS)
     node = np.vstack([body[:, DYN_ROWS:DYN_ROWS + NODE_ROWS], lam[N * SEGMENT_ROWS:][None]])

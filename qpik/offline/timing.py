@@ -47,6 +47,7 @@ END_PARAMS = 60  # q′ q″ q‴ (21) /J, p′ p″ p‴ (9) /J_t, w w′ w″ 
 NODE_ROWS = 16  # 7 joint acceleration, translation, rotation, 7 torque
 END_ROWS = 16  # 7 joint jerk, translation, rotation, 7 torque rate
 DYN_ROWS = 3
+REST_ROWS = 2  # ṡ = s̈ = 0, first and last rows
 SEGMENT_ROWS = DYN_ROWS + 2 * NODE_ROWS + 2 * END_ROWS  # rows of segment n: dynamics, node n, middle, both ends
 NORM_ROWS = (7, 8)  # rows within a node/end block that are squared norms (bound r²)
 _CACHE: dict[tuple, "TimingProblem"] = {}
@@ -79,9 +80,9 @@ class TimingProblem:
     """The timing NLP on ``N`` segments, built once; :meth:`solve` runs IPOPT on a path's numbers.
 
     Variable layout (length 4N + 2): ``[v_0, a_0, j_0, H_0, v_1, …, v_N, a_N]``. Constraint
-    layout per segment n: 3 dynamics rows, the 16 acceleration rows of node n, the 16 at its
-    middle, the 16 jerk rows at its start, the 16 at its end; then the 16 acceleration rows
-    of node N."""
+    layout: ``v_0, a_0`` (rest), then per segment n: 3 dynamics rows, the 16 acceleration rows
+    of node n, the 16 at its middle, the 16 jerk rows at its start, the 16 at its end; then
+    the 16 acceleration rows of node N and ``v_N, a_N`` (rest)."""
 
     def __init__(self, n_segments: int, max_iterations: int = 300, solver: str = "ipopt", variant: int = 0):
         t0 = time.perf_counter()
@@ -95,7 +96,8 @@ class TimingProblem:
         end_c = ca.SX.sym("end", END_PARAMS, N)
         v, a = z[0::4], z[1::4]
         j, H = z[2::4], z[3::4]
-        rows = []
+        rows = [v[0], a[0]]  # at rest at the start (equality rows, not fixed variable bounds: FATROP
+        # reported a rank-deficient constraint Jacobian and stalled with the rest as bounds)
         for n in range(N):
             # stage n holds every row of segment n as a function of (x_n, u_n) only (the
             # stage-wise form FATROP needs): the end state through the dynamics
@@ -107,7 +109,7 @@ class TimingProblem:
             rows += [v[n + 1] - v_end, a[n + 1] - a_end, N * (h * v[n] + h**2 * a[n] / 2 + h**3 * j[n] / 6) - ds[n],
                      _node_rows(v[n], a[n], node_c[:, n]), _node_rows(v_mid, a_mid, mid_c[:, n]), _end_rows(v[n], a[n], j[n], start_c[:, n]),
                      _end_rows(v_end, a_end, j[n], end_c[:, n])]
-        rows.append(_node_rows(v[N], a[N], node_c[:, N]))
+        rows += [_node_rows(v[N], a[N], node_c[:, N]), v[N], a[N]]  # … and at rest at the end
         g = ca.vertcat(*rows)
         p = ca.vertcat(ds, ca.vec(node_c), ca.vec(mid_c), ca.vec(start_c), ca.vec(end_c))
         self.n_x, self.n_g, self.n_p = z.numel(), g.numel(), p.numel()
@@ -121,9 +123,10 @@ class TimingProblem:
         elif solver == "fatrop":
             stage = np.zeros(SEGMENT_ROWS, bool)
             stage[:DYN_ROWS] = True
+            rest = np.ones(REST_ROWS, bool)
             options = {"print_time": False, "structure_detection": "auto", "fatrop.print_level": 0,
                        "fatrop.tol": 1e-8, "fatrop.max_iter": int(max_iterations),
-                       "equality": np.concatenate([np.tile(stage, N), np.zeros(NODE_ROWS, bool)]).tolist()}
+                       "equality": np.concatenate([rest, np.tile(stage, N), np.zeros(NODE_ROWS, bool), rest]).tolist()}
         else:
             raise ValueError(f"unknown solver {solver!r}; use 'ipopt' or 'fatrop'")
         options.update(SOLVER_VARIANTS[solver][variant])
