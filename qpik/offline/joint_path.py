@@ -32,8 +32,12 @@ class CubicSpline:
         y(t) = y_i + b_i t + M_i t²/2 + (M_{i+1} − M_i) t³/(6 h_i),
         b_i  = (y_{i+1} − y_i)/h_i − h_i (2 M_i + M_{i+1})/6.
 
-    ``M`` solves the continuity of y′ at the interior knots and the not-a-knot conditions
-    (y‴ continuous at ``x_1`` and ``x_{n−1}``)."""
+    ``M`` solves the continuity of y′ at the interior knots,
+    ``h_{i−1} M_{i−1} + 2(h_{i−1} + h_i) M_i + h_i M_{i+1} = 6 (slope_i − slope_{i−1})``, and the
+    not-a-knot conditions (y‴ continuous at ``x_1`` and ``x_{n−1}``), which give
+    ``M_0 = (1 + h_0/h_1) M_1 − (h_0/h_1) M_2`` and its mirror for ``M_n``; substituted into
+    the first and last interior rows they leave a tridiagonal system for ``M_1 … M_{n−1}``,
+    solved by forward elimination and back substitution (O(n), no dense solve)."""
 
     def __init__(self, x: np.ndarray, y: np.ndarray):
         x = np.asarray(x, dtype=float)
@@ -43,18 +47,27 @@ class CubicSpline:
         n = len(x) - 1
         h = np.diff(x)
         slope = np.diff(y, axis=0) / h[:, None]
-        A = np.zeros((n + 1, n + 1))
-        rhs = np.zeros((n + 1,) + y.shape[1:])
-        for i in range(1, n):
-            A[i, i - 1:i + 2] = h[i - 1], 2 * (h[i - 1] + h[i]), h[i]
-            rhs[i] = 6 * (slope[i] - slope[i - 1])
-        # not-a-knot: (M1 − M0)/h0 = (M2 − M1)/h1 and the same at the far end
-        A[0, :3] = 1 / h[0], -1 / h[0] - 1 / h[1], 1 / h[1]
-        A[n, n - 2:] = 1 / h[n - 2], -1 / h[n - 2] - 1 / h[n - 1], 1 / h[n - 1]
-        self.x, self.y, self.h = x, y, h
-        self.M = np.linalg.solve(A, rhs)
-        self.b = slope - h[:, None] * (2 * self.M[:-1] + self.M[1:]) / 6
-        self.d3 = np.diff(self.M, axis=0) / h[:, None]  # y‴ on each piece
+        lower, diag, upper = h[1:-1].copy(), 2 * (h[:-1] + h[1:]), h[1:-1].copy()  # rows i = 1 … n−1
+        rhs = 6 * np.diff(slope, axis=0)
+        diag[0] += h[0] * (1 + h[0] / h[1])
+        upper[0] -= h[0] ** 2 / h[1]
+        diag[-1] += h[-1] * (1 + h[-1] / h[-2])
+        lower[-1] -= h[-1] ** 2 / h[-2]
+        for i in range(1, n - 1):  # forward elimination
+            w = lower[i - 1] / diag[i - 1]
+            diag[i] -= w * upper[i - 1]
+            rhs[i] -= w * rhs[i - 1]
+        inner = np.empty_like(rhs)
+        inner[-1] = rhs[-1] / diag[-1]
+        for i in range(n - 3, -1, -1):  # back substitution
+            inner[i] = (rhs[i] - upper[i] * inner[i + 1]) / diag[i]
+        M = np.empty_like(y)
+        M[1:n] = inner
+        M[0] = (1 + h[0] / h[1]) * inner[0] - h[0] / h[1] * inner[1]
+        M[n] = (1 + h[-1] / h[-2]) * inner[-1] - h[-1] / h[-2] * inner[-2]
+        self.x, self.y, self.h, self.M = x, y, h, M
+        self.b = slope - h[:, None] * (2 * M[:-1] + M[1:]) / 6
+        self.d3 = np.diff(M, axis=0) / h[:, None]  # y‴ on each piece
 
     def piece(self, s: np.ndarray, side: str = "right") -> np.ndarray:
         """Index of the piece holding each ``s``; at a knot, ``side`` picks the piece after
