@@ -155,6 +155,8 @@ def test_bad_arguments_are_rejected(fr3):
     q0 = paths.home_configuration(fr3)
     with pytest.raises(ValueError, match="q_init"):
         optimize_path(fr3, line(fr3), q0, mode="time_optimal", q_init=np.zeros((3, 7)), verbose=False)
+    with pytest.raises(ValueError, match="fixed-mode seed"):
+        optimize_path(fr3, line(fr3), q0, mode="time_optimal", q_init="stream", verbose=False)
     with pytest.raises(ValueError, match="knots"):
         optimize_path(fr3, line(fr3), q0, mode="time_optimal", knots=2, verbose=False)
 

@@ -93,6 +93,8 @@ def optimize_time_optimal(robot: "Robot", poses: np.ndarray, q_start: np.ndarray
         raise ValueError(f"unknown timing solver {solver!r}; use 'fatrop' or 'ipopt'")
     if not 0 <= margin < 0.5:
         raise ValueError("margin (timing_margin) must be in [0, 0.5)")
+    if isinstance(q_init, str):
+        raise ValueError(f"q_init={q_init!r} is a fixed-mode seed; time-optimal mode takes N×7 joint angles")
     if q_init is not None:
         q_init = np.asarray(q_init, dtype=float)
         if q_init.shape != (len(poses), 7) or not np.all(np.isfinite(q_init)):
