@@ -246,12 +246,15 @@ class _Problem:
             U[n] = np.concatenate([jerk, [ticks[n]]])
         return self.tr.pack(X, U)
 
-    def solve(self, w0: np.ndarray, verbose: bool, label: str) -> dict[str, Any]:
+    def solve(self, w0: np.ndarray, verbose: bool, label: str, warm: dict[str, Any] | None = None) -> dict[str, Any]:
+        """Solve from ``w0``; ``warm``: a previous solution of this problem whose multipliers start the solve."""
         lbx = self.tr.pack(self.X_lo, self.U_lo)
         ubx = self.tr.pack(self.X_hi, self.U_hi)
         lbg = self.tr.pack_g(self.G_lo, self.T_lo)
         ubg = self.tr.pack_g(self.G_hi, self.T_hi)
-        return self.tr.solve(w0, self.params, self.weights, lbx, ubx, lbg, ubg, verbose=verbose, label=label)
+        lam = (warm["lam_x"], warm["lam_g"]) if warm is not None else (None, None)
+        return self.tr.solve(w0, self.params, self.weights, lbx, ubx, lbg, ubg, verbose=verbose, label=label,
+                             lam_x0=lam[0], lam_g0=lam[1])
 
     # -- verdicts
     def deviations(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -436,8 +439,9 @@ class _FixedProblem(_Problem):
         w0 = self.initial_guess(self.block_ticks)
         total_time, total_iter, solves, relaxed = 0.0, 0, 0, 0
         best: OfflineResult | None = None
+        warm: dict[str, Any] | None = None  # the solution a refinement re-solve starts from
         while True:
-            sol = self.solve(w0, verbose, "qpik optimize (fixed)")
+            sol = self.solve(w0, verbose, "qpik optimize (fixed)", warm)
             total_time += sol["time"]
             total_iter += sol["iterations"]
             solves += 1
@@ -465,7 +469,7 @@ class _FixedProblem(_Problem):
             if not needs or not self.tighten(result.excess, result.position_deviation, result.orientation_deviation,
                                              tol, rot_tol, result.q, result.dq):
                 return result
-            w0 = sol["x"]
+            w0, warm = sol["x"], sol
 
 
 def _validate(robot: "Robot", q: np.ndarray, q_start: np.ndarray) -> Any:

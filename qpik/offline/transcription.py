@@ -156,6 +156,8 @@ class Transcription:
         elif solver == "fatrop":
             opts = {"print_time": False, "structure_detection": "auto", "fatrop.print_level": 0,
                     "fatrop.tol": 1e-8, "fatrop.max_iter": 300}
+            if warm:  # measured: FR3 8 s figure-eight 3 iterations (was 50 in 2 solves), 4 s line 2 (was 82)
+                opts.update({"expand": True, "fatrop.tol": 1e-6, "fatrop.mu_init": 1e-6})
         else:
             raise ValueError(f"unknown solver {solver!r}; use 'ipopt' or 'fatrop'")
         opts.update(extra)
@@ -184,14 +186,21 @@ class Transcription:
                                np.asarray(terminal, dtype=float) / self.g_scale[NX + N_VEL:]])
 
     def solve(self, w0: np.ndarray, params: np.ndarray, weights: np.ndarray, lbx: np.ndarray, ubx: np.ndarray,
-              lbg: np.ndarray, ubg: np.ndarray, verbose: bool = False, label: str = "qpik optimize") -> dict[str, Any]:
+              lbg: np.ndarray, ubg: np.ndarray, verbose: bool = False, label: str = "qpik optimize",
+              lam_x0: np.ndarray | None = None, lam_g0: np.ndarray | None = None) -> dict[str, Any]:
         """Run the solver; ``params`` is (K+1)×28 (see the stage layout), ``weights`` (posture, jerk).
+        ``lam_x0``/``lam_g0``: starting multipliers (a warm-started IPOPT uses them; default 0).
         With ``verbose`` (IPOPT only) one progress line on stderr is updated every iteration."""
         p = np.concatenate([np.asarray(params, dtype=float).ravel(), weights])
         if self.progress is not None:
             self.progress.start(lbg, ubg, verbose, label)
         t0 = time.perf_counter()
-        sol = self.solver(x0=w0, p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg)
+        start = {"x0": w0}
+        if lam_x0 is not None:
+            start["lam_x0"] = lam_x0
+        if lam_g0 is not None:
+            start["lam_g0"] = lam_g0
+        sol = self.solver(p=p, lbx=lbx, ubx=ubx, lbg=lbg, ubg=ubg, **start)
         elapsed = time.perf_counter() - t0
         if self.progress is not None:
             self.progress.finish()
