@@ -11,7 +11,7 @@ import qpik
 from qpik import paths
 from qpik.check import check_trajectory
 from qpik.offline import InvalidTiming, PathUnreachable, optimize_path
-from qpik.offline.api import bucket
+from qpik.offline.api import block_layout, bucket
 from qpik.offline.integration import advance, differences, fit_jerks, reconstruct
 from qpik.offline.symbolic import fk_function
 
@@ -79,16 +79,12 @@ def test_problem_sizes_are_filled_by_blocks_of_at_most_the_requested_length():
     assert sorted(set(sizes))[:9] == [10, 14, 20, 28, 40, 57, 80, 113, 160]
     for n, size in zip(range(1, 700), sizes):
         assert size >= n and (size <= 10 or size < 1.5 * n)
-    from qpik.offline.api import _FixedProblem
-
-    fr3 = qpik.Robot.load("fr3")
-    q0 = paths.home_configuration(fr3)
-    for duration, per_block in ((8.0, 50), (4.0, 50), (1.3, 50), (0.3, 50), (2.0, 20)):
-        t, poses = paths.line(paths.home_pose(fr3), displacement=(0.0, 0.05, 0.0), duration=duration)
-        p = _FixedProblem(fr3, poses[::10], t[::10], q0, per_block, "ipopt", 300)
-        total = round(duration / 1e-3)
-        assert p.M <= per_block and p.block_ticks[:p.active_blocks].sum() == total
-        assert p.K - p.active_blocks <= max(1, 0.45 * p.active_blocks)  # few rest blocks (√2 steps)
+    for ticks in list(range(1, 3000, 7)) + [4000, 8000, 16000]:
+        for per_block in (20, 50, 100):
+            size, M, needed = block_layout(ticks, per_block)
+            assert M <= per_block and needed <= size and (needed - 1) * M < ticks <= needed * M
+            assert size - needed <= max(1, 0.45 * needed) or ticks < size  # few rest blocks (√2 steps)
+    assert block_layout(8000, 50) == (160, 50, 160) and block_layout(4000, 50) == (80, 50, 80)
 
 
 @pytest.mark.parametrize("name", ["fr3", "panda"])
@@ -144,6 +140,16 @@ def test_too_fast_timing_stays_compliant_and_names_the_limit(fr3):
     assert res.max_position_deviation > 1e-4 and not res.ok
     assert res.active_limits and "limited by" in res.message
     assert any(word in res.active_limits[0] for word in ("acceleration", "jerk", "velocity"))
+
+
+def test_figure_eight_at_a_quarter_of_its_duration_stays_compliant(fr3):
+    # 2 s: the Cartesian rotation acceleration between knots needs re-solves beyond max_refinements
+    t, poses = paths.figure_eight(paths.home_pose(fr3), duration=2.0)
+    q0 = paths.home_configuration(fr3)
+    res = optimize_path(fr3, poses, q0, times=t, verbose=False)
+    assert check_trajectory(fr3, res.q, q0).ok and res.report.ok
+    assert not res.excess and not res.ok
+    assert res.max_position_deviation > 1e-3 and "exact tracking is limited by: joint acceleration" in res.message
 
 
 def test_bad_input_is_rejected_at_the_boundary(fr3):

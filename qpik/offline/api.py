@@ -41,6 +41,9 @@ DT = 1e-3
 FIXED, TIME_OPTIMAL = "fixed", "time_optimal"
 _CACHE: dict[tuple, Transcription] = {}
 RELAXED_TRACKING = (1e-2, 1e-2)  # tracking weight factors of the re-solves after failed fixed-mode solves
+# re-solves beyond max_refinements while the 1 kHz samples still exceed a safe limit (FR3 2 s
+# figure-eight: compliant after 5 refinements, its Cartesian rotation acceleration 17-19 rad/s² before)
+COMPLIANCE_RESOLVES = 5
 
 
 def transcription(robot: "Robot", n_blocks: int, solver: str = "ipopt", max_iterations: int = 300,
@@ -67,6 +70,16 @@ def bucket(n: int, smallest: int = 10) -> int:
     return round(smallest * 2 ** (k / 2))
 
 
+def block_layout(ticks: int, ticks_per_block: int) -> tuple[int, int, int]:
+    """``(size, M, needed)`` for a fixed-mode path of ``ticks`` 1 kHz ticks: the problem size
+    ``size = bucket(⌈ticks / ticks_per_block⌉)`` (blocks), the block length ``M = ⌈ticks / size⌉ ≤
+    ticks_per_block`` that fills it, and the ``needed = ⌈ticks / M⌉ ≤ size`` blocks the path
+    takes (the last one ends with the path; the rest, if any, are at rest)."""
+    size = bucket(math.ceil(ticks / ticks_per_block))
+    M = math.ceil(ticks / size)
+    return size, M, math.ceil(ticks / M)
+
+
 def optimize_path(robot: "Robot", poses: Any, q_start: Any, times: Any = None, mode: str = FIXED, *,
                   tolerance: float = 1e-4, orientation_tolerance: float = math.radians(0.05),
                   ticks_per_block: int = 50, knots: int = 100, q_init: Any = None, solver: str = "ipopt",
@@ -83,7 +96,8 @@ def optimize_path(robot: "Robot", poses: Any, q_start: Any, times: Any = None, m
     solve (room for the whole-tick tracking solve). ``ticks_per_block`` bounds the knot
     spacing of the tracking solve (ticks of 1 ms; the blocks are made as long as that bound
     allows while filling one of the cached problem sizes, :func:`bucket`). ``max_refinements``: re-solves after
-    tightening knots where the 1 kHz samples touched a safe limit or the tolerance. ``q_init`` (N×7, rad) seeds the joint path at the poses instead of
+    tightening knots where the 1 kHz samples touched a safe limit or the tolerance (fixed
+    mode: up to ``COMPLIANCE_RESOLVES`` more while a safe limit is still touched). ``q_init`` (N×7, rad) seeds the joint path at the poses instead of
     the built-in IK chain; ``q_init="stream"`` (fixed mode) seeds it from
     :class:`qpik.StreamingIK` run over the path at 1 kHz (its commands at the knots, each
     polished onto the path by IK). ``solver``: "ipopt" (default) or "fatrop".
@@ -380,10 +394,7 @@ class _FixedProblem(_Problem):
             raise ValueError("ticks_per_block must be ≥ 1")
         self.times = times - times[0]
         total = max(1, math.ceil(self.times[-1] / DT - 1e-9))  # whole ticks covering the path
-        size = bucket(math.ceil(total / int(ticks_per_block)))
-        # blocks of at most ticks_per_block ticks that fill the problem size: (almost) no rest blocks
-        self.M = math.ceil(total / size)
-        needed = math.ceil(total / self.M)
+        size, self.M, needed = block_layout(total, int(ticks_per_block))
         super().__init__(robot, poses, q_start, size, solver, max_iterations)
         self.active_blocks = needed
         self.block_ticks = np.full(self.K, self.M)
@@ -435,7 +446,8 @@ class _FixedProblem(_Problem):
 
     def run(self, tol: float, rot_tol: float, elbow_below: bool, max_refinements: int, verbose: bool,
             note: str = "") -> OfflineResult:
-        """Solve, check every tick, tighten and re-solve (at most ``max_refinements`` times)."""
+        """Solve, check every tick, tighten and re-solve (at most ``max_refinements`` times, and
+        up to ``COMPLIANCE_RESOLVES`` more while a safe limit is still exceeded between knots)."""
         w0 = self.initial_guess(self.block_ticks)
         total_time, total_iter, solves, relaxed = 0.0, 0, 0, 0
         best: OfflineResult | None = None
@@ -459,7 +471,7 @@ class _FixedProblem(_Problem):
             if not sol["success"]:  # a refinement re-solve failed: keep the last solved result
                 return best if best is not None else result
             best = result
-            if solves > max_refinements:
+            if solves > max_refinements + (COMPLIANCE_RESOLVES if result.excess else 0):
                 return result
             # only tracking misses that the limits allow are worth a re-solve: when a limit is
             # active the miss is the honest best trade-off and the result says which limit
