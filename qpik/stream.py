@@ -43,6 +43,7 @@ N = 7
 TORQUE_SLACK_REPORTED = 1e-3  # torque-row slack (in units of the per-tick rate limit) worth reporting
 RESEED_MEMORY_TICKS = 100  # an arm that fell behind the reference this recently is held back by a limit
 ELBOW_REQUEST_WEIGHT = 100.0  # joint 3's posture weight relative to the others under an elbow request
+NEW_TARGET_DISTANCE = 1e-3  # a target differing from the last by more (any entry) restarts the progress count
 
 
 class Status(str, Enum):
@@ -195,10 +196,8 @@ class StreamingIK:
         if not self._stopping:
             problem = pose_problem(target)
             if problem is None:
-                target = np.asarray(target, dtype=float)
-                if np.abs(target - self._target).max() > 1e-3:  # a new target: progress restarts
-                    self._best_error, self._stalled_ticks = np.inf, 0
-                self._target[:, :] = target
+                if tk.hold_target(np.ascontiguousarray(target, dtype=float), self._target, NEW_TARGET_DISTANCE):
+                    self._best_error, self._stalled_ticks = np.inf, 0  # a new target: progress restarts
             else:
                 target_ok = False
                 reasons.append(f"invalid target rejected ({problem}); holding the last valid target")
@@ -226,13 +225,10 @@ class StreamingIK:
         s, ref, h = self.state, self.reference, self.history
         tk.predict(s.q, s.v, s.a, self.dt, self._q0, self._v0)
         pose0, J, M, tau_free = self.kin.prediction_terms(self._q0, self._v0, s.a, self._frame_id)
-        b = self.bounds
         flags = tk.prepare_tick(mode, s.q, s.v, s.a, pose0, J, M, tau_free, self.torque_prev, self._target,
                                 ref.position, ref.rotation, ref.velocity, ref.acceleration, ref.last_target,
-                                ref.target_velocity, ref.has_last, h.position, h.rotation, h.velocity, h.acceleration, self._joint,
-                                b.sides, b.has_curve, b.tables, ENVELOPE_GRID, self._cartesian, self._task_weights,
-                                self._tuning, self.enforce_torque, self._P, self._qv, self._A, self._lo, self._hi,
-                                self._lower, self._upper, self._restricted)
+                                ref.target_velocity, ref.has_last, h.position, h.rotation, h.velocity, h.acceleration,
+                                *self._fixed_arguments)
         if flags:
             self._explain(flags, reasons)
         return flags
@@ -374,6 +370,10 @@ class StreamingIK:
         self._restricted = np.zeros(N, dtype=np.bool_)
         self._relaxed = np.zeros(N, dtype=np.bool_)
         self._no_solution = np.zeros(2 * N)
+        b = self.bounds  # prepare_tick's trailing arguments: arrays filled in place, never replaced
+        self._fixed_arguments = (self._joint, b.sides, b.has_curve, b.tables, ENVELOPE_GRID, self._cartesian,
+                                 self._task_weights, self._tuning, self.enforce_torque, self._P, self._qv, self._A,
+                                 self._lo, self._hi, self._lower, self._upper, self._restricted)
 
     # ------------------------------------------------------------------ helpers
     def _track_progress(self, error: float) -> None:
@@ -463,6 +463,7 @@ def _warm_up_kernels(ik: "StreamingIK") -> None:
                         ref.has_last, *hist, ik._joint.copy(), b.sides, b.has_curve, b.tables, ENVELOPE_GRID,
                         ik._cartesian, ik._task_weights, ik._tuning, ik.enforce_torque, *arrays, lower, upper,
                         restricted)
+    tk.hold_target(ik._target.copy(), ik._target.copy(), NEW_TARGET_DISTANCE)
     tk.finish_tick(ik._no_solution, True, s.q, s.v, s.a, lower, upper, ik._joint, ik._tuning, ik.enforce_torque,
                    relaxed)
     pose, _ = ik.kin.command_terms(s.q, s.v, s.a, ik._frame_id)

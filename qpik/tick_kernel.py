@@ -58,6 +58,18 @@ C_VELOCITY, C_ACCELERATION, C_JERK, R_VELOCITY, R_ACCELERATION, R_JERK = range(6
 
 
 @numba.njit(cache=True)
+def hold_target(target, held, distance):
+    """Copy the validated 4×4 ``target`` into ``held`` (the controller keeps its own copy: a
+    caller may reuse its array); return whether any entry moved by more than ``distance``."""
+    moved = False
+    for r in range(4):
+        for c in range(4):
+            moved = moved or abs(target[r, c] - held[r, c]) > distance
+            held[r, c] = target[r, c]
+    return moved
+
+
+@numba.njit(cache=True)
 def predict(q, v, a, dt, q0, v0):
     """Zero-jerk prediction: q₀ = q + (v + a dt) dt (rad), v₀ = v + a dt (rad/s), written to q0, v0."""
     for i in range(q.shape[0]):
