@@ -210,3 +210,12 @@ def test_zero_velocity_bound_along_the_path_names_sample_and_limit(monkeypatch):
                         verbose=False)
     assert not res.ok and len(res.q) == 0
     assert "path sample" in res.message and "joint velocity joint" in res.message
+
+
+def test_cached_solver_result_does_not_depend_on_earlier_paths(fr3):
+    q0 = paths.home_configuration(fr3)
+    first = optimize_path(fr3, line(fr3), q0, mode="time_optimal", knots=30, verbose=False)
+    _, other = paths.line(paths.home_pose(fr3), displacement=(0.1, -0.1, 0.15), duration=4.0)
+    optimize_path(fr3, other[::40], q0, mode="time_optimal", knots=30, verbose=False)
+    again = optimize_path(fr3, line(fr3), q0, mode="time_optimal", knots=30, verbose=False)
+    assert again.iterations == first.iterations and np.array_equal(again.q, first.q)

@@ -51,6 +51,9 @@ if TYPE_CHECKING:
 DT = 1e-3
 MODE = "time_optimal"
 JOINT_PATH_SAMPLES = 200
+MAX_JOINT_PATH_SAMPLES = 3200
+INACTIVE_BOUND = 1e6  # bound of a left-out row (ratio units: never reached)
+SPLINE_SHARE = 0.1  # share of the path tolerance the joint-path spline may use between its samples
 MIN_SEGMENT = 1e-4  # lower bound of a scaled segment duration H (h ≥ 1e-4 T0/N)
 SLOW_DOWN_ROUNDS = 5
 SLOW_DOWN_INSTEAD = 0.01  # a uniform slow-down by at most this fraction replaces a re-solve (measured: saves the second solve on both figure-eights, costs <= 0.5 % of duration)
@@ -79,7 +82,8 @@ def optimize_time_optimal(robot: "Robot", poses: np.ndarray, q_start: np.ndarray
     """Shortest-duration 1 kHz commands along the geometric path ``poses`` (N×4×4, already
     validated, starting at ``fk(q_start)``) from rest at ``q_start`` to rest.
 
-    ``segments``: timing grid size N; ``samples``: IK samples of the joint path; ``margin``:
+    ``segments``: timing grid size N; ``samples``: IK samples of the joint path (doubled,
+    up to 3200, until fk(q(s)) halfway between samples is within a tenth of the tolerances); ``margin``:
     fraction kept below every safe limit in the NLP; ``torque``: include the recommended
     torque and torque-rate limits as constraints (else they are only reported by the
     validator). ``solver``: "fatrop" (default; stage-wise, measured 0.12 s and 31 iterations
@@ -100,6 +104,11 @@ def optimize_time_optimal(robot: "Robot", poses: np.ndarray, q_start: np.ndarray
         if q_init.shape != (len(poses), 7) or not np.all(np.isfinite(q_init)):
             raise ValueError(f"q_init must be {len(poses)}×7 finite joint angles, got shape {q_init.shape}")
     path = JointPath(robot, poses, q_start, samples, q_init)
+    while not _spline_within(path, SPLINE_SHARE * tolerance, SPLINE_SHARE * orientation_tolerance):
+        if samples >= MAX_JOINT_PATH_SAMPLES:
+            break  # the 1 kHz deviation check reports it
+        samples *= 2
+        path = JointPath(robot, poses, q_start, samples, q_init)
     elbow_below = bool(q_start[3] < robot.q_elbow_flip)
     problem = _path_problem(robot, path, elbow_below)
     if problem is not None:
@@ -164,6 +173,14 @@ def optimize_time_optimal(robot: "Robot", poses: np.ndarray, q_start: np.ndarray
 
 
 # ---------------------------------------------------------------------------- joint path checks
+def _spline_within(path: JointPath, tol: float, rot_tol: float) -> bool:
+    """fk(q(s)) within ``tol`` (m) and ``rot_tol`` (rad) of the path halfway between the IK
+    samples, where the spline's interpolation error peaks."""
+    s = (path.s_samples[1:] + path.s_samples[:-1]) / 2
+    dev_p, dev_r = path.path_deviation(s, path(s)[0])
+    return bool(dev_p.max() <= tol and dev_r.max() <= rot_tol)
+
+
 def _path_problem(robot: "Robot", path: JointPath, elbow_below: bool, per_piece: int = 20) -> str | None:
     """Why the joint path itself breaks a limit no timing can fix (position, elbow side), or None."""
     s = np.linspace(0.0, 1.0, per_piece * (len(path.s_samples) - 1) + 1)
@@ -361,7 +378,9 @@ class _TimingLaw:
             x[..., list(NORM_ROWS)] = -np.inf
         for lo, hi, inactive in ((node_lo, node_hi, self.inactive_node), (mid_lo, mid_hi, self.inactive_mid),
                                  (end_lo, end_hi, self.inactive_end)):
-            lo[inactive], hi[inactive] = -np.inf, np.inf
+            # finite: a FATROP instance keeps which rows have finite bounds from its first solve
+            # (measured: a path solved after another with other infinite rows failed)
+            lo[inactive], hi[inactive] = -INACTIVE_BOUND, INACTIVE_BOUND
         segment_hi = np.hstack([np.zeros((N, DYN_ROWS)), node_hi[:-1], mid_hi, end_hi.reshape(N, 2 * END_ROWS)])
         segment_lo = np.hstack([np.zeros((N, DYN_ROWS)), node_lo[:-1], mid_lo, end_lo.reshape(N, 2 * END_ROWS)])
         rest = np.zeros(REST_ROWS)

@@ -51,9 +51,11 @@ REST_ROWS = 2  # ṡ = s̈ = 0, first and last rows
 SEGMENT_ROWS = DYN_ROWS + 2 * NODE_ROWS + 2 * END_ROWS  # rows of segment n: dynamics, node n, middle, both ends
 NORM_ROWS = (7, 8)  # rows within a node/end block that are squared norms (bound r²)
 _CACHE: dict[tuple, "TimingProblem"] = {}
-#: solver options tried in turn when a solve fails (FATROP: a smaller initial barrier
-#: parameter converged on the cases where the default stalled)
-SOLVER_VARIANTS: dict[str, tuple[dict[str, Any], ...]] = {"fatrop": ({}, {"fatrop.mu_init": 1e-2}), "ipopt": ({},)}
+#: solver options tried in turn when a solve fails. FATROP's initial barrier parameter,
+#: measured on 20 paths (both robots; figure-eights, circles, lines): default 4 failures,
+#: 1e-2 two, 1e-3 none (26–107 iterations)
+SOLVER_VARIANTS: dict[str, tuple[dict[str, Any], ...]] = {
+    "fatrop": ({"fatrop.mu_init": 1e-3}, {"fatrop.mu_init": 1e-2}), "ipopt": ({},)}
 
 
 def _node_rows(v: ca.SX, a: ca.SX, c: ca.SX) -> ca.SX:
