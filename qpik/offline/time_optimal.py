@@ -3,17 +3,20 @@
 Pipeline of :func:`optimize_time_optimal`:
 
 1. joint path ``q(s)``: IK at dense samples equidistant in the path parameter, cubic spline
-   (:class:`qpik.offline.joint_path.JointPath`); checked densely against the safe joint
+   (:class:`qpik.offline.joint_path.JointPath`; the samples are doubled until fk(q(s)) stays
+   within a tenth of the tolerances halfway between them); checked densely against the safe joint
    position limits and the elbow side (joint 4 stays on ``q_start``'s side of
    ``robot.q_elbow_flip``; joint 3's elbow limits are rate limits, handled below);
 2. timing grid (:func:`timing_grid`): nodes equidistant in an estimate of the time spent
    along the path (dense where the joint path turns sharply or nears a velocity bound, and
    at the ends, where the motion starts from and ends at rest), every s-derivative the
    limits need at the nodes (:mod:`qpik.offline.path_derivatives`);
-3. the timing NLP (:mod:`qpik.offline.timing`, cached per grid size) against the SAFE
-   limits (``robot.safe_joint_limits``, ``robot.safe_cartesian_limits``,
+3. the timing NLP (:mod:`qpik.offline.timing`, cached per grid size, FATROP by default)
+   against the SAFE limits (``robot.safe_joint_limits``, ``robot.safe_cartesian_limits``,
    ``robot.velocity_bounds(q, safe=True)``, joint 3 also within the safe elbow limits)
-   scaled by ``1 − margin``;
+   scaled by ``1 − margin``; Cartesian and torque rows that provably cannot reach half
+   their limit are left out; if no timing meets the recommended torque rows, it is solved
+   without them (reported);
 4. exact 1 kHz output: the duration ``T`` is rounded up to whole ticks, ``T' = ⌈T/dt⌉ dt``,
    and the law slowed uniformly, ``s'(t) = s(t T/T')`` (velocity, acceleration and jerk
    divided by c, c², c³ with c = T'/T ≥ 1); ``q_k = q(s'(k dt))``, then two copies of the
@@ -21,9 +24,9 @@ Pipeline of :func:`optimize_time_optimal`:
 5. verify: every tick against the safe limits (:func:`qpik.offline.compliance.check_safe`)
    and the torques the validator recomputes. The NLP bounds hold at the grid nodes; where a
    tick between them exceeds a limit, the rows of that limit around it are tightened by the
-   excess and the NLP re-solved warm (at most ``max_refinements`` times); what remains is
-   removed by a uniform slow-down (c from the worst excess: c, √c, ∛c for velocity,
-   acceleration, jerk). The 1 kHz backward differences average the continuous derivatives
+   excess and the NLP re-solved warm (at most ``max_refinements`` times, and only when
+   the excess would cost more than a 1 % slow-down); what remains is removed by a uniform
+   slow-down (c from the worst excess: c, √c, ∛c for velocity, acceleration, jerk). The 1 kHz backward differences average the continuous derivatives
    over the last ticks, so a law within the limits everywhere stays within them at 1 kHz;
 6. the validator (:func:`qpik.check.check_trajectory`, spec limits) on the final commands.
 """

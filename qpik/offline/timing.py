@@ -10,7 +10,9 @@ Dynamics (exact for constant s⃛), with ``Δs_n = s_{n+1} − s_n``::
 
     Δs_n = h ṡ_n + h² s̈_n/2 + h³ s⃛/6,   ṡ_{n+1} = ṡ_n + h s̈_n + h² s⃛/2,   s̈_{n+1} = s̈_n + h s⃛
 
-Objective: the duration ``Σ h_n``. Start and end at rest: ``ṡ = s̈ = 0`` at nodes 0 and N.
+Objective: the duration ``Σ h_n``. Start and end at rest: ``ṡ = s̈ = 0`` at nodes 0 and N
+(equality rows). Every row of segment n is written as a function of its start state and
+control only (the end state through the dynamics): the stage-wise form FATROP exploits.
 
 Every limit is a row in ratio form (value / limit), its bound ``±r`` given at solve time
 per row (``r = 1 − margin``, tightened locally by the caller where the 1 kHz check finds
@@ -27,8 +29,10 @@ divided by the limit:
 * at both ends of each segment (with that segment's s⃛): joint jerk ``q′ s⃛ + 3q″ ṡ s̈ +
   q‴ ṡ³`` (7), Cartesian jerk norms² (2), torque rate ``m s⃛ + (m′ + 2c) ṡ s̈ + c′ ṡ³`` (7).
 
-The problem depends on the path only through parameters, so one built solver per grid
-size ``N`` serves every robot and path (:func:`timing_problem`, cached).
+The caller leaves out rows that cannot become active by giving them a far finite bound
+(finite, never infinite: a FATROP instance keeps the pattern of finite bounds of its first
+solve). The problem depends on the path only through parameters, so one built solver per
+grid size ``N`` serves every robot and path (:func:`timing_problem`, cached).
 """
 
 from __future__ import annotations
