@@ -415,12 +415,17 @@ class _FixedProblem(_Problem):
     def initial_guess(self, block_ticks: np.ndarray) -> np.ndarray:
         """The block jerks whose reconstruction passes through the seed at every knot, from
         rest to rest (:func:`qpik.offline.integration.fit_jerks`): dynamically consistent and
-        on the path at the knots, so IPOPT starts next to the optimum. When those jerks
-        exceed their bounds (a timing the limits cannot follow) the feedback simulation of
-        :meth:`_Problem.initial_guess` is used instead."""
+        on the path at the knots, so IPOPT starts next to the optimum. When those jerks or
+        the knot states exceed their bounds (a timing the limits cannot follow) the feedback
+        simulation of :meth:`_Problem.initial_guess` is used instead (measured on the FR3 4 s
+        figure-eight, joint 4 at 115 % of its acceleration bound in the fit: 119 iterations in
+        the first solve instead of 241)."""
         a = self.active_blocks
         jerks, states = fit_jerks(self.q_start, self.q_seed[:a + 1], block_ticks[:a], DT)
-        if np.any(jerks < self.U_lo[:a, :7]) or np.any(jerks > self.U_hi[:a, :7]):
+        rounding = 1e-9  # the fit's end state is at rest to rounding, its bounds exactly
+        outside = (np.any(jerks < self.U_lo[:a, :7]) or np.any(jerks > self.U_hi[:a, :7])
+                   or np.any(states < self.X_lo[:a + 1] - rounding) or np.any(states > self.X_hi[:a + 1] + rounding))
+        if outside:
             return super().initial_guess(block_ticks)
         X = np.repeat(states[-1:], self.K + 1, axis=0)
         X[:a + 1] = states
