@@ -1,11 +1,15 @@
 """``optimize_path``: a whole Cartesian path in, a 1 kHz joint trajectory the robot accepts out.
 
-Pipeline: validate input → knots (fixed: every ``M`` ticks in time; time-optimal:
-equidistant in path parameter) → IK chain seed → NLP (:mod:`qpik.offline.transcription`,
-built once per robot and size, cached) → exact 1 kHz reconstruction
-(:func:`qpik.offline.integration.reconstruct`) → per-tick check against the safe limits
-and the tolerance; where the samples between knots touched a limit, tighten the knots
-around them and re-solve (warm) → validator → :class:`OfflineResult`.
+Fixed mode: validate input → knots every ``M ≤ ticks_per_block`` ticks, ``M`` chosen so
+the blocks fill one of the cached problem sizes (:func:`block_layout`) → IK chain seed at
+the knots (or the streaming controller's commands, ``q_init="stream"``) → initial guess:
+the block jerks whose exact reconstruction passes through the seed at every knot
+(:func:`qpik.offline.integration.fit_jerks`) → NLP (:mod:`qpik.offline.transcription`,
+built once per robot and size, cached), IPOPT warm-started at that guess → exact 1 kHz
+reconstruction (:func:`qpik.offline.integration.reconstruct`) → per-tick check against
+the safe limits and the tolerance; where the samples between knots touched a limit,
+tighten the knots around them and re-solve (from the previous solution and its
+multipliers) → validator → :class:`OfflineResult`.
 
 Time-optimal runs two problems. Phase 1 (timing): knots at fixed path samples ``s_n``,
 free block lengths ``m_n`` (ticks, real numbers), per-axis tracking boxes at the knots,
