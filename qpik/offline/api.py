@@ -275,7 +275,7 @@ class _Problem:
                              lam_x0=lam[0], lam_g0=lam[1])
 
     # -- verdicts
-    def deviations(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def deviations(self, q: np.ndarray, fk: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
         raise NotImplementedError
 
     def block_of_tick(self, ticks: np.ndarray) -> np.ndarray:
@@ -333,8 +333,9 @@ class _Problem:
         a = self.active_blocks  # the rest tail after it (fixed mode, padded problem) is left out
         q = reconstruct(self.q_start, U[:a, :7], self.block_ticks[:a], DT)
         dq, ddq, _ = differences(self.q_start, q, DT)
-        dev_p, dev_r = self.deviations(q)
-        excess = check_safe(self.robot, self.q_start, q, DT, elbow_below)
+        fk = self.robot.kinematics.fk_many(np.vstack([self.q_start[None], q]), self.robot.ee_frame)
+        dev_p, dev_r = self.deviations(q, (fk[0][1:], fk[1][1:]))
+        excess = check_safe(self.robot, self.q_start, q, DT, elbow_below, fk)
         report = _validate(self.robot, q, self.q_start)
         within = bool(dev_p.max() <= tol and dev_r.max() <= rot_tol)
         report_ok = report is not None and bool(getattr(report, "ok", False))
@@ -438,9 +439,11 @@ class _FixedProblem(_Problem):
         U[:, 7] = block_ticks
         return self.tr.pack(X, U)
 
-    def deviations(self, q):
+    def deviations(self, q: np.ndarray, fk: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+        """Distance (m) and rotation angle (rad) of each command's pose ``fk = (positions,
+        rotations)`` of ``q`` from the pose due at its time."""
         due = interpolate_poses(self.times, self.poses, DT * np.arange(1, len(q) + 1))
-        pos, rot = self.robot.kinematics.fk_many(q, self.robot.ee_frame)
+        pos, rot = fk
         dp = np.linalg.norm(due[:, :3, 3] - pos, axis=1)
         dr = np.linalg.norm(rotation_logs(rot, np.ascontiguousarray(due[:, :3, :3])), axis=1)
         return dp, dr

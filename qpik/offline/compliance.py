@@ -61,10 +61,14 @@ def rotation_logs(R_from: np.ndarray, R_to: np.ndarray) -> np.ndarray:
     return out
 
 
-def cartesian_signals(robot: "Robot", q_start: np.ndarray, q: np.ndarray, dt: float) -> dict[str, np.ndarray]:
-    """Norms (N,) of the end effector's translation/rotation velocity, acceleration and jerk."""
-    full = np.vstack([np.repeat(np.asarray(q_start, dtype=float)[None], 3, axis=0), q])
-    pos, rot = robot.kinematics.fk_many(full, robot.ee_frame)
+def cartesian_signals(robot: "Robot", q_start: np.ndarray, q: np.ndarray, dt: float,
+                      fk: tuple[np.ndarray, np.ndarray] | None = None) -> dict[str, np.ndarray]:
+    """Norms (N,) of the end effector's translation/rotation velocity, acceleration and jerk.
+    ``fk``: positions ((N+1)×3) and rotations ((N+1)×3×3) of ``[q_start, q]`` if already known."""
+    if fk is None:
+        fk = robot.kinematics.fk_many(np.vstack([np.asarray(q_start, dtype=float)[None], q]), robot.ee_frame)
+    pos = np.vstack([np.repeat(fk[0][:1], 2, axis=0), fk[0]])  # at rest at q_start before the first command
+    rot = np.concatenate([np.repeat(fk[1][:1], 2, axis=0), fk[1]])
     v = np.diff(pos, axis=0) / dt
     w = rotation_logs(rot[:-1], rot[1:]) / dt
     out = {}
@@ -77,8 +81,10 @@ def cartesian_signals(robot: "Robot", q_start: np.ndarray, q: np.ndarray, dt: fl
     return out
 
 
-def check_safe(robot: "Robot", q_start: np.ndarray, q: np.ndarray, dt: float, elbow_below: bool) -> list[Excess]:
-    """Every tick at which the commands ``q`` (N×7) exceed a safe limit, worst first per condition."""
+def check_safe(robot: "Robot", q_start: np.ndarray, q: np.ndarray, dt: float, elbow_below: bool,
+               fk: tuple[np.ndarray, np.ndarray] | None = None) -> list[Excess]:
+    """Every tick at which the commands ``q`` (N×7) exceed a safe limit, worst first per condition
+    (``fk``: see :func:`cartesian_signals`)."""
     sl, cl = robot.safe_joint_limits, robot.safe_cartesian_limits
     caps = joint_limit_table(robot)
     dq, ddq, dddq = differences(q_start, q, dt)
@@ -105,7 +111,7 @@ def check_safe(robot: "Robot", q_start: np.ndarray, q: np.ndarray, dt: float, el
     side = q[:, 3] - flip if elbow_below else flip - q[:, 3]
     for k in np.flatnonzero(side >= 0):
         found.append(Excess(int(k), "elbow side (joint 4 crosses q_elbow_flip)", 4, float(q[k, 3]), flip))
-    cart = cartesian_signals(robot, q_start, q, dt)
+    cart = cartesian_signals(robot, q_start, q, dt, fk)
     limits = {"translation velocity": cl.translation_velocity_max, "rotation velocity": cl.rotation_velocity_max,
               "translation acceleration": cl.translation_acceleration_max,
               "rotation acceleration": cl.rotation_acceleration_max,
