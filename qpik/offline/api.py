@@ -11,14 +11,10 @@ the safe limits and the tolerance; where the samples between knots touched a lim
 tighten the knots around them and re-solve (from the previous solution and its
 multipliers) → validator → :class:`OfflineResult`.
 
-Time-optimal runs two problems. Phase 1 (timing): knots at fixed path samples ``s_n``,
-free block lengths ``m_n`` (ticks, real numbers), per-axis tracking boxes at the knots,
-limits scaled by ``1 − timing_margin``; it minimises the duration ``T*``. Phase 2
-(tracking): the phase-1 motion, slowed uniformly by ``c = T/T* ≥ 1`` so that ``T`` is a
-whole number of ticks and projected onto the path, gives the timing law ``s(t)``; the
-fixed-mode problem tracks ``path(s(t))`` on whole 1 ms ticks, which makes the 1 kHz
-reconstruction exact. Slowing by ``c`` divides velocity, acceleration and jerk of
-the law by ``c``, ``c²``, ``c³``, and the margin leaves the tracker room to follow it.
+Time-optimal (:mod:`qpik.offline.time_optimal`): the joint path is fixed first (IK chain at
+dense path samples, cubic spline q(s)); then only its timing is optimised, a 1-D
+jerk-limited NLP on a grid in s solved with FATROP, sampled exactly at 1 kHz and verified
+tick by tick and by the validator.
 """
 
 from __future__ import annotations
@@ -28,6 +24,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from qpik.check import check_trajectory
 from qpik.geometry import pose_error, validate_pose
 from qpik.offline.compliance import Excess, check_safe, joint_limit_table, rotation_logs
 from qpik.offline.errors import InvalidTiming, PathUnreachable
@@ -51,13 +48,12 @@ COMPLIANCE_RESOLVES = 5
 
 
 def transcription(robot: "Robot", n_blocks: int, solver: str = "ipopt", max_iterations: int = 300,
-                  scale_jerk: bool = False, fixed_lengths: bool = False) -> Transcription:
+                  scale_jerk: bool = False) -> Transcription:
     """The cached NLP for ``robot`` with ``n_blocks`` blocks (built on first use)."""
-    key = (robot.source, robot.ee_frame, n_blocks, solver, max_iterations, scale_jerk, fixed_lengths)
+    key = (robot.source, robot.ee_frame, n_blocks, solver, max_iterations, scale_jerk)
     if key not in _CACHE:
         it = {"ipopt.max_iter": max_iterations} if solver == "ipopt" else {"fatrop.max_iter": max_iterations}
-        _CACHE[key] = Transcription(robot, n_blocks, DT, solver=solver, solver_options=it, scale_jerk=scale_jerk,
-                                    fixed_lengths=fixed_lengths)
+        _CACHE[key] = Transcription(robot, n_blocks, DT, solver=solver, solver_options=it, scale_jerk=scale_jerk)
         _CACHE[key].first_use = True
     else:
         _CACHE[key].first_use = False
@@ -87,7 +83,7 @@ def block_layout(ticks: int, ticks_per_block: int) -> tuple[int, int, int]:
 def optimize_path(robot: "Robot", poses: Any, q_start: Any, times: Any = None, mode: str = FIXED, *,
                   tolerance: float = 1e-4, orientation_tolerance: float = math.radians(0.05),
                   ticks_per_block: int = 50, knots: int = 100, q_init: Any = None, solver: str = "ipopt",
-                  weights: Weights = Weights(), max_iterations: int = 300, timing_margin: float = 0.05,
+                  weights: Weights = Weights(), max_iterations: int = 300, timing_margin: float = 0.01,
                   max_refinements: int = 3, verbose: bool = True) -> OfflineResult:
     """Optimise the whole joint trajectory that follows ``poses`` (N×4×4, base frame, frame
     ``robot.ee_frame``) from rest at ``q_start`` (rad) to rest.
@@ -95,9 +91,10 @@ def optimize_path(robot: "Robot", poses: Any, q_start: Any, times: Any = None, m
     ``mode="fixed"``: ``times`` (N,, s, strictly increasing) say when each pose is due;
     tracking error is minimised under every limit. ``mode="time_optimal"``: the poses are a
     geometric path; the shortest duration that keeps every 1 kHz command within
-    ``tolerance`` (m) and ``orientation_tolerance`` (rad) of it is sought, on ``knots``
-    equidistant path samples, with limits scaled by ``1 − timing_margin`` in the timing
-    solve (room for the whole-tick tracking solve). ``ticks_per_block`` bounds the knot
+    ``tolerance`` (m) and ``orientation_tolerance`` (rad) of it is sought on a timing grid of
+    ``knots`` segments, with the safe limits scaled by ``1 − timing_margin`` (see
+    :func:`qpik.offline.time_optimal.optimize_time_optimal`); ``solver`` applies to fixed
+    mode. ``ticks_per_block`` bounds the knot
     spacing of the tracking solve (ticks of 1 ms; the blocks are made as long as that bound
     allows while filling one of the cached problem sizes, :func:`bucket`). ``max_refinements``: re-solves after
     tightening knots where the 1 kHz samples touched a safe limit or the tolerance (fixed
@@ -170,17 +167,16 @@ def _validated(robot: "Robot", poses: Any, q_start: Any, times: Any, mode: str, 
 
 # ---------------------------------------------------------------------------- problems
 class _Problem:
-    """What fixed and time-optimal share: knots, bounds, solve/refine loop, verdicts."""
+    """Knots, bounds, the solve/refine loop and the verdicts of a block-of-constant-jerk problem."""
 
     mode = ""
 
     scale_jerk = False
-    fixed_lengths = False  # block lengths given (fixed mode): the transcription without tracking rows
 
     def __init__(self, robot: "Robot", poses: np.ndarray, q_start: np.ndarray, n_blocks: int, solver: str,
                  max_iterations: int):
         self.robot, self.poses, self.q_start = robot, poses, q_start
-        self.tr = transcription(robot, n_blocks, solver, max_iterations, self.scale_jerk, self.fixed_lengths)
+        self.tr = transcription(robot, n_blocks, solver, max_iterations, self.scale_jerk)
         self.K = n_blocks
         self.build_time = self.tr.build_time if self.tr.first_use else 0.0
         self.refs = np.empty((n_blocks + 1, 4, 4))  # reference pose at each knot
@@ -268,8 +264,8 @@ class _Problem:
         """Solve from ``w0``; ``warm``: a previous solution of this problem whose multipliers start the solve."""
         lbx = self.tr.pack(self.X_lo, self.U_lo)
         ubx = self.tr.pack(self.X_hi, self.U_hi)
-        lbg = self.tr.pack_g(self.G_lo, self.T_lo)
-        ubg = self.tr.pack_g(self.G_hi, self.T_hi)
+        lbg = self.tr.pack_g(self.G_lo)
+        ubg = self.tr.pack_g(self.G_hi)
         lam = (warm["lam_x"], warm["lam_g"]) if warm is not None else (None, None)
         return self.tr.solve(w0, self.params, self.weights, lbx, ubx, lbg, ubg, verbose=verbose, label=label,
                              lam_x0=lam[0], lam_g0=lam[1])
@@ -336,9 +332,9 @@ class _Problem:
         fk = self.robot.kinematics.fk_many(np.vstack([self.q_start[None], q]), self.robot.ee_frame)
         dev_p, dev_r = self.deviations(q, (fk[0][1:], fk[1][1:]))
         excess = check_safe(self.robot, self.q_start, q, DT, elbow_below, fk)
-        report = _validate(self.robot, q, self.q_start)
+        report = check_trajectory(self.robot, q, self.q_start)
         within = bool(dev_p.max() <= tol and dev_r.max() <= rot_tol)
-        report_ok = report is not None and bool(getattr(report, "ok", False))
+        report_ok = bool(report.ok)
         ok = bool(sol["success"] and report_ok and within)
         active = self.active_limits(sol)
         msgs = [extra_message] if extra_message else []
@@ -350,9 +346,7 @@ class _Problem:
             msgs.append(f"path deviation exceeds the tolerance (worst at command {k}, t = {(k + 1) * DT:.3f} s, "
                         f"near path sample {self.sample_of_knot[min(n + 1, self.K)]}); exact tracking is limited by: "
                         + "; ".join(active[:3]))
-        if report is None:
-            msgs.append("validator qpik.check unavailable: result not validated")
-        elif not report_ok:
+        if not report_ok:
             msgs.append(f"validator found violations: {report}")
         return OfflineResult(
             mode=self.mode, t=DT * np.arange(1, len(q) + 1), q=q, dq=dq, ddq=ddq, q_start=self.q_start,
@@ -372,9 +366,6 @@ class _Problem:
         groups = [("joint position", lam_x[:, 0:7]), ("joint velocity (elbow/joint cap)", lam_x[:, 7:14]),
                   ("joint acceleration", lam_x[:, 14:21]), ("joint jerk", lam_x[:, 21:28]),
                   ("joint velocity", lam_v)]
-        if self.mode == TIME_OPTIMAL:
-            lam_t = np.abs(stage_g[:, NX + N_VEL:])
-            groups += [("path tolerance (position)", lam_t[:, :3]), ("path tolerance (orientation)", lam_t[:, 3:])]
         rows = []
         times = np.concatenate([[0.0], np.cumsum(self.block_ticks) * DT])
         for name, lam in groups:
@@ -385,13 +376,12 @@ class _Problem:
                 if lam[n, joint] > 1e-6:
                     rows.append((float(lam[n, joint]), name, joint + 1, n))
         rows.sort(reverse=True)
-        return [f"{name} {'axis' if 'tolerance' in name else 'joint'} {j} (multiplier {lam:.3g}) at knot {n}, "
+        return [f"{name} joint {j} (multiplier {lam:.3g}) at knot {n}, "
                 f"t = {times[n]:.3f} s, path sample {self.sample_of_knot[n]}" for lam, name, j, n in rows[:count]]
 
 
 class _FixedProblem(_Problem):
     mode = FIXED
-    fixed_lengths = True
     scale_jerk = True  # jerk / jerk_max as the solver's variable: no inertia correction (measured)
 
     def __init__(self, robot, poses, times, q_start, ticks_per_block, solver, max_iterations):
@@ -414,7 +404,6 @@ class _FixedProblem(_Problem):
         a = self.active_blocks
         self.X_lo[a:, 7:21] = self.X_hi[a:, 7:21] = 0.0  # at rest from the end of the path
         self.U_lo[a:, :7] = self.U_hi[a:, :7] = 0.0
-        self.T_lo, self.T_hi = np.zeros(0), np.zeros(0)  # no tracking rows: tracking is in the objective
         self.params[1:, P_W_TRACK] = weights.tracking
 
     def initial_guess(self, block_ticks: np.ndarray) -> np.ndarray:
@@ -494,12 +483,3 @@ class _FixedProblem(_Problem):
                                              tol, rot_tol, result.q, result.dq):
                 return result
             w0, warm = sol["x"], sol
-
-
-def _validate(robot: "Robot", q: np.ndarray, q_start: np.ndarray) -> Any:
-    """The validator's report, or None while qpik.check is not available."""
-    try:
-        from qpik.check import check_trajectory
-    except ImportError:
-        return None
-    return check_trajectory(robot, q, q_start)

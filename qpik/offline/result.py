@@ -70,7 +70,7 @@ class OfflineResult:
 
     def summary(self) -> str:
         """A few human-readable lines: duration, deviation, solver, timing and verdicts."""
-        verdict = "unavailable (qpik.check not importable)" if self.report is None else (
+        verdict = "not run (no commands)" if self.report is None else (
             "ok" if getattr(self.report, "ok", False) else "VIOLATIONS")
         lines = [
             f"mode {self.mode}: {len(self.q)} commands at 1 kHz, duration {self.duration:.3f} s",

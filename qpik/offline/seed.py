@@ -56,9 +56,13 @@ def _interpolate(poses: np.ndarray, idx: np.ndarray, w: np.ndarray) -> np.ndarra
 def arc_parameter(poses: np.ndarray, rotation_length: float = 0.1) -> np.ndarray:
     """Normalised path parameter s ∈ [0, 1] of each pose: cumulative translation (m) plus
     ``rotation_length`` (m/rad) × rotation angle (rad) between consecutive poses."""
-    steps = [np.linalg.norm(pose_error(b, a)[:3]) + rotation_length * np.linalg.norm(pose_error(b, a)[3:])
-             for a, b in zip(poses[:-1], poses[1:])]
-    length = np.concatenate([[0.0], np.cumsum(steps)])
+    poses = np.asarray(poses, dtype=float)
+    translation = np.linalg.norm(np.diff(poses[:, :3, 3], axis=0), axis=1)
+    rel = np.einsum("nij,nkj->nik", poses[1:, :3, :3], poses[:-1, :3, :3])  # R_b R_aᵀ
+    sin = 0.5 * np.linalg.norm(np.stack([rel[:, 2, 1] - rel[:, 1, 2], rel[:, 0, 2] - rel[:, 2, 0],
+                                         rel[:, 1, 0] - rel[:, 0, 1]], axis=1), axis=1)
+    cos = 0.5 * (np.trace(rel, axis1=1, axis2=2) - 1.0)
+    length = np.concatenate([[0.0], np.cumsum(translation + rotation_length * np.arctan2(sin, cos))])
     if length[-1] <= 0:
         raise PathUnreachable("the path has zero length: all poses are equal")
     return length / length[-1]

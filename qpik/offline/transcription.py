@@ -1,39 +1,28 @@
-"""The offline NLP: multiple shooting on blocks of constant jerk, built once and reused.
+"""The fixed-mode NLP: multiple shooting on blocks of constant jerk, built once and reused.
 
 Decision variables, stage-wise (the order FATROP needs): for block ``n = 0…K−1`` the knot
 state ``x_n = (q, dq, ddq)`` (rad, rad/s, rad/s²) then the block control
-``u_n = (jerk (rad/s³), m)``, ``m`` the block length in 1 kHz ticks; then ``x_K``.
-
-* ``fixed`` mode: knot ``n`` is at time ``n·M·dt`` and ``m_n = M`` is fixed by its bounds.
-* ``time_optimal`` mode: knot ``n`` is a fixed sample ``s_n`` of the geometric path and
-  ``m_n ∈ [m_min, m_max]`` is free (the block formulas are polynomials in ``m``); the
-  objective adds the duration ``dt·Σ m_n``. A second solve fixes every ``m_n`` to an
-  integer, so the 1 kHz reconstruction is exact (:mod:`qpik.offline.api`).
+``u_n = (jerk (rad/s³), m)``, ``m`` the block length in 1 kHz ticks (given: fixed by its
+bounds); then ``x_K``. Knot ``n`` is at time ``n·M·dt``.
 
 Dynamics: :func:`qpik.offline.integration.advance` over the block's ``m`` ticks. Path
-constraints of stage ``n``, on ``x_n``:
-
-* velocity: ``dq − lower(q) − δ ≥ 0`` and ``upper(q) − dq − δ ≥ 0`` with
-  ``(lower, upper) = robot.velocity_bounds(q, safe=True)`` (the same function the
-  validator and the streaming controller use) and ``δ`` (rad/s) a per-knot tightening;
-  the same rows for the velocity at the block's middle (m/2 ticks) (``dq`` is quadratic inside a
-  block, so the knots alone do not bound it);
-* tracking: ``e = (p − p_ref, vee(R_ref Rᵀ − R R_refᵀ)/2)`` (m, rad) with bounds given at
-  solve time (per-axis boxes ``±tol`` in time-optimal mode). The final knot has the
-  tracking rows only. A ``fixed_lengths`` transcription (fixed mode: every ``m_n`` given)
-  penalises tracking in the objective and has no tracking rows (``n_path = 28``, no
-  terminal rows): fewer rows in IPOPT's KKT system.
+constraints of stage ``n``, on ``x_n``: velocity ``dq − lower(q) − δ ≥ 0`` and
+``upper(q) − dq − δ ≥ 0`` with ``(lower, upper) = robot.velocity_bounds(q, safe=True)``
+(the same function the validator and the streaming controller use) and ``δ`` (rad/s) a
+per-knot tightening; the same rows for the velocity at the block's middle (m/2 ticks)
+(``dq`` is quadratic inside a block, so the knots alone do not bound it).
 
 Joint position (safe limits; joint 4 on the start side of ``q_elbow_flip``),
 acceleration and jerk (safe limits; joint 3 also within the safe elbow limits) are
 simple variable bounds, given at solve time as well, so one built solver serves every
-path of up to ``K`` blocks (shorter fixed-mode paths rest in the remaining blocks).
-The Cartesian limits are not in the NLP (their exact third derivative makes the Hessian
-two orders of magnitude larger): they are checked at every tick after the solve and, if
-touched, the joint limits of the blocks concerned are tightened and the NLP re-solved.
+path of ``K`` blocks. The Cartesian limits are not in the NLP (their exact third
+derivative makes the Hessian two orders of magnitude larger): they are checked at every
+tick after the solve and, if touched, the joint limits of the blocks concerned are
+tightened and the NLP re-solved.
 
 Objective, per stage: ``w_track·(|e_p|²/tol_p² + |e_r|²/tol_r²) + w_posture·|q − q_seed|²
-+ w_jerk·|jerk/jerk_max|² + w_time·dt·m`` (weights are parameters, see :class:`Weights`).
++ w_jerk·|jerk/jerk_max|²`` with the tracking error ``e = (p − p_ref,
+vee(R_ref Rᵀ − R R_refᵀ)/2)`` (m, rad) (weights are parameters, see :class:`Weights`).
 """
 
 from __future__ import annotations
@@ -52,18 +41,17 @@ from qpik.offline.symbolic import fk_expression, rotation_error
 if TYPE_CHECKING:
     from qpik.robot import Robot
 
-NX, NU, NP = 21, 8, 28
-N_PATH = 34  # 14 velocity rows at the knot, 14 at the block's middle tick, 6 tracking rows per stage
-N_VEL = 28
+NX, NU, NP = 21, 8, 27
+N_VEL = 28  # path rows per stage: 14 velocity rows at the knot, 14 at the block's middle tick
 # stage parameter layout
-P_REF_POS, P_REF_ROT, P_POSTURE, P_DELTA, P_W_TRACK, P_W_TIME = slice(0, 3), slice(3, 12), slice(12, 19), slice(19, 26), 26, 27
+P_REF_POS, P_REF_ROT, P_POSTURE, P_DELTA, P_W_TRACK = slice(0, 3), slice(3, 12), slice(12, 19), slice(19, 26), 26
 
 
 @dataclass(frozen=True)
 class Weights:
     """Objective weights. ``tracking`` × ((|e_p|/tol_p)² + (|e_r|/tol_r)²) per knot (fixed
     mode); ``posture`` × |q − q_seed|² (rad²) per knot, so the redundant joint stays near the
-    IK seed; ``jerk`` × |jerk/jerk_max|² per block; ``time`` × duration (s) (time-optimal).
+    IK seed; ``jerk`` × |jerk/jerk_max|² per block.
     The posture weight also gives the redundant direction curvature: with 1e-3 IPOPT crept
     along it (FR3 4 s line: 38 iterations, inertia corrections) and with 1.0 it needs 5,
     while tracking ((1e-4 m)⁻² per m²) still dominates."""
@@ -71,7 +59,6 @@ class Weights:
     tracking: float = 1.0
     posture: float = 1.0
     jerk: float = 1e-3
-    time: float = 10.0
 
 
 class Transcription:
@@ -79,21 +66,15 @@ class Transcription:
 
     def __init__(self, robot: "Robot", n_blocks: int, dt: float, solver: str = "ipopt",
                  scale: tuple[float, float] = (1e-4, 1e-3), solver_options: dict | None = None,
-                 scale_jerk: bool = False, fixed_lengths: bool = False):
+                 scale_jerk: bool = False):
         t0 = time.perf_counter()
         self.robot, self.K, self.dt, self.solver_name = robot, n_blocks, dt, solver
-        self.fixed_lengths = fixed_lengths
-        # fixed mode penalises tracking in the objective: its stages have the velocity rows only
-        self.n_path, self.n_terminal = (N_VEL, 0) if fixed_lengths else (N_PATH, 6)
+        self.n_path = N_VEL
         self.tol_p, self.tol_r = scale
         jerk_scale = ca.DM(robot.safe_joint_limits.jerk_max)
 
-        # scaling: the solver sees the tracking rows divided by the tolerance (order 1) and, with
-        # ``scale_jerk``, jerk / jerk_max. Measured: jerk scaling makes the time-optimal timing
-        # solve converge (FR3 figure-eight) but slows the fixed-mode solve (57 vs 13 iterations).
+        # scaling: with ``scale_jerk`` the solver's variable is jerk / jerk_max
         self.u_scale = np.concatenate([robot.safe_joint_limits.jerk_max, [1.0]]) if scale_jerk else np.ones(NU)
-        self.g_scale = np.concatenate([np.ones(NX + N_VEL), np.full(3, self.tol_p), np.full(3, self.tol_r)])
-        self.g_scale = self.g_scale[:NX + self.n_path]
         x, us, p = ca.SX.sym("x", NX), ca.SX.sym("u", NU), ca.SX.sym("p", NP)
         u = us * ca.DM(self.u_scale)
         q, dq, ddq, jerk, m = x[0:7], x[7:14], x[14:21], u[0:7], u[7]
@@ -104,16 +85,13 @@ class Transcription:
         lower, upper = robot.velocity_bounds(q, safe=True)
         delta = p[P_DELTA]
         dq_mid = advance(q, dq, ddq, jerk, dt, m / 2)[1]  # guard row; every tick is checked after the solve
-        scaled_track = track / ca.DM([self.tol_p] * 3 + [self.tol_r] * 3)
         rows = [dq - lower - delta, upper - dq - delta, dq_mid - lower - delta, upper - dq_mid - delta]
-        self.G = ca.Function("path", [x, us, p], [ca.vertcat(*rows, *([] if fixed_lengths else [scaled_track]))])
-        self.Gt = ca.Function("terminal", [x, p], [scaled_track[:self.n_terminal]])
+        self.G = ca.Function("path", [x, us, p], [ca.vertcat(*rows)])
         tracking = p[P_W_TRACK] * (ca.sumsqr(track[:3]) / self.tol_p**2 + ca.sumsqr(track[3:]) / self.tol_r**2)
         posture = ca.sumsqr(q - p[P_POSTURE])
         self.track_cost = ca.Function("track_cost", [x, p], [tracking])
         wts = ca.SX.sym("weights", 2)  # posture, jerk
-        self.L = ca.Function("cost", [x, us, p, wts], [tracking + wts[0] * posture + wts[1] * ca.sumsqr(jerk / jerk_scale)
-                                                      + p[P_W_TIME] * dt * m])
+        self.L = ca.Function("cost", [x, us, p, wts], [tracking + wts[0] * posture + wts[1] * ca.sumsqr(jerk / jerk_scale)])
 
         K = n_blocks
         Wv = ca.MX.sym("w", NX + NU, K)
@@ -125,39 +103,36 @@ class Transcription:
         g_path = self.G.map(K)(X, U, P[:, :K])
         cost = ca.sum2(self.L.map("cost_map", "serial", K, [3], [])(X, U, P[:, :K], WTS)) + self.track_cost(xK, P[:, K])
         cost += WTS[0] * ca.sumsqr(xK[0:7] - P[P_POSTURE, K])
-        g = ca.vertcat(ca.vec(ca.vertcat(gap, g_path)), self.Gt(xK, P[:, K]))
+        g = ca.vec(ca.vertcat(gap, g_path))
         nlp = {"x": ca.vertcat(ca.vec(Wv), xK), "p": ca.vertcat(ca.vec(P), WTS), "f": cost, "g": g}
-        self.n_w, self.n_g = (NX + NU) * K + NX, (NX + self.n_path) * K + self.n_terminal
-        options = self._options(solver, solver_options or {}, warm=fixed_lengths)
+        self.n_w, self.n_g = (NX + NU) * K + NX, (NX + self.n_path) * K
+        options = self._options(solver, solver_options or {})
         self.progress = None
         if solver == "ipopt":
             self.progress = Progress(self.n_w, self.n_g, NP * (K + 1) + 2)
             options["iteration_callback"] = self.progress
         else:  # FATROP's structure detection needs to know which rows are equalities (the gaps)
             stage = np.concatenate([np.ones(NX, bool), np.zeros(self.n_path, bool)])
-            options["equality"] = np.concatenate([np.tile(stage, K), np.zeros(self.n_terminal, bool)]).tolist()
+            options["equality"] = np.tile(stage, K).tolist()
         self.solver = ca.nlpsol("offline", solver, nlp, options)
         self.build_time = time.perf_counter() - t0
 
     @staticmethod
-    def _options(solver: str, extra: dict, warm: bool = False) -> dict:
-        """Solver options. ``warm`` (fixed mode, whose initial guess is already on the path at
-        every knot, see :meth:`qpik.offline.api._FixedProblem.initial_guess`): IPOPT starts at the
-        guess with a small barrier parameter (1e-6) and small bound multipliers instead of
-        re-centring it (measured on the FR3 8 s figure-eight, 40-tick blocks: 9 iterations
-        instead of 40 with the adaptive barrier, whose first steps leave the optimum)."""
+    def _options(solver: str, extra: dict) -> dict:
+        """Solver options. The initial guess is already on the path at every knot (see
+        :meth:`qpik.offline.api._FixedProblem.initial_guess`), so IPOPT starts at it with a
+        small barrier parameter (1e-6) and small bound multipliers instead of re-centring it
+        (measured on the FR3 8 s figure-eight, 40-tick blocks: 9 iterations instead of 40 with
+        the adaptive barrier, whose first steps leave the optimum); FATROP likewise (FR3 8 s
+        figure-eight 3 iterations, was 50 in 2 solves; 4 s line 2, was 82)."""
         if solver == "ipopt":
-            opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.tol": 1e-8,
-                    "ipopt.constr_viol_tol": 1e-9, "ipopt.max_iter": 300, "ipopt.mu_strategy": "adaptive"}
-            if warm:
-                opts.update({"expand": True, "ipopt.tol": 1e-6, "ipopt.mu_strategy": "monotone", "ipopt.mu_init": 1e-6,
-                             "ipopt.warm_start_init_point": "yes", "ipopt.warm_start_bound_push": 1e-6,
-                             "ipopt.warm_start_mult_bound_push": 1e-6})
+            opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.constr_viol_tol": 1e-9,
+                    "ipopt.max_iter": 300, "expand": True, "ipopt.tol": 1e-6, "ipopt.mu_strategy": "monotone",
+                    "ipopt.mu_init": 1e-6, "ipopt.warm_start_init_point": "yes", "ipopt.warm_start_bound_push": 1e-6,
+                    "ipopt.warm_start_mult_bound_push": 1e-6}
         elif solver == "fatrop":
             opts = {"print_time": False, "structure_detection": "auto", "fatrop.print_level": 0,
-                    "fatrop.tol": 1e-8, "fatrop.max_iter": 300}
-            if warm:  # measured: FR3 8 s figure-eight 3 iterations (was 50 in 2 solves), 4 s line 2 (was 82)
-                opts.update({"expand": True, "fatrop.tol": 1e-6, "fatrop.mu_init": 1e-6})
+                    "fatrop.max_iter": 300, "expand": True, "fatrop.tol": 1e-6, "fatrop.mu_init": 1e-6}
         else:
             raise ValueError(f"unknown solver {solver!r}; use 'ipopt' or 'fatrop'")
         opts.update(extra)
@@ -174,16 +149,9 @@ class Transcription:
         """Flat variable vector from knot states (K+1)×21 and controls K×8."""
         return np.concatenate([np.hstack([X[:-1], np.asarray(U) / self.u_scale]).ravel(), X[-1]])
 
-    def unpack_g(self, g: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Physical stage rows K×(21+n_path) and terminal tracking rows (n_terminal,) of a constraint vector."""
-        g = np.asarray(g, dtype=float).ravel()
-        body = g[: (NX + self.n_path) * self.K]
-        return body.reshape(self.K, NX + self.n_path) * self.g_scale, g[len(body):] * self.g_scale[NX + N_VEL:]
-
-    def pack_g(self, stage: np.ndarray, terminal: np.ndarray) -> np.ndarray:
-        """Flat constraint bounds from physical stage rows K×(21+n_path) and terminal rows (n_terminal,)."""
-        return np.concatenate([(np.asarray(stage, dtype=float) / self.g_scale).ravel(),
-                               np.asarray(terminal, dtype=float) / self.g_scale[NX + N_VEL:]])
+    def pack_g(self, stage: np.ndarray) -> np.ndarray:
+        """Flat constraint bounds from the stage rows K×(21+n_path)."""
+        return np.asarray(stage, dtype=float).ravel()
 
     def solve(self, w0: np.ndarray, params: np.ndarray, weights: np.ndarray, lbx: np.ndarray, ubx: np.ndarray,
               lbg: np.ndarray, ubg: np.ndarray, verbose: bool = False, label: str = "qpik optimize",
