@@ -23,13 +23,14 @@ from benchmarks.common import machine_info, machine_line, output_dir, print_mach
 
 HERE = Path(__file__).resolve().parent
 #: script, its arguments for the full run, for --quick, and the Markdown file it writes.
-#: offline_scaling.py (the offline optimiser's own scaling study) is run on a budget that
-#: keeps `make bench` under 15 minutes: FR3, two durations, one repeat.
+#: offline_scaling.py (the offline optimiser's own scaling study) runs in full: both
+#: robots, 1–16 s figure-eights and the 4 s line, 3 repeats (~4 min).
 BENCHMARKS: list[tuple[str, list[str], list[str], str | None]] = [
     ("tick_latency.py", [], ["--quick"], "tick_latency.md"),
     ("peers.py", [], ["--quick"], "peers.md"),
     ("offline_peers.py", [], ["--quick"], "offline_peers.md"),
-    ("offline_scaling.py", ["--robots", "fr3", "--durations", "1", "2", "--repeats", "1"],
+    ("offline_scaling.py", ["--robots", "fr3", "panda", "--durations", "1", "2", "4", "8", "16", "--lines", "4",
+                            "--repeats", "3"],
      ["--robots", "fr3", "--durations", "1", "--repeats", "1"], None),
     ("step_response.py", [], ["--quick"], "step_response.md"),
     ("mink_qpik_limits.py", [], ["--quick"], "mink_qpik_limits.md"),

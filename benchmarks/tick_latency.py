@@ -11,10 +11,14 @@ tail of a loaded machine), and for qpik the QP-only time (``Command.solve_time``
 and QP iterations per tick. Target (issue 3): p99 ≤ 150 µs. Before the runs, an
 interruption probe (``benchmarks.common.interruption_probe``) measures what the machine
 itself takes from a busy loop on the pinned core: when more than 1 % of 1 ms windows lose
-≥ 100 µs, no 1 kHz loop can show a p99 within 100 µs of its median there. Writes
+≥ 100 µs, no 1 kHz loop can show a p99 within 100 µs of its median there. The
+*work-only* columns (≥ 3 repeats) take, tick by tick, the fastest of the repeats — every
+repeat does the same work at each tick, so this drops interruptions that hit a tick in some
+repeats only (with 20 % of windows hit and 5 repeats, a tick is hit in all of them with
+probability 0.2⁵ ≈ 3e-4): an estimate of the code's own tail, not a measured latency. Writes
 ``bench-output/tick_latency.json|.md`` and the histogram ``bench-output/tick_latency.png``.
 
-    python benchmarks/tick_latency.py [--quick] [--repeats N]
+    python benchmarks/tick_latency.py [--quick] [--repeats N (default 5)]
 """
 
 from __future__ import annotations
@@ -49,13 +53,14 @@ from benchmarks.streams import make_streams  # noqa: E402
 from qpik.robot import Robot  # noqa: E402
 
 TARGET_P99_US = 150.0  # issue 3's budget for qpik's step, every constraint on
+MIN_REPEATS_FOR_WORK = 3  # repeats needed before the per-tick minimum over repeats is reported
 STREAMS = ("circle", "step")
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--quick", action="store_true", help="short streams, one repeat")
-    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--repeats", type=int, default=5)
     parser.add_argument("--robots", nargs="+", default=["fr3", "panda"])
     args = parser.parse_args(argv)
     repeats = 1 if args.quick else max(1, args.repeats)
@@ -92,6 +97,8 @@ def main(argv: list[str] | None = None) -> int:
                         "p99_median_over_repeats_us": float(np.median([latency_stats(w)["p99"] for w, _ in runs])),
                         "cpu_time_us": latency_stats(np.concatenate([c for _, c in runs])),
                     }
+                    if repeats >= MIN_REPEATS_FOR_WORK:  # every repeat does the same work tick by tick
+                        row["work_only_us"] = latency_stats(np.min(np.stack([w for w, _ in runs]), axis=0))
                     if commands:
                         row["qp_solve_us"] = latency_stats([c.solve_time for c in commands])
                         iterations = np.array([c.qp_iterations for c in commands])
@@ -103,12 +110,14 @@ def main(argv: list[str] | None = None) -> int:
     rows = [[r["robot"], r["peer"], r["stream"], r["latency_us"]["p50"], r["latency_us"]["p99"],
              r["latency_us"]["p99_9"], r["latency_us"]["max"], r["p99_median_over_repeats_us"],
              r["cpu_time_us"]["p50"], r["cpu_time_us"]["p99"], r["cpu_time_us"]["p99_9"],
+             r.get("work_only_us", {}).get("p50", float("nan")), r.get("work_only_us", {}).get("p99", float("nan")),
              r.get("qp_solve_us", {}).get("p99", float("nan")), r.get("qp_iterations", {}).get("median", float("nan"))]
             for r in results]
     load = ", ".join(f"{x:.2f}" for x in info["load_average_1_5_15min"])
     sections = [print_tables(f"tick latency (µs), pinned to core {core}, {repeats} repeat(s); load average {load}",
                              ["robot", "peer", "stream", "p50", "p99", "p99.9", "max", "p99 (median of repeats)",
-                              "CPU p50", "CPU p99", "CPU p99.9", "QP-only p99", "QP iterations (median)"], rows,
+                              "CPU p50", "CPU p99", "CPU p99.9", "work-only p50", "work-only p99", "QP-only p99",
+                              "QP iterations (median)"], rows,
                              machine_line(info) + "; " + interruption_line(probe))]
     verdicts = []
     for r in results:
@@ -117,7 +126,10 @@ def main(argv: list[str] | None = None) -> int:
             cpu_met = r["cpu_time_us"]["p99"] <= TARGET_P99_US
             verdicts.append(f"{r['peer']} {r['robot']}/{r['stream']}: wall p99 {r['latency_us']['p99']:.0f} µs "
                             f"{'meets' if met else 'MISSES'} the {TARGET_P99_US:.0f} µs target; CPU-time p99 "
-                            f"{r['cpu_time_us']['p99']:.0f} µs {'meets' if cpu_met else 'misses'} it")
+                            f"{r['cpu_time_us']['p99']:.0f} µs {'meets' if cpu_met else 'misses'} it"
+                            + (f"; work-only p99 {r['work_only_us']['p99']:.0f} µs "
+                               f"{'meets' if r['work_only_us']['p99'] <= TARGET_P99_US else 'misses'} it"
+                               if "work_only_us" in r else ""))
     for line in verdicts + [f"skipped: {s}" for s in skipped]:
         print(line)
     sections += verdicts + [f"skipped: {s}" for s in skipped]
