@@ -176,8 +176,27 @@ def fill_tick_problem(P, q, A, lo, hi, J, e, W, S, s_ref, damping, delta_des, lo
 
 @numba.njit(cache=True)
 def smallest_singular_value(J):
-    """σ_min of a 3×n matrix: √ of the smallest eigenvalue of J Jᵀ (m per rad for J_p)."""
-    return math.sqrt(max(np.linalg.eigvalsh(np.ascontiguousarray(J) @ np.ascontiguousarray(J).T)[0], 0.0))
+    """σ_min of a 3×n matrix (m per rad for J_p): √λ_min of the symmetric A = J Jᵀ, in closed
+    form (10× faster than LAPACK here): with q = tr(A)/3, p = √(‖A − qI‖²_F / 6) and
+    B = (A − qI)/p, λ_min = q + 2p cos(acos(det(B)/2)/3 + 2π/3). Near σ = 0 the square root
+    amplifies rounding to ~1e-7, far below the damping threshold it is compared with."""
+    a = np.empty((3, 3))
+    for i in range(3):
+        for j in range(3):
+            acc = 0.0
+            for k in range(J.shape[1]):
+                acc += J[i, k] * J[j, k]
+            a[i, j] = acc
+    p1 = a[0, 1] ** 2 + a[0, 2] ** 2 + a[1, 2] ** 2
+    q = (a[0, 0] + a[1, 1] + a[2, 2]) / 3.0
+    p = math.sqrt(((a[0, 0] - q) ** 2 + (a[1, 1] - q) ** 2 + (a[2, 2] - q) ** 2 + 2.0 * p1) / 6.0)
+    if p < 1e-300:  # A = qI
+        return math.sqrt(max(q, 0.0))
+    b00, b11, b22 = (a[0, 0] - q) / p, (a[1, 1] - q) / p, (a[2, 2] - q) / p
+    b01, b02, b12 = a[0, 1] / p, a[0, 2] / p, a[1, 2] / p
+    half_det = 0.5 * (b00 * (b11 * b22 - b12 * b12) - b01 * (b01 * b22 - b12 * b02) + b02 * (b01 * b12 - b11 * b02))
+    phi = math.acos(min(1.0, max(-1.0, half_det))) / 3.0
+    return math.sqrt(max(q + 2.0 * p * math.cos(phi + 2.0 * math.pi / 3.0), 0.0))
 
 
 def make_solver(name: str, n: int, m: int, n_bounds: int):

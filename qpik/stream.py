@@ -25,6 +25,7 @@ After ``stop()`` the joints brake to rest and then repeat the same command (``at
 
 from __future__ import annotations
 
+import math
 import time
 from dataclasses import dataclass, field
 from enum import Enum
@@ -43,6 +44,7 @@ N = 7
 TORQUE_SLACK_REPORTED = 1e-3  # torque-row slack (in units of the per-tick rate limit) worth reporting
 RESEED_MEMORY_TICKS = 100  # an arm that fell behind the reference this recently is held back by a limit
 ELBOW_REQUEST_WEIGHT = 100.0  # joint 3's posture weight relative to the others under an elbow request
+EXPLAINED = tk.INCONSISTENT | tk.RESTRICTED | tk.CARTESIAN_CONTRADICT  # status bits that add a reason
 NEW_TARGET_DISTANCE = 1e-3  # a target differing from the last by more (any entry) restarts the progress count
 
 
@@ -229,7 +231,7 @@ class StreamingIK:
                                 ref.position, ref.rotation, ref.velocity, ref.acceleration, ref.last_target,
                                 ref.target_velocity, ref.has_last, h.position, h.rotation, h.velocity, h.acceleration,
                                 *self._fixed_arguments)
-        if flags:
+        if flags & EXPLAINED:
             self._explain(flags, reasons)
         return flags
 
@@ -377,7 +379,7 @@ class StreamingIK:
 
     # ------------------------------------------------------------------ helpers
     def _track_progress(self, error: float) -> None:
-        if not np.isfinite(error):
+        if not math.isfinite(error):
             return
         if error < self._best_error - self.tol.progress or error <= self.tol.position:
             self._best_error, self._stalled_ticks = min(error, self._best_error), 0
