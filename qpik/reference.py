@@ -24,7 +24,7 @@ import math
 import numba
 import numpy as np
 
-from qpik.geometry import so3_exp_kernel, so3_log_kernel
+from qpik.geometry import relative_rotation_log, rotation_product, so3_exp_kernel
 from qpik.robot import Robot
 
 SQRT3 = np.sqrt(3.0)
@@ -96,12 +96,12 @@ def _reference_step(position, rotation, velocity, acceleration, last_target, tar
     whether it is locked on the target."""
     e = np.empty(6)
     e[:3] = target[:3, 3] - position
-    e[3:] = so3_log_kernel(np.ascontiguousarray(target[:3, :3]) @ rotation.T)
+    e[3:] = relative_rotation_log(target[:3, :3], rotation)
     target_velocity = np.zeros(6)
     if has_last:
         step = np.empty(6)
         step[:3] = (target[:3, 3] - last_target[:3, 3]) / dt
-        step[3:] = so3_log_kernel(np.ascontiguousarray(target[:3, :3]) @ np.ascontiguousarray(last_target[:3, :3]).T) / dt
+        step[3:] = relative_rotation_log(target[:3, :3], last_target[:3, :3]) / dt
         if np.all(np.abs(step) <= v_max):
             target_velocity = step
     target_acceleration = (target_velocity - target_velocity_in) / dt
@@ -134,5 +134,5 @@ def _reference_step(position, rotation, velocity, acceleration, last_target, tar
         rotation[:, :] = target[:3, :3]
     else:
         position += v_next[:3] * dt
-        rotation[:, :] = so3_exp_kernel(v_next[3:] * dt) @ rotation
+        rotation[:, :] = rotation_product(so3_exp_kernel(v_next[3:] * dt), rotation)
     return locked

@@ -29,7 +29,7 @@ import math
 import numba
 import numpy as np
 
-from qpik.geometry import pose_distance, so3_log_kernel
+from qpik.geometry import pose_distance, relative_rotation_log
 from qpik.limits.cartesian import _push, _row_bounds
 from qpik.limits.kernels import brake_jerk_scalar, joint_box
 from qpik.limits.torque import torque_rows
@@ -139,7 +139,7 @@ def prepare_tick(mode, q, v, a, pose0, J, M, tau_free, torque_prev, target,
             flags |= LOCKED
         ref_last_target[:, :] = target
         e[:3] = ref_position - pose0[:3, 3]
-        e[3:] = so3_log_kernel(ref_rotation @ np.ascontiguousarray(pose0[:3, :3]).T)
+        e[3:] = relative_rotation_log(ref_rotation, pose0[:3, :3])
         W[:] = task_weights
         sigma = smallest_singular_value(J[:3])
         weight = tuning[T_POSTURE]

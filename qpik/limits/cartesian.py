@@ -21,7 +21,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from qpik.geometry import so3_log_kernel
+from qpik.geometry import relative_rotation_log
 from qpik.robot import Robot
 
 SQRT3 = np.sqrt(3.0)
@@ -72,7 +72,7 @@ def _push(pose, position, rotation, velocity, acceleration, dt):
     """History update in place: v = [Δp; log(R Rₖᵀ)]/dt, a = (v − vₖ)/dt."""
     v = np.empty(6)
     v[:3] = (pose[:3, 3] - position) / dt
-    v[3:] = so3_log_kernel(np.ascontiguousarray(pose[:3, :3]) @ rotation.T) / dt
+    v[3:] = relative_rotation_log(pose[:3, :3], rotation) / dt
     acceleration[:] = (v - velocity) / dt
     velocity[:] = v
     position[:] = pose[:3, 3]
@@ -85,7 +85,7 @@ def _row_bounds(pose0, position, rotation, velocity, acceleration, v_max, a_max,
     a' = (v' − vₖ)/dt, j' = (a' − aₖ)/dt, each bounded per axis; intersected into one row."""
     free = np.empty(6)
     free[:3] = pose0[:3, 3] - position
-    free[3:] = so3_log_kernel(np.ascontiguousarray(pose0[:3, :3]) @ rotation.T)
+    free[3:] = relative_rotation_log(pose0[:3, :3], rotation)
     for i in range(6):
         base_a = velocity[i] * dt
         base_j = base_a + acceleration[i] * dt * dt
