@@ -118,6 +118,8 @@ class StreamingIK:
     "osqp", or any qpsolvers backend name; the other of daqp/osqp is the backup), ``posture`` (7, rad; null-space target, default q_start),
     ``reference_limits`` (the target shaping, default half of the Cartesian limits),
     ``enforce_torque`` (soft recommended torque rows), ``elbow_flip_margin`` (rad).
+    ``weights`` and ``tolerances`` are copied into the compiled tick's parameter tables at
+    construction: build a new controller to change them.
     """
 
     def __init__(self, robot: Robot, q_start, dt: float = 1e-3, frame: str | None = None, solver: str = "daqp",
