@@ -20,6 +20,12 @@ def panda() -> Robot:
     return Robot.load("panda")
 
 
+@pytest.fixture(scope="session", params=["fr3", "panda"])
+def robot(request) -> Robot:
+    """Each of the two robots in turn (tests that must hold for both)."""
+    return request.getfixturevalue(request.param)
+
+
 @pytest.fixture(scope="session")
 def panda_urdf() -> Path:
     """panda_description/urdf/panda.urdf of the example-robot-data wheel (installed under the

@@ -8,7 +8,7 @@ import sys
 import numpy as np
 import pytest
 
-from qpik import InvalidTarget, Robot
+from qpik import InvalidTarget
 from qpik.check import check_trajectory
 from qpik.cli import main
 from qpik.franka import FrankaUnavailable, PathSampler, load_pylibfranka, run_path
@@ -19,11 +19,6 @@ from qpik.paths import figure_eight, home_configuration, home_pose
 from fake_franka import DT, ControlException, FakeFranka, JointPositions
 
 IP = "172.16.0.2"
-
-
-@pytest.fixture(scope="module")
-def fr3():
-    return Robot.load("fr3")
 
 
 @pytest.fixture(scope="module")

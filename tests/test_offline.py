@@ -16,16 +16,6 @@ from qpik.offline.integration import advance, differences, fit_jerks, reconstruc
 from qpik.offline.symbolic import fk_function
 
 
-@pytest.fixture(scope="module", params=["fr3", "panda"])
-def robot(request):
-    return qpik.Robot.load(request.param)
-
-
-@pytest.fixture(scope="module")
-def fr3():
-    return qpik.Robot.load("fr3")
-
-
 def short_line(robot, length=0.1, duration=1.0):
     t, poses = paths.line(paths.home_pose(robot), displacement=(0.0, length, 0.0), duration=duration)
     return t[::5], poses[::5]

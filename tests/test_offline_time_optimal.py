@@ -20,16 +20,6 @@ from qpik.offline.time_optimal import optimize_time_optimal
 DT = 1e-3
 
 
-@pytest.fixture(scope="module", params=["fr3", "panda"])
-def robot(request):
-    return qpik.Robot.load(request.param)
-
-
-@pytest.fixture(scope="module")
-def fr3():
-    return qpik.Robot.load("fr3")
-
-
 def line(robot, length=0.2):
     _, poses = paths.line(paths.home_pose(robot), displacement=(0.0, length, 0.0), duration=4.0)
     return poses[::40]
