@@ -7,11 +7,11 @@ and of the rotation vector, base frame) is a triple integrator with
     |v| ≤ velocity, |a| ≤ acceleration, |jerk| ≤ jerk      (per axis: m or rad, per s^n).
 
 *Locked*: when landing exactly on the target at the next tick needs a jerk, acceleration and
-velocity inside those bounds, and staying on it the tick after (the target moving on at its
+velocity inside those bounds (the locked bounds to stay locked, the approach bounds to land), and staying on it the tick after (the target moving on at its
 last velocity and acceleration) needs a jerk inside the bound too, the reference does so (deadbeat: a smooth
-target is followed with zero lag). *Approaching* otherwise (a jump, an unreachable pose, noise): a cascade aims
-the relative approach speed at ``min(velocity, √(2 b |e|), k_p |e|)`` (b = half the
-acceleration bound), the acceleration at the velocity error (anticipating the jerk ramp) and
+target is followed with zero lag). *Approaching* otherwise (a jump, an unreachable pose, noise), within the gentler approach
+bounds: a cascade aims the relative approach speed at ``min(velocity, √(2 b |e|), k_p |e|)``
+(b = half the approach acceleration bound), the acceleration at the velocity error (anticipating the jerk ramp) and
 the jerk at the acceleration error, each clipped to its bound.
 """
 
@@ -32,26 +32,41 @@ SQRT3 = np.sqrt(3.0)
 
 @dataclass(frozen=True)
 class ReferenceLimits:
-    """Per-axis bounds of the reference: [translation ×3 (m/s^n), rotation ×3 (rad/s^n)]."""
+    """Per-axis bounds of the reference: [translation ×3 (m/s^n), rotation ×3 (rad/s^n)].
+
+    ``velocity``, ``acceleration``, ``jerk``: what the reference may do while it is locked on
+    a target that moves smoothly — the whole safe limit by default, the same per-axis bounds
+    as the QP's Cartesian rows, so a target that moves within them is followed exactly.
+    ``approach_*``: the gentler bounds of the approach after a jump (or towards a target
+    that moves too fast): the joints must be able to follow the approach, or the arm falls
+    behind the reference and it is re-seeded, which slows the approach down."""
 
     velocity: np.ndarray
     acceleration: np.ndarray
     jerk: np.ndarray
+    approach_velocity: np.ndarray
+    approach_acceleration: np.ndarray
+    approach_jerk: np.ndarray
     position_gain: float = 20.0  # 1/s, linear zone of the approach law
     velocity_gain: float = 60.0  # 1/s, acceleration per velocity error
 
     @classmethod
-    def for_robot(cls, robot: Robot, velocity_fraction: float = 0.5, acceleration_fraction: float = 0.5,
-                  jerk_fraction: float = 0.05) -> "ReferenceLimits":
-        """Fractions of the robot's safe Cartesian limits, split per axis (norm ≤ √3 · axis bound)."""
+    def for_robot(cls, robot: Robot, velocity_fraction: float = 1.0, acceleration_fraction: float = 1.0,
+                  jerk_fraction: float = 1.0, approach_fractions: tuple[float, float, float] = (0.5, 0.5, 0.05)
+                  ) -> "ReferenceLimits":
+        """Fractions of the robot's safe Cartesian limits, split per axis (norm ≤ √3 · axis
+        bound): the locked bounds and the approach bounds ``(velocity, acceleration, jerk)``."""
         c = robot.safe_cartesian_limits
 
         def axes(trans: float, rot: float, fraction: float) -> np.ndarray:
             return np.repeat([trans * fraction / SQRT3, rot * fraction / SQRT3], 3)
 
-        return cls(axes(c.translation_velocity_max, c.rotation_velocity_max, velocity_fraction),
-                   axes(c.translation_acceleration_max, c.rotation_acceleration_max, acceleration_fraction),
-                   axes(c.translation_jerk_max, c.rotation_jerk_max, jerk_fraction))
+        v, a, j = ((c.translation_velocity_max, c.rotation_velocity_max),
+                   (c.translation_acceleration_max, c.rotation_acceleration_max),
+                   (c.translation_jerk_max, c.rotation_jerk_max))
+        av, aa, aj = approach_fractions
+        return cls(axes(*v, velocity_fraction), axes(*a, acceleration_fraction), axes(*j, jerk_fraction),
+                   axes(*v, av), axes(*a, aa), axes(*j, aj))
 
 
 class CartesianReference:
@@ -80,8 +95,9 @@ class CartesianReference:
         target = np.ascontiguousarray(target, dtype=float)
         self.locked = bool(_reference_step(self.position, self.rotation, self.velocity, self.acceleration,
                                            self.last_target if self.has_last else target, self.target_velocity,
-                                           self.has_last, target,
-                                           lim.velocity, lim.acceleration, lim.jerk, lim.position_gain,
+                                           self.has_last, self.locked, target,
+                                           lim.velocity, lim.acceleration, lim.jerk, lim.approach_velocity,
+                                           lim.approach_acceleration, lim.approach_jerk, lim.position_gain,
                                            lim.velocity_gain, self.dt))
         self.last_target[:, :] = target  # a copy: the caller may reuse its array
         self.has_last = True
@@ -89,8 +105,8 @@ class CartesianReference:
 
 
 @numba.njit(cache=True)
-def _reference_step(position, rotation, velocity, acceleration, last_target, target_velocity_in, has_last, target,
-                    v_max, a_max, j_max, position_gain, velocity_gain, dt):
+def _reference_step(position, rotation, velocity, acceleration, last_target, target_velocity_in, has_last, was_locked,
+                    target, v_max, a_max, j_max, av_max, aa_max, aj_max, position_gain, velocity_gain, dt):
     """One tick of the reference (module doc), updating position (3), rotation (3, 3),
     velocity (6), acceleration (6) and the target's velocity estimate (6) in place; returns
     whether it is locked on the target."""
@@ -116,16 +132,24 @@ def _reference_step(position, rotation, velocity, acceleration, last_target, tar
     # landing with the wrong velocity overshoots and re-locks forever (a µm limit cycle at a
     # still target); on a smooth target that is being tracked the term is ≈ 0.
     jerk_after = (target_velocity - v_land) / (dt * dt) + (target_acceleration - a_next) / dt
-    locked = np.all(np.abs(jerk) <= j_max) and np.all(np.abs(a_next) <= a_max) \
-        and np.all(np.abs(v_land) <= v_max) and np.all(np.abs(jerk_after) <= j_max)
+    # stay locked within the locked bounds; enter the lock (land after an approach) only within
+    # the approach bounds, so a landing never asks the joints for more than the approach did
+    lv, la, lj = (v_max, a_max, j_max) if was_locked else (av_max, aa_max, aj_max)
+    locked = np.all(np.abs(jerk) <= lj) and np.all(np.abs(a_next) <= la) \
+        and np.all(np.abs(v_land) <= lv) and np.all(np.abs(jerk_after) <= lj)
     if not locked:
         for i in range(6):
-            speed = min(v_max[i], math.sqrt(2.0 * 0.5 * a_max[i] * abs(e[i])), position_gain * abs(e[i]))
-            v_des = min(max(target_velocity[i] + math.copysign(speed, e[i]) * (e[i] != 0.0), -v_max[i]), v_max[i])
-            v_coast = velocity[i] + acceleration[i] * abs(acceleration[i]) / (2.0 * j_max[i])  # a ramped to 0
-            a_des = min(max(velocity_gain * (v_des - v_coast), -a_max[i]), a_max[i])
-            jerk_i = min(max((a_des - acceleration[i]) / dt, -j_max[i]), j_max[i])
-            a_next[i] = min(max(acceleration[i] + jerk_i * dt, -a_max[i]), a_max[i])
+            # the approach bounds, but never below the current motion (it was within the
+            # locked bounds): the approach then sheds the excess within the locked jerk
+            vm = max(av_max[i], min(abs(velocity[i]), v_max[i]))
+            am = max(aa_max[i], min(abs(acceleration[i]), a_max[i]))
+            jm = aj_max[i] if abs(acceleration[i]) <= aa_max[i] else j_max[i]
+            speed = min(vm, math.sqrt(2.0 * 0.5 * aa_max[i] * abs(e[i])), position_gain * abs(e[i]))
+            v_des = min(max(target_velocity[i] + math.copysign(speed, e[i]) * (e[i] != 0.0), -vm), vm)
+            v_coast = velocity[i] + acceleration[i] * abs(acceleration[i]) / (2.0 * jm)  # a ramped to 0
+            a_des = min(max(velocity_gain * (v_des - v_coast), -am), am)
+            jerk_i = min(max((a_des - acceleration[i]) / dt, -jm), jm)
+            a_next[i] = min(max(acceleration[i] + jerk_i * dt, -am), am)
     v_next = velocity + a_next * dt
     acceleration[:] = a_next
     velocity[:] = v_next

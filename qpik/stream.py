@@ -116,7 +116,8 @@ class StreamingIK:
     Parameters: ``robot`` (qpik.Robot), ``q_start`` (7, rad; the arm at rest there), ``dt``
     (s), ``frame`` (end-effector frame, default robot.ee_frame), ``solver`` ("daqp" (default),
     "osqp", or any qpsolvers backend name; the other of daqp/osqp is the backup), ``posture`` (7, rad; null-space target, default q_start),
-    ``reference_limits`` (the target shaping, default half of the Cartesian limits),
+    ``reference_limits`` (the target shaping: locked on smooth targets within the safe Cartesian limits,
+    approaching jumps within gentler bounds; see :class:`qpik.reference.ReferenceLimits`),
     ``enforce_torque`` (soft recommended torque rows), ``elbow_flip_margin`` (rad).
     ``weights`` and ``tolerances`` are copied into the compiled tick's parameter tables at
     construction: build a new controller to change them.
@@ -231,7 +232,7 @@ class StreamingIK:
         pose0, J, M, tau_free = self.kin.prediction_terms(self._q0, self._v0, s.a, self._frame_id)
         flags = tk.prepare_tick(mode, s.q, s.v, s.a, pose0, J, M, tau_free, self.torque_prev, self._target,
                                 ref.position, ref.rotation, ref.velocity, ref.acceleration, ref.last_target,
-                                ref.target_velocity, ref.has_last, h.position, h.rotation, h.velocity, h.acceleration,
+                                ref.target_velocity, ref.has_last, ref.locked, h.position, h.rotation, h.velocity, h.acceleration,
                                 *self._fixed_arguments)
         if flags & EXPLAINED:
             self._explain(flags, reasons)
@@ -338,7 +339,9 @@ class StreamingIK:
         rows = CartesianRows(self.robot, dt)
         lim = self.reference.limits
         self._cartesian = np.ascontiguousarray(np.stack([rows.velocity, rows.acceleration, rows.jerk,
-                                                         lim.velocity, lim.acceleration, lim.jerk]))
+                                                         lim.velocity, lim.acceleration, lim.jerk,
+                                                         lim.approach_velocity, lim.approach_acceleration,
+                                                         lim.approach_jerk]))
         tuning = np.zeros(tk.N_TUNING)
         tuning[tk.T_DT], tuning[tk.T_SCALE_REF] = dt, float(np.mean(self.scale))
         tuning[tk.T_REF_POSITION_GAIN], tuning[tk.T_REF_VELOCITY_GAIN] = lim.position_gain, lim.velocity_gain
@@ -464,7 +467,7 @@ def _warm_up_kernels(ik: "StreamingIK") -> None:
     arrays = [x.copy() for x in (ik._P, ik._qv, ik._A, ik._lo, ik._hi)]
     for mode in (tk.TRACK, tk.BRAKE):
         tk.prepare_tick(mode, s.q, s.v, s.a, pose0, J, M, tau, ik.torque_prev.copy(), ik._target.copy(), *refs,
-                        ref.has_last, *hist, ik._joint.copy(), b.sides, b.has_curve, b.tables, ENVELOPE_GRID,
+                        ref.has_last, ref.locked, *hist, ik._joint.copy(), b.sides, b.has_curve, b.tables, ENVELOPE_GRID,
                         ik._cartesian, ik._task_weights, ik._tuning, ik.enforce_torque, *arrays, lower, upper,
                         restricted)
     tk.hold_target(ik._target.copy(), ik._target.copy(), NEW_TARGET_DISTANCE)

@@ -53,8 +53,10 @@ N_JOINT_ROWS = 14
 (T_DT, T_SCALE_REF, T_REF_POSITION_GAIN, T_REF_VELOCITY_GAIN, T_RESEED_POSITION, T_RESEED_ORIENTATION,
  T_POSTURE, T_SINGULAR_DAMPING, T_SINGULAR_THRESHOLD, T_POSTURE_BANDWIDTH, T_TORQUE_SLACK_REPORTED) = range(11)
 N_TUNING = 11
-# rows of ``cartesian`` ((6, 6): per axis [x, y, z, rx, ry, rz])
-C_VELOCITY, C_ACCELERATION, C_JERK, R_VELOCITY, R_ACCELERATION, R_JERK = range(6)
+# rows of ``cartesian`` ((9, 6): per axis [x, y, z, rx, ry, rz]): the QP rows' bounds, the
+# reference's locked bounds and its approach bounds
+(C_VELOCITY, C_ACCELERATION, C_JERK, R_VELOCITY, R_ACCELERATION, R_JERK, R_APPROACH_VELOCITY,
+ R_APPROACH_ACCELERATION, R_APPROACH_JERK) = range(9)
 
 
 @numba.njit(cache=True)
@@ -80,7 +82,7 @@ def predict(q, v, a, dt, q0, v0):
 @numba.njit(cache=True)
 def prepare_tick(mode, q, v, a, pose0, J, M, tau_free, torque_prev, target,
                  ref_position, ref_rotation, ref_velocity, ref_acceleration, ref_last_target, ref_target_velocity,
-                 ref_has_last,
+                 ref_has_last, ref_locked,
                  hist_position, hist_rotation, hist_velocity, hist_acceleration,
                  joint, sides, has_curve, tables, grid, cartesian, task_weights, tuning, enforce_torque,
                  P, qv, A, lo, hi, lower, upper, restricted):
@@ -105,6 +107,7 @@ def prepare_tick(mode, q, v, a, pose0, J, M, tau_free, torque_prev, target,
         pos_gap, rot_gap = pose_distance(ref_position, ref_rotation, hist_position, hist_rotation)
         if pos_gap > tuning[T_RESEED_POSITION] or rot_gap > tuning[T_RESEED_ORIENTATION]:
             flags |= RESEEDED
+            ref_locked = False  # the arm fell behind: the reference lands again within the approach bounds
             ref_position[:] = hist_position
             ref_rotation[:, :] = hist_rotation
             for i in range(6):
@@ -133,8 +136,10 @@ def prepare_tick(mode, q, v, a, pose0, J, M, tau_free, torque_prev, target,
     if mode == TRACK:
         last = ref_last_target if ref_has_last else target
         if _reference_step(ref_position, ref_rotation, ref_velocity, ref_acceleration, last, ref_target_velocity,
-                           ref_has_last, target,
+                           ref_has_last, ref_locked, target,
                            cartesian[R_VELOCITY], cartesian[R_ACCELERATION], cartesian[R_JERK],
+                           cartesian[R_APPROACH_VELOCITY], cartesian[R_APPROACH_ACCELERATION],
+                           cartesian[R_APPROACH_JERK],
                            tuning[T_REF_POSITION_GAIN], tuning[T_REF_VELOCITY_GAIN], dt):
             flags |= LOCKED
         ref_last_target[:, :] = target
