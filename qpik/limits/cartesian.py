@@ -13,10 +13,14 @@ so the neglected terms are ~1e-12 m),
 (and the same for ω with log(R₀ R_kᵀ) and J_ω). All three are linear in the same J_p Δ, so
 each axis contributes ONE row ``ℓ ≤ (J Δ)_axis ≤ u`` whose bounds intersect the velocity,
 acceleration and jerk bounds. The norm limits are met through their inscribed cube
-(per-axis bound = norm limit/√3), a polyhedral inner approximation.
+(per-axis bound = norm limit/√3), a polyhedral inner approximation. The velocity rows also
+carry an overshoot cut (:func:`_overshoot_cut`): an axis may only accelerate towards its
+velocity bound as fast as the jerk bound can still stop the acceleration before it.
 """
 
 from __future__ import annotations
+
+import math
 
 import numba
 import numpy as np
@@ -89,5 +93,19 @@ def _row_bounds(pose0, position, rotation, velocity, acceleration, v_max, a_max,
     for i in range(6):
         base_a = velocity[i] * dt
         base_j = base_a + acceleration[i] * dt * dt
-        lower[i] = max(-v_max[i] * dt, -a_max[i] * dt * dt + base_a, -j_max[i] * dt**3 + base_j) - free[i]
-        upper[i] = min(v_max[i] * dt, a_max[i] * dt * dt + base_a, j_max[i] * dt**3 + base_j) - free[i]
+        a_up = _overshoot_cut(v_max[i] - velocity[i], j_max[i], dt)
+        a_down = _overshoot_cut(v_max[i] + velocity[i], j_max[i], dt)
+        lower[i] = max(-v_max[i] * dt, -min(a_max[i], a_down) * dt * dt + base_a, -j_max[i] * dt**3 + base_j) - free[i]
+        upper[i] = min(v_max[i] * dt, min(a_max[i], a_up) * dt * dt + base_a, j_max[i] * dt**3 + base_j) - free[i]
+
+
+@numba.njit(cache=True)
+def _overshoot_cut(room, jerk, dt):
+    """Largest next acceleration a' (per axis) from which the velocity can still be held under
+    its bound when a' is ramped to zero at ``jerk``: v' + max(a', 0)²/(2 jerk) ≤ v_max with
+    v' = v + a' dt and room = v_max − v, i.e. a' ≤ jerk (−dt + √(dt² + 2 room/jerk)); with
+    no room left, a' ≤ room/dt. Without this cut a fast axis accelerating towards its
+    velocity bound leaves rows that contradict each other at the next tick."""
+    if room >= 0.0:
+        return jerk * (-dt + math.sqrt(dt * dt + 2.0 * room / jerk))
+    return room / dt

@@ -1,0 +1,257 @@
+"""Fuzzer: random hostile target streams through StreamingIK, every command through the validator.
+
+Each stream (its own seed, so it replays): a robot (FR3 or Panda), a tool (flange or hand),
+a random start anywhere in the joint range (a third of them with one joint within 5 mrad of a
+spec limit, inside the safety margin), then 2–8 segments of random kinds — holds, jumps,
+targets anywhere in a 2 m cube with random orientation, fast smooth curves, spins about a
+random axis, drifts, noisy teleop, the singular stretched pose, 180° flips, invalid targets
+(NaN, garbage, reflections), elbow requests — random lost packets, and a stop at a random
+tick, then braking to rest. Prints streams, ticks, violations per condition, exceptions and
+statuses; every stream with a violation or an exception is written to ``--cases`` as an
+``.npz`` that tests/test_recorded_cases.py replays (q_start, targets, elbow, robot, tool).
+
+    python benchmarks/fuzz.py [--ticks 1000000] [--robots fr3 panda] [--seed 0] [--cases DIR]
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import sys
+import time
+import traceback
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from benchmarks.common import machine_info, print_machine, print_tables  # noqa: E402
+from qpik.check import check_trajectory  # noqa: E402
+from qpik.geometry import so3_exp  # noqa: E402
+from qpik.robot import Robot  # noqa: E402
+from qpik.stream import StreamingIK  # noqa: E402
+
+KINDS = ("hold", "jump", "anywhere", "curve", "spin", "drift", "teleop", "singular", "flip", "invalid", "elbow")
+
+
+def random_rotation(rng: np.random.Generator) -> np.ndarray:
+    q = rng.normal(size=4)
+    q /= np.linalg.norm(q)
+    x, y, z, w = q
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                     [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                     [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+
+
+def random_start(robot: Robot, rng: np.random.Generator) -> np.ndarray:
+    lim, safe = robot.joint_limits, robot.safe_joint_limits
+    q = rng.uniform(safe.position_min + 0.02, safe.position_max - 0.02)
+    q[3] = min(q[3], robot.q_elbow_flip - 0.1)
+    if rng.random() < 1 / 3:
+        j = rng.integers(7)
+        q[j] = lim.position_max[j] - 0.005 if rng.random() < 0.5 else lim.position_min[j] + 0.005
+        if j == 3:
+            q[3] = lim.position_min[3] + 0.005
+    return q
+
+
+def segment(kind: str, base: np.ndarray, n: int, rng: np.random.Generator, robot: Robot):
+    """(targets, elbow requests) for ``n`` ticks of one segment kind (see module doc)."""
+    pose = base.copy()
+    elbow = [None] * n
+    t = np.arange(n) * 1e-3
+    if kind == "hold":
+        return [pose] * n, elbow
+    if kind == "jump":
+        pose[:3, 3] += rng.uniform(-0.6, 0.6, 3)
+        if rng.random() < 0.5:
+            pose[:3, :3] = so3_exp(rng.uniform(-1.5, 1.5, 3)) @ pose[:3, :3]
+        return [pose] * n, elbow
+    if kind == "anywhere":
+        pose[:3, :3] = random_rotation(rng)
+        pose[:3, 3] = rng.uniform([-1.0, -1.0, -0.5], [1.0, 1.0, 1.5])
+        return [pose] * n, elbow
+    if kind in ("curve", "spin", "drift"):
+        out = []
+        if kind == "curve":  # a fast Lissajous curve (peak speed up to ~2 m/s)
+            amp = rng.uniform(0.02, 0.3, 3)
+            freq = rng.uniform(0.3, 2.0, 3)
+            phase = rng.uniform(0, 2 * np.pi, 3)
+            off = amp * (np.sin(2 * np.pi * freq * t[:, None] + phase) - np.sin(phase))
+            for k in range(n):
+                T = pose.copy()
+                T[:3, 3] += off[k]
+                out.append(T)
+        elif kind == "spin":
+            axis = rng.normal(size=3)
+            axis /= np.linalg.norm(axis)
+            rate = rng.uniform(-4.0, 4.0)
+            for k in range(n):
+                T = pose.copy()
+                T[:3, :3] = so3_exp(axis * rate * t[k]) @ pose[:3, :3]
+                out.append(T)
+        else:
+            velocity = rng.uniform(-1.0, 1.0, 3)
+            for k in range(n):
+                T = pose.copy()
+                T[:3, 3] += velocity * t[k]
+                out.append(T)
+        return out, elbow
+    if kind == "teleop":
+        out, p = [], pose[:3, 3].copy()
+        for _ in range(n):
+            p = p + rng.normal(0.0, 0.003, 3)
+            T = pose.copy()
+            T[:3, 3] = p
+            out.append(T)
+        return out, elbow
+    if kind == "singular":
+        pose[:3, :3] = np.eye(3)
+        pose[:3, 3] = [0.0, 0.0, 0.333 + 0.316 + 0.384 + 0.088 + 0.107]
+        return [pose] * n, elbow
+    if kind == "flip":
+        pose[:3, :3] = pose[:3, :3] @ so3_exp(np.array([0.0, 0.0, np.pi]))
+        return [pose] * n, elbow
+    if kind == "elbow":
+        q3 = rng.uniform(-3.0, 3.0)
+        flip = float(rng.choice([-1.0, 1.0]))
+        return [pose] * n, [(q3, flip)] * n
+    bad = [np.full((4, 4), np.nan), np.eye(3), pose * 1.5, np.diag([1.0, 1.0, -1.0, 1.0]), None]
+    return [bad[rng.integers(len(bad))] for _ in range(n)], elbow
+
+
+def make_stream(seed: int, robots: list[str]) -> dict:
+    """The inputs of stream ``seed`` (replayable)."""
+    rng = np.random.default_rng(seed)
+    name = robots[rng.integers(len(robots))]
+    tool = "hand" if rng.random() < 0.5 else "flange"
+    robot = Robot.load(name, tool=tool)
+    q0 = random_start(robot, rng)
+    ticks = int(rng.integers(1000, 4000))
+    kinds = rng.choice(KINDS, size=int(rng.integers(2, 9)))
+    cuts = np.sort(rng.choice(np.arange(1, ticks), size=len(kinds) - 1, replace=False))
+    bounds = [0, *cuts, ticks]
+    base = robot.fk(q0)
+    targets, elbow = [], []
+    for kind, a, b in zip(kinds, bounds[:-1], bounds[1:]):
+        tg, el = segment(str(kind), base, int(b - a), rng, robot)
+        targets += tg
+        elbow += el
+    lost = set(rng.choice(np.arange(2, ticks), size=int(rng.integers(0, 20)), replace=False).tolist())
+    stop_at = int(rng.integers(0, ticks)) if rng.random() < 0.3 else None
+    return {"seed": seed, "robot": name, "tool": tool, "q_start": q0, "targets": targets, "elbow": elbow,
+            "lost": lost, "stop_at": stop_at, "kinds": [str(k) for k in kinds]}
+
+
+def run_stream(stream: dict, robot: Robot) -> tuple[np.ndarray, collections.Counter]:
+    """Play the stream tick by tick as the robot would (lost packets: the robot extrapolates at
+    constant acceleration and reports it with a 2 ms period); then stop and brake to rest.
+    Returns the 1 kHz commands the robot saw and the statuses."""
+    ik = StreamingIK(robot, stream["q_start"])
+    commands, statuses = [], collections.Counter()
+    pending = None
+    q, v, a = ik.q, np.zeros(7), np.zeros(7)
+    for k, (target, elbow) in enumerate(zip(stream["targets"], stream["elbow"])):
+        if k == stream["stop_at"]:
+            ik.stop()
+        if k in stream["lost"] and pending is None and commands:
+            v = v + a * 1e-3
+            q = q + v * 1e-3
+            commands.append(q.copy())
+            pending = (q.copy(), v.copy(), a.copy())
+            continue
+        if pending is not None:
+            cmd = ik.step(target, elbow, q_d=pending[0], dq_d=pending[1], ddq_d=pending[2], period=2e-3)
+            pending = None
+        else:
+            cmd = ik.step(target, elbow)
+        statuses[cmd.status.value] += 1
+        q, v, a = cmd.q, cmd.dq, cmd.ddq
+        commands.append(q.copy())
+    ik.stop()
+    for _ in range(20000):
+        if ik.at_rest:
+            break
+        cmd = ik.step(None)
+        statuses[cmd.status.value] += 1
+        commands.append(cmd.q.copy())
+    commands += [commands[-1]] * 2
+    return np.array(commands), statuses
+
+
+def save_case(path: Path, stream: dict) -> None:
+    targets = np.full((len(stream["targets"]), 4, 4), np.nan)
+    for k, T in enumerate(stream["targets"]):
+        try:
+            arr = np.asarray(T, dtype=float)
+            if arr.shape == (4, 4):
+                targets[k] = arr
+        except (TypeError, ValueError):
+            pass
+    elbow = np.array([(np.nan, np.nan) if e is None else e for e in stream["elbow"]], dtype=float)
+    np.savez(path, q_start=stream["q_start"], targets=targets, elbow=elbow, robot=stream["robot"],
+             tool=stream["tool"], seed=stream["seed"], lost=np.array(sorted(stream["lost"]), dtype=int),
+             stop_at=-1 if stream["stop_at"] is None else stream["stop_at"])
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--ticks", type=int, default=1_000_000, help="ticks per robot (at least)")
+    parser.add_argument("--robots", nargs="+", default=["fr3", "panda"])
+    parser.add_argument("--seed", type=int, default=0, help="first stream seed")
+    parser.add_argument("--cases", type=Path, default=Path("bench-output/fuzz-cases"))
+    args = parser.parse_args(argv)
+    info = print_machine(machine_info())
+    robots = {(n, t): Robot.load(n, tool=t) for n in args.robots for t in ("flange", "hand")}
+    ticks = collections.Counter()
+    streams = collections.Counter()
+    violations = collections.Counter()
+    statuses = collections.Counter()
+    exceptions = 0
+    failing = []
+    seed = args.seed
+    t0 = time.time()
+    while min(ticks[n] for n in args.robots) < args.ticks:
+        stream = make_stream(seed, args.robots)
+        seed += 1
+        name = stream["robot"]
+        if ticks[name] >= args.ticks:
+            continue
+        robot = robots[(name, stream["tool"])]
+        try:
+            commands, st = run_stream(stream, robot)
+        except Exception:  # noqa: BLE001 - the fuzzer counts what escapes the controller
+            exceptions += 1
+            failing.append((stream["seed"], "exception: " + traceback.format_exc(limit=1).strip().splitlines()[-1]))
+            args.cases.mkdir(parents=True, exist_ok=True)
+            save_case(args.cases / f"{name}_seed{stream['seed']}.npz", stream)
+            continue
+        statuses.update(st)
+        streams[name] += 1
+        ticks[name] += len(commands)
+        report = check_trajectory(robot, commands, stream["q_start"])
+        bad = [c.name for c in report.conditions if not c.passed and c.kind != "recommended"]
+        for c in bad:
+            violations[(name, c)] += 1
+        if bad:
+            failing.append((stream["seed"], f"{name}/{stream['tool']} {stream['kinds']}: {', '.join(bad)}"))
+            args.cases.mkdir(parents=True, exist_ok=True)
+            save_case(args.cases / f"{name}_seed{stream['seed']}.npz", stream)
+        if sum(streams.values()) % 50 == 0:
+            print(f"  {dict(streams)} streams, {dict(ticks)} ticks, {sum(violations.values())} violations, "
+                  f"{exceptions} exceptions, {time.time() - t0:.0f} s", flush=True)
+    rows = [[n, streams[n], ticks[n], sum(v for (r, _), v in violations.items() if r == n),
+             ", ".join(f"{c} ×{v}" for (r, c), v in sorted(violations.items()) if r == n) or "none"]
+            for n in args.robots]
+    section = print_tables("Fuzzer: hostile streams through StreamingIK, validator on every command",
+                           ["robot", "streams", "ticks", "streams violating", "violations per condition"], rows,
+                           caption=f"exceptions: {exceptions}; statuses: {dict(statuses)}; seeds "
+                                   f"{args.seed}–{seed - 1}; {time.time() - t0:.0f} s")
+    for s, what in failing:
+        print(f"  seed {s}: {what}")
+    return 0 if not failing else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
