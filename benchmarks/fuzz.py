@@ -173,7 +173,11 @@ def run_stream(stream: dict, robot: Robot) -> tuple[np.ndarray, collections.Coun
     for _ in range(20000):
         if ik.at_rest:
             break
-        cmd = ik.step(None)
+        if pending is not None:  # the last target's tick was lost: continue from the robot's extrapolation
+            cmd = ik.step(None, q_d=pending[0], dq_d=pending[1], ddq_d=pending[2], period=2e-3)
+            pending = None
+        else:
+            cmd = ik.step(None)
         statuses[cmd.status.value] += 1
         commands.append(cmd.q.copy())
     commands += [commands[-1]] * 2
@@ -195,13 +199,31 @@ def save_case(path: Path, stream: dict) -> None:
              stop_at=-1 if stream["stop_at"] is None else stream["stop_at"])
 
 
+def replay(seeds: list[int], robots: list[str]) -> int:
+    """Run the given stream seeds; print each one's necessary-condition violations."""
+    failed = 0
+    for seed in seeds:
+        stream = make_stream(seed, robots)
+        robot = Robot.load(stream["robot"], tool=stream["tool"])
+        commands, _ = run_stream(stream, robot)
+        report = check_trajectory(robot, commands, stream["q_start"])
+        bad = [f"{c.name} ×{c.worst_ratio:.3f} at {c.first_tick}" for c in report.conditions
+               if not c.passed and c.kind != "recommended"]
+        failed += bool(bad)
+        print(f"seed {seed} {stream['robot']}/{stream['tool']} {stream['kinds']}: {', '.join(bad) or 'accepted'}")
+    return 1 if failed else 0
+
+
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--ticks", type=int, default=1_000_000, help="ticks per robot (at least)")
     parser.add_argument("--robots", nargs="+", default=["fr3", "panda"])
     parser.add_argument("--seed", type=int, default=0, help="first stream seed")
     parser.add_argument("--cases", type=Path, default=Path("bench-output/fuzz-cases"))
+    parser.add_argument("--replay", type=int, nargs="+", help="run only these stream seeds and print their verdicts")
     args = parser.parse_args(argv)
+    if args.replay:
+        return replay(args.replay, args.robots)
     info = print_machine(machine_info())
     robots = {(n, t): Robot.load(n, tool=t) for n in args.robots for t in ("flange", "hand")}
     ticks = collections.Counter()

@@ -85,13 +85,15 @@ class Command:
 class Weights:
     """QP weights: orientation error (m/rad, relative to position), posture (relative to the
     task, per rad²), the extra posture/damping weight at a singularity, slack of the torque
-    rows and the posture loop's bandwidth (rad/s)."""
+    rows, the posture loop's bandwidth (rad/s), and slack of the Cartesian rows in the
+    fallback QP."""
 
     orientation: float = 0.3
     posture: float = 1e-4
     singular_damping: float = 1e-1
     singular_threshold: float = 0.05  # smallest singular value of J (m) where damping starts
     torque_slack: float = 1e5
+    cartesian_slack: float = 1e6  # only in the fallback QP, when the Cartesian rows are infeasible
     posture_bandwidth: float = 8.0
 
 
@@ -144,7 +146,6 @@ class StreamingIK:
         self.scale = self.bounds.jerk * dt**3  # rad per unit of x
         self.solver = make_solver(solver, 2 * N, N + 6 + N, N)
         self.backup_solver = make_solver("osqp" if solver == "daqp" else "daqp", 2 * N, N + 6 + N, N)
-        self._fallback_solver = make_solver("daqp", 2 * N, N + 6 + N, N)  # the QP without the envelope
         self.state = JointState(q_start.copy(), np.zeros(N), np.zeros(N))
         pose = self.kin.fk(q_start, self.frame)
         self.history = CartesianHistory(pose)
@@ -247,47 +248,47 @@ class StreamingIK:
 
     def _solve_and_apply(self, reasons: list[str]) -> tuple[bool, float, int]:
         """Solve (backup solver if the first fails), then apply the solution clipped to the
-        exact joint intervals (solver tolerance never decides safety). If both fail, the
-        envelope is the only row that can contradict the others (the Cartesian rows and this
-        tick's joint rows are met by zero jerk from any state this controller produced, up
-        to the Jacobian's change over one tick): the same QP is solved with this tick's
-        necessary joint rows alone, every Cartesian row still hard, and the solution clipped
-        to those intervals — so no command ever trades a necessary row for feasibility. Only
-        if that fails too, one tick of the joints' brake (clipped likewise) is applied.
-        Returns (solved, solve time (s), iterations)."""
+        exact joint intervals (solver tolerance never decides safety). If both fail — the
+        stopping envelope and the Cartesian rows contradict each other — the QP is solved
+        with soft Cartesian rows (slack s on each, weight ``weights.cartesian_slack`` ‖s‖²):
+        the joint intervals, envelope included, stay hard and are never empty, so this keeps
+        every joint limit and the stop after it, at the price of the smallest Cartesian
+        excess the joints allow (counted by benchmarks/fuzz.py; NOT a guarantee). Only if that
+        fails too, one tick of the joints' brake (clipped likewise) is applied. Returns
+        (solved, solve time (s), iterations)."""
         t0 = time.perf_counter()
         sol = self.solver.solve(self._problem)
         if sol.z is None:
             reasons.append(f"{self.solver.name} failed ({sol.status}); retried with {self.backup_solver.name}")
             sol = self.backup_solver.solve(self._problem)
-        lower, upper = self._lower, self._upper
         if sol.z is None:
-            sol = self._solve_without_envelope(reasons)
-            lower, upper = self._tick_lower, self._tick_upper
+            sol = self._solve_cartesian_relaxed(reasons)
         solve_time = time.perf_counter() - t0
         solved = sol.z is not None
         if not solved:
             reasons.append(f"QP failed ({sol.status}); braking joint by joint")
         s = self.state
-        relaxed = tk.finish_tick(sol.z if solved else self._no_solution, solved, s.q, s.v, s.a, lower,
-                                 upper, self._joint, self._tuning, self.enforce_torque, self._relaxed)
+        relaxed = tk.finish_tick(sol.z if solved else self._no_solution, solved, s.q, s.v, s.a, self._lower,
+                                 self._upper, self._joint, self._tuning, self.enforce_torque, self._relaxed)
         if relaxed:
             reasons.append("recommended torque / torque-rate limit relaxed on joint(s) "
                            f"{(np.flatnonzero(self._relaxed) + 1).tolist()}")
         return solved, solve_time, sol.iterations
 
-    def _solve_without_envelope(self, reasons: list[str]):
-        """The QP with the joint bounds widened from the envelope's intervals to this tick's
-        necessary intervals (``tick_lower/upper`` of :func:`qpik.limits.kernels.joint_box`);
-        Cartesian and torque rows unchanged."""
-        lo = self._lo.copy()
-        hi = self._hi.copy()
-        scale = self._joint[tk.J_SCALE]
-        lo[:N], hi[:N] = self._tick_lower / scale, self._tick_upper / scale
-        sol = self._fallback_solver.solve(TickProblem(self._P, self._qv, self._A, lo, hi))
+    def _solve_cartesian_relaxed(self, reasons: list[str]):
+        """The same QP with the Cartesian rows made soft: slack s (scaled units) on each row,
+        weight ``weights.cartesian_slack`` ‖s‖². Only the joint intervals stay hard, and they
+        are never empty, so this is feasible whenever the stopping envelope and the Cartesian
+        rows contradict each other (e.g. a joint braking at its position limit)."""
+        n, m = 2 * N, N + 6 + N
+        P, qv, A = self._relaxed_P, self._relaxed_q, self._relaxed_A
+        P[:n, :n], qv[:n], A[:, :n] = self._P, self._qv, self._A
+        sol = self._relaxed_solver.solve(TickProblem(P, qv, A, self._lo, self._hi))
         if sol.z is not None:
-            reasons.append("stopping envelope and Cartesian rows contradict; this tick keeps every necessary row "
-                           "without the envelope's guarantee")
+            slack = np.abs(sol.z[n:])
+            reasons.append(f"solved with soft Cartesian rows (largest slack {slack.max():.3g} of one tick of the "
+                           "jerk limit; the rows and the joint intervals may contradict each other)")
+            sol.z = sol.z[:n]
         return sol
 
     def _track_tick(self, reasons: list[str]):
@@ -370,17 +371,22 @@ class StreamingIK:
         self._lo = np.full(m, -INFINITY)
         self._hi = np.full(m, INFINITY)
         self._problem = TickProblem(self._P, self._qv, self._A, self._lo, self._hi)
+        # the fallback QP with soft Cartesian rows: variables [x, t, s], s on rows N…N+5
+        self._relaxed_P = np.zeros((2 * N + 6, 2 * N + 6))
+        self._relaxed_P[2 * N:, 2 * N:] = np.eye(6) * self.weights.cartesian_slack
+        self._relaxed_q = np.zeros(2 * N + 6)
+        self._relaxed_A = np.zeros((m, 2 * N + 6))
+        self._relaxed_A[N:N + 6, 2 * N:] = np.eye(6)
+        self._relaxed_solver = make_solver("daqp", 2 * N + 6, m, N)
         self._q0, self._v0 = np.zeros(N), np.zeros(N)
         self._lower, self._upper = np.zeros(N), np.zeros(N)
-        self._tick_lower, self._tick_upper = np.zeros(N), np.zeros(N)
         self._restricted = np.zeros(N, dtype=np.bool_)
         self._relaxed = np.zeros(N, dtype=np.bool_)
         self._no_solution = np.zeros(2 * N)
         b = self.bounds  # prepare_tick's trailing arguments: arrays filled in place, never replaced
         self._fixed_arguments = (self._joint, b.sides, b.has_curve, b.tables, ENVELOPE_GRID, self._cartesian,
                                  self._task_weights, self._tuning, self.enforce_torque, self._P, self._qv, self._A,
-                                 self._lo, self._hi, self._lower, self._upper, self._restricted,
-                                 self._tick_lower, self._tick_upper)
+                                 self._lo, self._hi, self._lower, self._upper, self._restricted)
 
     # ------------------------------------------------------------------ helpers
     def _track_progress(self, error: float) -> None:
@@ -469,7 +475,7 @@ def _warm_up_kernels(ik: "StreamingIK") -> None:
         tk.prepare_tick(mode, s.q, s.v, s.a, pose0, J, M, tau, ik.torque_prev.copy(), ik._target.copy(), *refs,
                         ref.has_last, ref.locked, *hist, ik._joint.copy(), b.sides, b.has_curve, b.tables, ENVELOPE_GRID,
                         ik._cartesian, ik._task_weights, ik._tuning, ik.enforce_torque, *arrays, lower, upper,
-                        restricted, lower.copy(), upper.copy())
+                        restricted)
     tk.hold_target(ik._target.copy(), ik._target.copy(), NEW_TARGET_DISTANCE)
     tk.finish_tick(ik._no_solution, True, s.q, s.v, s.a, lower, upper, ik._joint, ik._tuning, ik.enforce_torque,
                    relaxed)

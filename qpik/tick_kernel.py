@@ -85,11 +85,10 @@ def prepare_tick(mode, q, v, a, pose0, J, M, tau_free, torque_prev, target,
                  ref_has_last, ref_locked,
                  hist_position, hist_rotation, hist_velocity, hist_acceleration,
                  joint, sides, has_curve, tables, grid, cartesian, task_weights, tuning, enforce_torque,
-                 P, qv, A, lo, hi, lower, upper, restricted, tick_lower, tick_upper):
+                 P, qv, A, lo, hi, lower, upper, restricted):
     """Build this tick's QP in the preallocated arrays P, qv, A, lo, hi (see :mod:`qpik.qp`);
-    write the joint intervals on Δ (rad) to lower/upper, the envelope-cut joints to
-    ``restricted`` and this tick's necessary intervals alone (no stop guaranteed after them)
-    to tick_lower/tick_upper. Returns the status bits (module constants).
+    write the joint intervals on Δ (rad) to lower/upper and the envelope-cut joints to
+    ``restricted``. Returns the status bits (module constants).
 
     ``mode`` TRACK: if the last command's pose is further from the reference than the
     re-seed tolerance (m, rad), the reference restarts there with the command's Cartesian
@@ -118,7 +117,7 @@ def prepare_tick(mode, q, v, a, pose0, J, M, tau_free, torque_prev, target,
     if not joint_box(q, v, a, dt, joint[J_REACH], joint[J_ACCELERATION], joint[J_POSITION_MIN],
                      joint[J_POSITION_MAX], joint[J_VELOCITY_CAP], joint[J_ENVELOPE_DECELERATION],
                      joint[J_ENVELOPE_JERK], sides[0], sides[1], sides[2], sides[3], has_curve, tables, grid,
-                     lower, upper, restricted, tick_lower, tick_upper):
+                     lower, upper, restricted):
         flags |= INCONSISTENT
     for i in range(n):
         if restricted[i]:

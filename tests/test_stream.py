@@ -196,10 +196,9 @@ def test_a_reused_target_buffer_filled_with_nan_does_not_reach_the_arm(fr3):
     assert_accepted(fr3, run)
 
 
-def test_envelope_free_fallback_alone_gives_accepted_commands(fr3, monkeypatch):
-    """With both regular solvers failing every tick, the fallback QP (this tick's necessary
-    joint rows and every Cartesian row hard, no envelope) carries a whole circle far from the
-    limits: its commands are accepted and track like the regular QP's."""
+def test_cartesian_relaxed_fallback_alone_gives_accepted_commands(fr3, monkeypatch):
+    """With both regular solvers failing every tick, the soft-Cartesian fallback QP carries a
+    whole circle: its commands are accepted and track like the regular QP's."""
     from qpik.qp import TickSolution
 
     q0 = home_configuration(fr3)
@@ -210,17 +209,18 @@ def test_envelope_free_fallback_alone_gives_accepted_commands(fr3, monkeypatch):
     monkeypatch.setattr(ik.backup_solver, "solve", failing)
     run = playback(ik, list(poses))
     solved = [c for c in run.outputs if c.status != Status.AT_REST]
-    assert len(solved) >= len(poses) and all("without the envelope's guarantee" in c.reason for c in solved)
+    assert len(solved) >= len(poses) and all("soft Cartesian rows" in c.reason for c in solved)
     assert Status.FALLBACK not in run.statuses
-    assert max(c.position_error for c in run.outputs[:len(poses)]) < 1e-6
+    assert max(c.position_error for c in run.outputs) < 2e-3
     assert_accepted(fr3, run)
 
 
 def test_envelope_against_cartesian_rows_is_resolved_without_a_violation():
     """Found by the hostile streams: joint 2, started inside the safety margin and pulled back
     towards its limit by an unreachable target, must brake at full jerk while the Cartesian
-    jerk rows cannot all be met. Both QP solvers reported infeasible there (the joint-by-joint
-    brake alone broke the Cartesian jerk limit by 28 %); every command must be accepted."""
+    jerk rows cannot all be met. Both QP solvers report infeasible there; the soft-Cartesian
+    fallback keeps the commands acceptable (the joint-by-joint brake alone broke the
+    Cartesian jerk limit by 28 %)."""
     from test_stream_hostile import _check_stream
 
     _check_stream("fr3", 220783096, ["unreachable", "unreachable", "drift", "drift"], None, 2, (1, 1))

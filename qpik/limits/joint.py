@@ -139,11 +139,10 @@ class JointMotionBounds:
            interval's two ends; ``restricted`` marks those joints.
         """
         lower, upper, restricted = np.empty(7), np.empty(7), np.empty(7, dtype=np.bool_)
-        tick_lower, tick_upper = np.empty(7), np.empty(7)
         consistent = joint_box(state.q, state.v, state.a, self.dt, self.reach, self.acceleration, self.position_min,
                                self.position_max, self.velocity_cap, self.envelope_deceleration, self.envelope_jerk,
                                self.sides[0], self.sides[1], self.sides[2], self.sides[3], self.has_curve,
-                               self.tables, ENVELOPE_GRID, lower, upper, restricted, tick_lower, tick_upper)
+                               self.tables, ENVELOPE_GRID, lower, upper, restricted)
         return lower, upper, restricted, bool(consistent)
 
     def brakeable(self, state: JointState) -> np.ndarray:

@@ -121,10 +121,8 @@ def velocity_bound(side, i, p, cap, side_offset, side_gain, side_reference, has_
 @numba.njit(cache=True)
 def joint_box(q, v, a, dt, reach, acceleration, position_min, position_max,
               cap, env_dec, env_jerk, side_position, side_offset, side_gain, side_reference, has_curve,
-              tables, grid, out_lower, out_upper, out_restricted, out_tick_lower, out_tick_upper):
+              tables, grid, out_lower, out_upper, out_restricted):
     """The interval on Δ (rad) of every joint: limits, velocity-overshoot cut, envelope.
-    ``out_tick_lower/upper``: the same interval before the overshoot cut and the envelope —
-    every necessary joint row of this tick alone, without the guarantee of a stop after it.
 
     side_*: (2, 7), row 0 the upper side, row 1 the mirrored lower side. tables: (2L, 7)
     always-brakeable positions per speed level (upper side, then mirrored lower). The
@@ -148,7 +146,6 @@ def joint_box(q, v, a, dt, reach, acceleration, position_min, position_max,
                 consistent = False
             else:
                 lower, upper = new_lower, new_upper
-        out_tick_lower[i], out_tick_upper[i] = lower, upper
         # velocity-overshoot cut: v' + max(a', 0)²/(2J) ≤ cap, both directions
         J = env_jerk[i]
         room_up, room_down = cap[i] - v[i], cap[i] + v[i]
