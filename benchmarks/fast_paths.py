@@ -95,7 +95,7 @@ def fast_circle(center: np.ndarray, radius: float = 0.1, period: float = 1.2, du
     return circle(center, radius=radius, period=period, duration=duration, ramp=ramp, plane=plane, dt=dt)
 
 
-def fast_figure_eight(center: np.ndarray, duration: float = 3.0, dt: float = 1e-3):
+def fast_figure_eight(center: np.ndarray, duration: float = 4.0, dt: float = 1e-3):
     """The README's figure-eight (0.2 × 0.15 m, y–z) in ``duration`` s, rest to rest."""
     return figure_eight(center, duration=duration, dt=dt)
 
@@ -107,7 +107,7 @@ def suite(robot, center: np.ndarray) -> dict[str, tuple[np.ndarray, np.ndarray]]
         "shuttle 0.4 m, 0.8 s legs": shuttle(center),
         "yaw sweep ±30°, 2 s": yaw_sweep(center),
         "circle r 0.1 m, 1.2 s": fast_circle(center),
-        "figure-eight in 3 s": fast_figure_eight(center),
+        "figure-eight in 4 s": fast_figure_eight(center, duration=4.0),
         "random smooth #1": random_smooth(center, 1),
         "random smooth #2": random_smooth(center, 2),
     }

@@ -29,6 +29,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from benchmarks.common import machine_info, print_machine, print_tables  # noqa: E402
 from qpik.check import check_trajectory  # noqa: E402
 from qpik.geometry import so3_exp  # noqa: E402
+from qpik.playback import playback  # noqa: E402
 from qpik.robot import Robot  # noqa: E402
 from qpik.stream import StreamingIK  # noqa: E402
 
@@ -145,43 +146,12 @@ def make_stream(seed: int, robots: list[str]) -> dict:
 
 
 def run_stream(stream: dict, robot: Robot) -> tuple[np.ndarray, collections.Counter]:
-    """Play the stream tick by tick as the robot would (lost packets: the robot extrapolates at
-    constant acceleration and reports it with a 2 ms period); then stop and brake to rest.
-    Returns the 1 kHz commands the robot saw and the statuses."""
-    ik = StreamingIK(robot, stream["q_start"])
-    commands, statuses = [], collections.Counter()
-    pending = None
-    q, v, a = ik.q, np.zeros(7), np.zeros(7)
-    for k, (target, elbow) in enumerate(zip(stream["targets"], stream["elbow"])):
-        if k == stream["stop_at"]:
-            ik.stop()
-        if k in stream["lost"] and pending is None and commands:
-            v = v + a * 1e-3
-            q = q + v * 1e-3
-            commands.append(q.copy())
-            pending = (q.copy(), v.copy(), a.copy())
-            continue
-        if pending is not None:
-            cmd = ik.step(target, elbow, q_d=pending[0], dq_d=pending[1], ddq_d=pending[2], period=2e-3)
-            pending = None
-        else:
-            cmd = ik.step(target, elbow)
-        statuses[cmd.status.value] += 1
-        q, v, a = cmd.q, cmd.dq, cmd.ddq
-        commands.append(q.copy())
-    ik.stop()
-    for _ in range(20000):
-        if ik.at_rest:
-            break
-        if pending is not None:  # the last target's tick was lost: continue from the robot's extrapolation
-            cmd = ik.step(None, q_d=pending[0], dq_d=pending[1], ddq_d=pending[2], period=2e-3)
-            pending = None
-        else:
-            cmd = ik.step(None)
-        statuses[cmd.status.value] += 1
-        commands.append(cmd.q.copy())
-    commands += [commands[-1]] * 2
-    return np.array(commands), statuses
+    """Play the stream tick by tick as the robot would (:func:`qpik.playback.playback`: lost
+    packets extrapolated at constant acceleration and reported with a 2 ms period, the stop,
+    braking to rest). Returns the 1 kHz commands the robot saw and the statuses."""
+    run = playback(StreamingIK(robot, stream["q_start"]), stream["targets"], stop_at=stream["stop_at"],
+                   lost=stream["lost"], elbows=stream["elbow"])
+    return run.commands, run.statuses
 
 
 def save_case(path: Path, stream: dict) -> None:

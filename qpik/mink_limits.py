@@ -87,8 +87,9 @@ class JointMotionLimit(mink.Limit):
 
 
 class CartesianMotionLimit(mink.Limit):
-    """End-effector translation/rotation velocity, acceleration and jerk (per axis, the
-    inscribed cube of each norm limit) as rows ``c_lo + J f ≤ J Δq ≤ c_hi + J f``."""
+    """End-effector translation/rotation velocity, acceleration and jerk (per axis of the row
+    frames, boxes inside each norm limit: :mod:`qpik.limits.cartesian`) as rows
+    ``c_lo + F J f ≤ F J Δq ≤ c_hi + F J f``."""
 
     def __init__(self, history: CommandHistory):
         self.history = history
@@ -101,9 +102,10 @@ class CartesianMotionLimit(mink.Limit):
         free = h.free_displacement
         q0 = s.q + free  # the zero-jerk prediction
         J = h.robot.jacobian(q0, h.frame)
-        c_lo, c_hi = self.rows.bounds(h.cartesian, h.robot.fk(q0, h.frame))
-        shift = J @ free  # the rows bound J Δ, with Δ = Δq − f
+        F, c_lo, c_hi = self.rows.bounds(h.cartesian, h.robot.fk(q0, h.frame))
+        FJ = F @ J
+        shift = FJ @ free  # the rows bound F J Δ, with Δ = Δq − f
         scale = 1.0 / (self.rows.jerk * dt**3)  # rows in units of one tick of the jerk limit
         G = np.zeros((12, configuration.nv))
-        G[:6, :7], G[6:, :7] = scale[:, None] * J, -scale[:, None] * J
+        G[:6, :7], G[6:, :7] = scale[:, None] * FJ, -scale[:, None] * FJ
         return mink.Constraint(G=G, h=np.concatenate([(c_hi + shift) * scale, -(c_lo + shift) * scale]))

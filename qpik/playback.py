@@ -45,8 +45,9 @@ class Playback:
 
 
 def playback(ik: StreamingIK, targets: Iterable, stop_at: int | None = None, lost: Iterable[int] = (),
-             hold_ticks: int = 3, elbow=None) -> Playback:
-    """Run ``targets`` (one 4×4 pose — or anything, hostile input included — per tick)."""
+             hold_ticks: int = 3, elbow=None, elbows=None) -> Playback:
+    """Run ``targets`` (one 4×4 pose — or anything, hostile input included — per tick).
+    ``elbow``: one elbow request for every tick; ``elbows``: one per target (None = none)."""
     lost = set(lost)
     q_start = ik.q
     seen: list[np.ndarray] = []
@@ -54,7 +55,7 @@ def playback(ik: StreamingIK, targets: Iterable, stop_at: int | None = None, los
     lost_ticks: list[int] = []
     pending_period = None
 
-    def tick(target) -> None:
+    def tick(target, elbow=elbow) -> None:
         nonlocal pending_period
         k = len(seen)
         if k in lost and pending_period is None and seen:
@@ -79,7 +80,10 @@ def playback(ik: StreamingIK, targets: Iterable, stop_at: int | None = None, los
     for i, target in enumerate(targets):
         if stop_at is not None and i == stop_at:
             ik.stop()
-        tick(target)
+        if elbows is None:
+            tick(target)
+        else:
+            tick(target, elbows[i])
     ik.stop()
     stop_ticks = 0
     while not ik.at_rest and stop_ticks < MAX_STOP_TICKS:

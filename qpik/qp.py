@@ -8,7 +8,7 @@ posture proposal Δ_des::
 
     minimise  ‖W (J S x − e)‖² + w_p ‖S x − Δ_des‖² + w_t ‖t‖²         (all divided by s̄²)
     subject to  x_lo ≤ x ≤ x_hi                      joint intervals (limits/joint.py)
-                c_lo ≤ J S x ≤ c_hi                  Cartesian rows (limits/cartesian.py)
+                c_lo ≤ Fᵀ J S x ≤ c_hi               Cartesian rows in their row frames (limits/cartesian.py)
                 τ_lo ≤ (M/dt²) S x − t ≤ τ_hi        torque rows (limits/torque.py)
 
 ``DaqpTickSolver`` (the default) calls DAQP's dual active-set method directly: exact on these
@@ -140,18 +140,19 @@ class QpsolversTickSolver:
 
 
 @numba.njit(cache=True)
-def fill_tick_problem(P, q, A, lo, hi, J, e, W, S, s_ref, damping, delta_des, lower, upper, c_lo, c_hi,
+def fill_tick_problem(P, q, A, lo, hi, J, Jc, e, W, S, s_ref, damping, delta_des, lower, upper, c_lo, c_hi,
                       torque_rows, t_lo, t_hi, rate_scale, enforce_torque):
     """Write this tick's values into the preallocated arrays (module doc; n = 7 joints):
 
     P[:n,:n] = ((W J S)ᵀ (W J S) + diag(d S²)) / s̄²,  q[:n] = −((W J S)ᵀ W e + d S Δ_des) / s̄²,
-    A[n:n+6,:n] = J S / s̄ with bounds c/s̄, box rows bounds Δ/S, torque rows (M/dt²) S / rate."""
+    A[n:n+6,:n] = Jc S / s̄ with bounds c/s̄ (Jc: the Cartesian rows' Jacobian in their row
+    frames), box rows bounds Δ/S, torque rows (M/dt²) S / rate."""
     n = S.shape[0]
     WJS = np.empty((6, n))
     for r in range(6):
         for c in range(n):
             WJS[r, c] = W[r] * J[r, c] * S[c]
-            A[n + r, c] = J[r, c] * S[c] / s_ref
+            A[n + r, c] = Jc[r, c] * S[c] / s_ref
         lo[n + r], hi[n + r] = c_lo[r] / s_ref, c_hi[r] / s_ref
     inv = 1.0 / (s_ref * s_ref)
     for a in range(n):

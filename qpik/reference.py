@@ -7,7 +7,8 @@ and of the rotation vector, base frame) is a triple integrator with
     |v| ≤ velocity, |a| ≤ acceleration, |jerk| ≤ jerk      (per axis: m or rad, per s^n).
 
 *Locked*: when landing exactly on the target at the next tick needs a jerk, acceleration and
-velocity inside those bounds (the locked bounds to stay locked, the approach bounds to land), and staying on it the tick after (the target moving on at its
+velocity inside those bounds (the locked norm bounds to stay locked, the per-axis approach
+bounds to land), and staying on it the tick after (the target moving on at its
 last velocity and acceleration) needs a jerk inside the bound too, the reference does so (deadbeat: a smooth
 target is followed with zero lag). *Approaching* otherwise (a jump, an unreachable pose, noise), within the gentler approach
 bounds: a cascade aims the relative approach speed at ``min(velocity, √(2 b |e|), k_p |e|)``
@@ -28,6 +29,7 @@ from qpik.geometry import relative_rotation_log, rotation_product, so3_exp_kerne
 from qpik.robot import Robot
 
 SQRT3 = np.sqrt(3.0)
+LOCKED_SPEED = 0.9  # share of the speed limit a locked reference may use (the rows allow 0.95 along the motion)
 
 
 @dataclass(frozen=True)
@@ -35,8 +37,11 @@ class ReferenceLimits:
     """Per-axis bounds of the reference: [translation ×3 (m/s^n), rotation ×3 (rad/s^n)].
 
     ``velocity``, ``acceleration``, ``jerk``: what the reference may do while it is locked on
-    a target that moves smoothly — the whole safe limit by default, the same per-axis bounds
-    as the QP's Cartesian rows, so a target that moves within them is followed exactly.
+    a target that moves smoothly, as bounds on the NORM of each group (entries 0–2 the
+    translation's, 3–5 the rotation's, equal within a group): by default what the QP's
+    Cartesian rows admit in any direction (:mod:`qpik.limits.cartesian`: 0.9 of the speed
+    limit, a bit inside the rows' 0.95 along the motion; the inscribed cube's L/√3 for
+    acceleration and jerk), so a target that moves within them is followed exactly.
     ``approach_*``: the gentler bounds of the approach after a jump (or towards a target
     that moves too fast): the joints must be able to follow the approach, or the arm falls
     behind the reference and it is re-seeded, which slows the approach down."""
@@ -54,8 +59,9 @@ class ReferenceLimits:
     def for_robot(cls, robot: Robot, velocity_fraction: float = 1.0, acceleration_fraction: float = 1.0,
                   jerk_fraction: float = 1.0, approach_fractions: tuple[float, float, float] = (0.5, 0.5, 0.05)
                   ) -> "ReferenceLimits":
-        """Fractions of the robot's safe Cartesian limits, split per axis (norm ≤ √3 · axis
-        bound): the locked bounds and the approach bounds ``(velocity, acceleration, jerk)``."""
+        """Fractions of the locked norm bounds above (``velocity_fraction`` × 0.9 of the safe
+        speed limit, ``acceleration/jerk_fraction`` × limit/√3) and the approach bounds, per
+        axis: ``approach_fractions`` (velocity, acceleration, jerk) × limit/√3."""
         c = robot.safe_cartesian_limits
 
         def axes(trans: float, rot: float, fraction: float) -> np.ndarray:
@@ -65,7 +71,8 @@ class ReferenceLimits:
                    (c.translation_acceleration_max, c.rotation_acceleration_max),
                    (c.translation_jerk_max, c.rotation_jerk_max))
         av, aa, aj = approach_fractions
-        return cls(axes(*v, velocity_fraction), axes(*a, acceleration_fraction), axes(*j, jerk_fraction),
+        locked_speed = np.repeat([v[0], v[1]], 3) * LOCKED_SPEED * velocity_fraction
+        return cls(locked_speed, axes(*a, acceleration_fraction), axes(*j, jerk_fraction),
                    axes(*v, av), axes(*a, aa), axes(*j, aj))
 
 
@@ -105,6 +112,12 @@ class CartesianReference:
 
 
 @numba.njit(cache=True)
+def _within_norms(x, bound):
+    """‖x[0:3]‖ ≤ bound[0] and ‖x[3:6]‖ ≤ bound[3]."""
+    return x[0] ** 2 + x[1] ** 2 + x[2] ** 2 <= bound[0] ** 2 and x[3] ** 2 + x[4] ** 2 + x[5] ** 2 <= bound[3] ** 2
+
+
+@numba.njit(cache=True)
 def _reference_step(position, rotation, velocity, acceleration, last_target, target_velocity_in, has_last, was_locked,
                     target, v_max, a_max, j_max, av_max, aa_max, aj_max, position_gain, velocity_gain, dt):
     """One tick of the reference (module doc), updating position (3), rotation (3, 3),
@@ -118,10 +131,10 @@ def _reference_step(position, rotation, velocity, acceleration, last_target, tar
         step = np.empty(6)
         step[:3] = (target[:3, 3] - last_target[:3, 3]) / dt
         step[3:] = relative_rotation_log(target[:3, :3], last_target[:3, :3]) / dt
-        if np.all(np.abs(step) <= v_max):
+        if _within_norms(step, v_max):
             target_velocity = step
     target_acceleration = (target_velocity - target_velocity_in) / dt
-    if not np.all(np.abs(target_acceleration) <= a_max):
+    if not _within_norms(target_acceleration, a_max):
         target_acceleration[:] = 0.0
     target_velocity_in[:] = target_velocity
     jerk = (e - velocity * dt - acceleration * dt * dt) / dt**3  # lands exactly on the target next tick
@@ -134,9 +147,12 @@ def _reference_step(position, rotation, velocity, acceleration, last_target, tar
     jerk_after = (target_velocity - v_land) / (dt * dt) + (target_acceleration - a_next) / dt
     # stay locked within the locked bounds; enter the lock (land after an approach) only within
     # the approach bounds, so a landing never asks the joints for more than the approach did
-    lv, la, lj = (v_max, a_max, j_max) if was_locked else (av_max, aa_max, aj_max)
-    locked = np.all(np.abs(jerk) <= lj) and np.all(np.abs(a_next) <= la) \
-        and np.all(np.abs(v_land) <= lv) and np.all(np.abs(jerk_after) <= lj)
+    if was_locked:
+        locked = _within_norms(jerk, j_max) and _within_norms(a_next, a_max) and _within_norms(v_land, v_max) \
+            and _within_norms(jerk_after, j_max)
+    else:
+        locked = np.all(np.abs(jerk) <= aj_max) and np.all(np.abs(a_next) <= aa_max) \
+            and np.all(np.abs(v_land) <= av_max) and np.all(np.abs(jerk_after) <= aj_max)
     if not locked:
         for i in range(6):
             # the approach bounds, but never below the current motion (it was within the

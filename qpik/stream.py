@@ -343,6 +343,7 @@ class StreamingIK:
         joint[tk.J_RATE_SCALE] = s.torque_rate_max * dt  # Nm per tick: torque row scale
         self._joint = joint
         rows = CartesianRows(self.robot, dt)
+        self._row_frames = rows.frames  # aligned every tick with the command's Cartesian velocity
         lim = self.reference.limits
         self._cartesian = np.ascontiguousarray(np.stack([rows.velocity, rows.acceleration, rows.jerk,
                                                          lim.velocity, lim.acceleration, lim.jerk,
@@ -385,6 +386,7 @@ class StreamingIK:
         self._no_solution = np.zeros(2 * N)
         b = self.bounds  # prepare_tick's trailing arguments: arrays filled in place, never replaced
         self._fixed_arguments = (self._joint, b.sides, b.has_curve, b.tables, ENVELOPE_GRID, self._cartesian,
+                                 self._row_frames,
                                  self._task_weights, self._tuning, self.enforce_torque, self._P, self._qv, self._A,
                                  self._lo, self._hi, self._lower, self._upper, self._restricted)
 
@@ -474,7 +476,7 @@ def _warm_up_kernels(ik: "StreamingIK") -> None:
     for mode in (tk.TRACK, tk.BRAKE):
         tk.prepare_tick(mode, s.q, s.v, s.a, pose0, J, M, tau, ik.torque_prev.copy(), ik._target.copy(), *refs,
                         ref.has_last, ref.locked, *hist, ik._joint.copy(), b.sides, b.has_curve, b.tables, ENVELOPE_GRID,
-                        ik._cartesian, ik._task_weights, ik._tuning, ik.enforce_torque, *arrays, lower, upper,
+                        ik._cartesian, ik._row_frames.copy(), ik._task_weights, ik._tuning, ik.enforce_torque, *arrays, lower, upper,
                         restricted)
     tk.hold_target(ik._target.copy(), ik._target.copy(), NEW_TARGET_DISTANCE)
     tk.finish_tick(ik._no_solution, True, s.q, s.v, s.a, lower, upper, ik._joint, ik._tuning, ik.enforce_torque,

@@ -30,7 +30,7 @@ import numba
 import numpy as np
 
 from qpik.geometry import pose_distance, relative_rotation_log
-from qpik.limits.cartesian import _push, _row_bounds
+from qpik.limits.cartesian import _push, _row_bounds, row_frames
 from qpik.limits.kernels import brake_jerk_scalar, joint_box
 from qpik.limits.torque import torque_rows
 from qpik.qp import fill_tick_problem, smallest_singular_value
@@ -72,6 +72,16 @@ def hold_target(target, held, distance):
 
 
 @numba.njit(cache=True)
+def _clipped_norms(x, bound, out):
+    """out = x with each group (linear, angular) scaled down to norm ≤ bound[3g]."""
+    for g in range(2):
+        norm = math.sqrt(x[3 * g] ** 2 + x[3 * g + 1] ** 2 + x[3 * g + 2] ** 2)
+        scale = min(1.0, bound[3 * g] / norm) if norm > 0.0 else 1.0
+        for i in range(3 * g, 3 * g + 3):
+            out[i] = x[i] * scale
+
+
+@numba.njit(cache=True)
 def predict(q, v, a, dt, q0, v0):
     """Zero-jerk prediction: q₀ = q + (v + a dt) dt (rad), v₀ = v + a dt (rad/s), written to q0, v0."""
     for i in range(q.shape[0]):
@@ -84,7 +94,7 @@ def prepare_tick(mode, q, v, a, pose0, J, M, tau_free, torque_prev, target,
                  ref_position, ref_rotation, ref_velocity, ref_acceleration, ref_last_target, ref_target_velocity,
                  ref_has_last, ref_locked,
                  hist_position, hist_rotation, hist_velocity, hist_acceleration,
-                 joint, sides, has_curve, tables, grid, cartesian, task_weights, tuning, enforce_torque,
+                 joint, sides, has_curve, tables, grid, cartesian, frames, task_weights, tuning, enforce_torque,
                  P, qv, A, lo, hi, lower, upper, restricted):
     """Build this tick's QP in the preallocated arrays P, qv, A, lo, hi (see :mod:`qpik.qp`);
     write the joint intervals on Δ (rad) to lower/upper and the envelope-cut joints to
@@ -92,7 +102,7 @@ def prepare_tick(mode, q, v, a, pose0, J, M, tau_free, torque_prev, target,
 
     ``mode`` TRACK: if the last command's pose is further from the reference than the
     re-seed tolerance (m, rad), the reference restarts there with the command's Cartesian
-    velocity and acceleration (clipped to its limits); then it moves one tick towards
+    velocity and acceleration (scaled down to its locked norm bounds); then it moves one tick towards
     ``target``; the task is its pose error e = [p_ref − p₀; log(R_ref R₀ᵀ)] (m, rad) at
     the prediction; the posture proposal is the critically damped third-order pull
     jerk = −3ω a − 3ω² v − ω³ (q − q_posture) (clipped to the jerk box) × dt³, damped by
@@ -110,10 +120,8 @@ def prepare_tick(mode, q, v, a, pose0, J, M, tau_free, torque_prev, target,
             ref_locked = False  # the arm fell behind: the reference lands again within the approach bounds
             ref_position[:] = hist_position
             ref_rotation[:, :] = hist_rotation
-            for i in range(6):
-                ref_velocity[i] = min(max(hist_velocity[i], -cartesian[R_VELOCITY, i]), cartesian[R_VELOCITY, i])
-                ref_acceleration[i] = min(max(hist_acceleration[i], -cartesian[R_ACCELERATION, i]),
-                                          cartesian[R_ACCELERATION, i])
+            _clipped_norms(hist_velocity, cartesian[R_VELOCITY], ref_velocity)
+            _clipped_norms(hist_acceleration, cartesian[R_ACCELERATION], ref_acceleration)
     if not joint_box(q, v, a, dt, joint[J_REACH], joint[J_ACCELERATION], joint[J_POSITION_MIN],
                      joint[J_POSITION_MAX], joint[J_VELOCITY_CAP], joint[J_ENVELOPE_DECELERATION],
                      joint[J_ENVELOPE_JERK], sides[0], sides[1], sides[2], sides[3], has_curve, tables, grid,
@@ -123,8 +131,17 @@ def prepare_tick(mode, q, v, a, pose0, J, M, tau_free, torque_prev, target,
         if restricted[i]:
             flags |= RESTRICTED
     c_lo, c_hi = np.empty(6), np.empty(6)
-    _row_bounds(pose0, hist_position, hist_rotation, hist_velocity, hist_acceleration, cartesian[C_VELOCITY],
+    row_frames(hist_velocity, frames)
+    _row_bounds(pose0, hist_position, hist_rotation, hist_velocity, hist_acceleration, frames, cartesian[C_VELOCITY],
                 cartesian[C_ACCELERATION], cartesian[C_JERK], dt, c_lo, c_hi)
+    Jc = np.empty((6, n))  # the rows' Jacobian: each group's rows in its row frame, Fᵀ J
+    for g in range(2):
+        for c in range(3):
+            for j in range(n):
+                acc = 0.0
+                for r in range(3):
+                    acc += frames[g, r, c] * J[3 * g + r, j]
+                Jc[3 * g + c, j] = acc
     for i in range(6):
         if c_lo[i] > c_hi[i]:
             flags |= CARTESIAN_CONTRADICT
@@ -163,7 +180,7 @@ def prepare_tick(mode, q, v, a, pose0, J, M, tau_free, torque_prev, target,
     rows, t_lo, t_hi = np.zeros((n, n)), np.zeros(n), np.zeros(n)
     if enforce_torque:
         torque_rows(M, tau_free, torque_prev, joint[J_TORQUE_MAX], joint[J_TORQUE_RATE_MAX], dt, rows, t_lo, t_hi)
-    fill_tick_problem(P, qv, A, lo, hi, J, e, W, joint[J_SCALE], tuning[T_SCALE_REF], damping, delta_des, lower,
+    fill_tick_problem(P, qv, A, lo, hi, J, Jc, e, W, joint[J_SCALE], tuning[T_SCALE_REF], damping, delta_des, lower,
                       upper, c_lo, c_hi, rows, t_lo, t_hi, joint[J_RATE_SCALE], enforce_torque)
     return flags
 

@@ -11,11 +11,18 @@ so the neglected terms are ~1e-12 m),
     jerk = (a' − a_k)/dt
 
 (and the same for ω with log(R₀ R_kᵀ) and J_ω). All three are linear in the same J_p Δ, so
-each axis contributes ONE row ``ℓ ≤ (J Δ)_axis ≤ u`` whose bounds intersect the velocity,
-acceleration and jerk bounds. The norm limits are met through their inscribed cube
-(per-axis bound = norm limit/√3), a polyhedral inner approximation. The velocity rows also
-carry an overshoot cut (:func:`_overshoot_cut`): an axis may only accelerate towards its
-velocity bound as fast as the jerk bound can still stop the acceleration before it.
+each axis of a frame F contributes ONE row ``ℓ ≤ (Fᵀ J Δ)_axis ≤ u`` whose bounds intersect
+the velocity, acceleration and jerk bounds.
+
+The norm limits ‖v‖ ≤ V, ‖a‖ ≤ A, ‖jerk‖ ≤ J (translation and rotation each) are met through
+boxes inside their balls, in a frame per group whose first axis is the direction of the last
+command's velocity (:func:`row_frames`; kept while the velocity is ~0): the velocity box is
+(0.95, 0.22, 0.22)·V (0.95² + 2·0.22² < 1), so motion along its own direction may use 95 % of
+the speed limit and turn at up to 0.22 V per tick; acceleration and jerk keep the inscribed
+cube (L/√3 per axis, any frame). Every box lies inside its ball whatever the frame, so
+re-aligning it each tick keeps every norm limit. The velocity rows also carry an overshoot cut
+(:func:`_overshoot_cut`): an axis may only accelerate towards its velocity bound as fast as
+the jerk bound can still stop the acceleration before it.
 """
 
 from __future__ import annotations
@@ -29,6 +36,9 @@ from qpik.geometry import relative_rotation_log
 from qpik.robot import Robot
 
 SQRT3 = np.sqrt(3.0)
+#: the velocity box's half-widths along and across the direction of motion (× the norm limit)
+VELOCITY_ALONG, VELOCITY_ACROSS = 0.95, 0.22
+MOVING = 1e-9  # m/s or rad/s: slower, the row frame of the previous tick is kept
 
 
 class CartesianHistory:
@@ -54,21 +64,53 @@ class CartesianHistory:
 
 
 class CartesianRows:
-    """Builds the 6 rows (3 linear, 3 angular) ``lower ≤ J Δ ≤ upper`` from the safe limits."""
+    """Builds the 6 rows (3 linear, 3 angular) ``lower ≤ Fᵀ J Δ ≤ upper`` from the safe limits:
+    per-axis half-widths of the boxes (module doc) in the row frames."""
 
     def __init__(self, robot: Robot, dt: float = 1e-3):
         c = robot.safe_cartesian_limits
         self.dt = dt
-        self.velocity = np.repeat([c.translation_velocity_max, c.rotation_velocity_max], 3) / SQRT3
+        widths = np.array([VELOCITY_ALONG, VELOCITY_ACROSS, VELOCITY_ACROSS])
+        self.velocity = np.concatenate([widths * c.translation_velocity_max, widths * c.rotation_velocity_max])
         self.acceleration = np.repeat([c.translation_acceleration_max, c.rotation_acceleration_max], 3) / SQRT3
         self.jerk = np.repeat([c.translation_jerk_max, c.rotation_jerk_max], 3) / SQRT3
+        self.frames = np.stack([np.eye(3), np.eye(3)])  # row frames (translation, rotation), columns = axes
 
-    def bounds(self, history: CartesianHistory, pose0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(lower, upper) on J Δ (m and rad) given the prediction's pose ``pose0``."""
+    def bounds(self, history: CartesianHistory, pose0: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(F, lower, upper): the rows ``lower ≤ F J Δ ≤ upper`` (m and rad) given the
+        prediction's pose ``pose0``; F (6×6) = blockdiag of the row frames, transposed."""
         lower, upper = np.empty(6), np.empty(6)
+        row_frames(history.velocity, self.frames)
         _row_bounds(np.ascontiguousarray(pose0, dtype=float), history.position, history.rotation, history.velocity,
-                    history.acceleration, self.velocity, self.acceleration, self.jerk, self.dt, lower, upper)
-        return lower, upper
+                    history.acceleration, self.frames, self.velocity, self.acceleration, self.jerk, self.dt,
+                    lower, upper)
+        F = np.zeros((6, 6))
+        F[:3, :3], F[3:, 3:] = self.frames[0].T, self.frames[1].T
+        return F, lower, upper
+
+
+@numba.njit(cache=True)
+def row_frames(velocity, frames):
+    """Align each group's row frame (frames[g], columns = axes) with the direction of
+    ``velocity`` (6,: linear, angular): first axis v/‖v‖, the others completing a right-handed
+    orthonormal basis; a group slower than MOVING keeps its frame."""
+    for g in range(2):
+        v = velocity[3 * g:3 * g + 3]
+        norm = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+        if norm <= MOVING:
+            continue
+        e1 = v / norm
+        k = 0  # the base axis least aligned with e1 seeds the second axis
+        for i in range(1, 3):
+            if abs(e1[i]) < abs(e1[k]):
+                k = i
+        seed = np.zeros(3)
+        seed[k] = 1.0
+        e2 = seed - e1 * e1[k]
+        e2 /= math.sqrt(e2[0] * e2[0] + e2[1] * e2[1] + e2[2] * e2[2])
+        e3 = np.array([e1[1] * e2[2] - e1[2] * e2[1], e1[2] * e2[0] - e1[0] * e2[2], e1[0] * e2[1] - e1[1] * e2[0]])
+        for r in range(3):
+            frames[g, r, 0], frames[g, r, 1], frames[g, r, 2] = e1[r], e2[r], e3[r]
 
 
 @numba.njit(cache=True)
@@ -84,12 +126,24 @@ def _push(pose, position, rotation, velocity, acceleration, dt):
 
 
 @numba.njit(cache=True)
-def _row_bounds(pose0, position, rotation, velocity, acceleration, v_max, a_max, j_max, dt, lower, upper):
+def _row_bounds(pose0, position, rotation, base_velocity, base_acceleration, frames, v_max, a_max, j_max, dt, lower,
+                upper):
     """The module doc's rows: with free = [p₀ − pₖ; log(R₀ Rₖᵀ)], v' = (free + JΔ)/dt,
-    a' = (v' − vₖ)/dt, j' = (a' − aₖ)/dt, each bounded per axis; intersected into one row."""
-    free = np.empty(6)
-    free[:3] = pose0[:3, 3] - position
-    free[3:] = relative_rotation_log(pose0[:3, :3], rotation)
+    a' = (v' − vₖ)/dt, j' = (a' − aₖ)/dt, each bounded per axis of the row frames (free, vₖ,
+    aₖ expressed in them); intersected into one row on (Fᵀ J Δ)_axis."""
+    base_free = np.empty(6)
+    base_free[:3] = pose0[:3, 3] - position
+    base_free[3:] = relative_rotation_log(pose0[:3, :3], rotation)
+    free, velocity, acceleration = np.empty(6), np.empty(6), np.empty(6)
+    for g in range(2):
+        for c in range(3):
+            i = 3 * g + c
+            free[i] = velocity[i] = acceleration[i] = 0.0
+            for r in range(3):
+                f = frames[g, r, c]
+                free[i] += f * base_free[3 * g + r]
+                velocity[i] += f * base_velocity[3 * g + r]
+                acceleration[i] += f * base_acceleration[3 * g + r]
     for i in range(6):
         base_a = velocity[i] * dt
         base_j = base_a + acceleration[i] * dt * dt
