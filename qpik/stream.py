@@ -85,8 +85,9 @@ class Command:
 class Weights:
     """QP weights: orientation error (m/rad, relative to position), posture (relative to the
     task, per rad²), the extra posture/damping weight at a singularity, slack of the torque
-    rows, the posture loop's bandwidth (rad/s), and slack of the Cartesian rows in the
-    fallback QP."""
+    rows, slack of the Cartesian rows in the fallback QP, the posture loop's bandwidth
+    (rad/s) and the zone next to each position limit (rad) out of which the posture pushes
+    the null space."""
 
     orientation: float = 0.3
     posture: float = 1e-4
@@ -95,6 +96,7 @@ class Weights:
     torque_slack: float = 1e5
     cartesian_slack: float = 1e6  # only in the fallback QP, when the Cartesian rows are infeasible
     posture_bandwidth: float = 8.0
+    limit_zone: float = 0.3  # rad: inside this distance from a position limit the posture pushes away
 
 
 @dataclass
@@ -357,6 +359,7 @@ class StreamingIK:
         tuning[tk.T_POSTURE], tuning[tk.T_SINGULAR_DAMPING] = w.posture, w.singular_damping
         tuning[tk.T_SINGULAR_THRESHOLD], tuning[tk.T_POSTURE_BANDWIDTH] = w.singular_threshold, w.posture_bandwidth
         tuning[tk.T_TORQUE_SLACK_REPORTED] = TORQUE_SLACK_REPORTED
+        tuning[tk.T_LIMIT_ZONE] = w.limit_zone
         self._tuning = tuning
         self._task_weights = np.repeat([1.0, w.orientation], 3)
 

@@ -44,6 +44,7 @@ CARTESIAN_CONTRADICT = 4  # Cartesian rows contradicted each other; their midpoi
 LOCKED = 8  # the reference landed on the target (deadbeat)
 RESEEDED = 16  # the arm had fallen behind the reference; it was re-seeded from the arm
 
+LIMIT_PUSH = 10.0  # the limit zone's push on the posture target per rad of depth (the posture's own pull: 1)
 # rows of the per-joint parameter table ``joint`` (each (7,))
 (J_REACH, J_ACCELERATION, J_POSITION_MIN, J_POSITION_MAX, J_VELOCITY_CAP, J_ENVELOPE_DECELERATION,
  J_ENVELOPE_JERK, J_JERK, J_SCALE, J_POSTURE, J_POSTURE_WEIGHT, J_TORQUE_MAX, J_TORQUE_RATE_MAX,
@@ -51,8 +52,9 @@ RESEEDED = 16  # the arm had fallen behind the reference; it was re-seeded from 
 N_JOINT_ROWS = 14
 # entries of the scalar parameter vector ``tuning``
 (T_DT, T_SCALE_REF, T_REF_POSITION_GAIN, T_REF_VELOCITY_GAIN, T_RESEED_POSITION, T_RESEED_ORIENTATION,
- T_POSTURE, T_SINGULAR_DAMPING, T_SINGULAR_THRESHOLD, T_POSTURE_BANDWIDTH, T_TORQUE_SLACK_REPORTED) = range(11)
-N_TUNING = 11
+ T_POSTURE, T_SINGULAR_DAMPING, T_SINGULAR_THRESHOLD, T_POSTURE_BANDWIDTH, T_TORQUE_SLACK_REPORTED,
+ T_LIMIT_ZONE) = range(12)
+N_TUNING = 12
 # rows of ``cartesian`` ((9, 6): per axis [x, y, z, rx, ry, rz]): the QP rows' bounds, the
 # reference's locked bounds and its approach bounds
 (C_VELOCITY, C_ACCELERATION, C_JERK, R_VELOCITY, R_ACCELERATION, R_JERK, R_APPROACH_VELOCITY,
@@ -105,7 +107,9 @@ def prepare_tick(mode, q, v, a, pose0, J, M, tau_free, torque_prev, target,
     velocity and acceleration (scaled down to its locked norm bounds); then it moves one tick towards
     ``target``; the task is its pose error e = [p_ref − p₀; log(R_ref R₀ᵀ)] (m, rad) at
     the prediction; the posture proposal is the critically damped third-order pull
-    jerk = −3ω a − 3ω² v − ω³ (q − q_posture) (clipped to the jerk box) × dt³, damped by
+    jerk = −3ω a − 3ω² v − ω³ (q − q_target) (clipped to the jerk box) × dt³, where q_target
+    is the posture pushed by LIMIT_PUSH × how deep q is inside the zone (tuning T_LIMIT_ZONE,
+    rad) next to a position limit, damped by
     w_posture + w_singular (1 − σ_min/σ_0)² below σ_0 (σ_min of J_p, m/rad).
     ``mode`` BRAKE: no task; the proposal is one tick of the joints' brake, weight 1.
     ``pose0``, ``J`` (6×7, base frame), ``M`` (upper triangle), ``tau_free`` (Nm): Pinocchio
@@ -168,8 +172,13 @@ def prepare_tick(mode, q, v, a, pose0, J, M, tau_free, torque_prev, target,
         if sigma < tuning[T_SINGULAR_THRESHOLD]:
             weight += tuning[T_SINGULAR_DAMPING] * (1.0 - sigma / tuning[T_SINGULAR_THRESHOLD]) ** 2
         wb = tuning[T_POSTURE_BANDWIDTH]
+        zone = tuning[T_LIMIT_ZONE]
         for i in range(n):
-            jerk = -3.0 * wb * a[i] - 3.0 * wb * wb * v[i] - wb**3 * (q[i] - joint[J_POSTURE, i])
+            # the posture target, pushed out of the zone next to each position limit (joint 4's
+            # limit includes the elbow-flip cut) LIMIT_PUSH times as hard as the posture pulls
+            target = joint[J_POSTURE, i] + LIMIT_PUSH * (max(0.0, joint[J_POSITION_MIN, i] + zone - q[i])
+                                                         - max(0.0, q[i] - (joint[J_POSITION_MAX, i] - zone)))
+            jerk = -3.0 * wb * a[i] - 3.0 * wb * wb * v[i] - wb**3 * (q[i] - target)
             delta_des[i] = min(max(jerk, -joint[J_JERK, i]), joint[J_JERK, i]) * dt**3
             damping[i] = weight * joint[J_POSTURE_WEIGHT, i]
     else:

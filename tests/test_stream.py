@@ -224,3 +224,27 @@ def test_envelope_against_cartesian_rows_is_resolved_without_a_violation():
     from test_stream_hostile import _check_stream
 
     _check_stream("fr3", 220783096, ["unreachable", "unreachable", "drift", "drift"], None, 2, (1, 1))
+
+
+@pytest.mark.parametrize("name", ["fr3", "panda"])
+def test_null_space_moves_joints_out_of_the_zone_next_to_their_limits(name, request):
+    """Joint 7 started 0.1 rad inside its limit with a still target: within 3 s the posture
+    term's push out of the 0.3 rad zone (Weights.limit_zone) at least doubles the joint's
+    distance from the limit (the other joints' posture pulls hold it short of the zone's edge)
+    while the pose is held within 0.1 mm / 1 mrad; without the zone the joint stays put."""
+    from qpik.stream import Weights
+
+    robot = request.getfixturevalue(name)
+    q0 = home_configuration(robot)
+    q0[6] = robot.safe_joint_limits.position_max[6] - 0.1
+    target = robot.fk(q0)
+    finals = {}
+    for zone in (0.3, 0.0):
+        ik = StreamingIK(robot, q0, posture=q0, weights=Weights(limit_zone=zone))
+        run = playback(ik, [target] * 3000)
+        worst = max(max(c.position_error, 0.1 * c.orientation_error) for c in run.outputs[:3000])
+        assert worst < 1e-4
+        assert_accepted(robot, run)
+        finals[zone] = robot.safe_joint_limits.position_max[6] - run.commands[-1][6]
+    assert finals[0.3] >= 0.2
+    assert abs(finals[0.0] - 0.1) < 1e-3
