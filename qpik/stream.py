@@ -85,8 +85,9 @@ class Command:
 class Weights:
     """QP weights: orientation error (m/rad, relative to position), posture (relative to the
     task, per rad²), the extra posture/damping weight at a singularity, slack of the torque
-    rows, the posture loop's bandwidth (rad/s), and slack of the Cartesian rows in the
-    fallback QP."""
+    rows, slack of the Cartesian rows in the fallback QP, the posture loop's bandwidth
+    (rad/s) and the zone next to each position limit (rad) out of which the posture pushes
+    the null space."""
 
     orientation: float = 0.3
     posture: float = 1e-4
@@ -95,6 +96,7 @@ class Weights:
     torque_slack: float = 1e5
     cartesian_slack: float = 1e6  # only in the fallback QP, when the Cartesian rows are infeasible
     posture_bandwidth: float = 8.0
+    limit_zone: float = 0.3  # rad: inside this distance from a position limit the posture pushes away
 
 
 @dataclass
@@ -116,7 +118,8 @@ class StreamingIK:
     Parameters: ``robot`` (qpik.Robot), ``q_start`` (7, rad; the arm at rest there), ``dt``
     (s), ``frame`` (end-effector frame, default robot.ee_frame), ``solver`` ("daqp" (default),
     "osqp", or any qpsolvers backend name; the other of daqp/osqp is the backup), ``posture`` (7, rad; null-space target, default q_start),
-    ``reference_limits`` (the target shaping, default half of the Cartesian limits),
+    ``reference_limits`` (the target shaping: locked on smooth targets within the safe Cartesian limits,
+    approaching jumps within gentler bounds; see :class:`qpik.reference.ReferenceLimits`),
     ``enforce_torque`` (soft recommended torque rows), ``elbow_flip_margin`` (rad).
     ``weights`` and ``tolerances`` are copied into the compiled tick's parameter tables at
     construction: build a new controller to change them.
@@ -231,7 +234,7 @@ class StreamingIK:
         pose0, J, M, tau_free = self.kin.prediction_terms(self._q0, self._v0, s.a, self._frame_id)
         flags = tk.prepare_tick(mode, s.q, s.v, s.a, pose0, J, M, tau_free, self.torque_prev, self._target,
                                 ref.position, ref.rotation, ref.velocity, ref.acceleration, ref.last_target,
-                                ref.target_velocity, ref.has_last, h.position, h.rotation, h.velocity, h.acceleration,
+                                ref.target_velocity, ref.has_last, ref.locked, h.position, h.rotation, h.velocity, h.acceleration,
                                 *self._fixed_arguments)
         if flags & EXPLAINED:
             self._explain(flags, reasons)
@@ -247,8 +250,14 @@ class StreamingIK:
 
     def _solve_and_apply(self, reasons: list[str]) -> tuple[bool, float, int]:
         """Solve (backup solver if the first fails), then apply the solution clipped to the
-        exact joint intervals — or one tick of the brake if both failed (solver tolerance
-        never decides safety). Returns (solved, solve time (s), iterations)."""
+        exact joint intervals (solver tolerance never decides safety). If both fail — the
+        stopping envelope and the Cartesian rows contradict each other — the QP is solved
+        with soft Cartesian rows (slack s on each, weight ``weights.cartesian_slack`` ‖s‖²):
+        the joint intervals, envelope included, stay hard and are never empty, so this keeps
+        every joint limit and the stop after it, at the price of the smallest Cartesian
+        excess the joints allow (counted by benchmarks/fuzz.py; NOT a guarantee). Only if that
+        fails too, one tick of the joints' brake (clipped likewise) is applied. Returns
+        (solved, solve time (s), iterations)."""
         t0 = time.perf_counter()
         sol = self.solver.solve(self._problem)
         if sol.z is None:
@@ -336,9 +345,12 @@ class StreamingIK:
         joint[tk.J_RATE_SCALE] = s.torque_rate_max * dt  # Nm per tick: torque row scale
         self._joint = joint
         rows = CartesianRows(self.robot, dt)
+        self._row_frames = rows.frames  # aligned every tick with the command's Cartesian velocity
         lim = self.reference.limits
         self._cartesian = np.ascontiguousarray(np.stack([rows.velocity, rows.acceleration, rows.jerk,
-                                                         lim.velocity, lim.acceleration, lim.jerk]))
+                                                         lim.velocity, lim.acceleration, lim.jerk,
+                                                         lim.approach_velocity, lim.approach_acceleration,
+                                                         lim.approach_jerk]))
         tuning = np.zeros(tk.N_TUNING)
         tuning[tk.T_DT], tuning[tk.T_SCALE_REF] = dt, float(np.mean(self.scale))
         tuning[tk.T_REF_POSITION_GAIN], tuning[tk.T_REF_VELOCITY_GAIN] = lim.position_gain, lim.velocity_gain
@@ -347,6 +359,7 @@ class StreamingIK:
         tuning[tk.T_POSTURE], tuning[tk.T_SINGULAR_DAMPING] = w.posture, w.singular_damping
         tuning[tk.T_SINGULAR_THRESHOLD], tuning[tk.T_POSTURE_BANDWIDTH] = w.singular_threshold, w.posture_bandwidth
         tuning[tk.T_TORQUE_SLACK_REPORTED] = TORQUE_SLACK_REPORTED
+        tuning[tk.T_LIMIT_ZONE] = w.limit_zone
         self._tuning = tuning
         self._task_weights = np.repeat([1.0, w.orientation], 3)
 
@@ -376,6 +389,7 @@ class StreamingIK:
         self._no_solution = np.zeros(2 * N)
         b = self.bounds  # prepare_tick's trailing arguments: arrays filled in place, never replaced
         self._fixed_arguments = (self._joint, b.sides, b.has_curve, b.tables, ENVELOPE_GRID, self._cartesian,
+                                 self._row_frames,
                                  self._task_weights, self._tuning, self.enforce_torque, self._P, self._qv, self._A,
                                  self._lo, self._hi, self._lower, self._upper, self._restricted)
 
@@ -464,8 +478,8 @@ def _warm_up_kernels(ik: "StreamingIK") -> None:
     arrays = [x.copy() for x in (ik._P, ik._qv, ik._A, ik._lo, ik._hi)]
     for mode in (tk.TRACK, tk.BRAKE):
         tk.prepare_tick(mode, s.q, s.v, s.a, pose0, J, M, tau, ik.torque_prev.copy(), ik._target.copy(), *refs,
-                        ref.has_last, *hist, ik._joint.copy(), b.sides, b.has_curve, b.tables, ENVELOPE_GRID,
-                        ik._cartesian, ik._task_weights, ik._tuning, ik.enforce_torque, *arrays, lower, upper,
+                        ref.has_last, ref.locked, *hist, ik._joint.copy(), b.sides, b.has_curve, b.tables, ENVELOPE_GRID,
+                        ik._cartesian, ik._row_frames.copy(), ik._task_weights, ik._tuning, ik.enforce_torque, *arrays, lower, upper,
                         restricted)
     tk.hold_target(ik._target.copy(), ik._target.copy(), NEW_TARGET_DISTANCE)
     tk.finish_tick(ik._no_solution, True, s.q, s.v, s.a, lower, upper, ik._joint, ik._tuning, ik.enforce_torque,
