@@ -11,7 +11,7 @@ from qpik.robot import Robot  # noqa: E402
 from qpik.stream import Command, Status, StreamingIK  # noqa: E402
 
 __all__ = ["Robot", "StreamingIK", "Command", "Status", "check_trajectory", "Report", "optimize_path", "OfflineResult",
-           "validate_pose", "InvalidTarget", "ConfigError", "QpikError", "TrajectoryFileError"]
+           "validate_pose", "InvalidTarget", "ConfigError", "QpikError", "TrajectoryFileError", "view"]
 __version__ = "0.1.0"
 
 
@@ -20,4 +20,8 @@ def __getattr__(name: str):
         import qpik.offline
 
         return getattr(qpik.offline, name)
+    if name == "view":  # the browser view (qpik.viewer), imported when used
+        from qpik.viewer import view
+
+        return view
     raise AttributeError(f"module 'qpik' has no attribute {name!r}")

@@ -128,10 +128,11 @@ class Report:
     bounds at the previous and the new command)."""
 
     def __init__(self, robot: "Robot", conditions: list[ConditionResult], signals: dict[str, Any],
-                 masks: dict[str, np.ndarray]):
+                 masks: dict[str, np.ndarray], ratios: dict[str, np.ndarray] | None = None):
         self.robot = robot
         self.conditions = conditions
         self._masks = masks
+        self._ratios = ratios or {}
         self._by_name = {c.name: c for c in conditions}
         for key, value in signals.items():
             setattr(self, key, value)
@@ -164,6 +165,12 @@ class Report:
         for Cartesian, elbow and end/start ones (start: row 0 only; end: the last row only)."""
         self[name]  # KeyError with the known names
         return self._masks[name]
+
+    def ratio(self, name: str) -> np.ndarray:
+        """Per-tick ratio value/limit of condition ``name``, shaped as :meth:`mask` (start: row 0
+        only, end: the last row only, 0 elsewhere); ≥ 1 violates (see the module docstring)."""
+        self[name]  # KeyError with the known names
+        return self._ratios[name]
 
     def table(self) -> str:
         """Aligned text table: one row per condition, then a verdict line."""
@@ -277,9 +284,10 @@ def _velocity_ratio(dq: np.ndarray, lower: np.ndarray, upper: np.ndarray) -> np.
 
 
 def _result(name: str, ratio: np.ndarray, violated: np.ndarray | None = None, joint_offset: int | None = 1,
-            tick_offset: int = 0) -> tuple[ConditionResult, np.ndarray]:
-    """Summarise per-tick ratios (N,) or (N, J) into a ConditionResult. ``joint_offset`` maps
-    column j to joint j + joint_offset (None: Cartesian, no joint)."""
+            tick_offset: int = 0) -> tuple[ConditionResult, np.ndarray, np.ndarray]:
+    """Summarise per-tick ratios (N,) or (N, J) into a ConditionResult; also returns the
+    violation mask and the ratios, both (N, J). ``joint_offset`` maps column j to joint
+    j + joint_offset (None: Cartesian, no joint)."""
     kind, error = CONDITIONS[name]
     ratio = ratio.reshape(len(ratio), -1)
     if violated is None:
@@ -300,7 +308,7 @@ def _result(name: str, ratio: np.ndarray, violated: np.ndarray | None = None, jo
     result = ConditionResult(name=name, kind=kind, passed=not len(bad_ticks), violations=int(len(bad_ticks)),
                              first_tick=first_tick, joint=joint, worst_ratio=float(ratio[worst_tick, worst_col]),
                              worst_tick=int(worst_tick) + tick_offset, worst_joint=joint_of(worst_col), error=error)
-    return result, violated
+    return result, violated, ratio
 
 
 # ---------------------------------------------------------------------- main entry
@@ -385,17 +393,19 @@ def check_trajectory(robot: "Robot", q: Any, q_start: Any, dt: float = 1e-3, fra
         _result("start", start_ratio, start_violated),
         _result("end", end_ratio, end_ratio > 1.0, tick_offset=n - 1),
     ]
-    masks = {}
-    for result, violated in results:
+    masks, ratios = {}, {}
+    for result, violated, ratio in results:
         if result.name in ("start", "end"):  # one row, placed at the first / last tick
-            full = np.zeros((n, violated.shape[1]), dtype=bool)
-            full[0 if result.name == "start" else -1] = violated[0]
-            violated = full
+            row = 0 if result.name == "start" else -1
+            full, full_ratio = np.zeros((n, violated.shape[1]), dtype=bool), np.zeros((n, ratio.shape[1]))
+            full[row], full_ratio[row] = violated[0], ratio[0]
+            violated, ratio = full, full_ratio
         masks[result.name] = violated
+        ratios[result.name] = ratio
     signals = dict(
         dt=dt, frame=frame, q_start=q_start, q=q, dq=dq, ddq=ddq, dddq=dddq, tau=tau, tau_rate=tau_rate,
         velocity_lower=np.maximum(lo_prev, lo_new), velocity_upper=np.minimum(up_prev, up_new),
         translation_velocity=v_n, translation_acceleration=a_n, translation_jerk=j_n,
         rotation_velocity=w_n, rotation_acceleration=al_n, rotation_jerk=wj_n,
     )
-    return Report(robot, [r for r, _ in results], signals, masks)
+    return Report(robot, [r for r, _, _ in results], signals, masks, ratios)

@@ -1,0 +1,99 @@
+"""A self-contained 3D view of a joint trajectory in the browser: one HTML file, no server.
+
+``qpik.view(robot, q, ...)`` returns the page as a :class:`ViewHTML` (a ``str``); in a Jupyter
+notebook it displays inline. ``qpik view TRAJ --out view.html`` writes it from a file.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Iterable, Sequence
+
+import numpy as np
+
+from qpik.viewer.model import robot_capsules
+from qpik.viewer.page import DEFAULT_FPS, ViewerLibraryMissing, payload, render_html
+from qpik.viewer.scene_file import SceneFileError, load_scene_obstacles
+from qpik.viewer.timeline import NEAR_LIMIT, limit_marks, segment_marks, status_marks
+
+__all__ = ["view", "ViewHTML", "ViewerLibraryMissing", "SceneFileError", "NEAR_LIMIT"]
+
+
+class ViewHTML(str):
+    """The HTML of one view. It is the page's text; Jupyter shows it inline (in an iframe,
+    so the page's script and style stay its own); ``save(path)`` writes it."""
+
+    def _repr_html_(self) -> str:
+        import html
+
+        return (f'<iframe srcdoc="{html.escape(self, quote=True)}" style="width:100%;height:560px;border:0" '
+                f'sandbox="allow-scripts"></iframe>')
+
+    def __repr__(self) -> str:
+        return f"<qpik view: {len(self.encode()) / 1e6:.2f} MB of HTML>"
+
+    def save(self, path: str | Path) -> Path:
+        path = Path(path)
+        path.write_text(self, encoding="utf-8")
+        return path
+
+
+def view(robot: Any, q: Any, q_start: Any = None, *, dt: float = 1e-3, targets: Any = None,
+         target_times: Any = None, statuses: Sequence[Any] | None = None, scene: Any = None,
+         report: Any = None, segments: Iterable[tuple[str, float, float]] = (), title: str | None = None,
+         fps: float = DEFAULT_FPS, out: str | Path | None = None) -> ViewHTML:
+    """The browser view of a joint trajectory of ``robot`` (:class:`qpik.Robot`).
+
+    ``q`` (rad): with ``q_start`` None, the rows at t = 0, dt, 2 dt, … with the start state
+    first (as trajectory files hold them); with ``q_start`` (7,), the N commands sent after
+    it (as :func:`qpik.check_trajectory` takes them). ``targets``: target positions (M×3, m)
+    or poses (M×4×4) to draw as the target path, with ``target_times`` (M,) in s to show the
+    current target. ``statuses``: the controller's status per command (N), marked on the
+    timeline where ``limited``/``unreachable``/``fallback``/``invalid_target``. ``scene``: a
+    scene TOML path or a list of obstacle dicts (:mod:`qpik.viewer.scene_file`). ``report``:
+    the validator's report of these commands (computed if None); conditions at ≥ 90 % of their
+    limit are marked. ``segments``: named time spans (name, t0, t1) to mark. ``out``: also write
+    the page there."""
+    from qpik.check import check_trajectory
+
+    q = np.asarray(q, dtype=float)
+    if q.ndim != 2 or q.shape[1] != 7 or not np.all(np.isfinite(q)):
+        raise ValueError(f"q must be a finite N×7 array of joint positions, got shape {q.shape}")
+    if q_start is None:
+        if len(q) < 2:
+            raise ValueError("q needs the start row and at least one command")
+        q_all = q
+    else:
+        q_all = np.vstack([np.asarray(q_start, dtype=float).reshape(1, 7), q])
+    if not (np.isfinite(dt) and dt > 0) or not (np.isfinite(fps) and fps > 0):
+        raise ValueError(f"dt and fps must be positive, got dt={dt!r}, fps={fps!r}")
+    commands = q_all[1:]
+    if report is None:
+        report = check_trajectory(robot, commands, q_all[0], dt=dt)
+    marks = limit_marks(report) + segment_marks(segments)
+    if statuses is not None:
+        if len(statuses) != len(commands):
+            raise ValueError(f"statuses has {len(statuses)} entries for {len(commands)} commands")
+        marks += status_marks(statuses, dt)
+    if scene is None:
+        obstacles: list[dict[str, Any]] = []
+    elif isinstance(scene, (str, Path)):
+        obstacles = load_scene_obstacles(scene)
+    else:
+        obstacles = list(scene)
+    target_points = None
+    if targets is not None:
+        t = np.asarray(targets, dtype=float)
+        target_points = t[:, :3, 3] if t.ndim == 3 else t.reshape(-1, 3)
+        if target_times is not None and len(np.asarray(target_times).reshape(-1)) != len(target_points):
+            raise ValueError("target_times must have one time per target")
+    capsules, source = robot_capsules(robot)
+    verdict = "ACCEPTED" if report.ok else "REJECTED (" + ", ".join(
+        c.name for c in report.failed() if c.kind != "recommended") + ")"
+    data = payload(robot, q_all, dt, capsules=capsules, capsule_source=source, marks=marks, obstacles=obstacles,
+                   targets=target_points, target_times=None if target_times is None else np.asarray(target_times, float),
+                   title=title or f"qpik view: {robot.name}, {len(commands) * dt:.3f} s", verdict=verdict, fps=fps)
+    page = ViewHTML(render_html(data))
+    if out is not None:
+        page.save(out)
+    return page
