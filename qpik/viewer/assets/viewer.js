@@ -275,6 +275,7 @@
   const api = window.qpikView = {
     ready: false, startedAt: null, renderedTime: null,
     get time() { return time; }, get playing() { return playing; }, get frames() { return rendered; },
+    get armShown() { return arm.visible; }, get pending() { return dirty; },
     duration, setTime, play: () => setPlaying(true), pause: () => setPlaying(false),
     // screen position (css px) of a posed frame's origin at the rendered time, for tests
     project(name) {

@@ -1,0 +1,312 @@
+"""qpik view: the data the page gets (exact against FK and the validator) and the page itself,
+looked at in headless Chromium as a person would (screenshots at two times of the animation)."""
+
+from __future__ import annotations
+
+import base64
+import json
+import os
+import re
+from io import BytesIO
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+import qpik
+from qpik.check import check_trajectory
+from qpik.paths import home_configuration
+from qpik.robot import Robot
+from qpik.viewer import ViewHTML, view
+from qpik.viewer.model import config_capsules, frames_of, link_model, robot_capsules
+from qpik.viewer.page import sample_poses
+from qpik.viewer.scene_file import SceneFileError, load_scene_obstacles
+from qpik.viewer.timeline import limit_marks, runs, status_marks
+
+CHROMIUM = "/usr/bin/chromium"
+#: what tests/test_view.py and benchmarks/view_load.py pass to the system Chromium (root, no GPU)
+CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
+                 "--disable-component-update", "--disable-sync", "--use-angle=swiftshader", "--enable-unsafe-swiftshader"]
+SCENE = """
+[[planes]]
+normal = [0, 0, 2]
+offset = 0.0
+[[boxes]]
+center = [0.55, 0.0, 0.1]
+size = [0.3, 0.5, 0.2]
+rpy = [0, 0, 0.3]
+[[obstacles]]
+type = "sphere"
+position = [0.3, 0.4, 0.5]
+radius = 0.06
+[[scene.capsules]]
+a = [0.3, -0.4, 0.2]
+b = [0.3, -0.4, 0.6]
+radius = 0.04
+"""
+
+
+def smooth_motion(robot: Robot, duration: float, dt: float = 1e-3, amplitude: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """q_start and N commands: a quintic rest-to-rest blend from home (joint 1 swings ``amplitude`` rad)."""
+    q0 = home_configuration(robot)
+    s = np.arange(1, int(round(duration / dt)) + 1) * dt / duration
+    blend = 10 * s**3 - 15 * s**4 + 6 * s**5
+    return q0, q0 + np.outer(blend, amplitude * np.array([1.0, 0.3, 0.0, -0.4, 0.0, 0.3, 0.5]))
+
+
+def f32(text: str) -> np.ndarray:
+    return np.frombuffer(base64.b64decode(text), dtype="<f4")
+
+
+@pytest.fixture(scope="module")
+def hand() -> Robot:
+    return Robot.load("fr3", tool="hand")
+
+
+# ------------------------------------------------------------------ the validator's per-tick ratios
+def test_report_ratio_is_the_per_tick_ratio_behind_worst_ratio_and_mask(panda):
+    q0, q = smooth_motion(panda, 0.6)  # fast enough to come near several limits
+    report = check_trajectory(panda, q, q0)
+    for c in report.conditions:
+        ratio = report.ratio(c.name)
+        assert ratio.shape == report.mask(c.name).shape
+        assert ratio.max() == pytest.approx(c.worst_ratio, rel=0, abs=0)
+        assert np.unravel_index(np.argmax(ratio), ratio.shape)[0] == c.worst_tick
+    # independent: Panda's velocity bounds are constant, ratio = |dq| / dq_max
+    dq = np.diff(np.vstack([q0, q]), axis=0) / 1e-3
+    np.testing.assert_allclose(report.ratio("joint_velocity"), np.abs(dq) / panda.joint_limits.velocity_max, rtol=1e-12)
+    with pytest.raises(KeyError, match="unknown condition"):
+        report.ratio("nonsense")
+
+
+# ------------------------------------------------------------------ timeline marks, exact to the tick
+def test_runs():
+    assert runs(np.array([], bool)) == []
+    assert runs(np.array([1, 1, 0, 1, 0, 0, 1], bool)) == [(0, 1), (3, 3), (6, 6)]
+
+
+def test_limit_marks_are_exactly_the_ticks_at_90_percent(panda):
+    q0, q = smooth_motion(panda, 0.6)
+    dt = 1e-3
+    report = check_trajectory(panda, q, q0, dt=dt)
+    marks = limit_marks(report)
+    ratio = (np.abs(np.diff(np.vstack([q0, q]), axis=0)) / dt / panda.joint_limits.velocity_max).max(axis=1)
+    for row, flags in (("near", (ratio >= 0.9) & (ratio < 1)), ("violated", ratio >= 1)):
+        expected = [((k0 + 1) * dt, (k1 + 1) * dt) for k0, k1 in runs(flags)]
+        got = [(m.t0, m.t1) for m in marks if m.label == "joint_velocity" and m.row == row]
+        assert expected and np.allclose(sorted(got), expected, rtol=0, atol=1e-12)
+    assert any(m.row == "violated" for m in marks) == (not report.ok or not report.recommended_ok)
+
+
+def test_status_marks():
+    statuses = ["tracking", "limited", "limited", "tracking", qpik.Status.UNREACHABLE, "limited"]
+    marks = {(m.row, round(m.t0, 9), round(m.t1, 9)) for m in status_marks(statuses, 0.001)}
+    assert marks == {("limited", 0.002, 0.003), ("limited", 0.006, 0.006), ("unreachable", 0.005, 0.005)}
+
+
+# ------------------------------------------------------------------ the arm model
+def test_link_model_capsules_join_the_frame_origins(hand):
+    """Each capsule of frame i, moved by FK(frame i), ends at the next frame's origin, at any q."""
+    capsules = link_model(hand)
+    frames = ["base"] + frames_of(hand)
+    rng = np.random.default_rng(3)
+    jl = hand.joint_limits
+    for q in rng.uniform(jl.position_min, jl.position_max, size=(5, 7)):
+        pose = {"base": np.eye(4)} | {f: hand.kinematics.fk(q, f).copy() for f in frames[1:]}
+        ends = [pose[c.frame] @ np.r_[c.p1, 1.0] for c in capsules if c.frame != "hand"]
+        origins = [pose[f][:, 3] for f in frames[1:] if np.linalg.norm(np.linalg.solve(
+            pose[frames[frames.index(f) - 1]], pose[f])[:3, 3]) > 1e-9]
+        np.testing.assert_allclose(ends, origins, atol=1e-12)
+    assert {c.frame for c in capsules} >= {"base", "link2", "link4", "link7", "flange", "hand"}
+
+
+def test_config_capsule_table_is_used_when_present(tmp_path, fr3):
+    text = Path(fr3.source).read_text()
+    toml = tmp_path / "fr3_caps.toml"
+    toml.write_text(text + """
+[[collision.capsules]]
+link = "link3"
+p0 = [0.0, 0.0, -0.22]
+p1 = [0.0, 0.0, -0.07]
+radius = 0.06
+[[collision.capsules]]
+link = 5
+xyz = [0.0, 0.08, -0.13]
+direction = "z"
+length = 0.14
+radius = 0.025
+[[collision.capsules]]
+link = "hand"
+xyz = [0.0, 0.0, 0.04]
+direction = "y"
+length = 0.1
+radius = 0.04
+""")
+    robot = Robot.load(toml)
+    caps = config_capsules(robot)
+    assert [(c.frame, c.radius) for c in caps] == [("link3", 0.06), ("link5", 0.025)]  # no hand on a flange robot
+    assert caps[1].p0 == pytest.approx((0.0, 0.08, -0.2)) and caps[1].p1 == pytest.approx((0.0, 0.08, -0.06))
+    assert robot_capsules(robot) == (caps, "config")
+    assert robot_capsules(fr3)[1] == "link model"
+    assert [c.frame for c in config_capsules(Robot.load(toml, tool="hand"))] == ["link3", "link5", "hand"]
+
+
+# ------------------------------------------------------------------ scene files
+def test_scene_reader(tmp_path):
+    path = tmp_path / "scene.toml"
+    path.write_text(SCENE)
+    obstacles = {o["kind"]: o for o in load_scene_obstacles(path)}
+    assert obstacles["plane"] == {"kind": "plane", "normal": [0.0, 0.0, 1.0], "offset": 0.0}
+    assert obstacles["box"]["half_extents"] == pytest.approx([0.15, 0.25, 0.1])
+    R = np.array(obstacles["box"]["rotation"])
+    assert R @ [1, 0, 0] == pytest.approx([np.cos(0.3), np.sin(0.3), 0])
+    assert obstacles["sphere"] == {"kind": "sphere", "center": [0.3, 0.4, 0.5], "radius": 0.06}
+    assert obstacles["capsule"]["p1"] == [0.3, -0.4, 0.6]
+    path.write_text("[[spheres]]\ncenter = [0, 0]\nradius = 1\n")
+    with pytest.raises(SceneFileError, match=r"spheres\[0\]: malformed sphere"):
+        load_scene_obstacles(path)
+    with pytest.raises(SceneFileError, match="cannot read scene"):
+        load_scene_obstacles(tmp_path / "missing.toml")
+
+
+# ------------------------------------------------------------------ the payload and the page
+def test_poses_are_fk_at_the_nearest_tick(hand):
+    q0, q = smooth_motion(hand, 0.5)
+    q_all = np.vstack([q0, q])
+    times, poses = sample_poses(hand, q_all, 1e-3, 60.0)
+    assert times[0] == 0 and times[-1] == pytest.approx(0.5) and np.all(np.diff(times) > 0)
+    for s in (0, 7, len(times) - 1):
+        row = int(round(times[s] / 1e-3))
+        for j, frame in enumerate(frames_of(hand)):
+            T = hand.kinematics.fk(q_all[row], frame)
+            np.testing.assert_allclose(poses[s, j, :3], T[:3, 3], atol=1e-12)
+            x, y, z, w = poses[s, j, 3:]
+            R = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)],
+                          [2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)],
+                          [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
+            np.testing.assert_allclose(R, T[:3, :3], atol=1e-12)
+
+
+def test_ten_seconds_at_1khz_is_compact_and_self_contained(hand):
+    q0, q = smooth_motion(hand, 10.0)
+    page = view(hand, q, q0, statuses=["tracking"] * len(q))
+    assert isinstance(page, ViewHTML) and len(page.encode()) < 10e6
+    assert not re.search(r"<(script|link|img|iframe)[^>]*\s(src|href)=", page), "the page must load nothing"
+    assert not re.search(r"(https?:)?//[a-z0-9.-]+\.(com|org|net|io)/[^\s\"'*]*\.(js|css)", page)
+    data = re.search(r'<script type="application/json" id="qpik-data">(.*?)</script>', page, re.S)
+    d = json.loads(data.group(1))
+    assert d["n_ticks"] == 10000 and d["duration"] == pytest.approx(10.0) and d["n_samples"] == 601
+    assert len(f32(d["path"])) == 3 * 10001
+    assert "<qpik view:" in repr(page) and 'iframe srcdoc="' in page._repr_html_()
+
+
+def test_view_input_errors(hand):
+    q0, q = smooth_motion(hand, 0.1)
+    with pytest.raises(ValueError, match="N×7"):
+        view(hand, q[:, :6], q0)
+    with pytest.raises(ValueError, match="statuses has 3 entries for 100 commands"):
+        view(hand, q, q0, statuses=["limited"] * 3)
+    with pytest.raises(ValueError, match="start row"):
+        view(hand, q[:1])
+    assert qpik.view is view
+
+
+def test_cli_writes_the_page(tmp_path, fr3):
+    from qpik.io import save_cartesian_path, save_joint_trajectory
+
+    q0, q = smooth_motion(fr3, 0.5)
+    traj = save_joint_trajectory(tmp_path / "t.npz", q0, q)
+    targets = save_cartesian_path(tmp_path / "p.csv", np.arange(1, 6) * 0.1, [fr3.fk(x) for x in q[99::100]])
+    (tmp_path / "s.txt").write_text("\n".join(["limited"] * 100 + ["tracking"] * 400))
+    (tmp_path / "scene.toml").write_text(SCENE)
+    out = tmp_path / "v.html"
+    from qpik.cli import main
+
+    assert main(["view", str(traj), "--targets", str(targets), "--statuses", str(tmp_path / "s.txt"),
+                 "--scene", str(tmp_path / "scene.toml"), "--out", str(out)]) == 0
+    text = out.read_text()
+    assert '"row":"limited","label":"limited","t0":0.001,"t1":0.1' in text and '"kind":"box"' in text
+    (tmp_path / "s.txt").write_text("limited\n")
+    assert main(["view", str(traj), "--statuses", str(tmp_path / "s.txt"), "--out", str(out)]) == 2
+
+
+# ------------------------------------------------------------------ in the browser
+@pytest.fixture(scope="module")
+def browser():
+    """Headless system Chromium through playwright. Skipped only where Chromium is absent
+    outside CI; under CI (CI=true) a missing Chromium fails (.ci/run installs it)."""
+    if not Path(CHROMIUM).exists():
+        if os.environ.get("CI", "").lower() in ("1", "true", "yes"):
+            pytest.fail(f"{CHROMIUM} is missing under CI (.ci/run installs the Debian package chromium)")
+        pytest.skip(f"{CHROMIUM} not installed (apt-get install chromium)")
+    from playwright.sync_api import sync_playwright
+
+    with sync_playwright() as p:
+        browser = p.chromium.launch(executable_path=CHROMIUM, headless=True, args=CHROMIUM_ARGS)
+        yield browser
+        browser.close()
+
+
+def shot(page, t: float, arm: bool = True) -> np.ndarray:
+    """RGB screenshot (H, W, 3) of the 3D view at time ``t`` (set through the URL hash, as a
+    link would), once that frame is rendered."""
+    page.evaluate(f"location.hash = 't={t}{'' if arm else '&arm=0'}'")
+    page.wait_for_function(f"window.qpikView.renderedTime === {t} && window.qpikView.armShown === {str(arm).lower()}"
+                           " && !window.qpikView.pending")
+    png = page.locator("#view canvas").screenshot()
+    return np.asarray(Image.open(BytesIO(png)).convert("RGB")).astype(int)
+
+
+def test_page_draws_the_arm_and_animates_it(browser, hand, tmp_path):
+    q0, q = smooth_motion(hand, 3.0, amplitude=1.2)
+    statuses = ["limited" if 1.0 <= (k + 1) * 1e-3 < 1.4 else "tracking" for k in range(len(q))]
+    (tmp_path / "scene.toml").write_text(SCENE)
+    view(hand, q, q0, statuses=statuses, scene=tmp_path / "scene.toml", out=tmp_path / "view.html",
+                targets=hand.kinematics.fk_many(q[::50], "hand")[0], target_times=np.arange(1, len(q) + 1, 50) * 1e-3)
+    page = browser.new_page(viewport={"width": 800, "height": 600})
+    errors: list[str] = []
+    page.on("pageerror", lambda e: errors.append(str(e)))
+    page.goto(f"file://{tmp_path / 'view.html'}#t=0.5")
+    page.wait_for_function("window.qpikView && window.qpikView.ready", timeout=20000)
+    assert not errors
+    shots, masks, flange = {}, {}, {}
+    for t in (0.5, 2.5):
+        shots[t] = shot(page, t)
+        bare = shot(page, t, arm=False)
+        assert page.evaluate("window.qpikView.time") == t and not page.evaluate("window.qpikView.playing")
+        masks[t] = np.abs(shots[t] - bare).max(axis=2) > 12  # where the arm is drawn
+        flange[t] = np.array(page.evaluate("window.qpikView.project('flange')"))
+        # background elsewhere: away from the arm the two renders agree, the empty corner is the page background
+        far = ~_dilate(masks[t], 4)
+        assert np.abs(shots[t] - bare).max(axis=2)[far].max() <= 12
+        assert (shots[t][5, -5] == [0xF3, 0xF4, 0xF6]).all()
+        assert 0.01 < masks[t].mean() < 0.5, f"arm covers {masks[t].mean():.3%} of the view at t={t}"
+        x, y = np.rint(flange[t]).astype(int)
+        assert masks[t][y - 8:y + 9, x - 8:x + 9].any(), "the flange is drawn where FK puts it"
+    moved = masks[0.5] ^ masks[2.5]
+    assert moved.sum() > 0.3 * (masks[0.5] | masks[2.5]).sum(), "the arm moved between t = 0.5 s and t = 2.5 s"
+    assert np.linalg.norm(flange[0.5] - flange[2.5]) > 30
+    # the timeline shows the 'limited' span [1.0, 1.4] s under the slider, and only there
+    strip = page.locator("#timeline").screenshot()
+    img = np.asarray(Image.open(BytesIO(strip)).convert("RGB")).astype(int)
+    box = page.evaluate("(() => { const c = document.getElementById('timeline').getBoundingClientRect(),"
+                        " s = document.getElementById('scrub').getBoundingClientRect();"
+                        " return [s.left - c.left + 7, s.width - 14]; })()")
+    yellow = (np.abs(img - [0xE0, 0xB0, 0x00]).max(axis=2) < 40).any(axis=0)
+    cols = np.flatnonzero(yellow)
+    assert len(cols) and (cols.min() - box[0]) / box[1] * 3.0 == pytest.approx(1.0, abs=0.03)
+    assert (cols.max() - box[0]) / box[1] * 3.0 == pytest.approx(1.4, abs=0.03)
+    # playing: time advances by itself (no wall-clock bound asserted)
+    page.evaluate("location.hash = 't=0.2&play=1'")
+    page.wait_for_function("window.qpikView.playing && window.qpikView.time > 0.3", timeout=20000)
+    assert page.evaluate("window.qpikView.startedAt") is not None
+    page.close()
+
+
+def _dilate(mask: np.ndarray, r: int) -> np.ndarray:
+    out = mask.copy()
+    for dy in range(-r, r + 1):
+        for dx in range(-r, r + 1):
+            out |= np.roll(np.roll(mask, dy, axis=0), dx, axis=1)
+    return out
