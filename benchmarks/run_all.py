@@ -35,6 +35,7 @@ BENCHMARKS: list[tuple[str, list[str], list[str], str | None]] = [
     ("step_response.py", [], ["--quick"], "step_response.md"),
     ("mink_qpik_limits.py", [], ["--quick"], "mink_qpik_limits.md"),
     ("tick_work.py", [], [], None),
+    ("view_load.py", [], ["--quick"], "view_load.md"),
 ]
 
 

@@ -111,6 +111,7 @@ class DemoResult:
     stop_ticks: int
     wall_time: float
     files: list[Path] = field(default_factory=list)
+    status_of_tick: list[str] = field(default_factory=list)  # the controller's status of every command
 
     @property
     def ok(self) -> bool:
@@ -271,7 +272,7 @@ def run_demo(robot_name: str = "fr3", duration: float | None = 10.0, *, tool: st
         segment_position_error={s.name: Percentiles.of(np.array(log.position_error)[seg_of_tick == i])
                                 for i, s in enumerate(segments) if s.smooth and len(segments) > 1},
         solve_time=Percentiles.of(log.solve_time), step_time=Percentiles.of(log.step_time),
-        at_rest=at_rest, stream_ticks=n_stream, stop_ticks=stop_ticks, wall_time=wall)
+        at_rest=at_rest, stream_ticks=n_stream, stop_ticks=stop_ticks, wall_time=wall, status_of_tick=log.status)
     if out is not None:
         result.files = write_outputs(result, Path(out))
     return result
@@ -325,17 +326,23 @@ class _Progress:
 
 # ---------------------------------------------------------------------------- outputs
 def write_outputs(result: DemoResult, out: Path) -> list[Path]:
-    """Plots (joints against limits, position–velocity, Cartesian path vs target) and the
-    command trajectory (``commands.csv``, :func:`qpik.io.save_joint_trajectory`) in ``out``."""
+    """Plots (joints against limits, position–velocity, Cartesian path vs target), the
+    command trajectory (``commands.csv``, :func:`qpik.io.save_joint_trajectory`) and the
+    browser view (``view.html``, :func:`qpik.viewer.view`, hostile segments marked) in ``out``."""
     from qpik.io import save_joint_trajectory
     from qpik.plot import plot_joint_signals, plot_position_velocity
+    from qpik.viewer import view
 
     out.mkdir(parents=True, exist_ok=True)
     robot, q_start, commands, dt = result.robot, result.q_start, result.commands, result.report.dt
     return [save_joint_trajectory(out / "commands.csv", q_start, commands, dt=dt),
             plot_joint_signals(robot, q_start, commands, out / "joints.png", dt=dt),
             plot_position_velocity(robot, q_start, commands, out / "position_velocity.png", dt=dt),
-            plot_cartesian(result, out / "cartesian.png")]
+            plot_cartesian(result, out / "cartesian.png"),
+            view(robot, commands, q_start, dt=dt, report=result.report, statuses=result.status_of_tick,
+                 targets=result.target_positions, target_times=dt * np.arange(1, len(commands) + 1),
+                 segments=[(s.name, s.start, s.end) for s in result.segments if not s.smooth],
+                 title=f"qpik demo: {robot.name}").save(out / "view.html")]
 
 
 def plot_cartesian(result: DemoResult, path: Path) -> Path:

@@ -310,3 +310,40 @@ def _dilate(mask: np.ndarray, r: int) -> np.ndarray:
         for dx in range(-r, r + 1):
             out |= np.roll(np.roll(mask, dy, axis=0), dx, axis=1)
     return out
+
+
+# ------------------------------------------------------------------ demo and optimize write view.html
+def test_demo_writes_view_html_with_the_hostile_segments_marked(tmp_path):
+    from qpik.demo import run_demo
+
+    result = run_demo("fr3", duration=1.0, out=tmp_path, quiet=True)
+    page = (tmp_path / "view.html").read_text()
+    assert tmp_path / "view.html" in result.files and len(result.status_of_tick) == len(result.commands)
+    d = json.loads(re.search(r'id="qpik-data">(.*?)</script>', page, re.S).group(1))
+    segments = {m["label"]: (m["t0"], m["t1"]) for m in d["marks"] if m["row"] == "segment"}
+    assert segments == {s.name: (s.start, s.end) for s in result.segments if not s.smooth}
+    limited = [k for k, s in enumerate(result.status_of_tick) if s == "limited"]
+    assert limited and any(m["row"] == "limited" and m["t0"] == pytest.approx((limited[0] + 1) * 1e-3)
+                           for m in d["marks"])
+    assert d["n_ticks"] == len(result.commands)
+
+
+def test_optimize_view_writes_view_html_next_to_the_plot(tmp_path, fr3):
+    from qpik.cli import main
+    from qpik.io import save_cartesian_path
+    from qpik.paths import home_pose
+
+    times = np.linspace(0.0, 0.5, 11)
+    poses = []
+    for t in times:
+        T = home_pose(fr3).copy()
+        T[1, 3] += 0.02 * (1 - np.cos(2 * np.pi * t))
+        poses.append(T)
+    path = save_cartesian_path(tmp_path / "path.csv", times, poses)
+    (tmp_path / "plots").mkdir()
+    main(["optimize", str(path), "--out", str(tmp_path / "q.csv"), "--plot", str(tmp_path / "plots" / "q.png"),
+          "--view", "--quiet"])
+    page = (tmp_path / "plots" / "view.html").read_text()
+    d = json.loads(re.search(r'id="qpik-data">(.*?)</script>', page, re.S).group(1))
+    np.testing.assert_allclose(f32(d["targets"]).reshape(-1, 3), np.array(poses)[:, :3, 3], atol=1e-6)
+    np.testing.assert_allclose(f32(d["target_times"]), times, atol=1e-6)

@@ -21,6 +21,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--knots", type=int, default=100, help="path samples optimised in time-optimal mode (default 100)")
     p.add_argument("--solver", default="ipopt", choices=["ipopt", "fatrop"])
     p.add_argument("--plot", help="write q, dq, ddq, dddq against their limits to this PNG (and the deviation to *-deviation.png)")
+    p.add_argument("--view", nargs="?", const="", metavar="HTML",
+                   help="write the browser view of the result (qpik view) to HTML; without a value, view.html "
+                        "next to the --plot PNG (or next to --out)")
     p.add_argument("--quiet", action="store_true", help="no solver progress line")
 
 
@@ -66,6 +69,15 @@ def run(args: argparse.Namespace) -> int:
         plot_joint_signals(robot, q_start, result.q, args.plot)
         dev = plot_deviation(result, args.plot)
         print(f"wrote {args.plot} and {dev}")
+    if args.view is not None and len(result.q):
+        from pathlib import Path
+
+        from qpik.viewer import view
+
+        html = Path(args.view) if args.view else Path(args.plot or args.out).with_name("view.html")
+        view(robot, result.q, q_start, report=result.report, targets=poses,
+             target_times=None if args.time_optimal else times, title=f"qpik optimize {Path(args.path).name}", out=html)
+        print(f"wrote {html}")
     return 0 if result.ok else 1
 
 
