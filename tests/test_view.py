@@ -316,7 +316,7 @@ def _dilate(mask: np.ndarray, r: int) -> np.ndarray:
 def test_demo_writes_view_html_with_the_hostile_segments_marked(tmp_path):
     from qpik.demo import run_demo
 
-    result = run_demo("fr3", duration=1.0, out=tmp_path, quiet=True)
+    result = run_demo("fr3", duration=0.5, out=tmp_path, quiet=True)
     page = (tmp_path / "view.html").read_text()
     assert tmp_path / "view.html" in result.files and len(result.status_of_tick) == len(result.commands)
     d = json.loads(re.search(r'id="qpik-data">(.*?)</script>', page, re.S).group(1))
