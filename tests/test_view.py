@@ -266,10 +266,13 @@ def test_page_draws_the_arm_and_animates_it(browser, hand, tmp_path):
                 targets=hand.kinematics.fk_many(q[::50], "hand")[0], target_times=np.arange(1, len(q) + 1, 50) * 1e-3)
     page = browser.new_page(viewport={"width": 800, "height": 600})
     errors: list[str] = []
+    requests: list[str] = []
     page.on("pageerror", lambda e: errors.append(str(e)))
+    page.on("request", lambda r: requests.append(r.url))
     page.goto(f"file://{tmp_path / 'view.html'}#t=0.5")
     page.wait_for_function("window.qpikView && window.qpikView.ready", timeout=20000)
     assert not errors
+    assert [u.split("#")[0] for u in requests] == [(tmp_path / "view.html").as_uri()], "the page loads nothing else"
     shots, masks, flange = {}, {}, {}
     for t in (0.5, 2.5):
         shots[t] = shot(page, t)
@@ -297,9 +300,21 @@ def test_page_draws_the_arm_and_animates_it(browser, hand, tmp_path):
     cols = np.flatnonzero(yellow)
     assert len(cols) and (cols.min() - box[0]) / box[1] * 3.0 == pytest.approx(1.0, abs=0.03)
     assert (cols.max() - box[0]) / box[1] * 3.0 == pytest.approx(1.4, abs=0.03)
-    # playing: time advances by itself (no wall-clock bound asserted)
-    page.evaluate("location.hash = 't=0.2&play=1'")
-    page.wait_for_function("window.qpikView.playing && window.qpikView.time > 0.3", timeout=20000)
+    # the controls, used as a person would: the slider seeks, the button plays and pauses, and
+    # the animation runs at real time times the chosen speed (simulated seconds per second of
+    # the page's own clock, which drives the animation; no wall-clock bound is asserted)
+    page.locator("#scrub").fill("2")
+    page.wait_for_function("window.qpikView.renderedTime === 2 && !window.qpikView.playing")
+    for speed in ("1", "0.25"):
+        page.select_option("#speed", speed)
+        page.locator("#scrub").fill("0.1")
+        page.click("#play")
+        page.wait_for_function("window.qpikView.playing")
+        rate = page.evaluate("""new Promise((done) => { const v = window.qpikView, t0 = v.time, c0 = performance.now();
+            setTimeout(() => requestAnimationFrame(() => done((v.time - t0) / ((performance.now() - c0) / 1000))), 600); })""")
+        assert rate == pytest.approx(float(speed), rel=0.25)
+        page.click("#play")
+        page.wait_for_function("!window.qpikView.playing")
     assert page.evaluate("window.qpikView.startedAt") is not None
     page.close()
 
