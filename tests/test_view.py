@@ -201,6 +201,17 @@ def test_ten_seconds_at_1khz_is_compact_and_self_contained(hand):
     assert "<qpik view:" in repr(page) and 'iframe srcdoc="' in page._repr_html_()
 
 
+def test_notebook_display(monkeypatch):
+    import IPython.display
+
+    shown = []
+    monkeypatch.setattr(IPython.display, "display", shown.append)
+    page = ViewHTML('<p class="x">"&"</p>')
+    page.show()
+    assert shown[0].data == page._repr_html_()
+    assert 'srcdoc="&lt;p class=&quot;x&quot;&gt;&quot;&amp;&quot;&lt;/p&gt;"' in shown[0].data
+
+
 def test_view_input_errors(hand):
     q0, q = smooth_motion(hand, 0.1)
     with pytest.raises(ValueError, match="N×7"):

@@ -21,13 +21,26 @@ __all__ = ["view", "ViewHTML", "ViewerLibraryMissing", "SceneFileError", "NEAR_L
 
 class ViewHTML(str):
     """The HTML of one view. It is the page's text; Jupyter shows it inline (in an iframe,
-    so the page's script and style stay its own); ``save(path)`` writes it."""
+    so the page's script and style stay its own) as a cell's value or with ``show()``;
+    ``save(path)`` writes it."""
 
     def _repr_html_(self) -> str:
         import html
 
         return (f'<iframe srcdoc="{html.escape(self, quote=True)}" style="width:100%;height:560px;border:0" '
                 f'sandbox="allow-scripts"></iframe>')
+
+    def show(self) -> None:
+        """Display the page inline in a Jupyter notebook (IPython.display), from anywhere in a cell."""
+        try:
+            from IPython.display import HTML, display
+        except ImportError:
+            raise ImportError("ViewHTML.show() needs IPython (a Jupyter notebook); save(path) writes the page") from None
+        import warnings
+
+        with warnings.catch_warnings():  # IPython suggests IFrame for any <iframe>; srcdoc needs HTML
+            warnings.simplefilter("ignore", UserWarning)
+            display(HTML(self._repr_html_()))
 
     def __repr__(self) -> str:
         return f"<qpik view: {len(self.encode()) / 1e6:.2f} MB of HTML>"
