@@ -227,6 +227,9 @@
   function describeNow() {
     const active = D.marks.filter((m) => m.t0 - D.dt < time && time <= m.t1 + 0.5 / 60);
     const text = active.map((m) => (m.peak === null ? m.label : `${m.row} ${m.label} ${(100 * m.peak).toFixed(0)} %`));
+    // the arm glows while a condition is near (orange) or over (red) its limit
+    const glow = active.some((m) => m.row === "violated") ? 0x6a0c00 : active.some((m) => m.row === "near") ? 0x4a2400 : 0;
+    for (const m of armMaterials) m.emissive.setHex(glow);
     const legend = rows.map(([, color, label]) => `<span style="color:${color}">&#9632;</span> ${label}`).join("  ");
     nowLine.innerHTML = (legend ? legend + " &nbsp;|&nbsp; " : "") + (text.length ? "now: " + text.join(", ") : "");
   }
@@ -236,7 +239,7 @@
   });
   document.getElementById("legend").innerHTML =
     `<div class="title">${D.title}</div><div>${D.robot}, ${D.ee_frame}; validator: ${D.verdict}</div>` +
-    `<div><span class="sw" style="background:#9aa3ad"></span>arm (${D.capsule_source})</div>` +
+    `<div><span class="sw" style="background:#9aa3ad"></span>arm (${D.capsule_source}; glows near a limit)</div>` +
     `<div><span class="sw" style="background:#1f77b4"></span>executed ${D.ee_frame} path</div>` +
     (targets ? `<div><span class="sw" style="background:#8c8c8c"></span>target path` +
                (targetTimes ? ` (<span style="color:#2ca02c">&#9679;</span> now)` : "") + `</div>` : "") +
@@ -293,12 +296,12 @@
     }
     if (dirty) {
       poseArm(time);
+      describeNow();
       renderer.render(scene, camera);
       rendered++;
       scrub.value = String(time);
       clock.textContent = `${time.toFixed(3)} / ${duration.toFixed(3)} s`;
       drawTimeline();
-      describeNow();
       api.renderedTime = time;
       if (playing && api.startedAt === null) api.startedAt = performance.now();
       api.ready = true;
