@@ -259,6 +259,22 @@ def browser():
         browser.close()
 
 
+#: trajectory time advanced per second of frame clock over 12 frames (skipping the first two
+#: after play and any frame where the animation wrapped to 0); the page's frame() runs before
+#: this callback in each frame, so v.time is that frame's time
+RATE_OVER_FRAMES = """new Promise((done) => {
+  const v = window.qpikView; let n = 0, prev = null, sim = 0, clock = 0;
+  function step(ts) {
+    if (++n > 2) {
+      if (prev !== null && v.time >= prev[1]) { sim += v.time - prev[1]; clock += (ts - prev[0]) / 1000; }
+      prev = [ts, v.time];
+    }
+    if (n === 14) done(sim / clock); else requestAnimationFrame(step);
+  }
+  requestAnimationFrame(step);
+})"""
+
+
 def shot(page, t: float, arm: bool = True) -> np.ndarray:
     """RGB screenshot (H, W, 3) of the 3D view at time ``t`` (set through the URL hash, as a
     link would), once that frame is rendered."""
@@ -312,8 +328,9 @@ def test_page_draws_the_arm_and_animates_it(browser, hand, tmp_path):
     assert len(cols) and (cols.min() - box[0]) / box[1] * 3.0 == pytest.approx(1.0, abs=0.03)
     assert (cols.max() - box[0]) / box[1] * 3.0 == pytest.approx(1.4, abs=0.03)
     # the controls, used as a person would: the slider seeks, the button plays and pauses, and
-    # the animation runs at real time times the chosen speed (simulated seconds per second of
-    # the page's own clock, which drives the animation; no wall-clock bound is asserted)
+    # the animation runs at real time times the chosen speed: trajectory seconds per second of
+    # the page's frame clock (requestAnimationFrame timestamps, which drive the animation), so
+    # exact however loaded the machine is; no wall-clock bound is asserted
     page.locator("#scrub").fill("2")
     page.wait_for_function("window.qpikView.renderedTime === 2 && !window.qpikView.playing")
     for speed in ("1", "0.25"):
@@ -321,9 +338,8 @@ def test_page_draws_the_arm_and_animates_it(browser, hand, tmp_path):
         page.locator("#scrub").fill("0.1")
         page.click("#play")
         page.wait_for_function("window.qpikView.playing")
-        rate = page.evaluate("""new Promise((done) => { const v = window.qpikView, t0 = v.time, c0 = performance.now();
-            setTimeout(() => requestAnimationFrame(() => done((v.time - t0) / ((performance.now() - c0) / 1000))), 600); })""")
-        assert rate == pytest.approx(float(speed), rel=0.25)
+        rate = page.evaluate(RATE_OVER_FRAMES)
+        assert rate == pytest.approx(float(speed), rel=1e-6)
         page.click("#play")
         page.wait_for_function("!window.qpikView.playing")
     assert page.evaluate("window.qpikView.startedAt") is not None
