@@ -121,35 +121,79 @@ def test_link_model_capsules_join_the_frame_origins(hand):
     assert {c.frame for c in capsules} >= {"base", "link2", "link4", "link7", "flange", "hand"}
 
 
-def test_config_capsule_table_is_used_when_present(tmp_path, fr3):
-    text = Path(fr3.source).read_text()
-    toml = tmp_path / "fr3_caps.toml"
-    toml.write_text(text + """
+def without_collision_section(toml_text: str) -> str:
+    """The config text with every [collision…] table removed (the shipped configs may have one)."""
+    out, skip = [], False
+    for line in toml_text.splitlines():
+        header = re.match(r"^\s*\[\[?\s*([A-Za-z0-9_.\"-]+)", line)
+        if header:
+            skip = header.group(1).split(".")[0] == "collision"
+        if not skip:
+            out.append(line)
+    return "\n".join(out) + "\n"
+
+
+COLLISION = """
+[collision]
+pairs = [["link1", "link5"]]
+[collision.frames.link7]
+parent = "link7"
+rpy = [0.0, 0.0, 0.7853981633974483]
+[collision.frames.hand]
+parent = "link8"
+rpy = [0.0, 0.0, -0.7853981633974483]
 [[collision.capsules]]
-link = "link3"
-p0 = [0.0, 0.0, -0.22]
-p1 = [0.0, 0.0, -0.07]
+link = "link0"
+xyz = [-0.075, 0.0, 0.06]
+direction = "x"
+length = 0.03
 radius = 0.06
 [[collision.capsules]]
-link = 5
+link = "link5"
 xyz = [0.0, 0.08, -0.13]
 direction = "z"
 length = 0.14
 radius = 0.025
 [[collision.capsules]]
+link = "link7"
+xyz = [0.06, 0.0, 0.082]
+direction = "-x"
+length = 0.01
+radius = 0.03
+[[collision.tools.hand]]
 link = "hand"
 xyz = [0.0, 0.0, 0.04]
 direction = "y"
 length = 0.1
 radius = 0.04
-""")
-    robot = Robot.load(toml)
-    caps = config_capsules(robot)
-    assert [(c.frame, c.radius) for c in caps] == [("link3", 0.06), ("link5", 0.025)]  # no hand on a flange robot
-    assert caps[1].p0 == pytest.approx((0.0, 0.08, -0.2)) and caps[1].p1 == pytest.approx((0.0, 0.08, -0.06))
-    assert robot_capsules(robot) == (caps, "config")
-    assert robot_capsules(fr3)[1] == "link model"
-    assert [c.frame for c in config_capsules(Robot.load(toml, tool="hand"))] == ["link3", "link5", "hand"]
+"""
+
+
+def test_config_capsule_table_is_used_when_present(tmp_path, fr3):
+    """The [collision] layout of the self-collision model: capsules in the links' frames, the
+    link7 and hand frames rotated from their parents, the hand's capsules only with the hand."""
+    import tomllib
+
+    plain = tmp_path / "plain.toml"
+    plain.write_text(without_collision_section(Path(fr3.source).read_text()))
+    assert robot_capsules(Robot.load(plain))[1] == "link model"
+    shipped = "collision" in tomllib.loads(Path(fr3.source).read_text())
+    assert robot_capsules(fr3)[1] == ("config" if shipped else "link model")
+    toml = tmp_path / "caps.toml"
+    toml.write_text(plain.read_text() + COLLISION)
+    flange_robot, hand_robot = Robot.load(toml), Robot.load(toml, tool="hand")
+    assert [c.frame for c in config_capsules(flange_robot)] == ["base", "link5", "link7"]
+    caps = config_capsules(hand_robot)
+    assert robot_capsules(hand_robot) == (caps, "config")
+    assert [c.frame for c in caps] == ["base", "link5", "link7", "flange"]
+    rz = lambda a: np.array([[np.cos(a), -np.sin(a), 0], [np.sin(a), np.cos(a), 0], [0, 0, 1]])  # noqa: E731
+    expected = {  # (p0, p1) in the link's own frame (franka_description: xyz ± length/2 along the axis)
+        "base": ([-0.09, 0, 0.06], [-0.06, 0, 0.06]), "link5": ([0, 0.08, -0.2], [0, 0.08, -0.06]),
+        "link7": (rz(np.pi / 4) @ [0.055, 0, 0.082], rz(np.pi / 4) @ [0.065, 0, 0.082]),
+        "flange": (rz(-np.pi / 4) @ [0, -0.05, 0.04], rz(-np.pi / 4) @ [0, 0.05, 0.04])}
+    for c in caps:
+        np.testing.assert_allclose(sorted([c.p0, c.p1]), sorted(map(tuple, expected[c.frame])), atol=1e-12)
+    assert [c.radius for c in caps] == [0.06, 0.025, 0.03, 0.04]
 
 
 # ------------------------------------------------------------------ scene files

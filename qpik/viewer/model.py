@@ -83,65 +83,62 @@ def link_model(robot: "Robot") -> list[Capsule]:
 
 
 # ------------------------------------------------------------------ config capsule table
-#: accepted spellings of a capsule's fields in a config table (the collision model is being
-#: added to configs/*.toml by another change; this reader accepts the plausible layouts)
-_FRAME_KEYS = ("frame", "link", "parent")
-_END_KEYS = (("p0", "p1"), ("a", "b"), ("start", "end"), ("from", "to"))
-_FRAME_ALIASES = {"link0": "base", "link8": "flange", "0": "base", "8": "flange"}
+#: config link names → the posed frames (franka_description's link0 is the base, link8 the flange)
+_FRAME_ALIASES = {"link0": "base", "link8": "flange"}
 
 
 def config_capsules(robot: "Robot") -> list[Capsule]:
-    """Capsules from the robot's TOML (``robot.source``): every array of tables whose key
-    contains ``capsule`` (at the top level or one table down, e.g. ``[[collision.capsules]]``).
-    Each entry names its frame (``frame``/``link``/``parent``: ``"link3"``, ``3``, ``"hand"``)
-    and its radius, and gives either two end points (``p0``/``p1``, ``a``/``b``, …) or
-    franka_description's form ``xyz`` + ``direction`` ("x", "y", "z") + ``length``. Entries
-    of frames this robot does not have (e.g. the hand's when the tool is the flange) are
-    skipped; an empty list means no table."""
+    """Capsules from the robot's TOML (``robot.source``), section ``[collision]`` as the
+    self-collision model writes it: ``[[collision.capsules]]`` for the arm, and
+    ``[[collision.tools.<tool>]]`` for the mounted tool (only when it is ``robot.ee_frame``).
+    Each entry names its ``link`` (``"link0"``…``"link8"`` or a name of ``[collision.frames]``)
+    and its ``radius`` and gives franka_description's ``xyz`` + ``direction`` (x, y, z, optionally
+    signed) + ``length``, or two end points ``p0``/``p1``. A ``[collision.frames.<name>]`` entry
+    (``parent``, ``rpy``, optional ``xyz``) places that frame in its parent: p_parent = xyz + R(rpy) p
+    (e.g. ``hand`` = link8 · RotZ(−π/4), the Franka Hand's link frame, not qpik's TCP frame).
+    Entries whose frame this robot does not pose are skipped; an empty list means no table."""
+    from qpik.robot import rpy_matrix
+
     try:
         with open(robot.source, "rb") as f:
-            config = tomllib.load(f)
+            section = tomllib.load(f).get("collision")
     except (OSError, tomllib.TOMLDecodeError):
         return []
+    if not isinstance(section, dict):
+        return []
+    entries = list(section.get("capsules", []))
+    entries += list(section.get("tools", {}).get(robot.ee_frame, [])) if robot.ee_frame in robot.tools else []
+    frames = section.get("frames", {})
     posed = {"base", *frames_of(robot)}
-    capsules = (_parse_capsule(entry) for entry in _capsule_entries(config))
-    return [c for c in capsules if c is not None and c.frame in posed]
+    out = []
+    for entry in entries:
+        capsule = _parse_capsule(entry)
+        if capsule is None:
+            continue
+        spec = frames.get(capsule.frame)
+        if isinstance(spec, dict) and "parent" in spec:
+            R, t = rpy_matrix(np.asarray(spec.get("rpy", [0.0, 0.0, 0.0]), float)), np.asarray(spec.get("xyz", [0.0] * 3), float)
+            capsule = Capsule(str(spec["parent"]), _tuple(t + R @ capsule.p0), _tuple(t + R @ capsule.p1), capsule.radius)
+        frame = _FRAME_ALIASES.get(capsule.frame, capsule.frame)
+        if frame in posed:
+            out.append(Capsule(frame, capsule.p0, capsule.p1, capsule.radius))
+    return out
 
 
-def _capsule_entries(config: dict[str, Any]) -> list[dict[str, Any]]:
-    found: list[dict[str, Any]] = []
-
-    def visit(table: dict[str, Any], depth: int) -> None:
-        for key, value in table.items():
-            if isinstance(value, list) and "capsule" in key.lower():
-                found.extend(v for v in value if isinstance(v, dict))
-            elif isinstance(value, dict) and depth < 1:
-                visit(value, depth + 1)
-
-    visit(config, 0)
-    return found
-
-
-def _parse_capsule(entry: dict[str, Any]) -> Capsule | None:
-    frame = next((entry[k] for k in _FRAME_KEYS if k in entry), None)
-    if frame is None or "radius" not in entry:
+def _parse_capsule(entry: Any) -> Capsule | None:
+    """One table entry in its own frame (see :func:`config_capsules`), or None if malformed."""
+    if not isinstance(entry, dict) or "link" not in entry or "radius" not in entry:
         return None
-    frame = str(frame)
-    frame = _FRAME_ALIASES.get(frame.removeprefix("fr3_").removeprefix("panda_"), frame)
-    frame = f"link{frame}" if frame.isdigit() else frame.removeprefix("fr3_").removeprefix("panda_")
     try:
         radius = float(entry["radius"])
-        for k0, k1 in _END_KEYS:
-            if k0 in entry and k1 in entry:
-                return Capsule(frame, _tuple(entry[k0]), _tuple(entry[k1]), radius)
-        if "length" in entry:
-            centre = np.asarray(entry.get("xyz", entry.get("center", [0.0, 0.0, 0.0])), dtype=float)
-            axis = np.zeros(3)
-            axis["xyz".index(str(entry.get("direction", "z")).lower()[0])] = 0.5 * float(entry["length"])
-            return Capsule(frame, _tuple(centre - axis), _tuple(centre + axis), radius)
-    except (TypeError, ValueError, IndexError):
+        if "p0" in entry and "p1" in entry:
+            return Capsule(str(entry["link"]), _tuple(entry["p0"]), _tuple(entry["p1"]), radius)
+        centre = np.asarray(entry["xyz"], dtype=float)
+        axis = np.zeros(3)
+        axis["xyz".index(str(entry.get("direction", "z")).lstrip("-").lower())] = 0.5 * float(entry["length"])
+        return Capsule(str(entry["link"]), _tuple(centre - axis), _tuple(centre + axis), radius)
+    except (KeyError, TypeError, ValueError):
         return None
-    return None
 
 
 def _tuple(x: Any) -> tuple[float, float, float]:

@@ -231,7 +231,7 @@
     const glow = active.some((m) => m.row === "violated") ? 0x6a0c00 : active.some((m) => m.row === "near") ? 0x4a2400 : 0;
     for (const m of armMaterials) m.emissive.setHex(glow);
     const legend = rows.map(([, color, label]) => `<span style="color:${color}">&#9632;</span> ${label}`).join("  ");
-    nowLine.innerHTML = (legend ? legend + " &nbsp;|&nbsp; " : "") + (text.length ? "now: " + text.join(", ") : "");
+    nowLine.innerHTML = [legend, text.length ? "now: " + text.join(", ") : ""].filter(Boolean).join(" &nbsp;|&nbsp; ");
   }
   timeline.addEventListener("pointerdown", (e) => {
     const [x0, span] = timelineSpan();
