@@ -214,6 +214,22 @@ def test_scene_reader(tmp_path):
         load_scene_obstacles(tmp_path / "missing.toml")
 
 
+def test_scene_object_gives_the_same_obstacles_as_its_file(tmp_path):
+    """A qpik.scene.Scene (the collision model's, where present) is drawn as its TOML is."""
+    scene_module = pytest.importorskip("qpik.scene", reason="qpik.scene (the collision model) is not on this branch")
+    from qpik.viewer.scene_file import scene_object_obstacles
+
+    path = tmp_path / "scene.toml"
+    path.write_text("[[plane]]\nnormal = [0, 0, 1]\noffset = -0.01\n[[box]]\ncenter = [0.5, 0.3, 0.075]\n"
+                    "half_extents = [0.075, 0.05, 0.1]\n[[sphere]]\ncenter = [0.3, 0.4, 0.5]\nradius = 0.06\n"
+                    "[[capsule]]\np0 = [0.3, -0.4, 0.2]\np1 = [0.3, -0.4, 0.6]\nradius = 0.04\n")
+    mine, theirs = load_scene_obstacles(path), scene_object_obstacles(scene_module.Scene.load(path))
+    assert [o["kind"] for o in theirs] == [o["kind"] for o in mine] == ["plane", "box", "sphere", "capsule"]
+    for a, b in zip(mine, theirs):
+        for key in a:
+            assert np.allclose(a[key], b[key]) if key != "kind" else a[key] == b[key]
+
+
 # ------------------------------------------------------------------ the payload and the page
 def test_poses_are_fk_at_the_nearest_tick(hand):
     q0, q = smooth_motion(hand, 0.5)

@@ -13,7 +13,7 @@ import numpy as np
 
 from qpik.viewer.model import robot_capsules
 from qpik.viewer.page import DEFAULT_FPS, ViewerLibraryMissing, payload, render_html
-from qpik.viewer.scene_file import SceneFileError, load_scene_obstacles
+from qpik.viewer.scene_file import SceneFileError, load_scene_obstacles, scene_object_obstacles
 from qpik.viewer.timeline import NEAR_LIMIT, limit_marks, segment_marks, status_marks
 
 __all__ = ["view", "ViewHTML", "ViewerLibraryMissing", "SceneFileError", "NEAR_LIMIT"]
@@ -63,7 +63,7 @@ def view(robot: Any, q: Any, q_start: Any = None, *, dt: float = 1e-3, targets: 
     or poses (M×4×4) to draw as the target path, with ``target_times`` (M,) in s to show the
     current target. ``statuses``: the controller's status per command (N), marked on the
     timeline where ``limited``/``unreachable``/``fallback``/``invalid_target``. ``scene``: a
-    scene TOML path or a list of obstacle dicts (:mod:`qpik.viewer.scene_file`). ``report``:
+    scene TOML path, a :class:`qpik.scene.Scene` or a list of obstacle dicts (:mod:`qpik.viewer.scene_file`). ``report``:
     the validator's report of these commands (computed if None); conditions at ≥ 90 % of their
     limit are marked. ``segments``: named time spans (name, t0, t1) to mark. ``out``: also write
     the page there."""
@@ -92,6 +92,8 @@ def view(robot: Any, q: Any, q_start: Any = None, *, dt: float = 1e-3, targets: 
         obstacles: list[dict[str, Any]] = []
     elif isinstance(scene, (str, Path)):
         obstacles = load_scene_obstacles(scene)
+    elif hasattr(scene, "obstacles"):  # a qpik.scene.Scene
+        obstacles = scene_object_obstacles(scene)
     else:
         obstacles = list(scene)
     target_points = None

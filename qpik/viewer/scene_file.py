@@ -52,6 +52,26 @@ def load_scene_obstacles(path: str | Path) -> list[dict[str, Any]]:
     return out
 
 
+def scene_object_obstacles(scene: Any) -> list[dict[str, Any]]:
+    """The obstacles of a :class:`qpik.scene.Scene` (the collision model's), in the same dicts.
+    Its ``obstacles`` carry ``kind`` (qpik.scene.KIND_NAMES) and a parameter row: plane n (3),
+    o; sphere c (3), R; capsule p0 (3), p1 (3), ρ; box c (3), h (3), R (9, row-major)."""
+    from qpik.scene import KIND_NAMES
+
+    out = []
+    for o in scene.obstacles:
+        kind, p = KIND_NAMES[o.kind], np.asarray(o.params, dtype=float)
+        if kind == "plane":
+            out.append(_obstacle(kind, {"normal": p[:3], "offset": p[3]}))
+        elif kind == "sphere":
+            out.append(_obstacle(kind, {"center": p[:3], "radius": p[3]}))
+        elif kind == "capsule":
+            out.append(_obstacle(kind, {"p0": p[:3], "p1": p[3:6], "radius": p[6]}))
+        else:
+            out.append(_obstacle(kind, {"center": p[:3], "half_extents": p[3:6], "rotation": p[6:15].reshape(3, 3)}))
+    return out
+
+
 def _entries(config: dict[str, Any], prefix: str = "", depth: int = 0) -> list[tuple[str, str, dict[str, Any]]]:
     found = []
     for key, value in config.items():
