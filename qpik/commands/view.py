@@ -20,7 +20,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    "(tracking, limited, unreachable, ...); limited/unreachable spans are marked")
     p.add_argument("--fps", type=float, default=60.0, help="display samples per second of animation (default 60)")
     p.add_argument("--title", help="page title")
-    p.add_argument("--out", default="view.html", help="output HTML file (default view.html)")
+    p.add_argument("--out", default="view.html", help="output HTML file (default view.html); open it in any "
+                   "browser, offline; view.html#t=1.5 opens paused at 1.5 s, #t=1.5&play=1 plays from there")
 
 
 def read_statuses(path: str) -> list[str]:
