@@ -125,7 +125,7 @@ def without_collision_section(toml_text: str) -> str:
     """The config text with every [collision…] table removed (the shipped configs may have one)."""
     out, skip = [], False
     for line in toml_text.splitlines():
-        header = re.match(r"^\s*\[\[?\s*([A-Za-z0-9_.\"-]+)", line)
+        header = re.match(r"^\s*\[\[?\s*([A-Za-z0-9_.-]+)\s*\]\]?\s*(#.*)?$", line)  # a table header line
         if header:
             skip = header.group(1).split(".")[0] == "collision"
         if not skip:
