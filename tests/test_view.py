@@ -230,6 +230,31 @@ def test_scene_object_gives_the_same_obstacles_as_its_file(tmp_path):
             assert np.allclose(a[key], b[key]) if key != "kind" else a[key] == b[key]
 
 
+def test_scene_distances_are_marked_where_the_validator_has_them(tmp_path, fr3):
+    """With the collision model's validator, a sphere the arm passes 5 mm from is marked
+    (scene_collision ratio 1 − d / 0.1 m ≥ 0.9) exactly where the validator finds it near."""
+    pytest.importorskip("qpik.scene", reason="qpik.scene (the collision model) is not on this branch")
+    import inspect
+
+    if "scene" not in inspect.signature(check_trajectory).parameters:
+        pytest.skip("check_trajectory takes no scene on this branch")
+    from qpik.scene import Scene
+
+    q0, q = smooth_motion(fr3, 1.0)
+    centre = fr3.fk(q[len(q) // 2])[:3, 3] + [0.0, 0.0, 0.3]
+    probe = Scene.empty().add_sphere(centre, 0.05)
+    # sphere distances shift exactly with the radius: grow it until the closest approach is 5 mm
+    radius = 0.05 + float(np.min(probe.smallest_distance(fr3, q)[0])) - 0.005
+    scene = Scene.empty().add_sphere(centre, radius)
+    page = view(fr3, q, q0, scene=scene)
+    report = check_trajectory(fr3, q, q0, scene=scene)
+    d = json.loads(re.search(r'id="qpik-data">(.*?)</script>', page, re.S).group(1))
+    got = sorted((m["t0"], m["t1"]) for m in d["marks"] if m["label"] == "scene_collision")
+    expected = [((a + 1) * 1e-3, (b + 1) * 1e-3) for a, b in runs(report.ratio("scene_collision").max(axis=1) >= 0.9)]
+    assert expected and np.allclose(got, expected, rtol=0, atol=1e-12)
+    assert d["obstacles"] == [{"kind": "sphere", "center": pytest.approx(list(centre)), "radius": pytest.approx(radius)}]
+
+
 # ------------------------------------------------------------------ the payload and the page
 def test_poses_are_fk_at_the_nearest_tick(hand):
     q0, q = smooth_motion(hand, 0.5)

@@ -64,8 +64,8 @@ def view(robot: Any, q: Any, q_start: Any = None, *, dt: float = 1e-3, targets: 
     current target. ``statuses``: the controller's status per command (N), marked on the
     timeline where ``limited``/``unreachable``/``fallback``/``invalid_target``. ``scene``: a
     scene TOML path, a :class:`qpik.scene.Scene` or a list of obstacle dicts (:mod:`qpik.viewer.scene_file`). ``report``:
-    the validator's report of these commands (computed if None); conditions at ≥ 90 % of their
-    limit are marked. ``segments``: named time spans (name, t0, t1) to mark. ``out``: also write
+    the validator's report of these commands (computed if None, with the scene when the
+    validator and ``qpik.scene`` take one); conditions at ≥ 90 % of their limit are marked. ``segments``: named time spans (name, t0, t1) to mark. ``out``: also write
     the page there."""
     from qpik.check import check_trajectory
 
@@ -82,7 +82,7 @@ def view(robot: Any, q: Any, q_start: Any = None, *, dt: float = 1e-3, targets: 
         raise ValueError(f"dt and fps must be positive, got dt={dt!r}, fps={fps!r}")
     commands = q_all[1:]
     if report is None:
-        report = check_trajectory(robot, commands, q_all[0], dt=dt)
+        report = check_trajectory(robot, commands, q_all[0], dt=dt, **_validator_scene(scene, check_trajectory))
     marks = limit_marks(report) + segment_marks(segments)
     if statuses is not None:
         if len(statuses) != len(commands):
@@ -112,3 +112,20 @@ def view(robot: Any, q: Any, q_start: Any = None, *, dt: float = 1e-3, targets: 
     if out is not None:
         page.save(out)
     return page
+
+
+def _validator_scene(scene: Any, check: Any) -> dict[str, Any]:
+    """``{"scene": Scene}`` for the validator when it takes one and the collision model's
+    :class:`qpik.scene.Scene` exists (its distances are then marked like any condition);
+    ``{}`` otherwise (the obstacles are still drawn)."""
+    import inspect
+
+    if scene is None or "scene" not in inspect.signature(check).parameters:
+        return {}
+    try:
+        from qpik.scene import Scene
+    except ImportError:
+        return {}
+    if isinstance(scene, Scene):
+        return {"scene": scene}
+    return {"scene": Scene.load(scene)} if isinstance(scene, (str, Path)) else {}
