@@ -28,7 +28,25 @@ CHROMIUM = "/usr/bin/chromium"
 #: what tests/test_view.py and benchmarks/view_load.py pass to the system Chromium (root, no GPU)
 CHROMIUM_ARGS = ["--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run", "--disable-background-networking",
                  "--disable-component-update", "--disable-sync", "--use-angle=swiftshader", "--enable-unsafe-swiftshader"]
+#: a scene in the collision model's layout (qpik.Scene.load reads it where it exists)
 SCENE = """
+[[plane]]
+normal = [0.0, 0.0, 1.0]
+offset = 0.0
+[[box]]
+center = [0.55, 0.0, 0.1]
+half_extents = [0.15, 0.25, 0.1]
+rotation = [[0.955336489125606, -0.29552020666134, 0.0], [0.29552020666134, 0.955336489125606, 0.0], [0.0, 0.0, 1.0]]
+[[sphere]]
+center = [0.3, 0.4, 0.5]
+radius = 0.06
+[[capsule]]
+p0 = [0.3, -0.4, 0.2]
+p1 = [0.3, -0.4, 0.6]
+radius = 0.04
+"""
+#: the other layouts the drawing reader accepts
+SCENE_VARIANTS = """
 [[planes]]
 normal = [0, 0, 2]
 offset = 0.0
@@ -199,14 +217,15 @@ def test_config_capsule_table_is_used_when_present(tmp_path, fr3):
 # ------------------------------------------------------------------ scene files
 def test_scene_reader(tmp_path):
     path = tmp_path / "scene.toml"
-    path.write_text(SCENE)
-    obstacles = {o["kind"]: o for o in load_scene_obstacles(path)}
-    assert obstacles["plane"] == {"kind": "plane", "normal": [0.0, 0.0, 1.0], "offset": 0.0}
-    assert obstacles["box"]["half_extents"] == pytest.approx([0.15, 0.25, 0.1])
-    R = np.array(obstacles["box"]["rotation"])
-    assert R @ [1, 0, 0] == pytest.approx([np.cos(0.3), np.sin(0.3), 0])
-    assert obstacles["sphere"] == {"kind": "sphere", "center": [0.3, 0.4, 0.5], "radius": 0.06}
-    assert obstacles["capsule"]["p1"] == [0.3, -0.4, 0.6]
+    for text in (SCENE, SCENE_VARIANTS):
+        path.write_text(text)
+        obstacles = {o["kind"]: o for o in load_scene_obstacles(path)}
+        assert obstacles["plane"] == {"kind": "plane", "normal": [0.0, 0.0, 1.0], "offset": 0.0}
+        assert obstacles["box"]["half_extents"] == pytest.approx([0.15, 0.25, 0.1])
+        R = np.array(obstacles["box"]["rotation"])
+        assert R @ [1, 0, 0] == pytest.approx([np.cos(0.3), np.sin(0.3), 0])
+        assert obstacles["sphere"] == {"kind": "sphere", "center": [0.3, 0.4, 0.5], "radius": 0.06}
+        assert obstacles["capsule"]["p1"] == [0.3, -0.4, 0.6]
     path.write_text("[[spheres]]\ncenter = [0, 0]\nradius = 1\n")
     with pytest.raises(SceneFileError, match=r"spheres\[0\]: malformed sphere"):
         load_scene_obstacles(path)
