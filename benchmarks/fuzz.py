@@ -26,7 +26,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from benchmarks.common import machine_info, print_machine, print_tables  # noqa: E402
+from benchmarks.common import machine_info, print_machine, print_tables, write_markdown  # noqa: E402
 from qpik.check import check_trajectory  # noqa: E402
 from qpik.geometry import so3_exp  # noqa: E402
 from qpik.playback import playback  # noqa: E402
@@ -240,8 +240,10 @@ def main(argv=None) -> int:
                            ["robot", "streams", "ticks", "streams violating", "violations per condition"], rows,
                            caption=f"exceptions: {exceptions}; statuses: {dict(statuses)}; seeds "
                                    f"{args.seed}–{seed - 1}; {time.time() - t0:.0f} s")
-    for s, what in failing:
-        print(f"  seed {s}: {what}")
+    lines = [f"- seed {s}: {what}" for s, what in failing]
+    for line in lines:
+        print(" ", line[2:])
+    write_markdown("fuzz", [section + ("\n\n" + "\n".join(lines) if lines else "")], info)
     return 0 if not failing else 1
 
 
