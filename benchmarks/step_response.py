@@ -29,7 +29,8 @@ from qpik.stream import StreamingIK  # noqa: E402
 from qpik.timing import time_optimal_joint_move  # noqa: E402
 
 STEPS = {"+y 0.3 m": (0.0, 0.3, 0.0), "-x 0.3 m": (-0.3, 0.0, 0.0), "-z 0.3 m": (0.0, 0.0, -0.3),
-         "diag 0.3 m": tuple(0.3 * np.array([1.0, -1.0, -1.0]) / np.sqrt(3.0))}
+         "diag 0.3 m": tuple(0.3 * np.array([1.0, -1.0, -1.0]) / np.sqrt(3.0)), "+x 0.3 m": (0.3, 0.0, 0.0),
+         "-y 0.3 m": (0.0, -0.3, 0.0), "+z 0.3 m": (0.0, 0.0, 0.3)}
 
 
 def measure(robot: Robot, offset, hold_ticks: int = 5000) -> dict:
