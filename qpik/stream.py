@@ -46,6 +46,7 @@ RESEED_MEMORY_TICKS = 100  # an arm that fell behind the reference this recently
 ELBOW_REQUEST_WEIGHT = 100.0  # joint 3's posture weight relative to the others under an elbow request
 EXPLAINED = tk.INCONSISTENT | tk.RESTRICTED | tk.CARTESIAN_CONTRADICT  # status bits that add a reason
 NEW_TARGET_DISTANCE = 1e-3  # a target differing from the last by more (any entry) restarts the progress count
+RESERVE = 0.9  # the fallback's stopping envelope brakes at this share of the acceleration and jerk limits
 
 
 class Status(str, Enum):
@@ -145,6 +146,11 @@ class StreamingIK:
         self.enforce_torque = enforce_torque
         self._frame_id = self.kin.frame_id(self.frame)
         self.bounds = JointMotionBounds(robot, q_start, dt, elbow_flip_margin=elbow_flip_margin)
+        # the same intervals with the envelope's brake at RESERVE of the limits: used only when the
+        # envelope and the Cartesian rows contradict (see _solve_and_apply)
+        self.reserve_bounds = JointMotionBounds(robot, q_start, dt, elbow_flip_margin=elbow_flip_margin,
+                                                envelope_deceleration_fraction=RESERVE,
+                                                envelope_jerk_fraction=RESERVE)
         self.scale = self.bounds.jerk * dt**3  # rad per unit of x
         self.solver = make_solver(solver, 2 * N, N + 6 + N, N)
         self.backup_solver = make_solver("osqp" if solver == "daqp" else "daqp", 2 * N, N + 6 + N, N)
@@ -250,28 +256,41 @@ class StreamingIK:
 
     def _solve_and_apply(self, reasons: list[str]) -> tuple[bool, float, int]:
         """Solve (backup solver if the first fails), then apply the solution clipped to the
-        exact joint intervals (solver tolerance never decides safety). If both fail — the
-        stopping envelope and the Cartesian rows contradict each other — the QP is solved
-        with soft Cartesian rows (slack s on each, weight ``weights.cartesian_slack`` ‖s‖²):
-        the joint intervals, envelope included, stay hard and are never empty, so this keeps
-        every joint limit and the stop after it, at the price of the smallest Cartesian
-        excess the joints allow (counted by benchmarks/fuzz.py; NOT a guarantee). Only if that
-        fails too, one tick of the joints' brake (clipped likewise) is applied. Returns
-        (solved, solve time (s), iterations)."""
+        exact joint intervals (solver tolerance never decides safety).
+
+        If both fail, the stopping envelope and the Cartesian rows contradict each other: the
+        envelope assumes a gentle brake (half the acceleration, a fifth of the jerk limit) so
+        that a braking joint leaves room for the Cartesian rows, and here that room is not
+        enough. The QP is then solved with the envelope's brake at RESERVE (90 %) of the
+        limits — wider intervals that still guarantee a stop within every joint limit — and
+        every Cartesian row hard. Only if that is infeasible too, the Cartesian rows are made
+        soft (slack weight ``weights.cartesian_slack``) inside those intervals: the smallest
+        Cartesian excess the joints allow, counted by benchmarks/fuzz.py (NOT a guarantee);
+        and if even that fails, one tick of the joints' brake. Returns (solved, solve time
+        (s), iterations)."""
         t0 = time.perf_counter()
         sol = self.solver.solve(self._problem)
         if sol.z is None:
             reasons.append(f"{self.solver.name} failed ({sol.status}); retried with {self.backup_solver.name}")
             sol = self.backup_solver.solve(self._problem)
+        lower, upper = self._lower, self._upper
         if sol.z is None:
-            sol = self._solve_cartesian_relaxed(reasons)
+            lower, upper, _, _ = self.reserve_bounds.box(self.state)
+            scale = self._joint[tk.J_SCALE]
+            self._lo[:N], self._hi[:N] = lower / scale, upper / scale
+            sol = self._reserve_solver.solve(self._problem)
+            if sol.z is not None:
+                reasons.append(f"stopping envelope and Cartesian rows contradict; the envelope brakes at "
+                               f"{RESERVE:.0%} of the limits this tick")
+            else:
+                sol = self._solve_cartesian_relaxed(reasons)
         solve_time = time.perf_counter() - t0
         solved = sol.z is not None
         if not solved:
             reasons.append(f"QP failed ({sol.status}); braking joint by joint")
         s = self.state
-        relaxed = tk.finish_tick(sol.z if solved else self._no_solution, solved, s.q, s.v, s.a, self._lower,
-                                 self._upper, self._joint, self._tuning, self.enforce_torque, self._relaxed)
+        relaxed = tk.finish_tick(sol.z if solved else self._no_solution, solved, s.q, s.v, s.a, lower,
+                                 upper, self._joint, self._tuning, self.enforce_torque, self._relaxed)
         if relaxed:
             reasons.append("recommended torque / torque-rate limit relaxed on joint(s) "
                            f"{(np.flatnonzero(self._relaxed) + 1).tolist()}")
@@ -289,7 +308,7 @@ class StreamingIK:
         if sol.z is not None:
             slack = np.abs(sol.z[n:])
             reasons.append(f"solved with soft Cartesian rows (largest slack {slack.max():.3g} of one tick of the "
-                           "jerk limit; the rows and the joint intervals may contradict each other)")
+                           "jerk limit; the rows and the joint intervals contradict each other)")
             sol.z = sol.z[:n]
         return sol
 
@@ -382,6 +401,7 @@ class StreamingIK:
         self._relaxed_A = np.zeros((m, 2 * N + 6))
         self._relaxed_A[N:N + 6, 2 * N:] = np.eye(6)
         self._relaxed_solver = make_solver("daqp", 2 * N + 6, m, N)
+        self._reserve_solver = make_solver("daqp", 2 * N, m, N)
         self._q0, self._v0 = np.zeros(N), np.zeros(N)
         self._lower, self._upper = np.zeros(N), np.zeros(N)
         self._restricted = np.zeros(N, dtype=np.bool_)

@@ -9,14 +9,19 @@ import pytest
 from qpik.limits.braking import brake_jerk, brakeable_upper
 from qpik.limits.joint import JointMotionBounds, JointState
 from qpik.paths import home_configuration
+from qpik.stream import RESERVE
 
 
+@pytest.mark.parametrize("fractions", [None, (RESERVE, RESERVE)], ids=["envelope", "reserve"])
 @pytest.mark.parametrize("name", ["fr3", "panda"])
-def test_brakeable_states_stop_within_the_spec_limits(name, request):
+def test_brakeable_states_stop_within_the_spec_limits(name, fractions, request):
     """From every state the predicate accepts, the discrete 1 kHz brake reaches rest without
-    touching a spec position, velocity (FR3 curve), acceleration or jerk limit."""
+    touching a spec position, velocity (FR3 curve), acceleration or jerk limit — for the
+    stopping envelope and for the fallback's envelope at RESERVE of the limits."""
     robot = request.getfixturevalue(name)
-    b = JointMotionBounds(robot, home_configuration(robot))
+    extra = {} if fractions is None else {"envelope_deceleration_fraction": fractions[0],
+                                          "envelope_jerk_fraction": fractions[1]}
+    b = JointMotionBounds(robot, home_configuration(robot), **extra)
     lim, dt = robot.joint_limits, 1e-3
     A, J = b.envelope_deceleration, b.envelope_jerk
     rng = np.random.default_rng(1)

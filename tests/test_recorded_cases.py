@@ -24,11 +24,11 @@ from qpik.robot import Robot
 from qpik.stream import StreamingIK
 
 CASES = sorted((Path(__file__).parent / "cases").glob("*.npz"))
-#: cases that still break a necessary condition: the open part of issue 10 (the stopping
-#: envelope pins several joints while the arm moves fast, the QP is infeasible and the
-#: soft-Cartesian fallback exceeds a Cartesian limit). Strict: a fix makes them fail here.
-OPEN = {"fr3_seed20602": "Cartesian translation acceleration ×1.12 at tick 2804 (soft-Cartesian fallback)",
-        "panda_seed20707": "Cartesian rotation jerk ×1.06 at tick 1310 (soft-Cartesian fallback)"}
+#: cases that still break a necessary condition (case stem → what breaks), run as strict
+#: xfail so that a fix shows up. Empty: fr3_seed20602 and panda_seed20707 (the envelope
+#: pinning several joints of a fast arm, the soft-Cartesian fallback 12 % / 6 % over a
+#: Cartesian limit) pass since the fallback's envelope brakes at RESERVE of the limits.
+OPEN: dict[str, str] = {}
 
 
 def load_case(path: Path) -> dict:

@@ -196,9 +196,11 @@ def test_a_reused_target_buffer_filled_with_nan_does_not_reach_the_arm(fr3):
     assert_accepted(fr3, run)
 
 
-def test_cartesian_relaxed_fallback_alone_gives_accepted_commands(fr3, monkeypatch):
-    """With both regular solvers failing every tick, the soft-Cartesian fallback QP carries a
-    whole circle: its commands are accepted and track like the regular QP's."""
+@pytest.mark.parametrize("tier", ["reserve", "soft"])
+def test_fallback_tiers_alone_give_accepted_commands(fr3, monkeypatch, tier):
+    """With both regular solvers failing every tick, the reserve-envelope QP (tier "reserve")
+    — and with that failing too, the soft-Cartesian QP (tier "soft") — carries a whole circle:
+    its commands are accepted and track like the regular QP's."""
     from qpik.qp import TickSolution
 
     q0 = home_configuration(fr3)
@@ -207,9 +209,12 @@ def test_cartesian_relaxed_fallback_alone_gives_accepted_commands(fr3, monkeypat
     failing = lambda prob: TickSolution(None, "forced failure", 0)  # noqa: E731
     monkeypatch.setattr(ik.solver, "solve", failing)
     monkeypatch.setattr(ik.backup_solver, "solve", failing)
+    if tier == "soft":
+        monkeypatch.setattr(ik._reserve_solver, "solve", failing)
     run = playback(ik, list(poses))
     solved = [c for c in run.outputs if c.status != Status.AT_REST]
-    assert len(solved) >= len(poses) and all("soft Cartesian rows" in c.reason for c in solved)
+    marker = "soft Cartesian rows" if tier == "soft" else "the envelope brakes at 90% of the limits"
+    assert len(solved) >= len(poses) and all(marker in c.reason for c in solved)
     assert Status.FALLBACK not in run.statuses
     assert max(c.position_error for c in run.outputs) < 2e-3
     assert_accepted(fr3, run)
