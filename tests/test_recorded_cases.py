@@ -24,6 +24,11 @@ from qpik.robot import Robot
 from qpik.stream import StreamingIK
 
 CASES = sorted((Path(__file__).parent / "cases").glob("*.npz"))
+#: cases that still break a necessary condition (case stem → what breaks), run as strict
+#: xfail so that a fix shows up. Empty: fr3_seed20602 and panda_seed20707 (the envelope
+#: pinning several joints of a fast arm, the soft-Cartesian fallback 12 % / 6 % over a
+#: Cartesian limit) pass since the fallback's envelope brakes at RESERVE of the limits.
+OPEN: dict[str, str] = {}
 
 
 def load_case(path: Path) -> dict:
@@ -41,7 +46,8 @@ def test_the_shared_recorded_case_is_among_the_cases():
     assert "fr3_cartesian_acceleration_case.npz" in {p.name for p in CASES}
 
 
-@pytest.mark.parametrize("path", CASES, ids=[p.stem for p in CASES])
+@pytest.mark.parametrize("path", [pytest.param(p, marks=pytest.mark.xfail(strict=True, reason=OPEN[p.stem]))
+                                  if p.stem in OPEN else p for p in CASES], ids=[p.stem for p in CASES])
 def test_recorded_case_is_accepted(path):
     case = load_case(path)
     robot = Robot.load(case["robot"], tool=case["tool"])
