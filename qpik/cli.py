@@ -9,7 +9,7 @@ import argparse
 import importlib
 import sys
 
-COMMANDS = ["info", "demo", "stream", "optimize", "check", "plot", "run"]
+COMMANDS = ["info", "demo", "stream", "optimize", "check", "plot", "run", "batch"]
 
 
 def build_parser() -> argparse.ArgumentParser:
