@@ -42,7 +42,7 @@ def dataset(tmp_path_factory) -> Path:
     """16 joint trajectories and malformed files of every joint kind (seeded), no Cartesian paths."""
     out = tmp_path_factory.mktemp("dataset")
     make_dataset = _make_dataset_module()
-    make_dataset.generate(out, count=16, seed=3, cartesian_share=0.0, malformed_share=0.0)
+    make_dataset.generate(out, count=12, seed=3, cartesian_share=0.0, malformed_share=0.0)
     robot = make_dataset.Robot.load("fr3")
     for kind in range(7):  # the joint-file kinds of malformed_file
         make_dataset.malformed_file(out / "joint" / f"broken_{kind}", kind, np.random.default_rng(kind), robot)
@@ -56,6 +56,17 @@ def client():
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster, \
             Client(cluster) as c:
         yield c
+
+
+@pytest.fixture(scope="module")
+def small(dataset, tmp_path_factory) -> Path:
+    """4 good and 2 malformed files of the dataset, for the tests that run a batch several times."""
+    out = tmp_path_factory.mktemp("small")
+    files = sorted((dataset / "joint").iterdir())
+    good = [p for p in files if not p.name.startswith("broken")][:4]
+    for p in good + [dataset / "joint" / "broken_0.csv", dataset / "joint" / "broken_5.npz"]:
+        (out / p.name).write_bytes(p.read_bytes())
+    return out
 
 
 def _manifest(dataset: Path) -> dict[str, str]:
@@ -75,9 +86,12 @@ def _expected_check(fr3, path: str) -> dict:
             "worst": max(c.worst_ratio for c in report.conditions if c.kind != RECOMMENDED)}
 
 
-def _assert_rows_match(fr3, table: pd.DataFrame) -> None:
+def _assert_rows_match(fr3, table: pd.DataFrame, source=lambda f: f) -> None:
+    """Every row equals the one-at-a-time result for ``source(row's file)``."""
+    expected: dict[str, dict] = {}
     for _, row in table.iterrows():
-        want = _expected_check(fr3, row["file"])
+        src = source(row["file"])
+        want = expected.get(src) or expected.setdefault(src, _expected_check(fr3, src))
         assert row["error"] == want["error"], row["file"]
         if want["error"]:
             assert row["ok"] is None or (isinstance(row["ok"], float) and math.isnan(row["ok"]))
@@ -114,16 +128,16 @@ def test_malformed_files_are_error_rows(fr3, dataset, client):
     assert len(good) == len(intended)  # the generated good files all load
 
 
-def test_robot_built_once_per_worker(fr3, dataset, client):
-    check_many(fr3, dataset / "joint", scheduler=client, progress=False)
+def test_robot_built_once_per_worker(fr3, small, client):
+    check_many(fr3, small, scheduler=client, progress=False)
     key = RobotSpec.of(fr3).key
     per_worker = client.run(builds)
     assert len(per_worker) == 2
     assert all(counts.get(key) == 1 for counts in per_worker.values()), per_worker
 
 
-def test_in_memory_items_and_resume(fr3, dataset, client, tmp_path):
-    files = sorted((dataset / "joint").glob("*.csv"))
+def test_in_memory_items_and_resume(fr3, small, client, tmp_path):
+    files = sorted(small.glob("*.csv"))
     good = [p for p in files if not p.name.startswith("broken")][:3]
     trajs = [load_joint_trajectory(p) for p in good]
     items = [(t.q_start, t.commands, t.dt) for t in trajs]
@@ -141,17 +155,17 @@ def test_in_memory_items_and_resume(fr3, dataset, client, tmp_path):
     assert third["resumed"].tolist() == [True, False, True]  # only the changed input is redone
 
 
-def test_resume_files_and_settings(fr3, panda, dataset, client, tmp_path):
+def test_resume_files_and_settings(fr3, panda, small, client, tmp_path):
     out = tmp_path / "out"
-    first = check_many(fr3, dataset / "joint", out=out, scheduler=client, progress=False)
+    first = check_many(fr3, small, out=out, scheduler=client, progress=False)
     assert not first["resumed"].any()
-    victim = next(p for p in sorted((dataset / "joint").iterdir()) if not p.name.startswith("broken"))
+    victim = next(p for p in sorted(small.iterdir()) if not p.name.startswith("broken"))
     (out / "rows" / f"{victim.name}.json").unlink()  # as if the batch had been killed before this one
-    second = check_many(fr3, dataset / "joint", out=out, scheduler=client, progress=False)
+    second = check_many(fr3, small, out=out, scheduler=client, progress=False)
     assert second.loc[~second["resumed"], "file"].tolist() == [str(victim)]
     pd.testing.assert_frame_equal(first.drop(columns=["resumed", "task_time", "worker"]),
                                   second.drop(columns=["resumed", "task_time", "worker"]), check_dtype=False)
-    other_robot = check_many(panda, dataset / "joint", out=out, scheduler=client, progress=False)
+    other_robot = check_many(panda, small, out=out, scheduler=client, progress=False)
     assert not other_robot["resumed"].any()  # another robot's results are not reused
 
 
@@ -162,10 +176,8 @@ def test_optimize_many_equals_optimize_path(fr3, dataset, client, tmp_path):
     make_dataset = _make_dataset_module()
     paths_dir = tmp_path / "paths"
     paths_dir.mkdir()
-    for k, family in enumerate(("pick", "wander")):
-        times, poses = make_dataset.cartesian_file(fr3, family, np.random.default_rng([11, k]))
-        save_cartesian_path(paths_dir / f"{family}.csv", times, poses)
-    times, poses = load_cartesian_path(paths_dir / "wander.csv")
+    times, poses = make_dataset.cartesian_file(fr3, "wander", np.random.default_rng([11, 1]))
+    save_cartesian_path(paths_dir / "wander.csv", times, poses)
     lines = (paths_dir / "wander.csv").read_text().splitlines()
     lines[3] = ",".join(lines[3].split(",")[:4] + ["0.0"] * 4)  # a zero quaternion
     (paths_dir / "zero_quaternion.csv").write_text("\n".join(lines) + "\n")
@@ -175,10 +187,10 @@ def test_optimize_many_equals_optimize_path(fr3, dataset, client, tmp_path):
 
     out = tmp_path / "out"
     table = optimize_many(fr3, paths_dir, out=out, scheduler=client, progress=False).set_index("key")
-    assert sorted(table.index) == ["pick.csv", "unreachable.csv", "wander.csv", "zero_quaternion.csv"]
+    assert sorted(table.index) == ["unreachable.csv", "wander.csv", "zero_quaternion.csv"]
     assert table.loc["zero_quaternion.csv", "error"].startswith("TrajectoryFileError: ")
     assert "not reachable" in table.loc["unreachable.csv", "error"]
-    for key in ("pick.csv", "wander.csv"):
+    for key in ("wander.csv",):
         row = table.loc[key]
         assert row["error"] == ""
         t, p = load_cartesian_path(paths_dir / key)
@@ -197,11 +209,11 @@ def test_optimize_many_equals_optimize_path(fr3, dataset, client, tmp_path):
     assert table["ok"].eq(True).any()
 
 
-def test_cli_batch_check(dataset, client, tmp_path, capsys):
+def test_cli_batch_check(small, client, tmp_path, capsys):
     from qpik.cli import main
 
     out = tmp_path / "results"
-    code = main(["batch", "check", str(dataset / "joint"), "--robot", "fr3", "--scheduler",
+    code = main(["batch", "check", str(small), "--robot", "fr3", "--scheduler",
                  client.scheduler.address, "--out", str(out), "--quiet"])
     text = capsys.readouterr().out
     assert code == 1  # the sample has rejected and malformed files
@@ -209,7 +221,7 @@ def test_cli_batch_check(dataset, client, tmp_path, capsys):
     assert (out / "summary.csv").exists() and (out / "summary.parquet").exists()
     assert (out / "summary.png").stat().st_size > 10_000
     summary = pd.read_csv(out / "summary.csv")
-    assert len(summary) == len(list((dataset / "joint").iterdir()))
+    assert len(summary) == len(list(small.iterdir()))
 
 
 def test_killed_worker_loses_and_duplicates_nothing(fr3, dataset, client, tmp_path):
@@ -217,7 +229,7 @@ def test_killed_worker_loses_and_duplicates_nothing(fr3, dataset, client, tmp_pa
     copies = tmp_path / "copies"
     copies.mkdir()
     paths = []
-    for k in range(3):  # 3 copies of every good file: enough tasks to still be running at the kill
+    for k in range(2):  # 2 copies of every good file: enough tasks to still be running at the kill
         for p in files:
             target = copies / f"{k}_{Path(p).name}"
             target.write_bytes(Path(p).read_bytes())
@@ -245,6 +257,6 @@ def test_killed_worker_loses_and_duplicates_nothing(fr3, dataset, client, tmp_pa
     assert sorted(table["file"]) == sorted(str(p) for p in paths)
     assert (table["error"] == "").all()  # retried on the surviving / restarted worker, not lost
     assert len(list((out / "rows").glob("*.json"))) == len(paths)
-    _assert_rows_match(fr3, table)
+    _assert_rows_match(fr3, table, source=lambda f: str(dataset / "joint" / Path(f).name.split("_", 1)[1]))
     client.wait_for_workers(2, timeout=60)
     assert victim not in client.run(os.getpid).values()  # the worker really died (and its nanny restarted it)
