@@ -41,8 +41,11 @@ class RobotSpec:
     urdf: str | None = None
 
     @classmethod
-    def of(cls, robot: "Robot | str", tool: str = "flange") -> "RobotSpec":
-        """The spec of a loaded robot, or of ``Robot.load(robot, tool)`` for a name / path."""
+    def of(cls, robot: "Robot | RobotSpec | str", tool: str = "flange") -> "RobotSpec":
+        """The spec of a loaded robot, or of ``Robot.load(robot, tool)`` for a name / path
+        (a spec is returned as it is)."""
+        if isinstance(robot, RobotSpec):
+            return robot
         import tomllib
         from pathlib import Path
 
