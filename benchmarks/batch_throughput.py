@@ -129,6 +129,9 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--skip-pool", action="store_true", help="no multiprocessing.Pool baseline")
     args = p.parse_args(argv)
     info = print_machine()
+    from benchmarks.common import package_version
+
+    print("batch packages: " + ", ".join(f"{n} {package_version(n)}" for n in ("dask", "distributed", "pandas", "pyarrow", "tqdm")))
 
     from qpik.batch import RobotSpec
 

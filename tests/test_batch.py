@@ -28,6 +28,8 @@ from qpik.errors import TrajectoryFileError  # noqa: E402
 from qpik.io import load_cartesian_path, load_joint_trajectory, save_cartesian_path  # noqa: E402
 
 ROOT = Path(__file__).resolve().parent.parent
+#: one pytest-xdist worker runs the whole module (``make test`` uses ``--dist loadgroup``): one cluster, tests in order
+pytestmark = pytest.mark.xdist_group("qpik_batch_cluster")
 
 
 def _make_dataset_module():
