@@ -226,6 +226,28 @@ def test_cli_batch_check(small, client, tmp_path, capsys):
     assert len(summary) == len(list(small.iterdir()))
 
 
+def test_cli_batch_optimize(fr3, client, tmp_path, capsys):
+    from qpik.cli import main
+
+    make_dataset = _make_dataset_module()
+    paths_dir = tmp_path / "paths"
+    paths_dir.mkdir()
+    times, poses = make_dataset.cartesian_file(fr3, "wander", np.random.default_rng([11, 1]))
+    save_cartesian_path(paths_dir / "wander.csv", times, poses)
+    (paths_dir / "empty.csv").write_text("")
+    out = tmp_path / "results"
+    code = main(["batch", "optimize", str(paths_dir), "--scheduler", client.scheduler.address, "--out", str(out),
+                 "--quiet"])
+    text = capsys.readouterr().out
+    assert code == 1  # the empty file
+    assert "1 bad files" in text and "solve time (s)" in text
+    summary = pd.read_csv(out / "summary.csv").set_index("key")
+    assert summary.loc["empty.csv", "error"].startswith("TrajectoryFileError: ")
+    assert bool(summary.loc["wander.csv", "ok"])  # the same path as in test_optimize_many_equals_optimize_path
+    saved = load_joint_trajectory(summary.loc["wander.csv", "output"])
+    assert check_trajectory(fr3, saved.commands, saved.q_start, dt=saved.dt).ok
+
+
 def test_killed_worker_loses_and_duplicates_nothing(fr3, dataset, client, tmp_path):
     files = [p for p in sorted((dataset / "joint").iterdir()) if not p.name.startswith("broken")]
     copies = tmp_path / "copies"

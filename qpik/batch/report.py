@@ -52,6 +52,12 @@ def summary_text(table: "pd.DataFrame", kind: str, max_errors: int = 5) -> str:
     verdict = "accepted" if kind == "check" else "ok (solved, accepted, within tolerance)"
     lines = [f"{n} files: {ok} {verdict}, {rejected} not, {len(errors)} bad files / errors"
              + (f"; {resumed} taken from earlier runs" if resumed else "")]
+    if kind == "optimize":
+        compliant = int(((table["ok"] == False) & (table["failing"].fillna("") == "")  # noqa: E712
+                         & (table["error"].fillna("") == "")).sum())
+        if compliant:
+            lines.append(f"{compliant} not ok but accepted by the validator: off the path beyond the tolerance or "
+                         "solver not converged (column 'message' says where and why)")
     counts = condition_counts(table)
     if counts:
         width = max(len(c[0]) for c in counts)
