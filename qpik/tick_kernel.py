@@ -30,7 +30,7 @@ import numba
 import numpy as np
 
 from qpik.geometry import pose_distance, relative_rotation_log
-from qpik.limits.cartesian import _push, _row_bounds
+from qpik.limits.cartesian import _push, _row_bounds, row_frames
 from qpik.limits.kernels import brake_jerk_scalar, joint_box
 from qpik.limits.torque import torque_rows
 from qpik.qp import fill_tick_problem, smallest_singular_value
@@ -44,6 +44,7 @@ CARTESIAN_CONTRADICT = 4  # Cartesian rows contradicted each other; their midpoi
 LOCKED = 8  # the reference landed on the target (deadbeat)
 RESEEDED = 16  # the arm had fallen behind the reference; it was re-seeded from the arm
 
+LIMIT_PUSH = 10.0  # the limit zone's push on the posture target per rad of depth (the posture's own pull: 1)
 # rows of the per-joint parameter table ``joint`` (each (7,))
 (J_REACH, J_ACCELERATION, J_POSITION_MIN, J_POSITION_MAX, J_VELOCITY_CAP, J_ENVELOPE_DECELERATION,
  J_ENVELOPE_JERK, J_JERK, J_SCALE, J_POSTURE, J_POSTURE_WEIGHT, J_TORQUE_MAX, J_TORQUE_RATE_MAX,
@@ -51,10 +52,13 @@ RESEEDED = 16  # the arm had fallen behind the reference; it was re-seeded from 
 N_JOINT_ROWS = 14
 # entries of the scalar parameter vector ``tuning``
 (T_DT, T_SCALE_REF, T_REF_POSITION_GAIN, T_REF_VELOCITY_GAIN, T_RESEED_POSITION, T_RESEED_ORIENTATION,
- T_POSTURE, T_SINGULAR_DAMPING, T_SINGULAR_THRESHOLD, T_POSTURE_BANDWIDTH, T_TORQUE_SLACK_REPORTED) = range(11)
-N_TUNING = 11
-# rows of ``cartesian`` ((6, 6): per axis [x, y, z, rx, ry, rz])
-C_VELOCITY, C_ACCELERATION, C_JERK, R_VELOCITY, R_ACCELERATION, R_JERK = range(6)
+ T_POSTURE, T_SINGULAR_DAMPING, T_SINGULAR_THRESHOLD, T_POSTURE_BANDWIDTH, T_TORQUE_SLACK_REPORTED,
+ T_LIMIT_ZONE) = range(12)
+N_TUNING = 12
+# rows of ``cartesian`` ((9, 6): per axis [x, y, z, rx, ry, rz]): the QP rows' bounds, the
+# reference's locked bounds and its approach bounds
+(C_VELOCITY, C_ACCELERATION, C_JERK, R_VELOCITY, R_ACCELERATION, R_JERK, R_APPROACH_VELOCITY,
+ R_APPROACH_ACCELERATION, R_APPROACH_JERK) = range(9)
 
 
 @numba.njit(cache=True)
@@ -70,6 +74,16 @@ def hold_target(target, held, distance):
 
 
 @numba.njit(cache=True)
+def _clipped_norms(x, bound, out):
+    """out = x with each group (linear, angular) scaled down to norm ≤ bound[3g]."""
+    for g in range(2):
+        norm = math.sqrt(x[3 * g] ** 2 + x[3 * g + 1] ** 2 + x[3 * g + 2] ** 2)
+        scale = min(1.0, bound[3 * g] / norm) if norm > 0.0 else 1.0
+        for i in range(3 * g, 3 * g + 3):
+            out[i] = x[i] * scale
+
+
+@numba.njit(cache=True)
 def predict(q, v, a, dt, q0, v0):
     """Zero-jerk prediction: q₀ = q + (v + a dt) dt (rad), v₀ = v + a dt (rad/s), written to q0, v0."""
     for i in range(q.shape[0]):
@@ -80,9 +94,9 @@ def predict(q, v, a, dt, q0, v0):
 @numba.njit(cache=True)
 def prepare_tick(mode, q, v, a, pose0, J, M, tau_free, torque_prev, target,
                  ref_position, ref_rotation, ref_velocity, ref_acceleration, ref_last_target, ref_target_velocity,
-                 ref_has_last,
+                 ref_has_last, ref_locked,
                  hist_position, hist_rotation, hist_velocity, hist_acceleration,
-                 joint, sides, has_curve, tables, grid, cartesian, task_weights, tuning, enforce_torque,
+                 joint, sides, has_curve, tables, grid, cartesian, frames, task_weights, tuning, enforce_torque,
                  P, qv, A, lo, hi, lower, upper, restricted):
     """Build this tick's QP in the preallocated arrays P, qv, A, lo, hi (see :mod:`qpik.qp`);
     write the joint intervals on Δ (rad) to lower/upper and the envelope-cut joints to
@@ -90,10 +104,12 @@ def prepare_tick(mode, q, v, a, pose0, J, M, tau_free, torque_prev, target,
 
     ``mode`` TRACK: if the last command's pose is further from the reference than the
     re-seed tolerance (m, rad), the reference restarts there with the command's Cartesian
-    velocity and acceleration (clipped to its limits); then it moves one tick towards
+    velocity and acceleration (scaled down to its locked norm bounds); then it moves one tick towards
     ``target``; the task is its pose error e = [p_ref − p₀; log(R_ref R₀ᵀ)] (m, rad) at
     the prediction; the posture proposal is the critically damped third-order pull
-    jerk = −3ω a − 3ω² v − ω³ (q − q_posture) (clipped to the jerk box) × dt³, damped by
+    jerk = −3ω a − 3ω² v − ω³ (q − q_target) (clipped to the jerk box) × dt³, where q_target
+    is the posture pushed by LIMIT_PUSH × how deep q is inside the zone (tuning T_LIMIT_ZONE,
+    rad) next to a position limit, damped by
     w_posture + w_singular (1 − σ_min/σ_0)² below σ_0 (σ_min of J_p, m/rad).
     ``mode`` BRAKE: no task; the proposal is one tick of the joints' brake, weight 1.
     ``pose0``, ``J`` (6×7, base frame), ``M`` (upper triangle), ``tau_free`` (Nm): Pinocchio
@@ -105,12 +121,11 @@ def prepare_tick(mode, q, v, a, pose0, J, M, tau_free, torque_prev, target,
         pos_gap, rot_gap = pose_distance(ref_position, ref_rotation, hist_position, hist_rotation)
         if pos_gap > tuning[T_RESEED_POSITION] or rot_gap > tuning[T_RESEED_ORIENTATION]:
             flags |= RESEEDED
+            ref_locked = False  # the arm fell behind: the reference lands again within the approach bounds
             ref_position[:] = hist_position
             ref_rotation[:, :] = hist_rotation
-            for i in range(6):
-                ref_velocity[i] = min(max(hist_velocity[i], -cartesian[R_VELOCITY, i]), cartesian[R_VELOCITY, i])
-                ref_acceleration[i] = min(max(hist_acceleration[i], -cartesian[R_ACCELERATION, i]),
-                                          cartesian[R_ACCELERATION, i])
+            _clipped_norms(hist_velocity, cartesian[R_VELOCITY], ref_velocity)
+            _clipped_norms(hist_acceleration, cartesian[R_ACCELERATION], ref_acceleration)
     if not joint_box(q, v, a, dt, joint[J_REACH], joint[J_ACCELERATION], joint[J_POSITION_MIN],
                      joint[J_POSITION_MAX], joint[J_VELOCITY_CAP], joint[J_ENVELOPE_DECELERATION],
                      joint[J_ENVELOPE_JERK], sides[0], sides[1], sides[2], sides[3], has_curve, tables, grid,
@@ -120,8 +135,17 @@ def prepare_tick(mode, q, v, a, pose0, J, M, tau_free, torque_prev, target,
         if restricted[i]:
             flags |= RESTRICTED
     c_lo, c_hi = np.empty(6), np.empty(6)
-    _row_bounds(pose0, hist_position, hist_rotation, hist_velocity, hist_acceleration, cartesian[C_VELOCITY],
+    row_frames(hist_velocity, frames)
+    _row_bounds(pose0, hist_position, hist_rotation, hist_velocity, hist_acceleration, frames, cartesian[C_VELOCITY],
                 cartesian[C_ACCELERATION], cartesian[C_JERK], dt, c_lo, c_hi)
+    Jc = np.empty((6, n))  # the rows' Jacobian: each group's rows in its row frame, Fᵀ J
+    for g in range(2):
+        for c in range(3):
+            for j in range(n):
+                acc = 0.0
+                for r in range(3):
+                    acc += frames[g, r, c] * J[3 * g + r, j]
+                Jc[3 * g + c, j] = acc
     for i in range(6):
         if c_lo[i] > c_hi[i]:
             flags |= CARTESIAN_CONTRADICT
@@ -133,8 +157,10 @@ def prepare_tick(mode, q, v, a, pose0, J, M, tau_free, torque_prev, target,
     if mode == TRACK:
         last = ref_last_target if ref_has_last else target
         if _reference_step(ref_position, ref_rotation, ref_velocity, ref_acceleration, last, ref_target_velocity,
-                           ref_has_last, target,
+                           ref_has_last, ref_locked, target,
                            cartesian[R_VELOCITY], cartesian[R_ACCELERATION], cartesian[R_JERK],
+                           cartesian[R_APPROACH_VELOCITY], cartesian[R_APPROACH_ACCELERATION],
+                           cartesian[R_APPROACH_JERK],
                            tuning[T_REF_POSITION_GAIN], tuning[T_REF_VELOCITY_GAIN], dt):
             flags |= LOCKED
         ref_last_target[:, :] = target
@@ -146,8 +172,13 @@ def prepare_tick(mode, q, v, a, pose0, J, M, tau_free, torque_prev, target,
         if sigma < tuning[T_SINGULAR_THRESHOLD]:
             weight += tuning[T_SINGULAR_DAMPING] * (1.0 - sigma / tuning[T_SINGULAR_THRESHOLD]) ** 2
         wb = tuning[T_POSTURE_BANDWIDTH]
+        zone = tuning[T_LIMIT_ZONE]
         for i in range(n):
-            jerk = -3.0 * wb * a[i] - 3.0 * wb * wb * v[i] - wb**3 * (q[i] - joint[J_POSTURE, i])
+            # the posture target, pushed out of the zone next to each position limit (joint 4's
+            # limit includes the elbow-flip cut) LIMIT_PUSH times as hard as the posture pulls
+            target = joint[J_POSTURE, i] + LIMIT_PUSH * (max(0.0, joint[J_POSITION_MIN, i] + zone - q[i])
+                                                         - max(0.0, q[i] - (joint[J_POSITION_MAX, i] - zone)))
+            jerk = -3.0 * wb * a[i] - 3.0 * wb * wb * v[i] - wb**3 * (q[i] - target)
             delta_des[i] = min(max(jerk, -joint[J_JERK, i]), joint[J_JERK, i]) * dt**3
             damping[i] = weight * joint[J_POSTURE_WEIGHT, i]
     else:
@@ -158,7 +189,7 @@ def prepare_tick(mode, q, v, a, pose0, J, M, tau_free, torque_prev, target,
     rows, t_lo, t_hi = np.zeros((n, n)), np.zeros(n), np.zeros(n)
     if enforce_torque:
         torque_rows(M, tau_free, torque_prev, joint[J_TORQUE_MAX], joint[J_TORQUE_RATE_MAX], dt, rows, t_lo, t_hi)
-    fill_tick_problem(P, qv, A, lo, hi, J, e, W, joint[J_SCALE], tuning[T_SCALE_REF], damping, delta_des, lower,
+    fill_tick_problem(P, qv, A, lo, hi, J, Jc, e, W, joint[J_SCALE], tuning[T_SCALE_REF], damping, delta_des, lower,
                       upper, c_lo, c_hi, rows, t_lo, t_hi, joint[J_RATE_SCALE], enforce_torque)
     return flags
 
