@@ -26,6 +26,7 @@ After ``stop()`` the joints brake to rest and then repeat the same command (``at
 from __future__ import annotations
 
 import math
+import threading
 import time
 from dataclasses import dataclass, field
 from enum import Enum
@@ -33,12 +34,13 @@ from enum import Enum
 import numpy as np
 
 from qpik import tick_kernel as tk
-from qpik.geometry import pose_problem
+from qpik.geometry import pose_problem, validate_pose
 from qpik.limits.cartesian import CartesianHistory, CartesianRows
 from qpik.limits.joint import ELBOW_JOINT, ENVELOPE_GRID, JointMotionBounds, JointState
 from qpik.qp import INFINITY, TickProblem, make_solver
 from qpik.reference import CartesianReference, ReferenceLimits
 from qpik.robot import Robot
+from qpik.target_stream import SampleResult, StreamStatus, TargetStream
 
 N = 7
 TORQUE_SLACK_REPORTED = 1e-3  # torque-row slack (in units of the per-tick rate limit) worth reporting
@@ -79,6 +81,7 @@ class Command:
     tick: int
     qp_iterations: int = 0
     restricted_joints: tuple[int, ...] = field(default=())
+    stream: str = ""  # stamped targets only: the TargetStream's status (waiting/following/late/stale)
 
 
 @dataclass
@@ -151,6 +154,11 @@ class StreamingIK:
         self.torque_prev = np.zeros(N)
         self.reference = CartesianReference(pose, reference_limits or ReferenceLimits.for_robot(robot), dt)
         self._target = pose.copy()  # the last valid target (a copy: callers may reuse their array)
+        lim = self.reference.limits  # stamped targets (qpik.target_stream): stops within half the reference's bounds
+        self.stream = TargetStream(0.5 * lim.acceleration, 0.5 * lim.jerk)
+        self._set_target: tuple[np.ndarray, float | None] | None = None  # from set_target(), under _target_lock
+        self._target_lock = threading.Lock()
+        self._time = 0.0  # the controller's clock (s): the time of the last command
         self._stopping = False
         self._tick = 0
         self._best_error = np.inf  # closest approach to the current target (m, 0.1 m/rad)
@@ -184,8 +192,23 @@ class StreamingIK:
         """Null-space posture target (7, rad); a view: writing it changes the target."""
         return self._joint[tk.J_POSTURE]
 
-    def step(self, target=None, elbow=None, *, q_d=None, dq_d=None, ddq_d=None, period: float | None = None) -> Command:
+    def set_target(self, pose, stamp: float | None = None) -> None:
+        """Thread-safe: the target that ``step()`` called without one uses (4×4 pose, base frame;
+        ``stamp`` as in :meth:`step`). Raises :class:`qpik.InvalidTarget` for a bad pose."""
+        pose = validate_pose(pose).copy()
+        stamp = None if stamp is None else float(stamp)
+        with self._target_lock:
+            self._set_target = (pose, stamp)
+
+    def step(self, target=None, elbow=None, *, q_d=None, dq_d=None, ddq_d=None, period: float | None = None,
+             stamp: float | None = None) -> Command:
         """The next command for ``target`` (4×4 pose in the base frame). Never raises.
+
+        ``target`` None (and no stamp) uses the latest :meth:`set_target` pose, if any. With a
+        ``stamp`` (s, the caller's clock: when the pose was produced) the target is a sample of
+        a stream and the controller follows its smooth interpolation, one sample period late
+        (:mod:`qpik.target_stream`); ``Command.stream`` and the reason say when it is late or
+        stale.
 
         ``elbow``: optional libfranka-style ``(q3, flip)``: q3 becomes joint 3's posture
         target; flip must be the side the motion started on (±1). ``q_d, dq_d, ddq_d``: the
@@ -194,6 +217,13 @@ class StreamingIK:
         continues from what the robot reports."""
         t_start = time.perf_counter()
         reasons: list[str] = []
+        self._time += self.dt if period is None else period
+        if target is None and stamp is None and self._set_target is not None:
+            with self._target_lock:
+                target, stamp = self._set_target
+        stream = ""
+        if stamp is not None:
+            target, stream = self._stream_target(target, stamp, reasons)
         if q_d is not None:
             self._sync_to_robot(q_d, dq_d, ddq_d, period, reasons)
         target_ok = True
@@ -220,7 +250,22 @@ class StreamingIK:
         s = self.state
         restricted = tuple(int(j) + 1 for j in np.flatnonzero(self._restricted)) if flags & tk.RESTRICTED else ()
         return Command(s.q.copy(), s.v.copy(), s.a.copy(), status, "; ".join(reasons), pos_err, rot_err,
-                       solve_time, time.perf_counter() - t_start, self._tick, iterations, restricted)
+                       solve_time, time.perf_counter() - t_start, self._tick, iterations, restricted, stream)
+
+    def _stream_target(self, sample, stamp, reasons: list[str]):
+        """Feed a stamped sample to ``self.stream``; returns (the pose to aim at now, the stream
+        status). A rejected sample is passed on so that the status says ``invalid_target``."""
+        result = self.stream.push(sample, stamp, self._time)
+        target = self.stream.target(self._time)
+        if result == SampleResult.REJECTED:
+            reasons.append("stamped sample rejected (invalid pose or stamp)")
+            return sample, self.stream.status(self._time).value
+        if result in (SampleResult.OUT_OF_ORDER, SampleResult.CONFLICT):
+            reasons.append(f"stamped sample dropped ({result.value}: stamp {float(stamp):.6f} s)")
+        status = self.stream.status(self._time)
+        if status != StreamStatus.FOLLOWING:
+            reasons.append(self.stream.reason(self._time))
+        return target, status.value
 
     # ------------------------------------------------------------------ one tick
     def _prepare(self, mode: int, reasons: list[str]) -> int:

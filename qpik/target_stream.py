@@ -1,0 +1,337 @@
+"""Stamped target streams: from 10–100 Hz pose samples to a smooth 1 kHz target.
+
+A policy or a teleop device produces poses at 10–100 Hz, each stamped with the time it was
+produced (s, on the caller's clock). Held between samples that stream is a staircase; this
+module turns it into the pose to aim at on every controller tick (:meth:`TargetStream.target`),
+which :class:`qpik.stream.StreamingIK` then follows through its jerk-limited reference.
+
+**Clock.** A sample stamped ``s`` that arrives at controller time ``a`` gives ``a − s`` =
+clock offset + transport latency; the offset is estimated as the smallest ``a − s`` over the
+last ``window`` samples (latency ≥ 0, the fastest arrival is the best estimate; the sliding
+window follows slow drift). Stamp ``s`` therefore maps to controller time ``s + offset``.
+
+**Rate.** The period T is the median stamp interval over the window (a dropped sample's 2T
+interval does not move it).
+
+**Interpolation: C² quintic segments, re-planned at every new sample.** Sample k is to be
+reached at controller time ``t_k = s_k + offset + T``: the path is followed delayed by one
+sample period, because that is the earliest time at which both ends of the interval being
+rendered are known. When sample k arrives (at ``now``), a quintic per axis runs from the
+current output state (x, ẋ, ẍ at ``now``) to (x_k, v_k, a_k) at ``t_k``; the axes are the
+position (m) and the rotation vector (rad) relative to the current output orientation
+(re-anchored at every segment, so rotations of any size are followed; the output's angular
+velocity and acceleration in the new chart come from central differences of the old segment,
+h = 1 ms, error O(h²)). v_k, a_k are the derivatives at s_k of the quadratic through the last
+three samples (divided differences on the real, possibly uneven stamps; with two samples the
+last secant and 0). A sample equal to the one before (the caller stopped moving) ends at
+rest, v = a = 0: the quadratic would point backwards and ring. (Per axis that rule would
+be wrong: two equal values of one axis are also a turning point sampled symmetrically, where
+the quadratic is exact and v = 0 puts a jerk spike into a 100 Hz stream.) Why this scheme:
+
+* the output is C² by construction (every segment starts from the exact current state), so
+  its jerk is bounded (a quintic's) and the reference follows it locked, without lag;
+* it passes through every sample at exactly one period of delay: the error against the
+  path delayed by T is that of the derivative estimates, O(T²·x''') for the velocity,
+  ~0.2 mm at 10 Hz on a 0.3 m/s figure-eight, µm at 100 Hz;
+* it needs no future sample (a centred spline or a B-spline would need one more period of
+  delay, a critically damped filter adds its own lag of 3/ω on top of the one period, and
+  a filter fast enough for 1 mm amplifies the staircase's kinks past the jerk limit).
+
+**Late, missing, stopped.** If ``t_k`` passes with no newer sample (late, dropped, or the
+stream stopped), the output starts a C² *stop segment* from its state at ``t_k`` — (x_k, v_k,
+a_k) — to rest exactly on sample k (quintic, its duration the shortest from a ladder of
+candidates for which the acceleration and jerk stay within ``stop_acceleration`` and
+``stop_jerk`` per axis). A sample that arrives meanwhile re-plans from the current state, so a
+late or dropped sample costs a brief slow-down, never a jump. After ``stale_timeout`` s
+without a new sample the status is ``stale``: the output rests on the last sample, and the
+next sample starts a new stream (offset and rate estimated afresh; its first sample is
+aimed at directly, as an unstamped target would be).
+
+**What it cannot do** (physics, not a tuning choice): with one period of delay the output
+reaches sample k at its velocity v_k at the very moment the next sample is due, so if the
+stream dies *while moving*, stopping on sample k means braking past it and coming back: the
+overshoot is that of the stop segment, ~0.1·v_k·τ_stop. Only more delay (a lookahead at least
+the braking time) could avoid it; an axis that came to rest in the samples (equal samples)
+does not overshoot. The interpolation itself never extrapolates beyond the last sample.
+
+**Sample bookkeeping.** A stamp equal to the newest one is the same sample handed in again
+(callers at 1 kHz repeat it): ignored; with a *different* pose it is counted as a conflict
+and dropped. An older stamp is out of order: dropped and counted. A non-finite stamp or an
+invalid pose is rejected and counted. Every such event is in the reason text of that call.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+from enum import Enum
+
+import numpy as np
+
+from qpik.geometry import pose_problem, so3_exp, so3_log
+
+#: default caller-settable stale timeout (s): no new sample for this long, the stream is stale
+STALE_TIMEOUT = 0.2
+#: samples over which offset and rate are estimated
+WINDOW = 32
+#: samples whose interpolating polynomial gives the velocity and acceleration at the newest one
+KNOT_SAMPLES = 4
+#: shortest segment (s): a sample that arrives after its render time is reached over at least this
+MIN_SEGMENT = 2e-3
+#: a stop segment younger than this share of the period is not reported as late (arrival jitter)
+LATE_GRACE = 0.25
+#: central-difference step (s) for the output's angular motion when re-anchoring the rotation chart
+CHART_STEP = 1e-3
+#: stop-segment durations tried, shortest first (s)
+STOP_DURATIONS = tuple(0.02 * 1.25**i for i in range(30))  # 20 ms … 13 s
+_U = np.linspace(0.0, 1.0, 41)  # where a stop segment's acceleration and jerk are checked
+
+
+class StreamStatus(str, Enum):
+    WAITING = "waiting"  # no sample yet
+    FOLLOWING = "following"  # rendering the interpolation, the next sample not yet due
+    LATE = "late"  # the newest sample's render time has passed without a newer one: stopping on it
+    STALE = "stale"  # no new sample for stale_timeout: resting on the last sample
+
+
+class SampleResult(str, Enum):
+    NEW = "new"
+    HELD = "held"  # the newest sample handed in again (same stamp, same pose)
+    CONFLICT = "conflict"  # the newest stamp with a different pose: dropped
+    OUT_OF_ORDER = "out_of_order"  # older than the newest: dropped
+    REJECTED = "rejected"  # invalid pose or stamp
+
+
+@dataclass
+class StreamCounts:
+    new: int = 0
+    held: int = 0
+    conflicts: int = 0
+    out_of_order: int = 0
+    rejected: int = 0
+    stops: int = 0  # stop segments started: the render time passed the newest sample (late, dropped, stopped)
+    streams: int = 0  # streams started (1 + restarts after going stale)
+
+
+class _Segment:
+    """Quintics x(u) = Σ c_i u^i, u = (t − t0)/τ ∈ [0, 1], for 6 axes (position, rotation vector
+    relative to ``anchor``); held at u = 1 afterwards."""
+
+    __slots__ = ("t0", "tau", "coeffs", "anchor")
+
+    def __init__(self, t0: float, tau: float, coeffs: np.ndarray, anchor: np.ndarray):
+        self.t0, self.tau, self.coeffs, self.anchor = t0, tau, coeffs, anchor
+
+    @property
+    def end(self) -> float:
+        return self.t0 + self.tau
+
+    def derivatives(self, t: float, clamp: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(x, ẋ, ẍ) (6,) at controller time t (s)."""
+        u = (t - self.t0) / self.tau
+        if clamp:
+            u = min(max(u, 0.0), 1.0)
+        c, tau = self.coeffs, self.tau
+        p = np.array([1.0, u, u * u, u**3, u**4, u**5])
+        dp = np.array([0.0, 1.0, 2 * u, 3 * u * u, 4 * u**3, 5 * u**4])
+        ddp = np.array([0.0, 0.0, 2.0, 6 * u, 12 * u * u, 20 * u**3])
+        return c @ p, c @ dp / tau, c @ ddp / tau**2
+
+    def pose(self, t: float, clamp: bool = True) -> np.ndarray:
+        u = (t - self.t0) / self.tau
+        if clamp:
+            u = min(max(u, 0.0), 1.0)
+        x = self.coeffs @ np.array([1.0, u, u * u, u**3, u**4, u**5])
+        out = np.eye(4)
+        out[:3, 3] = x[:3]
+        out[:3, :3] = so3_exp(x[3:]) @ self.anchor
+        return out
+
+
+def quintic(x0, v0, a0, x1, v1, a1, tau: float) -> np.ndarray:
+    """Coefficients (n, 6) in u = t/τ of the quintics with value, velocity and acceleration
+    (x0, v0, a0) at u = 0 and (x1, v1, a1) at u = 1 (per-second derivatives, arrays (n,))."""
+    x0, x1 = np.asarray(x0, dtype=float), np.asarray(x1, dtype=float)
+    d = x1 - x0
+    V0, V1 = tau * np.asarray(v0, dtype=float), tau * np.asarray(v1, dtype=float)
+    A0, A1 = tau * tau * np.asarray(a0, dtype=float), tau * tau * np.asarray(a1, dtype=float)
+    return np.stack([x0, V0, A0 / 2,
+                     10 * d - 6 * V0 - 4 * V1 - 1.5 * A0 + 0.5 * A1,
+                     -15 * d + 8 * V0 + 7 * V1 + 1.5 * A0 - A1,
+                     6 * d - 3 * V0 - 3 * V1 - 0.5 * A0 + 0.5 * A1], axis=1)
+
+
+def knot_derivatives(stamps: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(v, a) at the last stamp of the polynomial through the last rows (stamps (m,), values
+    (m, n), m ≤ KNOT_SAMPLES: degree m − 1, on the real stamps); 0, 0 if the last two rows are
+    equal (the caller stopped: the polynomial would point backwards and ring)."""
+    if np.array_equal(values[-1], values[-2]):
+        return np.zeros(values.shape[1]), np.zeros(values.shape[1])
+    h = stamps - stamps[-1]
+    c = np.linalg.solve(np.vander(h, increasing=True), values)  # x(s_k + h) = Σ c_j h^j
+    return c[1], (2 * c[2] if len(h) > 2 else np.zeros(values.shape[1]))
+
+
+class TargetStream:
+    """Stamped samples in, the pose to aim at on every tick out (module docstring).
+
+    ``stale_timeout`` (s), ``stop_acceleration`` / ``stop_jerk`` (6,) per-axis bounds of the
+    stop segment ([m, m, m, rad, rad, rad] per s², s³), ``window`` samples for the offset and
+    rate estimates. All times are seconds; ``now`` is the controller's clock."""
+
+    def __init__(self, stop_acceleration, stop_jerk, stale_timeout: float = STALE_TIMEOUT, window: int = WINDOW):
+        self.stop_acceleration = np.broadcast_to(np.asarray(stop_acceleration, dtype=float), (6,)).copy()
+        self.stop_jerk = np.broadcast_to(np.asarray(stop_jerk, dtype=float), (6,)).copy()
+        if not (np.all(self.stop_acceleration > 0) and np.all(self.stop_jerk > 0)):
+            raise ValueError("stop_acceleration and stop_jerk must be positive")
+        if window < 3:
+            raise ValueError(f"window must be at least 3 samples, got {window}")
+        self.stale_timeout = stale_timeout
+        self.window = window
+        self.counts = StreamCounts()
+        self._stamps: deque[float] = deque(maxlen=window)  # stamps of the current stream (relative to _stamp0)
+        self._poses: deque[np.ndarray] = deque(maxlen=window)
+        self._lags: deque[float] = deque(maxlen=window)  # arrival − stamp
+        self._stamp0 = None  # first stamp ever seen: stamps are kept relative to it (precision of time.time())
+        self._segment: _Segment | None = None
+        self._stopping = False  # the current segment is a stop segment onto the newest sample
+        self._last_arrival = -math.inf
+
+    # ------------------------------------------------------------------ estimates
+    @property
+    def period(self) -> float | None:
+        """Median stamp interval (s) of the current stream, None before its second sample."""
+        if len(self._stamps) < 2:
+            return None
+        return float(np.median(np.diff(np.asarray(self._stamps))))
+
+    @property
+    def offset(self) -> float | None:
+        """Controller time minus caller time (s), estimated from arrivals; None before a sample."""
+        return min(self._lags) - (self._stamp0 or 0.0) if self._lags else None
+
+    def status(self, now: float) -> StreamStatus:
+        if self._segment is None:
+            return StreamStatus.WAITING
+        if now - self._last_arrival > self.stale_timeout:
+            return StreamStatus.STALE
+        period = self.period
+        if period is not None and self._stopping and now > self._segment.t0 + LATE_GRACE * period:
+            return StreamStatus.LATE
+        return StreamStatus.FOLLOWING
+
+    def reason(self, now: float) -> str:
+        """'' while following; otherwise what the stream is doing and why."""
+        status = self.status(now)
+        if status == StreamStatus.STALE:
+            return (f"target stream stale (no new sample for {now - self._last_arrival:.3f} s > "
+                    f"{self.stale_timeout:g} s); resting on the last sample")
+        if status == StreamStatus.LATE:
+            return "next stamped sample overdue; stopping smoothly on the last sample"
+        if status == StreamStatus.WAITING:
+            return "no stamped sample yet"
+        return ""
+
+    # ------------------------------------------------------------------ samples in
+    def push(self, pose, stamp, now: float) -> SampleResult:
+        """Hand in a sample (4×4 pose, stamp s on the caller's clock) at controller time ``now``."""
+        try:
+            stamp = float(stamp)
+        except (TypeError, ValueError):
+            stamp = math.nan
+        if not math.isfinite(stamp) or pose_problem(pose) is not None:
+            self.counts.rejected += 1
+            return SampleResult.REJECTED
+        if self._stamp0 is None:
+            self._stamp0 = stamp
+        s = stamp - self._stamp0
+        pose = np.array(pose, dtype=float)
+        if self._stamps:
+            newest = self._stamps[-1]
+            if s == newest:
+                if np.array_equal(pose, self._poses[-1]):
+                    self.counts.held += 1
+                    return SampleResult.HELD
+                self.counts.conflicts += 1
+                return SampleResult.CONFLICT
+            if s < newest:
+                self.counts.out_of_order += 1
+                return SampleResult.OUT_OF_ORDER
+        if self._segment is not None and self.status(now) == StreamStatus.STALE:
+            self._stamps.clear(), self._poses.clear(), self._lags.clear()
+        self.counts.new += 1
+        self._stamps.append(s)
+        self._poses.append(pose)
+        self._lags.append(now - s)
+        self._last_arrival = now
+        self._plan(now)
+        return SampleResult.NEW
+
+    def _plan(self, now: float) -> None:
+        pose = self._poses[-1]
+        if self._segment is None or len(self._stamps) < 2:
+            # the first sample of a stream: aimed at directly (the reference shapes the jump)
+            self.counts.streams += 1
+            self._segment = _Segment(now, MIN_SEGMENT, quintic(np.r_[pose[:3, 3], 0, 0, 0], np.zeros(6), np.zeros(6),
+                                                                np.r_[pose[:3, 3], 0, 0, 0], np.zeros(6), np.zeros(6),
+                                                                MIN_SEGMENT), pose[:3, :3].copy())
+            self._stopping = True  # at rest on the sample until a second one arrives
+            return
+        x0, v0, a0, anchor = self._current_state(now)
+        stamps = np.asarray(self._stamps)[-KNOT_SAMPLES:]
+        values = np.array([np.r_[P[:3, 3], so3_log(P[:3, :3] @ anchor.T)] for P in list(self._poses)[-KNOT_SAMPLES:]])
+        v1, a1 = knot_derivatives(stamps, values)
+        offset = min(self._lags)
+        end = stamps[-1] + offset + self.period
+        tau = max(end - now, MIN_SEGMENT)
+        self._segment = _Segment(now, tau, quintic(x0, v0, a0, values[-1], v1, a1, tau), anchor)
+        self._stopping = False
+
+    def _current_state(self, now: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The output's (x, ẋ, ẍ) at ``now`` in a rotation chart anchored at its own orientation."""
+        seg = self._advance(now)
+        x, v, a = seg.derivatives(now)
+        R = seg.pose(now)[:3, :3]
+        if self._stopping and now >= seg.end:  # resting at the end of a stop segment: no motion
+            before = after = np.zeros(3)
+        else:  # the segment's own polynomial on both sides (beyond its ends too): its derivatives at now
+            before, after = (so3_log(seg.pose(now + d, clamp=False)[:3, :3] @ R.T) for d in (-CHART_STEP, CHART_STEP))
+        x = np.r_[x[:3], 0.0, 0.0, 0.0]
+        v = np.r_[v[:3], (after - before) / (2 * CHART_STEP)]
+        a = np.r_[a[:3], (after + before) / CHART_STEP**2]
+        return x, v, a, R
+
+    # ------------------------------------------------------------------ target out
+    def _advance(self, now: float) -> _Segment:
+        """The segment active at ``now``: past the end of a segment to the newest sample, the
+        stop segment onto it (from the exact end state)."""
+        seg = self._segment
+        if not self._stopping and now > seg.end:
+            self.counts.stops += 1
+            x, v, a = seg.derivatives(seg.end)
+            tau = self._stop_duration(v, a)
+            self._segment = seg = _Segment(seg.end, tau, quintic(x, v, a, x, np.zeros(6), np.zeros(6), tau),
+                                           seg.anchor)
+            self._stopping = True
+        return seg
+
+    def _stop_duration(self, v: np.ndarray, a: np.ndarray) -> float:
+        """The shortest duration in STOP_DURATIONS whose stop quintic (from (0, v, a) back to
+        rest at 0) keeps |ẍ| ≤ stop_acceleration and |x⃛| ≤ stop_jerk on every axis."""
+        u = _U
+        dd = np.stack([np.zeros_like(u), np.zeros_like(u), 2 + 0 * u, 6 * u, 12 * u**2, 20 * u**3])
+        ddd = np.stack([np.zeros_like(u), np.zeros_like(u), 0 * u, 6 + 0 * u, 24 * u, 60 * u**2])
+        for tau in STOP_DURATIONS:
+            c = quintic(np.zeros(6), v, a, np.zeros(6), np.zeros(6), np.zeros(6), tau)
+            acc = np.abs(c @ dd).max(axis=1) / tau**2
+            jerk = np.abs(c @ ddd).max(axis=1) / tau**3
+            if np.all(acc <= self.stop_acceleration) and np.all(jerk <= self.stop_jerk):
+                return tau
+        return STOP_DURATIONS[-1]
+
+    def target(self, now: float) -> np.ndarray | None:
+        """The pose (4×4) to aim at at controller time ``now``; None before the first sample."""
+        if self._segment is None:
+            return None
+        return self._advance(now).pose(now)
