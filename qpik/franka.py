@@ -149,15 +149,28 @@ class FrankaRunResult:
 
 def run_path(robot_ip: str, times: Any, poses: Any, robot: "Robot", *, franka: Any = None,
              frame: str | None = None, solver: str | None = None, realtime: bool = True,
-             stop_requested: Callable[[], bool] | None = None, max_stop_time: float = 5.0) -> FrankaRunResult:
+             stop_requested: Callable[[], bool] | None = None, max_stop_time: float = 5.0,
+             on_start: Callable[[Any], None] | None = None) -> FrankaRunResult:
     """Drive the robot at ``robot_ip`` along the Cartesian path (``times`` s, ``poses`` 4×4 in
     the base frame, of ``frame``, default ``robot.ee_frame``) with :class:`StreamingIK`; see
     the module docstring. ``franka`` is the pylibfranka module (default: imported; tests pass a
     stand-in). ``solver`` None keeps StreamingIK's default QP solver. ``realtime=False`` uses
     ``RealtimeConfig.kIgnore``. If the controller is not at rest ``max_stop_time`` s after
     ``stop()``, the motion is stopped with ``robot.stop()`` and reported as an error. Bad
-    arguments raise ValueError/QpikError before connecting."""
-    sampler = PathSampler(times, poses)
+    arguments raise ValueError/QpikError before connecting.
+
+    Every tick the loop hands the path's pose to ``ik.set_target`` and calls ``ik.step()``
+    without a target, so other threads can drive it: ``times=poses=None`` has no path —
+    ``on_start(ik)`` is called once the controller exists (e.g. to start a
+    :class:`qpik.live.PolicyThread` that calls ``ik.set_target(pose, stamp=t)``), the arm
+    holds its start pose until a target arrives, and the motion ends when ``stop_requested()``
+    returns true."""
+    if times is None and poses is None:
+        if stop_requested is None:
+            raise ValueError("without a path, stop_requested is needed to end the motion")
+        sampler = None
+    else:
+        sampler = PathSampler(times, poses)
     if not (math.isfinite(max_stop_time) and max_stop_time > 0):
         raise ValueError(f"max_stop_time must be a positive number of seconds, got {max_stop_time!r}")
     franka = load_pylibfranka() if franka is None else franka
@@ -169,7 +182,8 @@ def run_path(robot_ip: str, times: Any, poses: Any, robot: "Robot", *, franka: A
         config = franka.RealtimeConfig.kEnforce if realtime else franka.RealtimeConfig.kIgnore
         handle = franka.Robot(robot_ip, config)
         control = handle.start_joint_position_control(franka.ControllerMode.JointImpedance)
-        _control_loop(control, franka, robot, sampler, frame, solver, stop_requested, max_stop_time, result, log)
+        _control_loop(control, franka, robot, sampler, frame, solver, stop_requested, max_stop_time, result, log,
+                      on_start)
         if not result.finished and result.error is not None:
             _stop_quietly(handle, errors)
     except errors as exc:
@@ -199,24 +213,28 @@ class _Log:
         result.lost_cycles = int(sum(max(0, round(p / CONTROL_PERIOD) - 1) for p in self.periods))
 
 
-def _control_loop(control: Any, franka: Any, robot: "Robot", sampler: PathSampler, frame: str | None, solver: str | None,
-                  stop_requested: Callable[[], bool] | None, max_stop_time: float,
-                  result: FrankaRunResult, log: _Log) -> None:
+def _control_loop(control: Any, franka: Any, robot: "Robot", sampler: PathSampler | None, frame: str | None,
+                  solver: str | None, stop_requested: Callable[[], bool] | None, max_stop_time: float,
+                  result: FrankaRunResult, log: _Log, on_start: Callable[[Any], None] | None = None) -> None:
     from qpik.stream import StreamingIK
 
     state, _ = control.readOnce()
     q_start = np.array(state.q_d, dtype=float)
     result.q_start = q_start
     ik = StreamingIK(robot, q_start, dt=CONTROL_PERIOD, frame=frame, **({} if solver is None else {"solver": solver}))
-    t, dt, stop_time = sampler.start, 0.0, None
-    cmd = ik.step(sampler(t))  # first tick: the controller's own rest state at q_start
+    t, dt, stop_time = (0.0 if sampler is None else sampler.start), 0.0, None
+    ik.set_target(ik.kin.fk(q_start, ik.frame) if sampler is None else sampler(t))
+    if on_start is not None:
+        on_start(ik)
+    cmd = ik.step()  # first tick: the controller's own rest state at q_start
     while True:
         q = np.array(cmd.q, dtype=float)
         log.commands.append(q)
         log.periods.append(dt)
         log.solve_times.append(float(cmd.solve_time))
         log.statuses[str(cmd.status.value)] += 1
-        if stop_time is None and (t >= sampler.end or (stop_requested is not None and stop_requested())):
+        if stop_time is None and ((sampler is not None and t >= sampler.end)
+                                  or (stop_requested is not None and stop_requested())):
             ik.stop()
             stop_time = t
         out = franka.JointPositions(q.tolist())
@@ -232,7 +250,9 @@ def _control_loop(control: Any, franka: Any, robot: "Robot", sampler: PathSample
         state, period = control.readOnce()
         dt = float(period.to_sec())
         t += dt
-        cmd = ik.step(sampler(t), q_d=np.asarray(state.q_d, dtype=float), dq_d=np.asarray(state.dq_d, dtype=float),
+        if sampler is not None:
+            ik.set_target(sampler(t))
+        cmd = ik.step(q_d=np.asarray(state.q_d, dtype=float), dq_d=np.asarray(state.dq_d, dtype=float),
                       ddq_d=np.asarray(state.ddq_d, dtype=float), period=dt)
 
 

@@ -204,3 +204,34 @@ def resample(times, poses, dt: float = 1e-3) -> np.ndarray:
     for k in range(len(ticks)):
         out[k, :3, :3] = R0 @ so3_exp(w[k])
     return out
+
+
+def ramped_figure_eight_at(center_pose, t, width: float = 0.2, height: float = 0.16, period: float = 3.0,
+                           ramp: float = 1.0, duration: float = 5.0, plane: str = "yz") -> np.ndarray:
+    """Poses (…, 4, 4) at times ``t`` (s) of a figure-eight run at constant pace between speed ramps::
+
+        p = c + (width/2) sin φ e₁ + (height/2) sin 2φ e₂,   φ̇ = (2π/period)·r(t)
+
+    r rises from 0 to 1 over ``ramp`` s by :func:`smooth_step`, stays 1, and falls back to 0
+    over the last ``ramp`` s of ``duration``: starts and ends at rest at ``φ`` = 0 and
+    ω(duration − ramp). φ is r's exact integral (∫₀ˣ s = 7x⁵ − 14x⁶ + 10x⁷ − 2.5x⁸).
+    Before 0 and after ``duration`` the path rests at its ends."""
+    center = validate_pose(center_pose)
+    if not 0 < 2 * ramp <= duration:
+        raise ValueError(f"need 0 < 2·ramp ≤ duration, got ramp {ramp!r}, duration {duration!r}")
+    i, j = _plane(plane)
+    w = 2 * math.pi / _positive("period", period)
+    t = np.clip(np.asarray(t, dtype=float), 0.0, duration)
+
+    def integral(x):  # ∫₀ˣ smooth_step
+        return x**5 * (7 - 14 * x + 10 * x**2 - 2.5 * x**3)
+
+    rise, fall = np.clip(t / ramp, 0, 1), np.clip((duration - t) / ramp, 0, 1)
+    phi = np.where(t < ramp, ramp * integral(rise),
+                   np.where(t > duration - ramp, (duration - ramp) - ramp * integral(fall), t - ramp / 2)) * w
+    offsets = np.zeros(t.shape + (3,))
+    offsets[..., i] = 0.5 * width * np.sin(phi)
+    offsets[..., j] = 0.5 * height * np.sin(2 * phi)
+    out = np.broadcast_to(center, t.shape + (4, 4)).copy()
+    out[..., :3, 3] += offsets
+    return out

@@ -178,6 +178,11 @@ class StreamingIK:
     def q(self) -> np.ndarray:
         return self.state.q.copy()
 
+    @property
+    def time(self) -> float:
+        """The controller's clock (s): the sum of the periods of the ``step`` calls so far."""
+        return self._time
+
     def stop(self) -> None:
         """Brake to rest within every limit on the following ``step`` calls."""
         self._stopping = True

@@ -13,26 +13,43 @@ window follows slow drift). Stamp ``s`` therefore maps to controller time ``s + 
 **Rate.** The period T is the median stamp interval over the window (a dropped sample's 2T
 interval does not move it).
 
-**Interpolation: C² quintic segments, re-planned at every new sample.** Sample k is to be
-reached at controller time ``t_k = s_k + offset + T``: the path is followed delayed by one
-sample period, because that is the earliest time at which both ends of the interval being
-rendered are known. When sample k arrives (at ``now``), a quintic per axis runs from the
-current output state (x, ẋ, ẍ at ``now``) to (x_k, v_k, a_k) at ``t_k``; the axes are the
-position (m) and the rotation vector (rad) relative to the current output orientation
-(re-anchored at every segment, so rotations of any size are followed; the output's angular
-velocity and acceleration in the new chart come from central differences of the old segment,
-h = 1 ms, error O(h²)). v_k, a_k are the derivatives at s_k of the quadratic through the last
-three samples (divided differences on the real, possibly uneven stamps; with two samples the
-last secant and 0). A sample equal to the one before (the caller stopped moving) ends at
-rest, v = a = 0: the quadratic would point backwards and ring. (Per axis that rule would
-be wrong: two equal values of one axis are also a turning point sampled symmetrically, where
-the quadratic is exact and v = 0 puts a jerk spike into a 100 Hz stream.) Why this scheme:
+**Delay.** Sample k is to be reached at controller time ``t_k = s_k + offset + D``, D = T +
+a jitter margin: the path is followed delayed by one sample period, the earliest time at
+which both ends of the interval being rendered are known — plus how much later than one
+period after its predecessor a sample has actually arrived (uneven stamps, transport jitter,
+the 1 ms tick that sees it), the 90th percentile over the window, so that jitter does not
+make every other sample late. An even stream at a rate the tick divides has a margin of 0;
+a dropped sample is not in the margin (it is handled as late, below). The schedule
+``offset + D`` follows the estimate by at most δ per sample, with 60·|v|·δ/T³ ≤ a quarter of
+``stop_jerk`` on every axis (v the output's velocity): moving a segment's end by δ moves
+where it ends by v·δ, and at 100 Hz and 0.4 m/s one µs of that is already ~25 m/s³ of jerk.
+At rest (a stream's start) the schedule is free. A sample that arrives much later than the margin
+allows (less than half a period before its scheduled time) moves the schedule back: its
+segment lasts the time the output needs to reach it at a steady change of speed,
+2|Δx|/(|v₀| + |v_k|) (the output has kept moving on the stop segment meanwhile, so that is
+less than the lateness), clipped to [T/2, 2T], so that the output never has to catch up
+(which would take accelerations far above the path's). The schedule then returns towards
+the estimate at the slew above: after a late outlier the delay is larger for a while.
+
+**Interpolation: C² quintic segments, re-planned at every new sample.** When sample k
+arrives (at ``now``), a quintic per axis runs from the current output state (x, ẋ, ẍ at
+``now``) to (x_k, v_k, a_k) at ``t_k``; the axes are the position (m) and the rotation
+vector (rad) relative to the current output orientation (re-anchored at every segment, so
+rotations of any size are followed; the output's angular velocity and acceleration in the
+new chart come from central differences of the old segment, h = 1 ms, error O(h²)). v_k, a_k
+are the derivatives at s_k of the cubic through the last four samples (on the real, possibly
+uneven stamps; fewer at a stream's start). A sample equal to the one before (the caller
+stopped moving) ends at rest, v = a = 0: the polynomial would point backwards and ring.
+(Per axis that rule would be wrong: two equal values of one axis are also a turning point
+sampled symmetrically, where v = 0 puts a jerk spike into a 100 Hz stream.) Why this scheme:
 
 * the output is C² by construction (every segment starts from the exact current state), so
   its jerk is bounded (a quintic's) and the reference follows it locked, without lag;
-* it passes through every sample at exactly one period of delay: the error against the
-  path delayed by T is that of the derivative estimates, O(T²·x''') for the velocity,
-  ~0.2 mm at 10 Hz on a 0.3 m/s figure-eight, µm at 100 Hz;
+* it passes through every sample at the delay D; in between, its error against the path is
+  that of the knot derivatives (O(T³·x⁗) for v, O(T²·x⁗) for a): 0.05 mm median at 10 Hz on
+  the 0.4 m/s figure-eight of ``benchmarks/stamped_streams.py``, µm at 30 and 100 Hz. A
+  quadratic over three samples was measured first: its acceleration error O(T·x''') doubled
+  the figure-eight's peak acceleration at 10 Hz and made its jerk 10× the path's;
 * it needs no future sample (a centred spline or a B-spline would need one more period of
   delay, a critically damped filter adds its own lag of 3/ω on top of the one period, and
   a filter fast enough for 1 mm amplifies the staircase's kinks past the jerk limit).
@@ -77,7 +94,13 @@ STALE_TIMEOUT = 0.2
 WINDOW = 32
 #: samples whose interpolating polynomial gives the velocity and acceleration at the newest one
 KNOT_SAMPLES = 4
-#: shortest segment (s): a sample that arrives after its render time is reached over at least this
+#: percentile of the samples' lateness (arrival after one period past the previous one) added to the delay
+JITTER_PERCENTILE = 90.0
+#: a sample that arrives less than this share of a period before its scheduled time moves the schedule
+LATE_FRACTION = 0.5
+#: share of stop_jerk that a change of the schedule (offset + delay) may add to a segment
+SHIFT_JERK_SHARE = 0.25
+#: the first sample of a stream is held from its arrival over this segment (s), at rest
 MIN_SEGMENT = 2e-3
 #: a stop segment younger than this share of the period is not reported as late (arrival jitter)
 LATE_GRACE = 0.25
@@ -197,6 +220,7 @@ class TargetStream:
         self._segment: _Segment | None = None
         self._stopping = False  # the current segment is a stop segment onto the newest sample
         self._last_arrival = -math.inf
+        self._shift: float | None = None  # offset + delay in use (s), slewed towards the estimate
 
     # ------------------------------------------------------------------ estimates
     @property
@@ -205,6 +229,20 @@ class TargetStream:
         if len(self._stamps) < 2:
             return None
         return float(np.median(np.diff(np.asarray(self._stamps))))
+
+    @property
+    def delay(self) -> float | None:
+        """The render delay D (s) in use: sample k is reached at its stamp + offset + D."""
+        return None if self._shift is None else self._shift - min(self._lags)
+
+    def _delay_estimate(self) -> float | None:
+        """The period plus the jitter margin (module docstring), from the window."""
+        period = self.period
+        if period is None:
+            return None
+        lags, stamps = np.asarray(self._lags), np.asarray(self._stamps)
+        excess = (lags[1:] - lags.min()) + np.diff(stamps) - period  # how much later than one period after
+        return period + max(0.0, float(np.percentile(excess, JITTER_PERCENTILE)))  # the previous one
 
     @property
     def offset(self) -> float | None:
@@ -260,6 +298,7 @@ class TargetStream:
                 return SampleResult.OUT_OF_ORDER
         if self._segment is not None and self.status(now) == StreamStatus.STALE:
             self._stamps.clear(), self._poses.clear(), self._lags.clear()
+            self._shift = None
         self.counts.new += 1
         self._stamps.append(s)
         self._poses.append(pose)
@@ -282,11 +321,30 @@ class TargetStream:
         stamps = np.asarray(self._stamps)[-KNOT_SAMPLES:]
         values = np.array([np.r_[P[:3, 3], so3_log(P[:3, :3] @ anchor.T)] for P in list(self._poses)[-KNOT_SAMPLES:]])
         v1, a1 = knot_derivatives(stamps, values)
-        offset = min(self._lags)
-        end = stamps[-1] + offset + self.period
-        tau = max(end - now, MIN_SEGMENT)
+        shift = min(self._lags) + self._delay_estimate()  # controller time − stamp at which samples are reached
+        if self._shift is None:
+            self._shift = shift
+        else:  # slewed: moving the segment's end by δ moves it by v·δ: ≈ 60·v·δ/T³ of jerk
+            with np.errstate(divide="ignore"):
+                step = float(np.min(SHIFT_JERK_SHARE * self.stop_jerk * self.period**3 / (60.0 * np.abs(v0))))
+            self._shift += min(max(shift - self._shift, -step), step)
+        end = stamps[-1] + self._shift
+        if end < now + LATE_FRACTION * self.period:  # much later than the margin allows: the schedule moves back
+            end = now + self._natural_duration(values[-1] - x0, v0, v1)
+            self._shift = end - stamps[-1]
+        tau = end - now
         self._segment = _Segment(now, tau, quintic(x0, v0, a0, values[-1], v1, a1, tau), anchor)
         self._stopping = False
+
+    def _natural_duration(self, dx: np.ndarray, v0: np.ndarray, v1: np.ndarray) -> float:
+        """Time to cover dx starting at speed |v0| and arriving at |v1| at a steady change of
+        speed, 2|dx|/(|v0| + |v1|) (translation; rotation if it does not move), within [T/2, 2T]."""
+        period = self.period
+        for axes in (slice(0, 3), slice(3, 6)):
+            speed = np.linalg.norm(v0[axes]) + np.linalg.norm(v1[axes])
+            if speed > 1e-6:
+                return min(max(2.0 * float(np.linalg.norm(dx[axes])) / speed, 0.5 * period), 2.0 * period)
+        return period
 
     def _current_state(self, now: float) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """The output's (x, ẋ, ẍ) at ``now`` in a rotation chart anchored at its own orientation."""

@@ -1,0 +1,338 @@
+"""Stamped target streams (qpik.target_stream) and their hook into StreamingIK: set_target,
+step(stamp=), the policy thread (qpik.live) and the bridge driven by it. Every command
+sequence goes through the validator."""
+
+import math
+import threading
+
+import numpy as np
+import pytest
+
+from qpik.check import check_trajectory
+from qpik.franka import run_path
+from qpik.geometry import so3_exp, so3_log
+from qpik.live import PolicyThread, run_simulated
+from qpik.paths import home_configuration, home_pose, ramped_figure_eight_at
+from qpik.reference import ReferenceLimits
+from qpik.sim import Simulator
+from qpik.stream import Status, StreamingIK
+from qpik.target_stream import SampleResult, StreamStatus, TargetStream, knot_derivatives
+
+from fake_franka import FakeFranka
+
+DT = 1e-3
+ACC, JERK = np.r_[[4.0] * 3, [8.0] * 3], np.r_[[100.0] * 3, [300.0] * 3]
+
+
+def moving_pose(t):
+    """A pose moving in all six axes (m, rad), smooth, t in s."""
+    T = np.eye(4)
+    T[:3, 3] = [0.4 + 0.1 * math.sin(2 * t), 0.08 * math.sin(3 * t), 0.5 + 0.05 * math.cos(t)]
+    T[:3, :3] = so3_exp(np.array([0.3 * math.sin(t), 0.2 * math.cos(1.5 * t), 0.8 * t]))
+    return T
+
+
+def run_stream(stream, stamps, arrivals, pose_of, ticks, schedule=None):
+    """Push sample i at the first tick at or after arrivals[i]; the output pose every tick.
+    ``schedule`` (a list) receives the stamp time at which each tick's output is aimed."""
+    out, i = [], 0
+    for k in range(ticks):
+        now = k * DT
+        while i < len(stamps) and arrivals[i] <= now + 1e-12:
+            if stream.push(pose_of(stamps[i]), stamps[i], now) == SampleResult.NEW and i > 0:
+                end = stream._segment.end  # the segment just planned ends on the sample
+                np.testing.assert_allclose(stream.target(end), pose_of(stamps[i]), atol=1e-9)
+            i += 1
+        out.append(stream.target(now))
+        if schedule is not None:
+            schedule.append(now - stream.offset - stream.delay if stream.delay is not None else math.nan)
+    return out
+
+
+def differences(poses):
+    """Position and rotation (world angular) velocity, acceleration, jerk of a 1 kHz pose sequence."""
+    p = np.array([T[:3, 3] for T in poses])
+    w = np.array([so3_log(b[:3, :3] @ a[:3, :3].T) for a, b in zip(poses[:-1], poses[1:])]) / DT
+    v = np.diff(p, axis=0) / DT
+    return [(v, w), (np.diff(v, axis=0) / DT, np.diff(w, axis=0) / DT),
+            (np.diff(v, 2, axis=0) / DT**2, np.diff(w, 2, axis=0) / DT**2)]
+
+
+# ---------------------------------------------------------------------------- the interpolation
+def test_knot_derivatives_are_exact_for_cubics_on_uneven_stamps():
+    s = np.array([0.0, 0.031, 0.07, 0.1])
+    x = np.stack([2 - s + 3 * s**2 - 5 * s**3, 0.5 * s], axis=1)
+    v, a = knot_derivatives(s, x)
+    np.testing.assert_allclose(v, [-1 + 6 * 0.1 - 15 * 0.01, 0.5], atol=1e-12)
+    np.testing.assert_allclose(a, [6 - 30 * 0.1, 0.0], atol=1e-10)
+    v, a = knot_derivatives(s, np.vstack([x[:-1], x[-2]]))  # the same pose again: at rest
+    assert not v.any() and not a.any()
+
+
+@pytest.mark.parametrize("rate", [10.0, 30.0, 100.0])
+def test_interpolation_is_c2_passes_through_every_sample_one_period_late(rate):
+    rng = np.random.default_rng(int(rate))
+    period = 1 / rate
+    stamps = 100.0 + np.arange(int(2.0 * rate)) * period + rng.uniform(-0.1, 0.1, int(2.0 * rate)) * period
+    latency = 0.004 + rng.uniform(0, 0.002, len(stamps))  # the offset is the smallest arrival − stamp
+    arrivals = stamps - 100.0 + latency
+    stream = TargetStream(ACC, JERK)
+    schedule = []
+    out = run_stream(stream, stamps, arrivals, moving_pose, int(2.3 * 1000), schedule)
+    assert stream.offset == pytest.approx(-100.0 + latency.min(), abs=1e-3)  # to the tick seeing the fastest arrival
+    assert stream.period == pytest.approx(period, rel=0.05)
+    assert period <= stream.delay < 1.3 * period + 3e-3  # one period plus the jitter margin
+    # the output against the path at its own schedule (stamp − offset − delay), in steady state
+    errors = [np.linalg.norm(out[k][:3, 3] - moving_pose(schedule[k])[:3, 3]) for k in range(1000, 2000)]
+    assert np.median(errors) < (3e-4 if rate == 10 else 1e-4)
+    # C²: acceleration changes by at most (bounded jerk)·dt between ticks, in every axis
+    (v, w), (a, al), (j, jl) = differences(out[int(0.2 * 1000):int(1.9 * 1000)])
+    assert np.abs(j).max() < 400 and np.abs(jl).max() < 2000
+    assert np.abs(a).max() < 4 and np.abs(v).max() < 1.0
+    assert stream.counts.new == len(stamps) and stream.counts.out_of_order == 0
+
+
+def test_a_stream_that_slows_to_rest_stops_on_its_last_sample_without_overshoot():
+    """The figure-eight's ramp-out sampled at 30 Hz: the output settles on the last sample
+    and never passes it (the interpolation does not ring)."""
+    center = np.eye(4)
+    stamps = np.arange(0.0, 5.5 + 1e-9, 1 / 30)
+    pose = lambda t: ramped_figure_eight_at(center, t, duration=5.5)  # noqa: E731
+    stream = TargetStream(ACC, JERK)
+    out = run_stream(stream, stamps, stamps, pose, 6500)
+    last = pose(stamps[-1])[:3, 3]
+    direction = pose(stamps[-1])[:3, 3] - pose(stamps[-1] - 0.3)[:3, 3]
+    direction /= np.linalg.norm(direction)
+    beyond = max((T[:3, 3] - last) @ direction for T in out[5000:])
+    assert beyond < 1e-6
+    np.testing.assert_allclose(out[-1][:3, 3], last, atol=1e-12)
+    assert stream.status(6.5) == StreamStatus.STALE
+
+
+def test_a_stream_that_dies_while_moving_ends_on_its_last_sample_at_rest_within_the_stop_bounds():
+    stamps = np.arange(0.0, 0.5, 1 / 30)
+    stream = TargetStream(ACC, JERK, stale_timeout=0.1)
+    out = run_stream(stream, stamps, stamps, moving_pose, 3000)
+    last = moving_pose(stamps[-1])
+    np.testing.assert_allclose(out[-1], last, atol=1e-12)
+    (v, w), (a, al), (j, jl) = differences(out[600:])  # after the last segment: the stop segment
+    np.testing.assert_array_less(np.abs(a).max(axis=0), ACC[:3] * 1.001)
+    np.testing.assert_array_less(np.abs(j).max(axis=0), JERK[:3] * 1.001)
+    assert np.abs(v[-100:]).max() < 1e-9 and np.abs(w[-100:]).max() < 1e-9
+    assert stream.counts.stops >= 1
+    assert stream.status(stamps[-1] + 0.05) == StreamStatus.LATE
+    assert stream.status(3.0) == StreamStatus.STALE and "stale" in stream.reason(3.0)
+
+
+def test_repeated_conflicting_out_of_order_and_invalid_samples_are_dropped_and_counted():
+    stream = TargetStream(ACC, JERK)
+    clean = TargetStream(ACC, JERK)
+    stamps = np.arange(0.0, 1.0, 0.05)
+    out, ref = [], []
+    for k in range(1000):
+        now = k * DT
+        i = int(now / 0.05 + 1e-9)
+        s = stamps[i]
+        clean.push(moving_pose(s), s, now)
+        results = [stream.push(moving_pose(s), s, now)]
+        if i > 2:
+            results.append(stream.push(moving_pose(stamps[i - 2]), stamps[i - 2], now))  # out of order
+            results.append(stream.push(moving_pose(s + 1.0), s, now))  # same stamp, another pose
+            bad = moving_pose(s)
+            bad[0, 0] = np.nan
+            results.append(stream.push(bad, s + 0.01, now))  # invalid pose
+            results.append(stream.push(moving_pose(s), math.inf, now))  # invalid stamp
+            assert results[1:] == [SampleResult.OUT_OF_ORDER, SampleResult.CONFLICT, SampleResult.REJECTED,
+                                   SampleResult.REJECTED]
+        out.append(stream.target(now))
+        ref.append(clean.target(now))
+    np.testing.assert_array_equal(np.array(out), np.array(ref))  # none of them changed the motion
+    c = stream.counts
+    assert c.new == 20 and c.held == 1000 - 20 and c.out_of_order == c.conflicts == 1000 - 150
+    assert c.rejected == 2 * (1000 - 150)
+
+
+def test_a_stream_restarts_after_going_stale():
+    stream = TargetStream(ACC, JERK, stale_timeout=0.1)
+    a, b = moving_pose(0.0), moving_pose(0.2)
+    stream.push(a, 5.0, 0.0)
+    stream.push(a, 5.05, 0.05)
+    assert stream.period == pytest.approx(0.05)
+    assert stream.push(b, 9.0, 1.0) == SampleResult.NEW  # stale before: a new stream
+    assert stream.period is None and stream.counts.streams == 2
+    np.testing.assert_allclose(stream.target(1.0), b, atol=1e-12)  # its first sample aimed at directly
+
+
+def test_bad_stream_parameters_raise():
+    with pytest.raises(ValueError, match="positive"):
+        TargetStream(np.zeros(6), JERK)
+    with pytest.raises(ValueError, match="window"):
+        TargetStream(ACC, JERK, window=2)
+
+
+# ---------------------------------------------------------------------------- through StreamingIK
+def _figure_eight_through_ik(robot, rate, lim=None, stop_after=None, stale_timeout=0.2):
+    q0 = home_configuration(robot)
+    ik = StreamingIK(robot, q0, reference_limits=lim)
+    ik.stream.stale_timeout = stale_timeout
+    center = home_pose(robot)
+    commands, cmds, errors = [], [], []
+    for k in range(1, 6000):
+        now = k * DT
+        s = math.floor(now * rate + 1e-9) / rate
+        if stop_after is not None:
+            s = min(s, stop_after)
+        cmd = ik.step(ramped_figure_eight_at(center, s, duration=5.5), stamp=s)
+        commands.append(cmd.q)
+        cmds.append(cmd)
+        p = robot.kinematics.fk(cmd.q, robot.ee_frame)[:3, 3]
+        errors.append(np.linalg.norm(p - ramped_figure_eight_at(center, now - 1 / rate, duration=5.5)[:3, 3]))
+    ik.stop()
+    while not ik.at_rest:
+        commands.append(ik.step().q)
+    commands += [commands[-1]] * 2
+    return ik, np.array(commands), cmds, np.array(errors), q0
+
+
+@pytest.mark.parametrize("rate", [10, 100])
+def test_stamped_figure_eight_is_followed_one_period_late_within_a_millimetre(fr3, rate):
+    ik, commands, cmds, errors, q0 = _figure_eight_through_ik(fr3, rate, ReferenceLimits.for_robot(fr3, 0.9, 0.9, 0.9))
+    report = check_trajectory(fr3, commands, q0)
+    assert report.ok, report.table()
+    assert errors.max() < (2e-3 if rate == 10 else 1e-3) and np.median(errors) < 2e-4
+    assert {c.stream for c in cmds[200:5400]} == {"following"}
+
+
+def test_a_stream_that_dies_brings_the_arm_to_rest_on_the_last_sample_within_every_limit(panda):
+    stop = 2.0
+    ik, commands, cmds, errors, q0 = _figure_eight_through_ik(panda, 30, stop_after=stop, stale_timeout=0.2)
+    report = check_trajectory(panda, commands, q0)
+    assert report.ok, report.table()
+    last = ramped_figure_eight_at(home_pose(panda), stop, duration=5.5)
+    at = int(round(stop / DT))
+    assert cmds[at + 100].stream == "late" and "overdue" in cmds[at + 100].reason
+    assert cmds[at + 300].stream == "stale" and "stale" in cmds[at + 300].reason
+    final = panda.kinematics.fk(commands[-1], panda.ee_frame)
+    assert np.linalg.norm(final[:3, 3] - last[:3, 3]) < 1e-4
+    assert cmds[5990].status in (Status.TRACKING, Status.LIMITED)
+    assert np.abs(commands[5900] - commands[5990]).max() < 1e-9  # at rest long before the end
+
+
+def test_step_without_stamps_is_unchanged_and_set_target_equals_passing_the_target(fr3):
+    q0 = home_configuration(fr3)
+    a, b = StreamingIK(fr3, q0), StreamingIK(fr3, q0)
+    target = home_pose(fr3)
+    target[1, 3] += 0.05
+    qa, qb = [], []
+    for _ in range(300):
+        qa.append(a.step(target).q)
+        b.set_target(target)
+        target[2, 3] += 1e-5  # the caller reuses its array: set_target copied it
+        target[2, 3] -= 1e-5
+        qb.append(b.step().q)
+    np.testing.assert_array_equal(np.array(qa), np.array(qb))
+    assert a.stream.counts.new == 0
+    with pytest.raises(ValueError, match="orthonormal"):
+        b.set_target(np.diag([2.0, 1.0, 1.0, 1.0]))
+
+
+def test_a_rejected_stamped_sample_is_reported_and_the_motion_goes_on(fr3):
+    q0 = home_configuration(fr3)
+    ik = StreamingIK(fr3, q0)
+    center = home_pose(fr3)
+    reasons = []
+    for k in range(1, 400):
+        s = math.floor(k * DT * 30) / 30
+        pose = ramped_figure_eight_at(center, s)
+        if 200 <= k < 210:
+            pose = pose.copy()
+            pose[0, 3] = np.nan
+        reasons.append(ik.step(pose, stamp=s + (0.001 if 200 <= k < 210 else 0.0)).reason)
+    assert all("rejected" in r for r in reasons[199:209]) and "rejected" not in reasons[220]
+    assert ik.stream.counts.rejected == 10
+
+
+def test_set_target_from_another_thread_is_never_torn(fr3):
+    """A thread hammers set_target with poses whose x encodes their stamp; every sample the
+    stream receives must be a consistent (pose, stamp) pair."""
+    q0 = home_configuration(fr3)
+    ik = StreamingIK(fr3, q0)
+    center = home_pose(fr3)
+    seen = []
+    push = ik.stream.push
+
+    def spy(pose, stamp, now):
+        seen.append((float(pose[0, 3]), stamp))
+        return push(pose, stamp, now)
+
+    ik.stream.push = spy
+    halt = threading.Event()
+
+    def writer():
+        k = 0
+        while not halt.is_set():
+            stamp = ik.time + k * 1e-9
+            T = center.copy()
+            T[0, 3] += 1e-3 * stamp
+            ik.set_target(T, stamp=stamp)
+            k += 1
+
+    thread = threading.Thread(target=writer)
+    thread.start()
+    try:
+        for _ in range(1500):
+            ik.step()
+    finally:
+        halt.set()
+        thread.join()
+    assert len(seen) == 1500 and len({s for _, s in seen}) > 20
+    for x, stamp in seen:
+        assert x == center[0, 3] + 1e-3 * stamp
+
+
+def test_a_30hz_policy_thread_drives_the_simulated_arm(fr3):
+    q0 = home_configuration(fr3)
+    ik = StreamingIK(fr3, q0, reference_limits=ReferenceLimits.for_robot(fr3, 0.9, 0.9, 0.9))
+    sim = Simulator(fr3, q0)
+    center = home_pose(fr3)
+    policy = PolicyThread(ik, lambda t: ramped_figure_eight_at(center, t, duration=3.0),
+                          rate=30, clock=lambda: ik.time)
+    with policy:
+        result = run_simulated(ik, sim, 3.5)
+    assert policy.error is None and policy.samples >= 30
+    assert result.at_rest
+    report = check_trajectory(fr3, result.commands, q0)
+    assert report.ok, report.table()
+    assert ik.stream.counts.new >= 30 and ik.stream.period == pytest.approx(1 / 30, rel=0.2)
+    # at rest on the last sample (the thread's timing is the scheduler's: how late it came is not tested)
+    final = fr3.kinematics.fk(result.commands[-1], fr3.ee_frame)
+    np.testing.assert_allclose(final[:3, 3], ik.stream._poses[-1][:3, 3], atol=1e-4)
+
+
+def test_the_bridge_is_driven_by_a_policy_thread(fr3):
+    q0 = home_configuration(fr3)
+    # no lost packets here (test_franka has them): after one the controller lags its reference
+    # for a while, stamped or not, and this test is about the thread driving the loop
+    fake = FakeFranka(fr3, q0)
+    center = home_pose(fr3)
+    threads = []
+
+    def start(ik):
+        threads.append(PolicyThread(ik, lambda t: ramped_figure_eight_at(center, t, duration=2.0, ramp=1.0,
+                                                                          width=0.1, height=0.08),
+                                    rate=30, clock=lambda: ik.time).start())
+
+    try:
+        result = run_path("172.16.0.2", None, None, fr3, franka=fake, on_start=start,
+                          stop_requested=lambda: bool(threads) and threads[0].ik.time > 2.6)
+    finally:
+        for t in threads:
+            t.stop()
+    assert result.ok, result.error
+    assert threads[0].samples >= 20 and threads[0].error is None
+    report = check_trajectory(fr3, fake.seen, q0)
+    assert report.ok, report.table()
+    final = fr3.kinematics.fk(fake.seen[-1], fr3.ee_frame)  # at the path's end, where the policy rests
+    np.testing.assert_allclose(final[:3, 3], threads[0].policy(10.0)[:3, 3], atol=1e-4)
+    with pytest.raises(ValueError, match="stop_requested"):
+        run_path("172.16.0.2", None, None, fr3, franka=fake)
