@@ -10,8 +10,9 @@ clock offset + transport latency; the offset is estimated as the smallest ``a �
 last ``window`` samples (latency ≥ 0, the fastest arrival is the best estimate; the sliding
 window follows slow drift). Stamp ``s`` therefore maps to controller time ``s + offset``.
 
-**Rate.** The period T is the median stamp interval over the window (a dropped sample's 2T
-interval does not move it).
+**Rate.** The period T is the median stamp interval over the window, intervals of 1.5× the
+lower quartile or more left out (dropped samples: not even a stream's first few intervals
+are taken for its period when one of them is a drop).
 
 **Delay.** Sample k is to be reached at controller time ``t_k = s_k + offset + D``, D = T +
 a jitter margin: the path is followed delayed by one sample period, the earliest time at
@@ -19,8 +20,9 @@ which both ends of the interval being rendered are known — plus how much later
 period after its predecessor a sample has actually arrived (uneven stamps, transport jitter,
 the 1 ms tick that sees it), the 90th percentile over the window, so that jitter does not
 make every other sample late. An even stream at a rate the tick divides has a margin of 0;
-a dropped sample is not in the margin (it is handled as late, below). The schedule
-``offset + D`` follows the estimate by at most δ per sample, with 60·|v|·δ/T³ ≤ a quarter of
+a dropped sample (a stamp interval of 1.5 periods or more) is not in the margin: it is
+handled as late, below. The schedule
+``offset + D`` follows the estimate by at most δ per sample, with 60·|v|·δ/T³ ≤ half of
 ``stop_jerk`` on every axis (v the output's velocity): moving a segment's end by δ moves
 where it ends by v·δ, and at 100 Hz and 0.4 m/s one µs of that is already ~25 m/s³ of jerk.
 At rest (a stream's start) the schedule is free. A sample that arrives much later than the margin
@@ -54,6 +56,11 @@ sampled symmetrically, where v = 0 puts a jerk spike into a 100 Hz stream.) Why 
   delay, a critically damped filter adds its own lag of 3/ω on top of the one period, and
   a filter fast enough for 1 mm amplifies the staircase's kinks past the jerk limit).
 
+**No jerk bound of its own.** A segment's jerk is what its ends demand; under irregular
+arrivals it can exceed what the arm follows, and then the reference shapes it (it is never
+passed on raw). Stretching such segments in time was tried and dropped: every stretch moved
+the schedule back, and the slew back is slow by design, so the delay ratcheted up.
+
 **Late, missing, stopped.** If ``t_k`` passes with no newer sample (late, dropped, or the
 stream stopped), the output starts a C² *stop segment* from its state at ``t_k`` — (x_k, v_k,
 a_k) — to rest exactly on sample k (quintic, its duration the shortest from a ladder of
@@ -61,8 +68,9 @@ candidates for which the acceleration and jerk stay within ``stop_acceleration``
 ``stop_jerk`` per axis). A sample that arrives meanwhile re-plans from the current state, so a
 late or dropped sample costs a brief slow-down, never a jump. After ``stale_timeout`` s
 without a new sample the status is ``stale``: the output rests on the last sample, and the
-next sample starts a new stream (offset and rate estimated afresh; its first sample is
-aimed at directly, as an unstamped target would be).
+next sample starts a new stream (offset and rate estimated afresh); its first sample is
+reached by a stop segment from wherever the output is (the very first sample of all is aimed
+at directly, as an unstamped target would be: the reference shapes that jump).
 
 **What it cannot do** (physics, not a tuning choice): with one period of delay the output
 reaches sample k at its velocity v_k at the very moment the next sample is due, so if the
@@ -96,19 +104,31 @@ WINDOW = 32
 KNOT_SAMPLES = 4
 #: percentile of the samples' lateness (arrival after one period past the previous one) added to the delay
 JITTER_PERCENTILE = 90.0
+#: a stamp interval this many periods long or longer counts as a dropped sample, not as jitter
+DROP_INTERVAL = 1.5
 #: a sample that arrives less than this share of a period before its scheduled time moves the schedule
 LATE_FRACTION = 0.5
 #: share of stop_jerk that a change of the schedule (offset + delay) may add to a segment
-SHIFT_JERK_SHARE = 0.25
+SHIFT_JERK_SHARE = 0.5
 #: the first sample of a stream is held from its arrival over this segment (s), at rest
 MIN_SEGMENT = 2e-3
 #: a stop segment younger than this share of the period is not reported as late (arrival jitter)
 LATE_GRACE = 0.25
+#: a tick this close to a segment's end (s) is at its end (sums of 1 ms steps are not exact)
+END_TOLERANCE = 1e-9
 #: central-difference step (s) for the output's angular motion when re-anchoring the rotation chart
 CHART_STEP = 1e-3
 #: stop-segment durations tried, shortest first (s)
 STOP_DURATIONS = tuple(0.02 * 1.25**i for i in range(30))  # 20 ms … 13 s
-_U = np.linspace(0.0, 1.0, 41)  # where a stop segment's acceleration and jerk are checked
+_U = np.linspace(0.0, 1.0, 41)  # where a segment's acceleration and jerk are checked
+_ACC_BASIS = np.stack([0 * _U, 0 * _U, 2 + 0 * _U, 6 * _U, 12 * _U**2, 20 * _U**3])  # d²/du² of u^i
+_JERK_BASIS = np.stack([0 * _U, 0 * _U, 0 * _U, 6 + 0 * _U, 24 * _U, 60 * _U**2])  # d³/du³ of u^i
+
+
+def _peak_jerk(coeffs: np.ndarray, tau: float) -> np.ndarray:
+    """|x⃛| max per axis (6,) of the quintics ``coeffs`` (6, 6) of duration tau (s); the jerk is
+    quadratic in u, so the 41 samples include its extremes to within 0.1 %."""
+    return np.abs(coeffs @ _JERK_BASIS).max(axis=1) / tau**3
 
 
 class StreamStatus(str, Enum):
@@ -225,10 +245,12 @@ class TargetStream:
     # ------------------------------------------------------------------ estimates
     @property
     def period(self) -> float | None:
-        """Median stamp interval (s) of the current stream, None before its second sample."""
+        """Median stamp interval (s) of the current stream, None before its second sample;
+        intervals of DROP_INTERVAL × the lower quartile or more (dropped samples) left out."""
         if len(self._stamps) < 2:
             return None
-        return float(np.median(np.diff(np.asarray(self._stamps))))
+        intervals = np.diff(np.asarray(self._stamps))
+        return float(np.median(intervals[intervals < DROP_INTERVAL * np.percentile(intervals, 25)]))
 
     @property
     def delay(self) -> float | None:
@@ -240,9 +262,10 @@ class TargetStream:
         period = self.period
         if period is None:
             return None
-        lags, stamps = np.asarray(self._lags), np.asarray(self._stamps)
-        excess = (lags[1:] - lags.min()) + np.diff(stamps) - period  # how much later than one period after
-        return period + max(0.0, float(np.percentile(excess, JITTER_PERCENTILE)))  # the previous one
+        lags, intervals = np.asarray(self._lags), np.diff(np.asarray(self._stamps))
+        excess = (lags[1:] - lags.min()) + intervals - period  # how much later than one period after the previous
+        excess = excess[intervals < DROP_INTERVAL * period]  # a dropped sample is handled as late, not waited for
+        return period + (max(0.0, float(np.percentile(excess, JITTER_PERCENTILE))) if excess.size else 0.0)
 
     @property
     def offset(self) -> float | None:
@@ -310,12 +333,18 @@ class TargetStream:
     def _plan(self, now: float) -> None:
         pose = self._poses[-1]
         if self._segment is None or len(self._stamps) < 2:
-            # the first sample of a stream: aimed at directly (the reference shapes the jump)
             self.counts.streams += 1
-            self._segment = _Segment(now, MIN_SEGMENT, quintic(np.r_[pose[:3, 3], 0, 0, 0], np.zeros(6), np.zeros(6),
-                                                                np.r_[pose[:3, 3], 0, 0, 0], np.zeros(6), np.zeros(6),
-                                                                MIN_SEGMENT), pose[:3, :3].copy())
             self._stopping = True  # at rest on the sample until a second one arrives
+            if self._segment is None:  # the very first sample: aimed at directly (the reference shapes the jump)
+                x = np.r_[pose[:3, 3], 0, 0, 0]
+                self._segment = _Segment(now, MIN_SEGMENT, quintic(x, np.zeros(6), np.zeros(6), x, np.zeros(6),
+                                                                    np.zeros(6), MIN_SEGMENT), pose[:3, :3].copy())
+                return
+            # a stream resuming after going stale: a stop segment from the output's state onto its first sample
+            x0, v0, a0, anchor = self._current_state(now)
+            x1 = np.r_[pose[:3, 3], so3_log(pose[:3, :3] @ anchor.T)]
+            tau = self._stop_duration(x1 - x0, v0, a0)
+            self._segment = _Segment(now, tau, quintic(x0, v0, a0, x1, np.zeros(6), np.zeros(6), tau), anchor)
             return
         x0, v0, a0, anchor = self._current_state(now)
         stamps = np.asarray(self._stamps)[-KNOT_SAMPLES:]
@@ -365,26 +394,22 @@ class TargetStream:
         """The segment active at ``now``: past the end of a segment to the newest sample, the
         stop segment onto it (from the exact end state)."""
         seg = self._segment
-        if not self._stopping and now > seg.end:
+        if not self._stopping and now > seg.end + END_TOLERANCE:
             self.counts.stops += 1
             x, v, a = seg.derivatives(seg.end)
-            tau = self._stop_duration(v, a)
+            tau = self._stop_duration(np.zeros(6), v, a)
             self._segment = seg = _Segment(seg.end, tau, quintic(x, v, a, x, np.zeros(6), np.zeros(6), tau),
                                            seg.anchor)
             self._stopping = True
         return seg
 
-    def _stop_duration(self, v: np.ndarray, a: np.ndarray) -> float:
-        """The shortest duration in STOP_DURATIONS whose stop quintic (from (0, v, a) back to
-        rest at 0) keeps |ẍ| ≤ stop_acceleration and |x⃛| ≤ stop_jerk on every axis."""
-        u = _U
-        dd = np.stack([np.zeros_like(u), np.zeros_like(u), 2 + 0 * u, 6 * u, 12 * u**2, 20 * u**3])
-        ddd = np.stack([np.zeros_like(u), np.zeros_like(u), 0 * u, 6 + 0 * u, 24 * u, 60 * u**2])
+    def _stop_duration(self, dx: np.ndarray, v: np.ndarray, a: np.ndarray) -> float:
+        """The shortest duration in STOP_DURATIONS whose stop quintic (from (0, v, a) to rest
+        at dx) keeps |ẍ| ≤ stop_acceleration and |x⃛| ≤ stop_jerk on every axis."""
         for tau in STOP_DURATIONS:
-            c = quintic(np.zeros(6), v, a, np.zeros(6), np.zeros(6), np.zeros(6), tau)
-            acc = np.abs(c @ dd).max(axis=1) / tau**2
-            jerk = np.abs(c @ ddd).max(axis=1) / tau**3
-            if np.all(acc <= self.stop_acceleration) and np.all(jerk <= self.stop_jerk):
+            c = quintic(np.zeros(6), v, a, dx, np.zeros(6), np.zeros(6), tau)
+            acc = np.abs(c @ _ACC_BASIS).max(axis=1) / tau**2
+            if np.all(acc <= self.stop_acceleration) and np.all(_peak_jerk(c, tau) <= self.stop_jerk):
                 return tau
         return STOP_DURATIONS[-1]
 

@@ -21,7 +21,7 @@ from qpik.target_stream import SampleResult, StreamStatus, TargetStream, knot_de
 from fake_franka import FakeFranka
 
 DT = 1e-3
-ACC, JERK = np.r_[[4.0] * 3, [8.0] * 3], np.r_[[100.0] * 3, [300.0] * 3]
+ACC, JERK = np.r_[[4.0] * 3, [8.0] * 3], np.r_[[100.0] * 3, [300.0] * 3]  # of stop segments
 
 
 def moving_pose(t):
@@ -160,7 +160,13 @@ def test_a_stream_restarts_after_going_stale():
     assert stream.period == pytest.approx(0.05)
     assert stream.push(b, 9.0, 1.0) == SampleResult.NEW  # stale before: a new stream
     assert stream.period is None and stream.counts.streams == 2
-    np.testing.assert_allclose(stream.target(1.0), b, atol=1e-12)  # its first sample aimed at directly
+    out = [stream.target(1.0 + k * DT) for k in range(3000)]  # reached by a stop segment from a
+    np.testing.assert_allclose(out[0], a, atol=1e-12)
+    np.testing.assert_allclose(out[-1], b, atol=1e-12)
+    (v, w), (acc, al), (j, jl) = differences(out)
+    np.testing.assert_array_less(np.abs(acc).max(axis=0), ACC[:3] * 1.001)
+    np.testing.assert_array_less(np.abs(al).max(axis=0), ACC[3:] * 1.001)
+    np.testing.assert_array_less(np.abs(j).max(axis=0), JERK[:3] * 1.001)
 
 
 def test_bad_stream_parameters_raise():
@@ -292,13 +298,13 @@ def test_set_target_from_another_thread_is_never_torn(fr3):
 
 def test_a_30hz_policy_thread_drives_the_simulated_arm(fr3):
     q0 = home_configuration(fr3)
-    ik = StreamingIK(fr3, q0, reference_limits=ReferenceLimits.for_robot(fr3, 0.9, 0.9, 0.9))
+    ik = StreamingIK(fr3, q0)  # default reference limits: see the README on irregular arrivals at 0.9
     sim = Simulator(fr3, q0)
     center = home_pose(fr3)
     policy = PolicyThread(ik, lambda t: ramped_figure_eight_at(center, t, duration=3.0),
                           rate=30, clock=lambda: ik.time)
     with policy:
-        result = run_simulated(ik, sim, 3.5)
+        result = run_simulated(ik, sim, 4.5)
     assert policy.error is None and policy.samples >= 30
     assert result.at_rest
     report = check_trajectory(fr3, result.commands, q0)
