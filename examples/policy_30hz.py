@@ -5,11 +5,15 @@ pose every 1/30 s and hands it over with ``ik.set_target(pose, stamp=t)``; the l
 ``ik.step()`` every millisecond and never waits for the policy. The controller follows the
 samples' smooth interpolation one sample period late (qpik.target_stream).
 
-    python examples/policy_30hz.py [--robot fr3] [--duration 6] [--sim-time]
+    python examples/policy_30hz.py [--robot fr3] [--duration 6] [--fast] [--wall-clock]
 
-``--sim-time`` runs as fast as the machine allows, the policy on the controller's clock;
-by default both run in real time. Prints the validator's verdict, the error against the
-path one period late and what the stream saw.
+The loop is paced to real time (``--fast``: as fast as the machine allows) and the policy
+stamps its samples with the controller's clock ``ik.time``, which is what a real robot's
+loop is. ``--wall-clock`` stamps with ``time.monotonic`` instead: that only works if the
+simulated loop keeps up with real time — on a loaded machine it falls behind, the two clocks
+drift apart by percent, and the offset estimate (which follows only slow drift) cannot
+follow. Prints the validator's verdict, the error against the path one period late and what
+the stream saw.
 """
 
 from __future__ import annotations
@@ -30,7 +34,8 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--robot", default="fr3")
     parser.add_argument("--duration", type=float, default=6.0, help="s of policy output (path: duration − 0.5 s)")
-    parser.add_argument("--sim-time", action="store_true", help="not real time: the policy runs on the controller's clock")
+    parser.add_argument("--fast", action="store_true", help="do not pace the loop to real time")
+    parser.add_argument("--wall-clock", action="store_true", help="stamp with time.monotonic, not ik.time")
     args = parser.parse_args()
     robot = qpik.Robot.load(args.robot)
     q0 = home_configuration(robot)
@@ -45,10 +50,9 @@ def main() -> int:
             start.append(t)
         return ramped_figure_eight_at(center, t - start[0], duration=path_duration)
 
-    clock = (lambda: ik.time) if args.sim_time else None
-    thread = PolicyThread(ik, policy, RATE, **({} if clock is None else {"clock": clock}))
+    thread = PolicyThread(ik, policy, RATE, **({} if args.wall_clock else {"clock": lambda: ik.time}))
     with thread:
-        result = run_simulated(ik, sim, args.duration, realtime=not args.sim_time)
+        result = run_simulated(ik, sim, args.duration, realtime=not args.fast)
     report = qpik.check_trajectory(robot, result.commands, q0)
     position, _ = robot.kinematics.fk_many(result.commands, robot.ee_frame)
     t = np.arange(1, len(position) + 1) * ik.dt
@@ -59,7 +63,7 @@ def main() -> int:
     print(f"{thread.samples} policy samples at {RATE:g} Hz; the stream saw {counts.new} new, period "
           f"{1e3 * ik.stream.period:.1f} ms, delay {1e3 * ik.stream.delay:.1f} ms, {counts.stops} stop segments")
     print(f"error against the path one period late: median {1e3 * np.median(error):.2f} mm, "
-          f"max {1e3 * error.max():.2f} mm (real-time runs include the thread's scheduling jitter)")
+          f"max {1e3 * error.max():.2f} mm (includes the thread's scheduling jitter)")
     print(f"validator: {'accepted' if report.ok else 'REJECTED'}; at rest: {result.at_rest}")
     if thread.error is not None:
         print(f"policy failed: {thread.error!r}")

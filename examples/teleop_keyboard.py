@@ -2,9 +2,10 @@
 
     w/s: +x/−x   a/d: +y/−y   r/f: +z/−z   (0.1 m/s while a key repeats), space: hold, q: quit
 
-A thread reads the keyboard (raw terminal, non-blocking) and every 20 ms moves the target
-pose by the keys seen since and sends it with ``ik.set_target(pose, stamp=t)``; the 1 kHz
-loop runs in real time meanwhile and never waits for it. Without a terminal (CI, a pipe) a
+A thread reads the keyboard (raw terminal, non-blocking) and every 20 ms (of the
+controller's clock) moves the target pose by the keys seen since and sends it with
+``ik.set_target(pose, stamp=t)``; the 1 kHz loop runs in real time meanwhile and never
+waits for it. Without a terminal (CI, a pipe) a
 scripted sequence of key presses plays instead, so the example also runs headless:
 
     python examples/teleop_keyboard.py [--robot fr3] [--duration 8] [--script "dddd....wwww"]
@@ -90,7 +91,9 @@ def main() -> int:
 
     if keys.script is None:
         print("w/s a/d r/f move the flange (x, y, z), q quits", flush=True)
-    with keys.terminal(), PolicyThread(ik, teleop, RATE) as thread:
+    # stamps on the controller's clock (a real robot's loop is real time; this simulated one
+    # may fall behind on a loaded machine, and the stream follows only slow clock drift)
+    with keys.terminal(), PolicyThread(ik, teleop, RATE, clock=lambda: ik.time) as thread:
         start = time.monotonic()
         result = run_simulated(ik, sim, args.duration, realtime=True,
                                on_tick=lambda k, cmd: keys.quit and ik.stop())

@@ -48,7 +48,7 @@ sampled symmetrically, where v = 0 puts a jerk spike into a 100 Hz stream.) Why 
 * the output is C² by construction (every segment starts from the exact current state), so
   its jerk is bounded (a quintic's) and the reference follows it locked, without lag;
 * it passes through every sample at the delay D; in between, its error against the path is
-  that of the knot derivatives (O(T³·x⁗) for v, O(T²·x⁗) for a): 0.05 mm median at 10 Hz on
+  that of the knot derivatives (O(T³·x⁗) for v, O(T²·x⁗) for a): 0.04 mm median at 10 Hz on
   the 0.4 m/s figure-eight of ``benchmarks/stamped_streams.py``, µm at 30 and 100 Hz. A
   quadratic over three samples was measured first: its acceleration error O(T·x''') doubled
   the figure-eight's peak acceleration at 10 Hz and made its jerk 10× the path's;
@@ -76,8 +76,10 @@ at directly, as an unstamped target would be: the reference shapes that jump).
 reaches sample k at its velocity v_k at the very moment the next sample is due, so if the
 stream dies *while moving*, stopping on sample k means braking past it and coming back: the
 overshoot is that of the stop segment, ~0.1·v_k·τ_stop. Only more delay (a lookahead at least
-the braking time) could avoid it; an axis that came to rest in the samples (equal samples)
-does not overshoot. The interpolation itself never extrapolates beyond the last sample.
+the braking time) could avoid it. The same holds for a caller that stops abruptly (the same
+pose repeated right after moving fast); a stream that slows to rest in its samples stops on
+its last sample without overshoot. Apart from that brake the output never goes beyond the
+newest sample: nothing is extrapolated.
 
 **Sample bookkeeping.** A stamp equal to the newest one is the same sample handed in again
 (callers at 1 kHz repeat it): ignored; with a *different* pose it is counted as a conflict
