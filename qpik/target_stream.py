@@ -122,15 +122,10 @@ END_TOLERANCE = 1e-9
 CHART_STEP = 1e-3
 #: stop-segment durations tried, shortest first (s)
 STOP_DURATIONS = tuple(0.02 * 1.25**i for i in range(30))  # 20 ms … 13 s
+_STOP_TAUS = np.array(STOP_DURATIONS)
 _U = np.linspace(0.0, 1.0, 41)  # where a segment's acceleration and jerk are checked
 _ACC_BASIS = np.stack([0 * _U, 0 * _U, 2 + 0 * _U, 6 * _U, 12 * _U**2, 20 * _U**3])  # d²/du² of u^i
 _JERK_BASIS = np.stack([0 * _U, 0 * _U, 0 * _U, 6 + 0 * _U, 24 * _U, 60 * _U**2])  # d³/du³ of u^i
-
-
-def _peak_jerk(coeffs: np.ndarray, tau: float) -> np.ndarray:
-    """|x⃛| max per axis (6,) of the quintics ``coeffs`` (6, 6) of duration tau (s); the jerk is
-    quadratic in u, so the 41 samples include its extremes to within 0.1 %."""
-    return np.abs(coeffs @ _JERK_BASIS).max(axis=1) / tau**3
 
 
 class StreamStatus(str, Enum):
@@ -243,12 +238,17 @@ class TargetStream:
         self._stopping = False  # the current segment is a stop segment onto the newest sample
         self._last_arrival = -math.inf
         self._shift: float | None = None  # offset + delay in use (s), slewed towards the estimate
+        self._period: float | None = None
 
     # ------------------------------------------------------------------ estimates
     @property
     def period(self) -> float | None:
         """Median stamp interval (s) of the current stream, None before its second sample;
-        intervals of DROP_INTERVAL × the lower quartile or more (dropped samples) left out."""
+        intervals of DROP_INTERVAL × the lower quartile or more (dropped samples) left out.
+        Computed once per new sample (the 1 ms tick reads it)."""
+        return self._period
+
+    def _estimate_period(self) -> float | None:
         if len(self._stamps) < 2:
             return None
         intervals = np.diff(np.asarray(self._stamps))
@@ -329,6 +329,7 @@ class TargetStream:
         self._poses.append(pose)
         self._lags.append(now - s)
         self._last_arrival = now
+        self._period = self._estimate_period()
         self._plan(now)
         return SampleResult.NEW
 
@@ -408,12 +409,14 @@ class TargetStream:
     def _stop_duration(self, dx: np.ndarray, v: np.ndarray, a: np.ndarray) -> float:
         """The shortest duration in STOP_DURATIONS whose stop quintic (from (0, v, a) to rest
         at dx) keeps |ẍ| ≤ stop_acceleration and |x⃛| ≤ stop_jerk on every axis."""
-        for tau in STOP_DURATIONS:
-            c = quintic(np.zeros(6), v, a, dx, np.zeros(6), np.zeros(6), tau)
-            acc = np.abs(c @ _ACC_BASIS).max(axis=1) / tau**2
-            if np.all(acc <= self.stop_acceleration) and np.all(_peak_jerk(c, tau) <= self.stop_jerk):
-                return tau
-        return STOP_DURATIONS[-1]
+        tau = _STOP_TAUS[:, None]  # every candidate at once (one tick, not thirty)
+        V, A = tau * v, tau**2 * a  # the quintic to rest at dx in u = t/τ (see quintic())
+        c3, c4, c5 = 10 * dx - 6 * V - 1.5 * A, -15 * dx + 8 * V + 1.5 * A, 6 * dx - 3 * V - 0.5 * A
+        c = np.stack([np.broadcast_to(A / 2, c3.shape), c3, c4, c5], axis=-1)  # u², u³, u⁴, u⁵ terms (n, 6, 4)
+        acc = np.abs(c @ _ACC_BASIS[2:]).max(axis=-1) / tau**2
+        jerk = np.abs(c @ _JERK_BASIS[2:]).max(axis=-1) / tau**3
+        ok = np.all((acc <= self.stop_acceleration) & (jerk <= self.stop_jerk), axis=1)
+        return float(_STOP_TAUS[np.argmax(ok)]) if ok.any() else STOP_DURATIONS[-1]
 
     def target(self, now: float) -> np.ndarray | None:
         """The pose (4×4) to aim at at controller time ``now``; None before the first sample."""
