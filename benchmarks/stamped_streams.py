@@ -16,7 +16,8 @@ every tick). Variants of the stream:
 Measured on the commands (what the robot is sent; flange by FK): the error against the path
 delayed by one sample period, ``|p(t) − path(t − 1/f)|`` (median and max over the whole
 run), and the median against the path delayed by the delay the stream ended up using
-(period + jitter margin, :mod:`qpik.target_stream`: the interpolation's own error); the speed along the path in the constant-pace part (1.2–4.3 s) as the ratio of the
+(period + jitter margin, :mod:`qpik.target_stream`: the interpolation's own error); the
+speed along the path in the constant-pace part (1.2–4.3 s) as the ratio of the
 arm's speed to the delayed path's, its minimum (a stop-and-go stream dips towards 0) and the
 amplitude of its spectrum at the sample rate relative to its mean (speed ripple at f, %);
 the validator's verdict on the commands (stop to rest included); the delay the stream used
@@ -115,7 +116,8 @@ def run(robot: Robot, rate: float, variant: str, limits: ReferenceLimits | None,
             "error_median_mm": 1e3 * float(np.median(error)), "error_max_mm": 1e3 * float(error.max()),
             "own_delay_error_median_mm": 1e3 * float(np.median(own_error)),
             "speed_ratio_min": float(ratio.min()), "ripple_pct": 100 * float(ripple),
-            "accepted": bool(report.ok), "delay_ms": math.nan if delay is None or variant == "staircase" else 1e3 * delay,
+            "accepted": bool(report.ok),
+            "delay_ms": math.nan if delay is None or variant == "staircase" else 1e3 * delay,
             "stops": ik.stream.counts.stops, "t": t, "speed": speed, "path_speed": path_speed}
 
 

@@ -128,6 +128,15 @@ _ACC_BASIS = np.stack([0 * _U, 0 * _U, 2 + 0 * _U, 6 * _U, 12 * _U**2, 20 * _U**
 _JERK_BASIS = np.stack([0 * _U, 0 * _U, 0 * _U, 6 + 0 * _U, 24 * _U, 60 * _U**2])  # d³/du³ of u^i
 
 
+def _quantile(x: np.ndarray, q: float) -> float:
+    """The q-quantile of x, linearly interpolated between order statistics (numpy's default
+    percentile, without its overhead: this runs on the 1 ms tick)."""
+    x = np.sort(x)
+    h = (len(x) - 1) * q
+    i = int(h)
+    return float(x[i] if i + 1 >= len(x) else x[i] + (h - i) * (x[i + 1] - x[i]))
+
+
 class StreamStatus(str, Enum):
     WAITING = "waiting"  # no sample yet
     FOLLOWING = "following"  # rendering the interpolation, the next sample not yet due
@@ -189,17 +198,21 @@ class _Segment:
         return out
 
 
+#: the quintic's coefficients (of u⁰ … u⁵) from [x0, τ·v0, τ²·a0, x1, τ·v1, τ²·a1] (quintic Hermite basis)
+_QUINTIC = np.array([[1, 0, 0, 0, 0, 0], [0, 1, 0, 0, 0, 0], [0, 0, 0.5, 0, 0, 0],
+                     [-10, -6, -1.5, 10, -4, 0.5], [15, 8, 1.5, -15, 7, -1], [-6, -3, -0.5, 6, -3, 0.5]])
+
+
 def quintic(x0, v0, a0, x1, v1, a1, tau: float) -> np.ndarray:
     """Coefficients (n, 6) in u = t/τ of the quintics with value, velocity and acceleration
     (x0, v0, a0) at u = 0 and (x1, v1, a1) at u = 1 (per-second derivatives, arrays (n,))."""
-    x0, x1 = np.asarray(x0, dtype=float), np.asarray(x1, dtype=float)
-    d = x1 - x0
-    V0, V1 = tau * np.asarray(v0, dtype=float), tau * np.asarray(v1, dtype=float)
-    A0, A1 = tau * tau * np.asarray(a0, dtype=float), tau * tau * np.asarray(a1, dtype=float)
-    return np.stack([x0, V0, A0 / 2,
-                     10 * d - 6 * V0 - 4 * V1 - 1.5 * A0 + 0.5 * A1,
-                     -15 * d + 8 * V0 + 7 * V1 + 1.5 * A0 - A1,
-                     6 * d - 3 * V0 - 3 * V1 - 0.5 * A0 + 0.5 * A1], axis=1)
+    ends = np.array([x0, v0, a0, x1, v1, a1], dtype=float) * _tau_powers(tau)
+    return (_QUINTIC @ ends).T
+
+
+def _tau_powers(tau: float) -> np.ndarray:
+    """The column of powers of τ that quintic() scales its end conditions by."""
+    return np.array([[1.0], [tau], [tau * tau], [1.0], [tau], [tau * tau]])
 
 
 def knot_derivatives(stamps: np.ndarray, values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -252,7 +265,7 @@ class TargetStream:
         if len(self._stamps) < 2:
             return None
         intervals = np.diff(np.asarray(self._stamps))
-        return float(np.median(intervals[intervals < DROP_INTERVAL * np.percentile(intervals, 25)]))
+        return _quantile(intervals[intervals < DROP_INTERVAL * _quantile(intervals, 0.25)], 0.5)
 
     @property
     def delay(self) -> float | None:
@@ -267,7 +280,7 @@ class TargetStream:
         lags, intervals = np.asarray(self._lags), np.diff(np.asarray(self._stamps))
         excess = (lags[1:] - lags.min()) + intervals - period  # how much later than one period after the previous
         excess = excess[intervals < DROP_INTERVAL * period]  # a dropped sample is handled as late, not waited for
-        return period + (max(0.0, float(np.percentile(excess, JITTER_PERCENTILE))) if excess.size else 0.0)
+        return period + (max(0.0, _quantile(excess, JITTER_PERCENTILE / 100)) if excess.size else 0.0)
 
     @property
     def offset(self) -> float | None:
