@@ -259,13 +259,16 @@ class StreamingIK:
 
     def _stream_target(self, sample, stamp, reasons: list[str]):
         """Feed a stamped sample to ``self.stream``; returns (the pose to aim at now, the stream
-        status). A rejected sample is passed on so that the status says ``invalid_target``."""
+        status). A rejected sample is dropped and the interpolation goes on; before the first
+        good one there is none, and the sample is passed on so that the status says
+        ``invalid_target``."""
         result = self.stream.push(sample, stamp, self._time)
         target = self.stream.target(self._time)
-        if result == SampleResult.REJECTED:
-            reasons.append("stamped sample rejected (invalid pose or stamp)")
+        if target is None:
             return sample, self.stream.status(self._time).value
-        if result in (SampleResult.OUT_OF_ORDER, SampleResult.CONFLICT):
+        if result == SampleResult.REJECTED:
+            reasons.append("stamped sample rejected (invalid pose or stamp); dropped")
+        elif result in (SampleResult.OUT_OF_ORDER, SampleResult.CONFLICT):
             reasons.append(f"stamped sample dropped ({result.value}: stamp {float(stamp):.6f} s)")
         status = self.stream.status(self._time)
         if status != StreamStatus.FOLLOWING:

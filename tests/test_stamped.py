@@ -246,16 +246,19 @@ def test_a_rejected_stamped_sample_is_reported_and_the_motion_goes_on(fr3):
     q0 = home_configuration(fr3)
     ik = StreamingIK(fr3, q0)
     center = home_pose(fr3)
-    reasons = []
+    cmds = []
+    bad = ik.step(np.full((4, 4), np.nan), stamp=0.0)  # before any good sample: rejected like an unstamped one
+    assert bad.status == Status.INVALID_TARGET
     for k in range(1, 400):
         s = math.floor(k * DT * 30) / 30
         pose = ramped_figure_eight_at(center, s)
         if 200 <= k < 210:
             pose = pose.copy()
             pose[0, 3] = np.nan
-        reasons.append(ik.step(pose, stamp=s + (0.001 if 200 <= k < 210 else 0.0)).reason)
-    assert all("rejected" in r for r in reasons[199:209]) and "rejected" not in reasons[220]
-    assert ik.stream.counts.rejected == 10
+        cmds.append(ik.step(pose, stamp=s + (0.001 if 200 <= k < 210 else 0.0)))
+    assert all("rejected" in c.reason and c.status != Status.INVALID_TARGET for c in cmds[199:209])
+    assert "rejected" not in cmds[220].reason and ik.stream.counts.rejected == 11
+    assert all(c.status == Status.TRACKING for c in cmds[150:399])  # the motion went on, on target
 
 
 def test_set_target_from_another_thread_is_never_torn(fr3):
