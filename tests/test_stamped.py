@@ -345,3 +345,51 @@ def test_the_bridge_is_driven_by_a_policy_thread(fr3):
     np.testing.assert_allclose(final[:3, 3], threads[0].policy(10.0)[:3, 3], atol=1e-4)
     with pytest.raises(ValueError, match="stop_requested"):
         run_path("172.16.0.2", None, None, fr3, franka=fake)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_random_irregular_stamped_streams_are_accepted_and_end_at_rest(robot, seed):
+    """Random rate (10–100 Hz), stamp jitter, latency bursts, drops, a few invalid samples and
+    a stream that dies at a random moment, on a random smooth path with rotation: every
+    command sequence is accepted and ends at rest."""
+    rng = np.random.default_rng(100 + seed)
+    q0 = home_configuration(robot)
+    center = home_pose(robot)
+    ik = StreamingIK(robot, q0)
+    rate = rng.uniform(10, 100)
+    n = int(2.0 * rate)
+    stamps = np.arange(n) / rate + rng.uniform(-0.2, 0.2, n) / rate * rng.random()
+    stamps = np.sort(stamps)
+    arrivals = np.maximum.accumulate(stamps + rng.exponential(0.003, n) + (rng.random(n) < 0.1) * rng.uniform(0, 0.05, n))
+    keep = rng.random(n) > rng.uniform(0, 0.2)
+    amp, freq = rng.uniform(-0.08, 0.08, 6), rng.uniform(0.2, 1.0, 6)
+    amp[3:] *= 3  # rad
+
+    def pose(t):
+        T = center.copy()
+        x = amp * np.sin(2 * np.pi * freq * t) * min(1.0, t)
+        T[:3, 3] += x[:3]
+        T[:3, :3] = so3_exp(x[3:]) @ center[:3, :3]
+        return T
+
+    dies = rng.uniform(0.8, 2.0)
+    commands, i = [], -1
+    for k in range(1, 2600):
+        now = k * DT
+        while i + 1 < n and arrivals[i + 1] <= now and stamps[i + 1] < dies:
+            i += 1
+        if i < 0 or not keep[i]:
+            cmd = ik.step(pose(0.0) if i < 0 else pose(stamps[i - 1] if i else 0.0), stamp=stamps[max(i - 1, 0)])
+        else:
+            sample = pose(stamps[i])
+            if rng.random() < 0.002:
+                sample[1, 1] = 2.0  # not a rotation: rejected, dropped
+            cmd = ik.step(sample, stamp=stamps[i])
+        commands.append(cmd.q)
+    assert cmd.stream == "stale"
+    ik.stop()
+    while not ik.at_rest:
+        commands.append(ik.step().q)
+    commands += [commands[-1]] * 2
+    report = check_trajectory(robot, np.array(commands), q0)
+    assert report.ok, report.table()
