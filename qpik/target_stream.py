@@ -75,8 +75,15 @@ at directly, as an unstamped target would be: the reference shapes that jump).
 **What it cannot do** (physics, not a tuning choice): with one period of delay the output
 reaches sample k at its velocity v_k at the very moment the next sample is due, so if the
 stream dies *while moving*, stopping on sample k means braking past it and coming back: the
-overshoot is that of the stop segment, ~0.1·v_k·τ_stop. Only more delay (a lookahead at least
-the braking time) could avoid it. The same holds for a caller that stops abruptly (the same
+overshoot is that of the stop segment, ~0.1·v_k·τ_stop. Only more delay avoids it:
+``lookahead`` (s, default 0) adds that much to the schedule and starts the stop segment as
+soon as the next sample is overdue, ``lookahead`` before the output would reach the newest
+one; if a stop within the stop bounds that never passes the newest sample exists in that
+distance, it is the one taken (lookahead ≥ the braking time: no overshoot). The stop runs
+straight (per axis) from where the output is to the newest sample, so a lookahead much
+longer than the braking time cuts the path's corner, and on a curved path an axis can then
+pass the sample again (FR3 figure-eight at 0.4 m/s, default reference limits: 74 mm past
+it without lookahead, 0 with 0.3 or 0.5 s, 62 mm with 0.8 s). The same holds for a caller that stops abruptly (the same
 pose repeated right after moving fast); a stream that slows to rest in its samples stops on
 its last sample without overshoot. Apart from that brake the output never goes beyond the
 newest sample: nothing is extrapolated.
@@ -124,6 +131,7 @@ CHART_STEP = 1e-3
 STOP_DURATIONS = tuple(0.02 * 1.25**i for i in range(30))  # 20 ms … 13 s
 _STOP_TAUS = np.array(STOP_DURATIONS)
 _U = np.linspace(0.0, 1.0, 41)  # where a segment's acceleration and jerk are checked
+_POS_BASIS = np.stack([_U**i for i in range(6)])  # u^i
 _ACC_BASIS = np.stack([0 * _U, 0 * _U, 2 + 0 * _U, 6 * _U, 12 * _U**2, 20 * _U**3])  # d²/du² of u^i
 _JERK_BASIS = np.stack([0 * _U, 0 * _U, 0 * _U, 6 + 0 * _U, 24 * _U, 60 * _U**2])  # d³/du³ of u^i
 
@@ -233,13 +241,17 @@ class TargetStream:
     stop segment ([m, m, m, rad, rad, rad] per s², s³), ``window`` samples for the offset and
     rate estimates. All times are seconds; ``now`` is the controller's clock."""
 
-    def __init__(self, stop_acceleration, stop_jerk, stale_timeout: float = STALE_TIMEOUT, window: int = WINDOW):
+    def __init__(self, stop_acceleration, stop_jerk, stale_timeout: float = STALE_TIMEOUT, window: int = WINDOW,
+                 lookahead: float = 0.0):
         self.stop_acceleration = np.broadcast_to(np.asarray(stop_acceleration, dtype=float), (6,)).copy()
         self.stop_jerk = np.broadcast_to(np.asarray(stop_jerk, dtype=float), (6,)).copy()
         if not (np.all(self.stop_acceleration > 0) and np.all(self.stop_jerk > 0)):
             raise ValueError("stop_acceleration and stop_jerk must be positive")
         if window < 3:
             raise ValueError(f"window must be at least 3 samples, got {window}")
+        if not (math.isfinite(lookahead) and lookahead >= 0):
+            raise ValueError(f"lookahead must be a non-negative number of seconds, got {lookahead!r}")
+        self.lookahead = lookahead
         self.stale_timeout = stale_timeout
         self.window = window
         self.counts = StreamCounts()
@@ -366,7 +378,8 @@ class TargetStream:
         stamps = np.asarray(self._stamps)[-KNOT_SAMPLES:]
         values = np.array([np.r_[P[:3, 3], so3_log(P[:3, :3] @ anchor.T)] for P in list(self._poses)[-KNOT_SAMPLES:]])
         v1, a1 = knot_derivatives(stamps, values)
-        shift = min(self._lags) + self._delay_estimate()  # controller time − stamp at which samples are reached
+        # controller time − stamp at which samples are reached
+        shift = min(self._lags) + self._delay_estimate() + self.lookahead
         if self._shift is None:
             self._shift = shift
         else:  # slewed: moving the segment's end by δ moves it by v·δ: ≈ 60·v·δ/T³ of jerk
@@ -407,29 +420,41 @@ class TargetStream:
 
     # ------------------------------------------------------------------ target out
     def _advance(self, now: float) -> _Segment:
-        """The segment active at ``now``: past the end of a segment to the newest sample, the
-        stop segment onto it (from the exact end state)."""
+        """The segment active at ``now``: once the next sample is overdue (``lookahead`` before
+        the end of the segment to the newest one), the stop segment onto the newest sample,
+        from the exact state of that moment."""
         seg = self._segment
-        if not self._stopping and now > seg.end + END_TOLERANCE:
+        due = max(seg.t0, seg.end - self.lookahead)
+        if not self._stopping and now > due + END_TOLERANCE:
             self.counts.stops += 1
-            x, v, a = seg.derivatives(seg.end)
-            tau = self._stop_duration(np.zeros(6), v, a)
-            self._segment = seg = _Segment(seg.end, tau, quintic(x, v, a, x, np.zeros(6), np.zeros(6), tau),
+            x, v, a = seg.derivatives(due)
+            last = seg.derivatives(seg.end)[0]
+            tau = self._stop_duration(last - x, v, a)
+            self._segment = seg = _Segment(due, tau, quintic(x, v, a, last, np.zeros(6), np.zeros(6), tau),
                                            seg.anchor)
             self._stopping = True
         return seg
 
     def _stop_duration(self, dx: np.ndarray, v: np.ndarray, a: np.ndarray) -> float:
         """The shortest duration in STOP_DURATIONS whose stop quintic (from (0, v, a) to rest
-        at dx) keeps |ẍ| ≤ stop_acceleration and |x⃛| ≤ stop_jerk on every axis."""
+        at dx) keeps |ẍ| ≤ max(stop_acceleration, |a|) and |x⃛| ≤ stop_jerk on every axis and,
+        if one such duration allows it, never passes dx on an axis where dx ≠ 0 (no
+        overshoot); if none keeps the bounds, the one closest to them."""
         tau = _STOP_TAUS[:, None]  # every candidate at once (one tick, not thirty)
         V, A = tau * v, tau**2 * a  # the quintic to rest at dx in u = t/τ (see quintic())
         c3, c4, c5 = 10 * dx - 6 * V - 1.5 * A, -15 * dx + 8 * V + 1.5 * A, 6 * dx - 3 * V - 0.5 * A
         c = np.stack([np.broadcast_to(A / 2, c3.shape), c3, c4, c5], axis=-1)  # u², u³, u⁴, u⁵ terms (n, 6, 4)
         acc = np.abs(c @ _ACC_BASIS[2:]).max(axis=-1) / tau**2
         jerk = np.abs(c @ _JERK_BASIS[2:]).max(axis=-1) / tau**3
-        ok = np.all((acc <= self.stop_acceleration) & (jerk <= self.stop_jerk), axis=1)
-        return float(_STOP_TAUS[np.argmax(ok)]) if ok.any() else STOP_DURATIONS[-1]
+        # the bound, or the acceleration it starts with if that is larger (a path faster than the bound)
+        ratio = np.maximum(acc / np.maximum(self.stop_acceleration, np.abs(a)), jerk / self.stop_jerk).max(axis=1)
+        ok = ratio <= 1.0 + 1e-9
+        x = np.broadcast_to(V, c3.shape)[..., None] * _U + c @ _POS_BASIS[2:]  # (n, 6, points)
+        side = np.sign(dx)[:, None]
+        short = np.all(((x - dx[:, None]) * side <= 1e-12) | (side == 0), axis=(1, 2))  # never beyond dx
+        if (ok & short).any():
+            ok = ok & short
+        return float(_STOP_TAUS[np.argmax(ok)] if ok.any() else _STOP_TAUS[np.argmin(ratio)])
 
     def target(self, now: float) -> np.ndarray | None:
         """The pose (4×4) to aim at at controller time ``now``; None before the first sample."""

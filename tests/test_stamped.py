@@ -124,6 +124,42 @@ def test_a_stream_that_dies_while_moving_ends_on_its_last_sample_at_rest_within_
     assert stream.status(3.0) == StreamStatus.STALE and "stale" in stream.reason(3.0)
 
 
+def _beyond_last_sample(out, last, k_stop):
+    """How far (m) the output went past the last sample's position, per axis in the direction
+    it was approaching it, from tick k_stop (the stop segment's start) on."""
+    p = np.array([T[:3, 3] for T in out])
+    d, v = last - p[k_stop - 1], p[k_stop - 1] - p[k_stop - 2]
+    side = np.where(np.abs(d) > 1e-12, np.sign(d), np.sign(v))
+    return float(((p[k_stop:] - last) * side).max())
+
+
+@pytest.mark.parametrize("lookahead", [0.0, 0.2])
+def test_a_lookahead_lets_a_dying_stream_stop_on_its_last_sample_without_overshoot(lookahead):
+    stamps = np.arange(0.0, 0.5, 1 / 30)
+    stream = TargetStream(ACC, JERK, lookahead=lookahead)
+    out, k_stop = [], None
+    for k in range(2500):
+        now = k * DT
+        i = int(np.searchsorted(stamps, now + 1e-12, side="right"))
+        if i:
+            stream.push(moving_pose(stamps[i - 1]), stamps[i - 1], now)
+        stops = stream.counts.stops
+        out.append(stream.target(now))
+        if k_stop is None and i == len(stamps) and stream.counts.stops > stops:
+            k_stop = k
+    last = moving_pose(stamps[-1])
+    beyond = _beyond_last_sample(out, last[:3, 3], k_stop)
+    if lookahead:
+        assert beyond < 1e-9  # the brake fits in the lookahead: never past the last sample
+        assert stream.delay == pytest.approx(1 / 30 + lookahead, abs=2e-3)
+    else:
+        assert beyond > 1e-3  # one period of delay: it must brake past it (and come back)
+    np.testing.assert_allclose(out[-1], last, atol=1e-12)
+    (v, w), (a, al), (j, jl) = differences(out[k_stop:])
+    np.testing.assert_array_less(np.abs(a).max(axis=0), ACC[:3] * 1.001)
+    np.testing.assert_array_less(np.abs(j).max(axis=0), JERK[:3] * 1.001)
+
+
 def test_repeated_conflicting_out_of_order_and_invalid_samples_are_dropped_and_counted():
     stream = TargetStream(ACC, JERK)
     clean = TargetStream(ACC, JERK)
@@ -174,6 +210,8 @@ def test_bad_stream_parameters_raise():
         TargetStream(np.zeros(6), JERK)
     with pytest.raises(ValueError, match="window"):
         TargetStream(ACC, JERK, window=2)
+    with pytest.raises(ValueError, match="lookahead"):
+        TargetStream(ACC, JERK, lookahead=-0.1)
 
 
 # ---------------------------------------------------------------------------- through StreamingIK
@@ -222,6 +260,31 @@ def test_a_stream_that_dies_brings_the_arm_to_rest_on_the_last_sample_within_eve
     assert np.linalg.norm(final[:3, 3] - last[:3, 3]) < 1e-4
     assert cmds[5990].status in (Status.TRACKING, Status.LIMITED)
     assert np.abs(commands[5900] - commands[5990]).max() < 1e-9  # at rest long before the end
+
+
+def test_with_a_lookahead_the_arm_stops_on_the_last_sample_of_a_dying_stream(fr3):
+    """FR3, default reference limits, the figure-eight at 30 Hz dies at 2 s (0.3 m/s):
+    with ik.stream.lookahead = 0.5 s the commanded flange never passes the last sample."""
+    q0 = home_configuration(fr3)
+    ik = StreamingIK(fr3, q0)
+    ik.stream.lookahead = 0.5
+    center = home_pose(fr3)
+    out, commands, k_stop = [], [], None
+    for k in range(1, 4000):
+        s = min(math.floor(k * DT * 30 + 1e-9) / 30, 2.0)
+        stops = ik.stream.counts.stops
+        commands.append(ik.step(ramped_figure_eight_at(center, s, duration=5.5), stamp=s).q)
+        out.append(fr3.kinematics.fk(commands[-1], fr3.ee_frame))
+        if k_stop is None and s == 2.0 and ik.stream.counts.stops > stops:
+            k_stop = k - 1
+    last = ramped_figure_eight_at(center, 2.0, duration=5.5)[:3, 3]
+    assert _beyond_last_sample(out, last, k_stop) < 1e-5
+    assert np.linalg.norm(out[-1][:3, 3] - last) < 1e-6
+    ik.stop()
+    while not ik.at_rest:
+        commands.append(ik.step().q)
+    report = check_trajectory(fr3, np.array(commands + [commands[-1]] * 2), q0)
+    assert report.ok, report.table()
 
 
 def test_step_without_stamps_is_unchanged_and_set_target_equals_passing_the_target(fr3):
