@@ -105,7 +105,8 @@ class CartesianMotionLimit(mink.Limit):
         F, c_lo, c_hi = self.rows.bounds(h.cartesian, h.robot.fk(q0, h.frame))
         FJ = F @ J
         shift = FJ @ free  # the rows bound F J Δ, with Δ = Δq − f
-        scale = 1.0 / (self.rows.jerk * dt**3)  # rows in units of one tick of the jerk limit
-        G = np.zeros((12, configuration.nv))
-        G[:6, :7], G[6:, :7] = scale[:, None] * FJ, -scale[:, None] * FJ
+        scale = 1.0 / (np.tile(self.rows.jerk, 2) * dt**3)  # rows in units of one tick of the jerk limit
+        G = np.zeros((2 * len(c_lo), configuration.nv))
+        rows = len(c_lo)
+        G[:rows, :7], G[rows:, :7] = scale[:, None] * FJ, -scale[:, None] * FJ
         return mink.Constraint(G=G, h=np.concatenate([(c_hi + shift) * scale, -(c_lo + shift) * scale]))

@@ -8,7 +8,7 @@ posture proposal Δ_des::
 
     minimise  ‖W (J S x − e)‖² + w_p ‖S x − Δ_des‖² + w_t ‖t‖²         (all divided by s̄²)
     subject to  x_lo ≤ x ≤ x_hi                      joint intervals (limits/joint.py)
-                c_lo ≤ Fᵀ J S x ≤ c_hi               Cartesian rows in their row frames (limits/cartesian.py)
+                c_lo ≤ F J S x ≤ c_hi                Cartesian rows (limits/cartesian.py, 12)
                 τ_lo ≤ (M/dt²) S x − t ≤ τ_hi        torque rows (limits/torque.py)
 
 ``DaqpTickSolver`` (the default) calls DAQP's dual active-set method directly: exact on these
@@ -145,13 +145,16 @@ def fill_tick_problem(P, q, A, lo, hi, J, Jc, e, W, S, s_ref, damping, delta_des
     """Write this tick's values into the preallocated arrays (module doc; n = 7 joints):
 
     P[:n,:n] = ((W J S)ᵀ (W J S) + diag(d S²)) / s̄²,  q[:n] = −((W J S)ᵀ W e + d S Δ_des) / s̄²,
-    A[n:n+6,:n] = Jc S / s̄ with bounds c/s̄ (Jc: the Cartesian rows' Jacobian in their row
-    frames), box rows bounds Δ/S, torque rows (M/dt²) S / rate."""
+    A[n:n+rows,:n] = Jc S / s̄ with bounds c/s̄ (Jc: the Cartesian rows' Jacobian, rows =
+    CARTESIAN_ROWS), box rows bounds Δ/S, torque rows (M/dt²) S / rate."""
     n = S.shape[0]
+    rows = Jc.shape[0]
     WJS = np.empty((6, n))
     for r in range(6):
         for c in range(n):
             WJS[r, c] = W[r] * J[r, c] * S[c]
+    for r in range(rows):
+        for c in range(n):
             A[n + r, c] = Jc[r, c] * S[c] / s_ref
         lo[n + r], hi[n + r] = c_lo[r] / s_ref, c_hi[r] / s_ref
     inv = 1.0 / (s_ref * s_ref)
@@ -171,8 +174,8 @@ def fill_tick_problem(P, q, A, lo, hi, J, Jc, e, W, S, s_ref, damping, delta_des
     if enforce_torque:
         for r in range(n):
             for c in range(n):
-                A[n + 6 + r, c] = torque_rows[r, c] * S[c] / rate_scale[r]
-            lo[n + 6 + r], hi[n + 6 + r] = t_lo[r] / rate_scale[r], t_hi[r] / rate_scale[r]
+                A[n + rows + r, c] = torque_rows[r, c] * S[c] / rate_scale[r]
+            lo[n + rows + r], hi[n + rows + r] = t_lo[r] / rate_scale[r], t_hi[r] / rate_scale[r]
 
 
 @numba.njit(cache=True)

@@ -34,6 +34,7 @@ import numpy as np
 
 from qpik import tick_kernel as tk
 from qpik.geometry import pose_problem
+from qpik.limits.cartesian import CARTESIAN_ROWS as C
 from qpik.limits.cartesian import CartesianHistory, CartesianRows
 from qpik.limits.joint import ELBOW_JOINT, ENVELOPE_GRID, JointMotionBounds, JointState
 from qpik.qp import INFINITY, TickProblem, make_solver
@@ -152,8 +153,8 @@ class StreamingIK:
                                                 envelope_deceleration_fraction=RESERVE,
                                                 envelope_jerk_fraction=RESERVE)
         self.scale = self.bounds.jerk * dt**3  # rad per unit of x
-        self.solver = make_solver(solver, 2 * N, N + 6 + N, N)
-        self.backup_solver = make_solver("osqp" if solver == "daqp" else "daqp", 2 * N, N + 6 + N, N)
+        self.solver = make_solver(solver, 2 * N, N + C + N, N)
+        self.backup_solver = make_solver("osqp" if solver == "daqp" else "daqp", 2 * N, N + C + N, N)
         self.state = JointState(q_start.copy(), np.zeros(N), np.zeros(N))
         pose = self.kin.fk(q_start, self.frame)
         self.history = CartesianHistory(pose)
@@ -301,7 +302,7 @@ class StreamingIK:
         weight ``weights.cartesian_slack`` ‖s‖². Only the joint intervals stay hard, and they
         are never empty, so this is feasible whenever the stopping envelope and the Cartesian
         rows contradict each other (e.g. a joint braking at its position limit)."""
-        n, m = 2 * N, N + 6 + N
+        n, m = 2 * N, N + C + N
         P, qv, A = self._relaxed_P, self._relaxed_q, self._relaxed_A
         P[:n, :n], qv[:n], A[:, :n] = self._P, self._qv, self._A
         sol = self._relaxed_solver.solve(TickProblem(P, qv, A, self._lo, self._hi))
@@ -384,23 +385,23 @@ class StreamingIK:
 
     def _allocate_problem(self) -> None:
         """The QP arrays and tick buffers, reused every tick; the constant blocks are filled once."""
-        m = N + 6 + N
+        m = N + C + N
         self._P = np.zeros((2 * N, 2 * N))
         self._P[N:, N:] = np.eye(N) * self.weights.torque_slack / 1e2
         self._qv = np.zeros(2 * N)
         self._A = np.zeros((m, 2 * N))
         self._A[:N, :N] = np.eye(N)
-        self._A[N + 6:, N:] = -np.eye(N) if self.enforce_torque else np.eye(N)
+        self._A[N + C:, N:] = -np.eye(N) if self.enforce_torque else np.eye(N)
         self._lo = np.full(m, -INFINITY)
         self._hi = np.full(m, INFINITY)
         self._problem = TickProblem(self._P, self._qv, self._A, self._lo, self._hi)
-        # the fallback QP with soft Cartesian rows: variables [x, t, s], s on rows N…N+5
-        self._relaxed_P = np.zeros((2 * N + 6, 2 * N + 6))
-        self._relaxed_P[2 * N:, 2 * N:] = np.eye(6) * self.weights.cartesian_slack
-        self._relaxed_q = np.zeros(2 * N + 6)
-        self._relaxed_A = np.zeros((m, 2 * N + 6))
-        self._relaxed_A[N:N + 6, 2 * N:] = np.eye(6)
-        self._relaxed_solver = make_solver("daqp", 2 * N + 6, m, N)
+        # the fallback QP with soft Cartesian rows: variables [x, t, s], s on rows N…N+C−1
+        self._relaxed_P = np.zeros((2 * N + C, 2 * N + C))
+        self._relaxed_P[2 * N:, 2 * N:] = np.eye(C) * self.weights.cartesian_slack
+        self._relaxed_q = np.zeros(2 * N + C)
+        self._relaxed_A = np.zeros((m, 2 * N + C))
+        self._relaxed_A[N:N + C, 2 * N:] = np.eye(C)
+        self._relaxed_solver = make_solver("daqp", 2 * N + C, m, N)
         self._reserve_solver = make_solver("daqp", 2 * N, m, N)
         self._q0, self._v0 = np.zeros(N), np.zeros(N)
         self._lower, self._upper = np.zeros(N), np.zeros(N)

@@ -30,7 +30,7 @@ import numba
 import numpy as np
 
 from qpik.geometry import pose_distance, relative_rotation_log
-from qpik.limits.cartesian import _push, _row_bounds, row_frames
+from qpik.limits.cartesian import CARTESIAN_ROWS, _push, _row_bounds, row_frames
 from qpik.limits.kernels import brake_jerk_scalar, joint_box
 from qpik.limits.torque import torque_rows
 from qpik.qp import fill_tick_problem, smallest_singular_value
@@ -134,11 +134,12 @@ def prepare_tick(mode, q, v, a, pose0, J, M, tau_free, torque_prev, target,
     for i in range(n):
         if restricted[i]:
             flags |= RESTRICTED
-    c_lo, c_hi = np.empty(6), np.empty(6)
+    c_lo, c_hi = np.empty(CARTESIAN_ROWS), np.empty(CARTESIAN_ROWS)
     row_frames(hist_velocity, frames)
     _row_bounds(pose0, hist_position, hist_rotation, hist_velocity, hist_acceleration, frames, cartesian[C_VELOCITY],
                 cartesian[C_ACCELERATION], cartesian[C_JERK], dt, c_lo, c_hi)
-    Jc = np.empty((6, n))  # the rows' Jacobian: each group's rows in its row frame, Fᵀ J
+    Jc = np.empty((CARTESIAN_ROWS, n))  # the rows' Jacobian: velocity rows in the row frames (Fᵀ J), then J
+    Jc[6:] = J
     for g in range(2):
         for c in range(3):
             for j in range(n):
@@ -146,7 +147,7 @@ def prepare_tick(mode, q, v, a, pose0, J, M, tau_free, torque_prev, target,
                 for r in range(3):
                     acc += frames[g, r, c] * J[3 * g + r, j]
                 Jc[3 * g + c, j] = acc
-    for i in range(6):
+    for i in range(CARTESIAN_ROWS):
         if c_lo[i] > c_hi[i]:
             flags |= CARTESIAN_CONTRADICT
             c_lo[i] = c_hi[i] = 0.5 * (c_lo[i] + c_hi[i])

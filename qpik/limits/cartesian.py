@@ -10,17 +10,17 @@ so the neglected terms are ~1e-12 m),
     a'   = (v' − v_k)/dt
     jerk = (a' − a_k)/dt
 
-(and the same for ω with log(R₀ R_kᵀ) and J_ω). All three are linear in the same J_p Δ, so
-each axis of a frame F contributes ONE row ``ℓ ≤ (Fᵀ J Δ)_axis ≤ u`` whose bounds intersect
-the velocity, acceleration and jerk bounds.
+(and the same for ω with log(R₀ R_kᵀ) and J_ω). All three are linear in the same J_p Δ: each
+axis gives rows ``ℓ ≤ (Fᵀ J Δ)_axis ≤ u`` in some frame F.
 
 The norm limits ‖v‖ ≤ V, ‖a‖ ≤ A, ‖jerk‖ ≤ J (translation and rotation each) are met through
-boxes inside their balls, in a frame per group whose first axis is the direction of the last
-command's velocity (:func:`row_frames`; kept while the velocity is ~0): the velocity box is
-(0.95, 0.22, 0.22)·V (0.95² + 2·0.22² < 1), so motion along its own direction may use 95 % of
-the speed limit and turn at up to 0.22 V per tick; acceleration and jerk keep the inscribed
-cube (L/√3 per axis, any frame). Every box lies inside its ball whatever the frame, so
-re-aligning it each tick keeps every norm limit. The velocity rows also carry an overshoot cut
+boxes inside their balls. Velocity: in a frame per group whose first axis is the direction
+of the last command's velocity (:func:`row_frames`; kept while the velocity is ~0), the box
+(0.95, 0.22, 0.22)·V (0.95² + 2·0.22² < 1): motion along its own direction may use 95 % of
+the speed limit. Acceleration and jerk: the inscribed cube (L/√3 per axis) in the base frame,
+intersected into one row per axis — kept in the base frame because a cube turned under an
+acceleration that sits in a corner of the old one would contradict the jerk rows. So 12
+rows (:data:`CARTESIAN_ROWS`): 6 velocity rows in the row frames, 6 acceleration/jerk rows. The velocity rows also carry an overshoot cut
 (:func:`_overshoot_cut`): an axis may only accelerate towards its velocity bound as fast as
 the jerk bound can still stop the acceleration before it.
 """
@@ -39,6 +39,7 @@ SQRT3 = np.sqrt(3.0)
 #: the velocity box's half-widths along and across the direction of motion (× the norm limit)
 VELOCITY_ALONG, VELOCITY_ACROSS = 0.95, 0.22
 MOVING = 1e-9  # m/s or rad/s: slower, the row frame of the previous tick is kept
+CARTESIAN_ROWS = 12  # 6 velocity rows in the row frames, 6 acceleration/jerk rows in the base frame
 
 
 class CartesianHistory:
@@ -77,15 +78,15 @@ class CartesianRows:
         self.frames = np.stack([np.eye(3), np.eye(3)])  # row frames (translation, rotation), columns = axes
 
     def bounds(self, history: CartesianHistory, pose0: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(F, lower, upper): the rows ``lower ≤ F J Δ ≤ upper`` (m and rad) given the
-        prediction's pose ``pose0``; F (6×6) = blockdiag of the row frames, transposed."""
-        lower, upper = np.empty(6), np.empty(6)
+        """(F, lower, upper): the rows ``lower ≤ F J Δ ≤ upper`` (m and rad, 12) given the
+        prediction's pose ``pose0``; F (12×6): the row frames transposed, then the identity."""
+        lower, upper = np.empty(CARTESIAN_ROWS), np.empty(CARTESIAN_ROWS)
         row_frames(history.velocity, self.frames)
         _row_bounds(np.ascontiguousarray(pose0, dtype=float), history.position, history.rotation, history.velocity,
                     history.acceleration, self.frames, self.velocity, self.acceleration, self.jerk, self.dt,
                     lower, upper)
-        F = np.zeros((6, 6))
-        F[:3, :3], F[3:, 3:] = self.frames[0].T, self.frames[1].T
+        F = np.zeros((CARTESIAN_ROWS, 6))
+        F[:3, :3], F[3:6, 3:], F[6:] = self.frames[0].T, self.frames[1].T, np.eye(6)
         return F, lower, upper
 
 
@@ -128,29 +129,31 @@ def _push(pose, position, rotation, velocity, acceleration, dt):
 @numba.njit(cache=True)
 def _row_bounds(pose0, position, rotation, base_velocity, base_acceleration, frames, v_max, a_max, j_max, dt, lower,
                 upper):
-    """The module doc's rows: with free = [p₀ − pₖ; log(R₀ Rₖᵀ)], v' = (free + JΔ)/dt,
-    a' = (v' − vₖ)/dt, j' = (a' − aₖ)/dt, each bounded per axis of the row frames (free, vₖ,
-    aₖ expressed in them); intersected into one row on (Fᵀ J Δ)_axis."""
+    """The module doc's rows (12): with free = [p₀ − pₖ; log(R₀ Rₖᵀ)], v' = (free + JΔ)/dt,
+    a' = (v' − vₖ)/dt, j' = (a' − aₖ)/dt. Rows 0–5 bound (Fᵀ J Δ)_axis by the velocity box of
+    the row frames (free and vₖ expressed in them) and its overshoot cut at the jerk every
+    direction is granted (the cube's j_max); rows 6–11 bound (J Δ)_axis by the acceleration and
+    jerk cubes in the base frame, which a rotating frame cannot leave."""
     base_free = np.empty(6)
     base_free[:3] = pose0[:3, 3] - position
     base_free[3:] = relative_rotation_log(pose0[:3, :3], rotation)
-    free, velocity, acceleration = np.empty(6), np.empty(6), np.empty(6)
     for g in range(2):
         for c in range(3):
             i = 3 * g + c
-            free[i] = velocity[i] = acceleration[i] = 0.0
+            free = velocity = 0.0
             for r in range(3):
                 f = frames[g, r, c]
-                free[i] += f * base_free[3 * g + r]
-                velocity[i] += f * base_velocity[3 * g + r]
-                acceleration[i] += f * base_acceleration[3 * g + r]
+                free += f * base_free[3 * g + r]
+                velocity += f * base_velocity[3 * g + r]
+            a_up = _overshoot_cut(v_max[i] - velocity, j_max[i], dt)
+            a_down = _overshoot_cut(v_max[i] + velocity, j_max[i], dt)
+            lower[i] = max(-v_max[i] * dt, -a_down * dt * dt + velocity * dt) - free
+            upper[i] = min(v_max[i] * dt, a_up * dt * dt + velocity * dt) - free
     for i in range(6):
-        base_a = velocity[i] * dt
-        base_j = base_a + acceleration[i] * dt * dt
-        a_up = _overshoot_cut(v_max[i] - velocity[i], j_max[i], dt)
-        a_down = _overshoot_cut(v_max[i] + velocity[i], j_max[i], dt)
-        lower[i] = max(-v_max[i] * dt, -min(a_max[i], a_down) * dt * dt + base_a, -j_max[i] * dt**3 + base_j) - free[i]
-        upper[i] = min(v_max[i] * dt, min(a_max[i], a_up) * dt * dt + base_a, j_max[i] * dt**3 + base_j) - free[i]
+        base_a = base_velocity[i] * dt
+        base_j = base_a + base_acceleration[i] * dt * dt
+        lower[6 + i] = max(-a_max[i] * dt * dt + base_a, -j_max[i] * dt**3 + base_j) - base_free[i]
+        upper[6 + i] = min(a_max[i] * dt * dt + base_a, j_max[i] * dt**3 + base_j) - base_free[i]
 
 
 @numba.njit(cache=True)
