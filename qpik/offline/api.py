@@ -30,7 +30,8 @@ from qpik.offline.compliance import Excess, check_safe, joint_limit_table, rotat
 from qpik.offline.errors import InvalidTiming, PathUnreachable
 from qpik.offline.integration import advance, differences, fit_jerks, reconstruct
 from qpik.offline.result import OfflineResult
-from qpik.offline.seed import ik_chain, interpolate_poses, stream_commands
+from qpik.offline.curve import CartesianCurve
+from qpik.offline.seed import ik_chain, seed_bounds, stream_commands
 from qpik.offline.time_optimal import optimize_time_optimal
 from qpik.offline.transcription import (N_VEL, NU, NX, P_DELTA, P_POSTURE, P_REF_POS, P_REF_ROT,
                                         P_W_TRACK, NP, Transcription, Weights)
@@ -185,25 +186,24 @@ class _Problem:
 
     # -- seed
     def seed(self, q_init: Any, tol: float, rot_tol: float) -> None:
-        sl = self.robot.safe_joint_limits
+        lower, upper = seed_bounds(self.robot, self.q_start)
         if isinstance(q_init, str):
             if q_init != "stream":
                 raise ValueError(f"q_init must be an N×7 array, None or 'stream', got {q_init!r}")
             # the streaming controller's commands at the knot ticks, each polished onto the path
             # by IK (its own start): the stream's redundancy resolution, on the path at the knots
             ticks = np.cumsum(self.block_ticks)
-            commands = stream_commands(self.robot, self.times, self.poses, self.q_start, int(ticks[-1]), DT)
+            commands = stream_commands(self.robot, self.curve, self.q_start, int(ticks[-1]), DT)
             knots = np.vstack([self.q_start[None], commands[ticks - 1]])
-            self.q_seed = ik_chain(self.robot, self.refs, self.q_start, sl.position_min, sl.position_max,
-                                   min(tol, rot_tol) * 1e-3, seeds=knots)
+            self.q_seed = ik_chain(self.robot, self.refs, self.q_start, lower, upper, min(tol, rot_tol) * 1e-3,
+                                   seeds=knots)
         elif q_init is not None:
             qi = np.asarray(q_init, dtype=float)
             if qi.shape != (len(self.poses), 7) or not np.all(np.isfinite(qi)):
                 raise ValueError(f"q_init must be {len(self.poses)}×7 finite joint angles, got shape {qi.shape}")
             self.q_seed = np.array([qi[i] for i in self.sample_of_knot])
         else:
-            self.q_seed = ik_chain(self.robot, self.refs, self.q_start, sl.position_min, sl.position_max,
-                                   min(tol, rot_tol) * 1e-3)
+            self.q_seed = ik_chain(self.robot, self.refs, self.q_start, lower, upper, min(tol, rot_tol) * 1e-3)
         self.q_seed[0] = self.q_start
 
     # -- bounds and parameters
@@ -395,7 +395,8 @@ class _FixedProblem(_Problem):
         self.block_ticks = np.full(self.K, self.M)
         self.block_ticks[needed - 1] = total - (needed - 1) * self.M  # the last block ends with the path
         knot_t = np.concatenate([[0.0], np.cumsum(self.block_ticks)]) * DT
-        self.refs = interpolate_poses(self.times, poses, knot_t)
+        self.curve = CartesianCurve.timed(self.times, poses)  # the pose due at each time (C², see curve.py)
+        self.refs = self.curve(knot_t)
         self.sample_of_knot = np.clip(np.searchsorted(self.times, knot_t), 0, len(poses) - 1)
 
     def setup_bounds(self, elbow_below, tol, rot_tol, weights):
@@ -430,8 +431,8 @@ class _FixedProblem(_Problem):
 
     def deviations(self, q: np.ndarray, fk: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
         """Distance (m) and rotation angle (rad) of each command's pose ``fk = (positions,
-        rotations)`` of ``q`` from the pose due at its time."""
-        due = interpolate_poses(self.times, self.poses, DT * np.arange(1, len(q) + 1))
+        rotations)`` of ``q`` from the pose due at its time (on the C² curve through the timed poses)."""
+        due = self.curve(DT * np.arange(1, len(q) + 1))
         pos, rot = fk
         dp = np.linalg.norm(due[:, :3, 3] - pos, axis=1)
         dr = np.linalg.norm(rotation_logs(rot, np.ascontiguousarray(due[:, :3, :3])), axis=1)

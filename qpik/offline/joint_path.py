@@ -1,11 +1,12 @@
 """The joint path q(s) of a geometric Cartesian path: IK at dense path samples, then a cubic spline.
 
-The path parameter ``s ∈ [0, 1]`` is :func:`qpik.offline.seed.arc_parameter` (normalised
-translation + 0.1 m/rad × rotation). The path is sampled at ``n + 1`` equidistant values
-``s_i``, the IK chain (:func:`qpik.offline.seed.ik_chain`, continuous from ``q_start``)
+The path parameter ``s ∈ [0, 1]`` is the normalised length (translation + 0.1 m/rad ×
+rotation) of the C² curve through the given poses (:class:`qpik.offline.curve.GeometricCurve`),
+so the joint path does not depend on how the input sampled that curve. The curve is
+sampled at ``n + 1`` equidistant values ``s_i``, the IK chain (:func:`qpik.offline.seed.ik_chain`, continuous from ``q_start``)
 gives ``q_i``, and a not-a-knot cubic spline through ``(s_i, q_i)`` gives ``q(s)`` with
 ``q′``, ``q″`` continuous and ``q‴`` piecewise constant (constant on each ``[s_i, s_{i+1}]``).
-Between the samples ``fk(q(s))`` leaves the path by the spline's interpolation error,
+Between the samples ``fk(q(s))`` leaves the curve by the spline's interpolation error,
 measured by :meth:`JointPath.path_deviation`.
 """
 
@@ -16,8 +17,9 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from qpik.geometry import so3_log
+from qpik.offline.curve import GeometricCurve
 from qpik.offline.errors import PathUnreachable
-from qpik.offline.seed import arc_parameter, ik, ik_chain, interpolate_poses
+from qpik.offline.seed import ik, ik_chain, seed_bounds
 
 if TYPE_CHECKING:
     from qpik.robot import Robot
@@ -86,29 +88,37 @@ class CubicSpline:
 
 
 class JointPath:
-    """``q(s)`` of the Cartesian path ``poses`` (N×4×4) from ``q_start``: ``samples + 1`` IK
-    solutions equidistant in ``s`` and the cubic spline through them.
+    """``q(s)`` of the Cartesian path ``poses`` (N×4×4) from ``q_start``: IK solutions at
+    ``samples + 1`` values equidistant in the length ``s`` of the curve through the poses
+    (or at the given increasing values ``samples``, 0 … 1) and the cubic spline through them. ``curve``: that curve, when the caller has built it already.
 
     ``q_init`` (N×7, rad; optional) seeds the IK at each sample with the joint angles given
     for the nearest pose instead of the previous sample's solution. Raises
     :class:`PathUnreachable` naming the first sample the IK cannot reach."""
 
-    def __init__(self, robot: "Robot", poses: np.ndarray, q_start: np.ndarray, samples: int = 200,
-                 q_init: np.ndarray | None = None, ik_tolerance: float = 1e-7):
-        if samples < 3:
-            raise ValueError("the joint path needs at least 3 samples")
+    def __init__(self, robot: "Robot", poses: np.ndarray, q_start: np.ndarray, samples: int | np.ndarray = 200,
+                 q_init: np.ndarray | None = None, ik_tolerance: float = 1e-7,
+                 curve: GeometricCurve | None = None):
+        if np.ndim(samples) == 0:
+            if samples < 3:
+                raise ValueError("the joint path needs at least 3 samples")
+            samples = np.linspace(0.0, 1.0, int(samples) + 1)
+        samples = np.asarray(samples, dtype=float)
+        if len(samples) < 4 or samples[0] != 0.0 or samples[-1] != 1.0 or np.any(np.diff(samples) <= 0):
+            raise ValueError("the joint path samples must increase strictly from 0 to 1 (at least 4)")
         self.robot, self.poses = robot, poses
-        self.s_poses = arc_parameter(poses)
-        self.s_samples = np.linspace(0.0, 1.0, samples + 1)
-        targets = interpolate_poses(self.s_poses, poses, self.s_samples)
-        sl = robot.safe_joint_limits
+        self.curve = curve if curve is not None else GeometricCurve(poses)
+        self.s_poses = self.curve.s_poses
+        self.s_samples = samples
+        targets = self.curve(self.s_samples)
+        lower, upper = seed_bounds(robot, q_start)
         if q_init is None:
-            q = ik_chain(robot, targets, q_start, sl.position_min, sl.position_max, ik_tolerance)
+            q = ik_chain(robot, targets, q_start, lower, upper, ik_tolerance)
         else:
             nearest = np.clip(np.searchsorted(self.s_poses, self.s_samples), 0, len(poses) - 1)
             q = np.empty((len(targets), 7))
             for k, (target, seed) in enumerate(zip(targets, np.asarray(q_init, dtype=float)[nearest])):
-                q[k], err = ik(robot, target, seed, sl.position_min, sl.position_max)
+                q[k], err = ik(robot, target, seed, lower, upper)
                 if err > ik_tolerance:
                     raise PathUnreachable(f"path sample {nearest[k]} (s = {self.s_samples[k]:.4f}) cannot be reached "
                                           f"from the given q_init: IK error {err:.3g}")
@@ -125,9 +135,9 @@ class JointPath:
         return np.clip(np.searchsorted(self.s_poses, s), 0, len(self.poses) - 1)
 
     def path_deviation(self, s: np.ndarray, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Position (m) and orientation (rad) distance of ``fk(q[k])`` from the path pose at
-        parameter ``s[k]`` (an upper bound on the distance to the nearest path point)."""
-        ref = interpolate_poses(self.s_poses, self.poses, s)
+        """Position (m) and orientation (rad) distance of ``fk(q[k])`` from the curve's pose at
+        parameter ``s[k]`` (an upper bound on the distance to the nearest point of the curve)."""
+        ref = self.curve(s)
         pos, rot = self.robot.kinematics.fk_many(q, self.robot.ee_frame)
         dp = np.linalg.norm(ref[:, :3, 3] - pos, axis=1)
         dr = np.array([np.linalg.norm(so3_log(R_ref @ R.T)) for R_ref, R in zip(ref[:, :3, :3], rot)])

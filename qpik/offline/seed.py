@@ -1,71 +1,26 @@
-"""Reference poses along the path and a continuous IK chain to seed the NLP.
+"""The continuous IK chain that seeds both offline modes (and is the time-optimal joint path).
 
-* :func:`interpolate_poses` samples the Cartesian path (positions linearly, rotations by
-  slerp via ``exp(s·log(R_aᵀR_b))``) at arbitrary times or path parameters.
-* :func:`ik_chain` solves IK pose after pose, each seeded with the previous solution
-  (damped least squares inside the safe joint limits), so consecutive solutions stay on
-  one branch: a path the arm cannot follow is reported with the first failing sample.
+* :func:`ik` — plain damped least-squares IK of one pose (the CLI's start configuration);
+* :func:`redundant_ik` — the same plus a null-space descent on a joint-limit potential
+  (and optionally towards a joint-space target): uses the arm's redundancy;
+* :func:`ik_chain` — pose after pose from the previous solution (one branch), with other
+  branches tried (random-restart IK at the failing sample as null-space attractors) before
+  a path is declared unreachable (:class:`PathUnreachable`).
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import TYPE_CHECKING
 
-import numba
 import numpy as np
+from scipy.spatial.transform import Rotation
 
-from qpik.geometry import pose_error, so3_exp_kernel, so3_log_kernel
+from qpik.geometry import pose_error
 from qpik.offline.errors import PathUnreachable
 
 if TYPE_CHECKING:
     from qpik.robot import Robot
-
-
-def interpolate_poses(grid: np.ndarray, poses: np.ndarray, at: np.ndarray) -> np.ndarray:
-    """Poses (len(at)×4×4) at the values ``at`` of the increasing sample ``grid`` (N,) of
-    ``poses`` (N×4×4); values outside the grid are clamped to its ends. Between samples
-    ``i`` and ``i+1``, at fraction ``w``: ``p = (1−w) p_i + w p_{i+1}``,
-    ``R = R_i exp(w log(R_iᵀ R_{i+1}))``; at a sample (``w = 0``) the pose is copied exactly."""
-    grid = np.asarray(grid, dtype=float)
-    poses = np.ascontiguousarray(poses, dtype=float)
-    at = np.clip(np.asarray(at, dtype=float), grid[0], grid[-1])
-    if len(grid) == 1:
-        return np.repeat(poses[:1], len(at), axis=0)
-    idx = np.clip(np.searchsorted(grid, at, side="right") - 1, 0, len(grid) - 2)
-    span = grid[idx + 1] - grid[idx]
-    w = np.where(span > 0, (at - grid[idx]) / np.where(span > 0, span, 1.0), 0.0)
-    return _interpolate(poses, idx, w)
-
-
-@numba.njit(cache=True)
-def _interpolate(poses: np.ndarray, idx: np.ndarray, w: np.ndarray) -> np.ndarray:
-    out = np.zeros((len(idx), 4, 4))
-    for k in range(len(idx)):
-        i, x = idx[k], w[k]
-        out[k, 3, 3] = 1.0
-        if x == 0.0:
-            out[k, :3, :] = poses[i, :3, :]
-            continue
-        Ra = np.ascontiguousarray(poses[i, :3, :3])
-        Rb = np.ascontiguousarray(poses[i + 1, :3, :3])
-        out[k, :3, :3] = Ra @ so3_exp_kernel(x * so3_log_kernel(Ra.T @ Rb))
-        out[k, :3, 3] = (1 - x) * poses[i, :3, 3] + x * poses[i + 1, :3, 3]
-    return out
-
-
-def arc_parameter(poses: np.ndarray, rotation_length: float = 0.1) -> np.ndarray:
-    """Normalised path parameter s ∈ [0, 1] of each pose: cumulative translation (m) plus
-    ``rotation_length`` (m/rad) × rotation angle (rad) between consecutive poses."""
-    poses = np.asarray(poses, dtype=float)
-    translation = np.linalg.norm(np.diff(poses[:, :3, 3], axis=0), axis=1)
-    rel = np.einsum("nij,nkj->nik", poses[1:, :3, :3], poses[:-1, :3, :3])  # R_b R_aᵀ
-    sin = 0.5 * np.linalg.norm(np.stack([rel[:, 2, 1] - rel[:, 1, 2], rel[:, 0, 2] - rel[:, 2, 0],
-                                         rel[:, 1, 0] - rel[:, 0, 1]], axis=1), axis=1)
-    cos = 0.5 * (np.trace(rel, axis1=1, axis2=2) - 1.0)
-    length = np.concatenate([[0.0], np.cumsum(translation + rotation_length * np.arctan2(sin, cos))])
-    if length[-1] <= 0:
-        raise PathUnreachable("the path has zero length: all poses are equal")
-    return length / length[-1]
 
 
 def ik(robot: "Robot", target: np.ndarray, seed: np.ndarray, lower: np.ndarray, upper: np.ndarray,
@@ -87,34 +42,198 @@ def ik(robot: "Robot", target: np.ndarray, seed: np.ndarray, lower: np.ndarray, 
     return q, err
 
 
-def ik_chain(robot: "Robot", poses: np.ndarray, q_seed: np.ndarray, lower: np.ndarray, upper: np.ndarray,
-             tolerance: float, seeds: np.ndarray | None = None) -> np.ndarray:
-    """IK of every pose (N×4×4), each seeded with the previous solution (the first with
-    ``q_seed``), or with ``seeds[k]`` (N×7) when given, inside [lower, upper]. Raises
-    :class:`PathUnreachable` naming the first sample whose pose cannot be reached within
-    ``tolerance`` (m / rad)."""
-    out = np.empty((len(poses), 7))
+POTENTIAL_START = 0.6  # |x| (normalised distance from mid-range) where the joint-limit potential starts
+NULL_STEP_MAX = 0.2  # rad: largest step of one IK iteration
+CHAIN_ITERATIONS = 40  # per pose
+NULL_CONVERGED = 1e-9  # rad: a step this small ends the iteration (smooth chains: no solver noise)
+MAX_JUMP = 0.25  # rad: a larger change of any joint between consecutive poses is checked by sub-steps
+SUBSTEPS = 16  # poses in between for that check; a sub-step larger than MAX_JUMP is a branch switch
+BRANCH_RESTARTS = 48  # random IK starts when the chain breaks
+BRANCHES = 6  # distinct solutions at the failing sample tried as attractors
+
+
+def seed_bounds(robot: "Robot", q_start: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The joint range of the IK chain: the safe position limits, joint 4 also kept
+    ``margins.position`` away from ``q_elbow_flip`` on ``q_start``'s side (rad)."""
+    sl = robot.safe_joint_limits
+    lower, upper = sl.position_min.copy(), sl.position_max.copy()
+    flip, margin = robot.q_elbow_flip, robot.margins.position
+    if q_start[3] < flip:
+        upper[3] = min(upper[3], flip - margin)
+    else:
+        lower[3] = max(lower[3], flip + margin)
+    return lower, upper
+
+
+def limit_potential(q: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+                    start: float = POTENTIAL_START) -> tuple[np.ndarray, np.ndarray]:
+    """Gradient (1/rad) and diagonal Hessian (1/rad²) of the joint-limit potential
+    ``H(q) = Σ_j φ(x_j)``, ``x_j = (q_j − mid_j)/half_j``, ``φ(x) = d³ / (1 − |x|)`` with
+    ``d = |x| − a`` (``a = start``) for ``|x| > a`` and 0 inside: zero in the middle of the
+    range, C² where it starts, growing without bound at the limits.
+    ``φ′ = sign(x) (3d²/u + d³/u²)``, ``φ″ = 6d/u + 6d²/u² + 2d³/u³`` with ``u = 1 − |x|``."""
+    mid, half = 0.5 * (upper + lower), 0.5 * (upper - lower)
+    x = (q - mid) / half
+    ax = np.minimum(np.abs(x), 1 - 1e-6)
+    d = np.maximum(ax - start, 0.0)
+    u = 1 - ax
+    grad = np.sign(x) * (3 * d**2 / u + d**3 / u**2) / half
+    hess = (6 * d / u + 6 * d**2 / u**2 + 2 * d**3 / u**3) / half**2
+    return grad, hess
+
+
+def redundant_ik(robot: "Robot", target: np.ndarray, q: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+                 tolerance: float, target_q: np.ndarray | None = None, weight: float = 0.0,
+                 iterations: int = CHAIN_ITERATIONS, damping: float = 1e-10) -> tuple[np.ndarray, float]:
+    """IK of one pose from ``q`` that also uses the redundancy: the configuration reaching
+    the pose that locally minimises ``f(q) = H(q) + w/2 |q − target_q|²`` (``H``:
+    :func:`limit_potential`, ``w = weight``), by SQP steps with the diagonal Hessian
+    ``B = diag(∇²H) + w + 1``: ``Δq = B⁻¹(Jᵀλ − ∇f)``, ``(J B⁻¹ Jᵀ + λ_d I) λ = e + J B⁻¹ ∇f``
+    on the pose error ``e`` (m, rad). Where ``f`` is flat (every joint in the middle of its
+    range, no target) this is the minimum-norm Newton step ``J⁺e``. The fixed point (KKT:
+    ``∇f = Jᵀλ``, ``e = 0``) does not depend on ``B``, so consecutive poses of a chain give a
+    smooth joint path. Steps are capped at ``NULL_STEP_MAX``; stops when the pose error is
+    below ``tolerance`` and the step below ``NULL_CONVERGED``; after ``iterations`` plain
+    :func:`ik` steps finish the pose. Returns (q, pose error norm)."""
+    q = np.clip(np.asarray(q, dtype=float).copy(), lower, upper)
+    eye = damping * np.eye(6)
+    for _ in range(iterations):
+        e = pose_error(target, robot.fk(q))
+        err = float(np.linalg.norm(e))
+        J = robot.jacobian(q)
+        grad, hess = limit_potential(q, lower, upper)
+        if weight > 0:
+            grad = grad + weight * (q - target_q)
+        b_inv = 1.0 / (hess + weight + 1.0)
+        lam = np.linalg.solve((J * b_inv) @ J.T + eye, e + J @ (b_inv * grad))
+        step = b_inv * (J.T @ lam - grad)
+        norm = float(np.linalg.norm(step))
+        if err < tolerance and norm < NULL_CONVERGED:
+            return q, err
+        if norm > NULL_STEP_MAX:
+            step *= NULL_STEP_MAX / norm
+        q = np.clip(q + step, lower, upper)
+    return ik(robot, target, q, lower, upper, tolerance, iterations=20)  # the pose exactly
+
+
+def _between(Ta: np.ndarray, Tb: np.ndarray, w: float) -> np.ndarray:
+    """The pose at fraction ``w`` from ``Ta`` to ``Tb``: position linear, rotation ``R_a exp(w log(R_aᵀR_b))``."""
+    out = Tb.copy()
+    out[:3, 3] = (1 - w) * Ta[:3, 3] + w * Tb[:3, 3]
+    out[:3, :3] = Ta[:3, :3] @ Rotation.from_rotvec(w * Rotation.from_matrix(Ta[:3, :3].T @ Tb[:3, :3]).as_rotvec()).as_matrix()
+    return out
+
+
+class _Broken(Exception):
+    """The chain lost the path at ``sample`` (IK error ``err`` from the previous solution ``q``)."""
+
+    def __init__(self, sample: int, err: float, q: np.ndarray):
+        super().__init__(sample)
+        self.sample, self.err, self.q = sample, err, q
+
+
+def _chain(robot: "Robot", poses: np.ndarray, q_seed: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+           tolerance: float, seeds: np.ndarray | None, attractor: tuple[int, np.ndarray] | None) -> np.ndarray:
+    """One continuous IK chain (see :func:`ik_chain`); raises :class:`_Broken`."""
+    n = len(poses)
+    out = np.empty((n, 7))
     q = np.asarray(q_seed, dtype=float)
+    q_first = q.copy()
     for k, target in enumerate(poses):
-        q, err = ik(robot, target, q if seeds is None else seeds[k], lower, upper)
+        target_q, weight = None, 0.0
+        if attractor is not None:
+            at, q_att = attractor
+            if k <= at:  # pulled along the straight joint-space line from the start to q_att
+                target_q, weight = q_first + (k / at) * (q_att - q_first), 1.0
+            else:  # then let go smoothly over as many samples again
+                x = min((k - at) / at, 1.0)
+                target_q, weight = q_att, 1.0 - x * x * (3 - 2 * x)
+        q, err = redundant_ik(robot, target, q if seeds is None else seeds[k], lower, upper, tolerance,
+                              target_q, weight)
+        if err <= tolerance and k and seeds is None and np.abs(q - out[k - 1]).max() > MAX_JUMP:
+            # a large step: walk there through SUBSTEPS poses in between (fast joint motion near a
+            # singularity stays continuous; a switch to another branch does not)
+            q = out[k - 1]
+            for w in np.arange(1, SUBSTEPS + 1) / SUBSTEPS:
+                previous = q
+                q, err = redundant_ik(robot, _between(poses[k - 1], target, w), q, lower, upper, tolerance,
+                                      target_q, weight)
+                if err > tolerance or np.abs(q - previous).max() > MAX_JUMP:
+                    raise _Broken(k, err, q)  # jumped to another branch
         if err > tolerance:
-            at_limit = [i + 1 for i in range(7) if min(q[i] - lower[i], upper[i] - q[i]) < 1e-6]
-            why = f"; joint(s) {at_limit} at their limit" if at_limit else ""
-            raise PathUnreachable(f"path sample {k} (position {np.round(target[:3, 3], 4).tolist()} m) cannot be "
-                                  f"reached continuously from the previous sample: IK error {err:.3g}{why}")
+            raise _Broken(k, err, q)
         out[k] = q
     return out
 
 
-def stream_commands(robot: "Robot", times: np.ndarray, poses: np.ndarray, q_start: np.ndarray, ticks: int,
+def ik_solutions(robot: "Robot", target: np.ndarray, lower: np.ndarray, upper: np.ndarray, tolerance: float,
+                 restarts: int = BRANCH_RESTARTS, seed: int = 0, distinct: float = 0.3) -> list[np.ndarray]:
+    """IK solutions of one pose from ``restarts`` random starts in [lower, upper] (a fixed
+    random sequence: reproducible), each relaxed away from the limits in the null space;
+    the solutions at least ``distinct`` rad apart, most central (smallest largest ``|x_j|``) first."""
+    rng = np.random.default_rng(seed)
+    found: list[np.ndarray] = []
+    for _ in range(restarts):
+        q, err = redundant_ik(robot, target, rng.uniform(lower, upper), lower, upper, tolerance, iterations=100)
+        if err <= tolerance and all(np.linalg.norm(q - other) > distinct for other in found):
+            found.append(q)
+    mid, half = 0.5 * (upper + lower), 0.5 * (upper - lower)
+    return sorted(found, key=lambda q: float(np.max(np.abs((q - mid) / half))))
+
+
+def ik_chain(robot: "Robot", poses: np.ndarray, q_seed: np.ndarray, lower: np.ndarray, upper: np.ndarray,
+             tolerance: float, seeds: np.ndarray | None = None) -> np.ndarray:
+    """Continuous IK of every pose (N×4×4, equidistant along the path or in time) from
+    ``q_seed``, inside [lower, upper] (rad; :func:`seed_bounds` for the elbow side).
+
+    Each pose is solved by :func:`redundant_ik` from the previous solution (or from
+    ``seeds[k]``, N×7, when given), so the chain follows one branch and uses the redundancy
+    to stay away from the limits (a potential that is zero in the middle 60 % of each
+    range). When it breaks at sample ``k`` (the pose is not reached within ``tolerance``,
+    m / rad, or it is reached only by a switch of branch: a joint moving more than ``MAX_JUMP``
+    within one of ``SUBSTEPS`` sub-steps from the previous sample), other branches are tried: IK solutions of pose ``k`` from
+    ``BRANCH_RESTARTS`` random starts, and for each of the ``BRANCHES`` most central ones
+    the chain is run again with its null space pulled towards the straight joint-space line
+    from ``q_seed`` to that solution up to sample ``k`` (weight 1), released smoothly over the
+    next ``k`` samples. Raises :class:`PathUnreachable` naming the sample when no IK
+    solution of it exists, or when no branch reaches it continuously."""
+    try:
+        return _chain(robot, poses, q_seed, lower, upper, tolerance, seeds, None)
+    except _Broken as broken:
+        first = broken
+    k = first.sample
+    where = f"path sample {k} (position {np.round(poses[k][:3, 3], 4).tolist()} m)"
+    at_limit = [i + 1 for i in range(7) if min(first.q[i] - lower[i], upper[i] - first.q[i]) < 1e-6]
+    why = f"; joint(s) {at_limit} at their limit" if at_limit else ""
+    if seeds is not None or k == 0:
+        raise PathUnreachable(f"{where} cannot be reached from its seed: IK error {first.err:.3g}{why}")
+    if first.err <= tolerance:
+        why += f"; the solution jumps by more than {MAX_JUMP} rad (another branch)"
+    candidates = ik_solutions(robot, poses[k], lower, upper, tolerance)
+    if not candidates:
+        raise PathUnreachable(f"{where} cannot be reached: no IK solution within the joint limits from "
+                              f"{BRANCH_RESTARTS} random starts (the continuous chain stopped with IK error "
+                              f"{first.err:.3g}{why})")
+    furthest = k
+    for q_att in candidates[:BRANCHES]:
+        try:
+            return _chain(robot, poses, q_seed, lower, upper, tolerance, None, (k, q_att))
+        except _Broken as broken:
+            furthest = max(furthest, broken.sample)
+    raise PathUnreachable(f"{where} cannot be reached continuously from q_start: the chain stopped with IK error "
+                          f"{first.err:.3g}{why}; {len(candidates)} IK solution(s) of it exist, but none of the "
+                          f"{min(len(candidates), BRANCHES)} branches tried through them reaches the path beyond "
+                          f"sample {furthest}")
+
+def stream_commands(robot: "Robot", curve: Callable[[np.ndarray], np.ndarray], q_start: np.ndarray, ticks: int,
                     dt: float) -> np.ndarray:
-    """The streaming controller's commands (``ticks``×7, rad) for the timed path: a
-    :class:`qpik.StreamingIK` from rest at ``q_start`` is stepped at ``dt`` with the pose due
-    at each tick (``interpolate_poses(times, poses, (k+1)·dt)``); row ``k`` is its command for
+    """The streaming controller's commands (``ticks``×7, rad) for the timed path ``curve``
+    (times in s → poses): a :class:`qpik.StreamingIK` from rest at ``q_start`` is stepped at
+    ``dt`` with the pose due at each tick (``curve((k+1)·dt)``); row ``k`` is its command for
     time ``(k+1)·dt``. Every row meets the controller's limits; it lags the path where its
     reference shaping or a limit holds it back."""
     from qpik.stream import StreamingIK
 
     controller = StreamingIK(robot, q_start, dt=dt)
-    targets = interpolate_poses(times, poses, dt * np.arange(1, ticks + 1))
+    targets = curve(dt * np.arange(1, ticks + 1))
     return np.array([controller.step(target).q for target in targets]).reshape(ticks, 7)

@@ -2,9 +2,12 @@
 
 Pipeline of :func:`optimize_time_optimal`:
 
-1. joint path ``q(s)``: IK at dense samples equidistant in the path parameter, cubic spline
-   (:class:`qpik.offline.joint_path.JointPath`; the samples are doubled until fk(q(s)) stays
-   within a tenth of the tolerances halfway between them); checked densely against the safe joint
+1. joint path ``q(s)``: the C² curve through the poses in its normalised length ``s``
+   (:class:`qpik.offline.curve.GeometricCurve`), IK at samples equidistant in ``s``, cubic
+   spline (:class:`qpik.offline.joint_path.JointPath`; the samples are doubled until fk(q(s))
+   stays within a quarter of the tolerances (SPLINE_SHARE) halfway between them — measured: bisecting only
+   the intervals outside gave 8 % longer motions, the timing rows need q′, q″, q‴ accurate
+   everywhere); checked densely against the safe joint
    position limits and the elbow side (joint 4 stays on ``q_start``'s side of
    ``robot.q_elbow_flip``; joint 3's elbow limits are rate limits, handled below);
 2. timing grid (:func:`timing_grid`): nodes equidistant in an estimate of the time spent
@@ -41,6 +44,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from qpik.offline.compliance import Excess, check_safe, joint_limit_table
+from qpik.offline.curve import GeometricCurve
 from qpik.offline.integration import differences
 from qpik.offline.joint_path import JointPath
 from qpik.offline.path_derivatives import PathDerivatives, path_derivatives, third_derivatives
@@ -56,7 +60,7 @@ MODE = "time_optimal"
 JOINT_PATH_SAMPLES = 200
 MAX_JOINT_PATH_SAMPLES = 3200
 INACTIVE_BOUND = 1e6  # bound of a left-out row (ratio units: never reached)
-SPLINE_SHARE = 0.1  # share of the path tolerance the joint-path spline may use between its samples
+SPLINE_SHARE = 0.25  # share of the path tolerance the joint-path spline may use between its samples (the commands are q(s_k): the rest is margin)
 MIN_SEGMENT = 1e-4  # lower bound of a scaled segment duration H (h ≥ 1e-4 T0/N)
 SLOW_DOWN_ROUNDS = 5
 SLOW_DOWN_INSTEAD = 0.01  # a uniform slow-down by at most this fraction replaces a re-solve (measured: saves the second solve on both figure-eights, costs <= 0.5 % of duration)
@@ -86,7 +90,7 @@ def optimize_time_optimal(robot: "Robot", poses: np.ndarray, q_start: np.ndarray
     validated, starting at ``fk(q_start)``) from rest at ``q_start`` to rest.
 
     ``segments``: timing grid size N; ``samples``: IK samples of the joint path (doubled,
-    up to 3200, until fk(q(s)) halfway between samples is within a tenth of the tolerances); ``margin``:
+    up to 3200, until fk(q(s)) halfway between samples is within SPLINE_SHARE of the tolerances); ``margin``:
     fraction kept below every safe limit in the NLP; ``torque``: include the recommended
     torque and torque-rate limits as constraints (else they are only reported by the
     validator). ``solver``: "fatrop" (default; stage-wise, measured 0.12 s and 31 iterations
@@ -106,12 +110,13 @@ def optimize_time_optimal(robot: "Robot", poses: np.ndarray, q_start: np.ndarray
         q_init = np.asarray(q_init, dtype=float)
         if q_init.shape != (len(poses), 7) or not np.all(np.isfinite(q_init)):
             raise ValueError(f"q_init must be {len(poses)}×7 finite joint angles, got shape {q_init.shape}")
-    path = JointPath(robot, poses, q_start, samples, q_init)
-    while not _spline_within(path, SPLINE_SHARE * tolerance, SPLINE_SHARE * orientation_tolerance):
+    curve = GeometricCurve(poses)
+    path = JointPath(robot, poses, q_start, samples, q_init, curve=curve)
+    while len(_intervals_outside(path, SPLINE_SHARE * tolerance, SPLINE_SHARE * orientation_tolerance)):
         if samples >= MAX_JOINT_PATH_SAMPLES:
             break  # the 1 kHz deviation check reports it
-        samples *= 2
-        path = JointPath(robot, poses, q_start, samples, q_init)
+        samples *= 2  # uniformly: the timing rows need q′, q″, q‴ accurate everywhere, not only fk(q)
+        path = JointPath(robot, poses, q_start, samples, q_init, curve=curve)
     elbow_below = bool(q_start[3] < robot.q_elbow_flip)
     problem = _path_problem(robot, path, elbow_below)
     if problem is not None:
@@ -176,12 +181,12 @@ def optimize_time_optimal(robot: "Robot", poses: np.ndarray, q_start: np.ndarray
 
 
 # ---------------------------------------------------------------------------- joint path checks
-def _spline_within(path: JointPath, tol: float, rot_tol: float) -> bool:
-    """fk(q(s)) within ``tol`` (m) and ``rot_tol`` (rad) of the path halfway between the IK
-    samples, where the spline's interpolation error peaks."""
+def _intervals_outside(path: JointPath, tol: float, rot_tol: float) -> np.ndarray:
+    """Indices of the IK-sample intervals halfway along which (where the spline's
+    interpolation error peaks) fk(q(s)) is more than ``tol`` (m) or ``rot_tol`` (rad) off the curve."""
     s = (path.s_samples[1:] + path.s_samples[:-1]) / 2
     dev_p, dev_r = path.path_deviation(s, path(s)[0])
-    return bool(dev_p.max() <= tol and dev_r.max() <= rot_tol)
+    return np.flatnonzero((dev_p > tol) | (dev_r > rot_tol))
 
 
 def _path_problem(robot: "Robot", path: JointPath, elbow_below: bool, per_piece: int = 20) -> str | None:
