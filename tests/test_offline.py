@@ -130,15 +130,22 @@ def test_too_fast_timing_stays_compliant_and_names_the_limit(fr3):
     assert res.max_position_deviation > 1e-4 and not res.ok
     assert res.active_limits and "limited by" in res.message
     assert any(word in res.active_limits[0] for word in ("acceleration", "jerk", "velocity"))
+    # a uniformly slowed timing that was verified to be followed within the tolerance is suggested
+    suggested = res.suggested_times
+    assert suggested is not None and suggested[-1] > t[-1] and "suggested_times" in res.message
+    ratio = (suggested[1:] - suggested[0]) / (t[::5][1:] - t[0])
+    assert np.allclose(ratio, ratio[0])
+    again = optimize_path(fr3, poses[::5], q0, times=suggested, suggest=False, verbose=False)
+    assert again.ok and check_trajectory(fr3, again.q, q0).ok
 
 
 def test_figure_eight_at_a_quarter_of_its_duration_stays_compliant(fr3):
     # 2 s: the Cartesian rotation acceleration between knots needs re-solves beyond max_refinements
     t, poses = paths.figure_eight(paths.home_pose(fr3), duration=2.0)
     q0 = paths.home_configuration(fr3)
-    res = optimize_path(fr3, poses, q0, times=t, verbose=False)
+    res = optimize_path(fr3, poses, q0, times=t, suggest=False, verbose=False)
     assert check_trajectory(fr3, res.q, q0).ok and res.report.ok
-    assert not res.excess and not res.ok
+    assert not res.excess and not res.ok and res.suggested_times is None
     assert res.max_position_deviation > 1e-3 and "exact tracking is limited by: joint acceleration" in res.message
 
 

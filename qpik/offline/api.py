@@ -46,6 +46,9 @@ RELAXED_TRACKING = (1e-2, 1e-2)  # tracking weight factors of the re-solves afte
 # re-solves beyond max_refinements while the 1 kHz samples still exceed a safe limit (FR3 2 s
 # figure-eight: compliant after 5 refinements, its Cartesian rotation acceleration 17-19 rad/s² before)
 COMPLIANCE_RESOLVES = 5
+SUGGESTED_MARGIN = 1.15  # suggested_times: first slow-down factor over max(1, time-optimal / given duration)
+SUGGESTED_STEP = 1.3  # … multiplied by this while the fixed-mode check fails
+SUGGESTED_TRIES = 3
 
 
 def transcription(robot: "Robot", n_blocks: int, solver: str = "ipopt", max_iterations: int = 300,
@@ -85,7 +88,7 @@ def optimize_path(robot: "Robot", poses: Any, q_start: Any, times: Any = None, m
                   tolerance: float = 1e-4, orientation_tolerance: float = math.radians(0.05),
                   ticks_per_block: int = 50, knots: int = 100, q_init: Any = None, solver: str = "ipopt",
                   weights: Weights = Weights(), max_iterations: int = 300, timing_margin: float = 0.01,
-                  max_refinements: int = 3, verbose: bool = True) -> OfflineResult:
+                  max_refinements: int = 3, suggest: bool = True, verbose: bool = True) -> OfflineResult:
     """Optimise the whole joint trajectory that follows ``poses`` (N×4×4, base frame, frame
     ``robot.ee_frame``) from rest at ``q_start`` (rad) to rest.
 
@@ -102,7 +105,10 @@ def optimize_path(robot: "Robot", poses: Any, q_start: Any, times: Any = None, m
     mode: up to ``COMPLIANCE_RESOLVES`` more while a safe limit is still touched). ``q_init`` (N×7, rad) seeds the joint path at the poses instead of
     the built-in IK chain; ``q_init="stream"`` (fixed mode) seeds it from
     :class:`qpik.StreamingIK` run over the path at 1 kHz (its commands at the knots, each
-    polished onto the path by IK). ``solver``: "ipopt" (default) or "fatrop".
+    polished onto the path by IK). ``solver``: "ipopt" (default) or "fatrop". ``suggest``
+    (fixed mode): when the result is not ok, also run the time-optimal mode on the same
+    poses and look for a uniformly slowed timing that fixed mode follows within the
+    tolerance, put in ``result.suggested_times`` (:func:`suggested_timing`; None if none found).
 
     Raises :class:`qpik.InvalidTarget` (a pose is not a proper transform),
     :class:`InvalidTiming` (times missing, not finite or not increasing),
@@ -116,13 +122,52 @@ def optimize_path(robot: "Robot", poses: Any, q_start: Any, times: Any = None, m
         problem = _FixedProblem(robot, poses, times, q_start, ticks_per_block, solver, max_iterations)
         problem.seed(q_init, tolerance, orientation_tolerance)
         problem.setup_bounds(elbow_below, tolerance, orientation_tolerance, weights)
-        return problem.run(tolerance, orientation_tolerance, elbow_below, max_refinements, verbose)
+        result = problem.run(tolerance, orientation_tolerance, elbow_below, max_refinements, verbose)
+        if suggest and not result.ok and result.max_position_deviation + result.max_orientation_deviation > 0:
+            result.suggested_times, note = suggested_timing(
+                robot, poses, q_start, times, tolerance, orientation_tolerance, knots, timing_margin,
+                ticks_per_block=ticks_per_block, solver=solver, weights=weights, max_iterations=max_iterations,
+                max_refinements=max_refinements, q_init=None if q_init is None or isinstance(q_init, str) else q_init)
+            result.message = "\n".join(m for m in (result.message, note) if m)
+        return result
     # time-optimal: the joint path is fixed first, then only its timing is optimised (a 1-D
     # NLP, solved with FATROP: ``solver`` applies to fixed mode), see qpik.offline.time_optimal
     return optimize_time_optimal(robot, poses, q_start, segments=knots, tolerance=tolerance,
                                  orientation_tolerance=orientation_tolerance, margin=timing_margin,
                                  max_refinements=max_refinements, max_iterations=max_iterations, q_init=q_init,
                                  verbose=verbose)
+
+
+def suggested_timing(robot: "Robot", poses: np.ndarray, q_start: np.ndarray, times: np.ndarray, tol: float,
+                     rot_tol: float, knots: int, margin: float, **fixed: Any) -> tuple[np.ndarray | None, str]:
+    """Time stamps for ``poses`` that fixed mode follows within the tolerance: the given
+    ``times`` slowed uniformly, ``t₀ + c (t − t₀)``. The first ``c`` is ``SUGGESTED_MARGIN``
+    times the larger of 1 and T*/T, with T* the time-optimal duration of the geometric path
+    (:func:`optimize_time_optimal`, a lower bound for any timing) and T the given duration;
+    each candidate is verified by a fixed-mode solve (``fixed``: its keyword arguments) and
+    ``c`` multiplied by ``SUGGESTED_STEP`` while it fails, at most ``SUGGESTED_TRIES``
+    candidates. (The time-optimal timing itself is not suggested: measured, fixed mode's
+    blocks of constant jerk could not follow its bang-bang starts within 0.1 mm even 20 %
+    slower.) Returns (times or None, a line for the result's message)."""
+    span = times[-1] - times[0]
+    try:
+        fastest = optimize_time_optimal(robot, poses, q_start, segments=knots, tolerance=tol,
+                                        orientation_tolerance=rot_tol, margin=margin, verbose=False)
+        floor = fastest.duration if fastest.ok else span
+    except PathUnreachable:
+        floor = span
+    c = SUGGESTED_MARGIN * max(1.0, floor / span)
+    for _ in range(SUGGESTED_TRIES):
+        candidate = times[0] + c * (times - times[0])
+        again = optimize_path(robot, poses, q_start, candidate, FIXED, tolerance=tol, orientation_tolerance=rot_tol,
+                              suggest=False, verbose=False, **fixed)
+        if again.ok:
+            return candidate, (f"the given timing ({span:.3f} s) cannot be followed within the tolerance; "
+                               f"result.suggested_times, the same timing {c:.3f}x slower ({c * span:.3f} s), can "
+                               f"(verified by a fixed-mode solve; time-optimal duration of the path {floor:.3f} s)")
+        c *= SUGGESTED_STEP
+    return None, (f"no suggested timing: the given timing slowed up to {c / SUGGESTED_STEP:.3f}x was not followed "
+                  f"within the tolerance either")
 
 
 # ---------------------------------------------------------------------------- input checks

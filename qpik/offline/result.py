@@ -46,6 +46,12 @@ class OfflineResult:
     solves: int = 1
     blocks: int = 0  # fixed mode: blocks of constant jerk the path was optimised on (0: not reported)
     ticks_per_block: int = 0  # fixed mode: their length in 1 kHz ticks (the last one may be shorter)
+    # time-optimal: the length parameter s ∈ [0, 1] of the curve at each command, and of each input pose
+    path_parameter: np.ndarray | None = None
+    pose_parameter: np.ndarray | None = None
+    # fixed mode, when the given times cannot be followed within the tolerance: time stamps (s) for
+    # the same poses that can (the given timing slowed uniformly, verified by a solve), or None
+    suggested_times: np.ndarray | None = None
 
     @property
     def max_position_deviation(self) -> float:
@@ -82,6 +88,9 @@ class OfflineResult:
             f"build {self.build_time:.2f} s, solve {self.solve_time:.2f} s",
             f"validator: {verdict}; result {'ok' if self.ok else 'NOT ok'}",
         ]
+        if self.suggested_times is not None:
+            lines.append(f"suggested timing: the same poses over {self.suggested_times[-1] - self.suggested_times[0]:.3f} s "
+                         f"(result.suggested_times) can be followed within the tolerance")
         if self.message:
             lines.append(self.message)
         return "\n".join(lines)

@@ -573,7 +573,8 @@ def _result(robot: "Robot", path: JointPath, law: _TimingLaw, sol: dict[str, Any
                          duration=len(q) * DT, position_deviation=dev_p, orientation_deviation=dev_r,
                          tolerance=(tol, rot_tol), solver=law.solver, status=sol["status"], success=sol["success"],
                          iterations=iterations, build_time=build, solve_time=solve_time, report=report, ok=ok,
-                         message="\n".join(messages), active_limits=active, excess=excess, solves=solves)
+                         message="\n".join(messages), active_limits=active, excess=excess, solves=solves,
+                         path_parameter=s_all, pose_parameter=path.s_poses)
 
 
 def _failed(robot: "Robot", q_start: np.ndarray, tol: float, rot_tol: float, message: str) -> OfflineResult:
