@@ -2,14 +2,20 @@
 (time-optimal, joint velocity + acceleration limits) and ruckig (jerk-limited, joint space,
 rest-to-rest from waypoint to waypoint) on the same Cartesian paths, for the FR3 and Panda.
 
-Paths (``qpik.paths``, from the home pose, orientation fixed):
+Paths (:func:`make_paths`; each means the C² curve through its poses,
+``qpik.offline.curve.GeometricCurve``, for every method):
 
-* ``figure_eight``: 0.2 m × 0.15 m vertical (yz) figure-eight;
-* ``line``: 0.5 m straight line along +y.
+* ``figure_eight``: 0.2 m × 0.15 m vertical (yz) figure-eight from the home pose (8001 poses);
+* ``line``: 0.5 m straight line along +y (4001 poses);
+* ``arc``: a quarter circle of 0.15 m in the xy plane (1001 poses);
+* ``circle_xz (issue)``: issue 12's 0.1 m vertical circle from q = [0, −0.3, 0, −2.2, 0, 2, 0.785];
+* ``ellipse_yaw``: a 0.24 m × 0.12 m horizontal ellipse with a ±0.5 rad yaw, same start;
+* ``waypoints_12``: 12 unevenly spaced waypoints of a figure-eight with a ±0.3 rad yaw;
+* ``waypoints_40``: 40 unevenly spaced waypoints of the issue's circle.
 
-TOPP-RA and ruckig work in joint space, so the Cartesian path is first turned into a joint
-path by ``qpik.offline.seed.ik_chain`` (the same continuous damped-least-squares IK chain
-that seeds qpik's NLP) at ``JOINT_PATH_SAMPLES`` poses. TOPP-RA time-parametrises the cubic
+TOPP-RA and ruckig work in joint space, so the curve is first turned into a joint path by
+``qpik.offline.seed.ik_chain`` (the IK chain that seeds qpik, with its null-space use) at
+``JOINT_PATH_SAMPLES`` values of the curve's length parameter. TOPP-RA time-parametrises the cubic
 spline through them; ruckig moves rest-to-rest between waypoints spaced ≈ ``RUCKIG_SPACING``
 along the path. Both are given qpik's safe limits (``robot.safe_joint_limits``; constant
 velocity caps: neither can express the FR3's position-dependent bounds).
@@ -22,12 +28,12 @@ first call separately ("first call", building the timing NLP if no earlier path 
 it is cached per grid size, shared by both robots)); the duration against TOPP-RA's
 ("vs TOPP-RA", %); the validator's verdict on the 1 kHz
 samples (violating ticks ×worst ratio per condition); Cartesian deviation of fk(q) from the
-path (distance to the path polyline, mm; orientation, deg), median and max. For TOPP-RA
+curve (distance to a 20001-point polyline on it, mm; orientation, deg), median and max. For TOPP-RA
 also the uniform slow-down factor c (trajectory q(t/c)) at which its 1 kHz samples first meet
 the jerk limit, and the duration then. A plot of solve time against line length goes to
 ``bench-output/offline_solve_time.png``.
 
-    python benchmarks/offline_peers.py [--quick] [--repeats N] [--robots fr3 panda]
+    python benchmarks/offline_peers.py [--quick] [--repeats N] [--robots fr3 panda] [--paths NAME …] [--no-scaling]
 """
 
 from __future__ import annotations
@@ -56,7 +62,8 @@ from benchmarks.common import (  # noqa: E402
 )
 from benchmarks.peers import CONDITION_GROUPS, condition_cell, verdict  # noqa: E402
 from qpik import paths  # noqa: E402
-from qpik.offline.seed import arc_parameter, ik_chain  # noqa: E402
+from qpik.offline.curve import GeometricCurve  # noqa: E402
+from qpik.offline.seed import ik_chain, seed_bounds  # noqa: E402
 from qpik.robot import Robot  # noqa: E402
 
 DT = 1e-3  # s
@@ -70,29 +77,67 @@ QPIK_TIMING_MARGIN = 0.01  # fraction below the safe limits in qpik's timing NLP
 
 
 # ---------------------------------------------------------------------------- paths
-def make_paths(robot: Robot) -> dict[str, np.ndarray]:
-    """Dense (1 kHz) poses of the two benchmark paths from the home pose."""
+ISSUE_Q0 = np.array([0.0, -0.3, 0.0, -2.2, 0.0, 2.0, 0.785])  # the start of issue 12's measurements
+
+
+def _uneven(n: int, seed: int) -> np.ndarray:
+    """n increasing fractions in [0, 1] with random gaps (ratio up to 9:1)."""
+    gaps = np.random.default_rng(seed).uniform(0.2, 1.8, n - 1)
+    return np.concatenate([[0.0], np.cumsum(gaps) / gaps.sum()])
+
+
+def _from(T0: np.ndarray, offsets: np.ndarray, yaw: np.ndarray | None = None) -> np.ndarray:
+    poses = np.repeat(T0[None], len(offsets), axis=0)
+    poses[:, :3, 3] += offsets
+    if yaw is not None:
+        from scipy.spatial.transform import Rotation
+
+        poses[:, :3, :3] = Rotation.from_euler("z", yaw[:, None]).as_matrix() @ T0[:3, :3]
+    return poses
+
+
+def make_paths(robot: Robot) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+    """The benchmark paths: name → (q_start, poses). From the home pose unless said otherwise;
+    dense ones at 1 kHz of their generator's timing, waypoint ones with few uneven samples."""
+    home_q = paths.home_configuration(robot)
     home = paths.home_pose(robot)
     _, eight = paths.figure_eight(home, width=0.2, height=0.15, plane="yz")
     _, line = paths.line(home, displacement=(0.0, 0.5, 0.0))
-    return {"figure_eight": eight, "line": line}
+    u = np.linspace(0.0, 1.0, 1001)
+    arc = _from(home, np.column_stack([0.15 * (np.cos(0.5 * np.pi * u) - 1), 0.15 * np.sin(0.5 * np.pi * u),
+                                       np.zeros_like(u)]))  # quarter circle, r = 0.15 m, xy
+    T0 = robot.fk(ISSUE_Q0)
+    a = 2 * np.pi * u
+    circle = _from(T0, np.column_stack([0.1 * np.sin(a), 0 * a, 0.1 * (1 - np.cos(a))]))  # issue: 0.1 m, xz
+    yaw = _from(T0, np.column_stack([0.12 * np.sin(a), 0.06 * (1 - np.cos(a)), 0 * a]), 0.5 * np.sin(a))
+    w = _uneven(12, seed=1)  # 12 uneven waypoints of a figure-eight with a ±0.3 rad yaw
+    b = 2 * np.pi * w
+    wp12 = _from(home, np.column_stack([0 * b, 0.1 * np.sin(b), 0.075 * np.sin(2 * b)]), 0.3 * np.sin(b))
+    w = _uneven(40, seed=2)  # 40 uneven waypoints of the issue's vertical circle
+    b = 2 * np.pi * w
+    wp40 = _from(T0, np.column_stack([0.1 * np.sin(b), 0 * b, 0.1 * (1 - np.cos(b))]))
+    return {"figure_eight": (home_q, eight), "line": (home_q, line), "arc": (home_q, arc),
+            "circle_xz (issue)": (ISSUE_Q0, circle), "ellipse_yaw": (ISSUE_Q0, yaw),
+            "waypoints_12": (home_q, wp12), "waypoints_40": (ISSUE_Q0, wp40)}
 
 
 def joint_path(robot: Robot, poses: np.ndarray, q_start: np.ndarray, samples: int = JOINT_PATH_SAMPLES
                ) -> tuple[np.ndarray, np.ndarray]:
-    """(s, q): path parameter s ∈ [0, 1] (arc length) and the IK chain at ``samples`` poses."""
-    s_dense = arc_parameter(poses)
-    idx = np.unique(np.searchsorted(s_dense, np.linspace(0.0, 1.0, samples)).clip(0, len(poses) - 1))
-    safe = robot.safe_joint_limits
-    q = ik_chain(robot, poses[idx], q_start, safe.position_min, safe.position_max, IK_TOLERANCE)
-    return s_dense[idx], q
+    """(s, q): the length parameter s ∈ [0, 1] of the C² curve through the poses (the one qpik
+    optimises along, ``qpik.offline.curve.GeometricCurve``) at ``samples`` equidistant values
+    and qpik's IK chain there (``qpik.offline.seed.ik_chain``: same seed, bounds and null space)."""
+    s = np.linspace(0.0, 1.0, samples)
+    lower, upper = seed_bounds(robot, q_start)
+    return s, ik_chain(robot, GeometricCurve(poses)(s), q_start, lower, upper, IK_TOLERANCE)
 
 
 def deviation(robot: Robot, commands: np.ndarray, poses: np.ndarray) -> dict[str, float]:
-    """Distance of fk(q) from the path polyline (mm) and rotation angle from the nearest path
-    pose (deg): median and max over the 1 kHz samples."""
+    """Distance of fk(q) from the curve through the poses (as a polyline of 20001 points on
+    it, mm) and rotation angle from the nearest of those poses (deg): median and max over the
+    1 kHz samples."""
     from scipy.spatial import cKDTree
 
+    poses = GeometricCurve(poses)(np.linspace(0.0, 1.0, 20001))
     pos, rot = robot.kinematics.fk_many(commands, robot.ee_frame)
     path = poses[:, :3, 3]
     _, nearest = cKDTree(path).query(pos)
@@ -242,12 +287,12 @@ def evaluate(robot: Robot, name: str, commands: np.ndarray, q_start: np.ndarray,
             "deviation": deviation(robot, commands, poses), **extra}
 
 
-def run_path(robot: Robot, path_name: str, poses: np.ndarray, repeats: int, with_qpik: bool) -> list[dict[str, Any]]:
+def run_path(robot: Robot, path_name: str, q_start: np.ndarray, poses: np.ndarray, repeats: int,
+             with_qpik: bool) -> list[dict[str, Any]]:
     """TOPP-RA and ruckig (``repeats`` timed runs each) and qpik (a first call, which builds
     its NLP if no earlier path did, then ``repeats`` warm calls) on one path."""
-    q_start = paths.home_configuration(robot)
     (s, q), ik_times = timed(1, lambda: joint_path(robot, poses, q_start))
-    length = float(np.sum(np.linalg.norm(np.diff(poses[:, :3, 3], axis=0), axis=1)))
+    length = float(GeometricCurve(poses).length)  # m, rotation counted 0.1 m/rad
     common = {"path": path_name, "path_length_m": length, "ik_chain_time_s": ik_times[0]}
     out = []
 
@@ -353,6 +398,8 @@ def main(argv: list[str] | None = None) -> int:
                         help="one repeat, FR3 only, three line lengths, qpik on the line only")
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--robots", nargs="+", default=["fr3", "panda"])
+    parser.add_argument("--paths", nargs="*", help="only these paths (names as in the table)")
+    parser.add_argument("--no-scaling", action="store_true", help="skip the solve time against line length rows")
     args = parser.parse_args(argv)
     logging.getLogger("toppra").setLevel(logging.WARNING)
     repeats = 1 if args.quick else max(1, args.repeats)
@@ -366,16 +413,27 @@ def main(argv: list[str] | None = None) -> int:
     scaling: dict[str, list[dict[str, Any]]] = {}
     for robot_name in robots:
         robot = Robot.load(robot_name)
-        for path_name, poses in make_paths(robot).items():
+        for path_name, (q_start, poses) in make_paths(robot).items():
+            if args.paths and path_name not in args.paths:
+                continue
             t0 = time.perf_counter()
-            results.extend(run_path(robot, path_name, poses, repeats, with_qpik and (path_name == "line" or not args.quick)))
+            results.extend(run_path(robot, path_name, q_start, poses, repeats,
+                                    with_qpik and (path_name == "line" or not args.quick)))
             print(f"{robot_name} {path_name}: {time.perf_counter() - t0:.1f} s", flush=True)
+        if args.no_scaling:
+            continue
         qpik_lengths = QPIK_SCALING_LENGTHS if with_qpik and robot_name == "fr3" and not args.quick else ()
         scaling[robot_name] = solve_time_scaling(robot, LINE_LENGTHS[::2] if args.quick else LINE_LENGTHS, qpik_lengths)
         for r in results:  # the 0.5 m line of the main run is the scaling's 0.5 m point
             if r["robot"] == robot_name and r["path"] == "line" and r["method"].startswith("qpik"):
                 scaling[robot_name][-1]["qpik offline"] = r["solve_time_s"]["median"]
     sections = tables(results, info)
+    if not scaling:
+        sections += skipped
+        write_json("offline_peers", {"machine": info, "repeats": repeats, "quick": args.quick, "skipped": skipped,
+                                     "results": results})
+        write_markdown("offline_peers", sections, info)
+        return 0
     scale_rows = [[robot, row["length_m"], *(row[k] for k in row if k != "length_m")]
                   for robot, rows in scaling.items() for row in rows]
     methods = [k for k in next(iter(scaling.values()))[0] if k != "length_m"]

@@ -34,8 +34,8 @@ from qpik.offline.errors import PathUnreachable
 
 DEGREE = 3  # cubic: C² (measured: a quintic through 40 samples of a random path was 3.5x further from the dense curve)
 ROTATION_LENGTH = 0.1  # m per rad: weight of rotation in the path length (time-optimal parameter s)
-DENSE_PER_SAMPLE = 8  # length integration: points per input interval (at least MIN_DENSE in all)
-MIN_DENSE = 4000
+DENSE_PER_SAMPLE = 2  # length integration: points per input interval (MIN_DENSE … MAX_DENSE in all)
+MIN_DENSE, MAX_DENSE = 4000, 20000
 
 
 def chord_parameter(poses: np.ndarray, rotation_length: float = ROTATION_LENGTH) -> np.ndarray:
@@ -114,8 +114,8 @@ class GeometricCurve:
 
     The input poses are first parametrised by chord length (consecutive duplicates dropped);
     the length of the resulting curve, ``L(u) = ∫ |p′| + ℓ_rot |ω| du``, is integrated as
-    the chord sum on a dense grid (at least ``MIN_DENSE`` points, ``DENSE_PER_SAMPLE`` per
-    input interval), and ``u(s)`` is the cubic spline through ``(L(u_j)/L(1), u_j)``.
+    the chord sum on a dense grid (``DENSE_PER_SAMPLE`` points per input interval, at least
+    ``MIN_DENSE`` and at most ``MAX_DENSE``), and ``u(s)`` is the cubic spline through ``(L(u_j)/L(1), u_j)``.
     ``s_poses`` is the length parameter of each input pose (for naming input samples)."""
 
     def __init__(self, poses: np.ndarray, rotation_length: float = ROTATION_LENGTH):
@@ -126,7 +126,7 @@ class GeometricCurve:
             raise PathUnreachable("the path has zero length: all poses are equal")
         self.curve = CartesianCurve(poses[keep], chord[keep])
         self.poses = poses
-        dense_u = np.linspace(0.0, chord[-1], max(MIN_DENSE, DENSE_PER_SAMPLE * len(poses)) + 1)
+        dense_u = np.linspace(0.0, chord[-1], min(MAX_DENSE, max(MIN_DENSE, DENSE_PER_SAMPLE * len(poses))) + 1)
         length = chord_parameter(self.curve(dense_u), rotation_length)
         self.length = float(length[-1])  # m (rotation counted as ℓ_rot per rad)
         s = length / length[-1]
