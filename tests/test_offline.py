@@ -125,7 +125,7 @@ def test_solver_is_built_once_and_reused(fr3):
 def test_too_fast_timing_stays_compliant_and_names_the_limit(fr3):
     t, poses = paths.line(paths.home_pose(fr3), displacement=(0.0, 0.3, 0.0), duration=0.3)
     q0 = paths.home_configuration(fr3)
-    res = optimize_path(fr3, poses[::5], q0, times=t[::5], verbose=False)
+    res = optimize_path(fr3, poses[::5], q0, times=t[::5], suggest=True, verbose=False)
     assert check_trajectory(fr3, res.q, q0).ok
     assert res.max_position_deviation > 1e-4 and not res.ok
     assert res.active_limits and "limited by" in res.message

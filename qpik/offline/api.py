@@ -46,17 +46,26 @@ RELAXED_TRACKING = (1e-2, 1e-2)  # tracking weight factors of the re-solves afte
 # re-solves beyond max_refinements while the 1 kHz samples still exceed a safe limit (FR3 2 s
 # figure-eight: compliant after 5 refinements, its Cartesian rotation acceleration 17-19 rad/s² before)
 COMPLIANCE_RESOLVES = 5
+# IPOPT from a guess that breaks the bounds (a timing the limits cannot follow): the adaptive
+# barrier from 0.1 instead of the monotone one from 1e-6 (measured, FR3 figure-eight: 2 s 2.2 s
+# instead of 11.5 s per call, 4 s 5.9 instead of 8.9; on a near-optimal guess it costs 19
+# iterations instead of 5, hence only for these)
+FAR_START_OPTIONS = {"ipopt.mu_strategy": "adaptive", "ipopt.mu_init": 0.1, "ipopt.warm_start_init_point": "no"}
 SUGGESTED_MARGIN = 1.15  # suggested_times: first slow-down factor over max(1, time-optimal / given duration)
 SUGGESTED_STEP = 1.3  # … multiplied by this while the fixed-mode check fails
 SUGGESTED_TRIES = 3
 
 
 def transcription(robot: "Robot", n_blocks: int, solver: str = "ipopt", max_iterations: int = 300,
-                  scale_jerk: bool = False) -> Transcription:
-    """The cached NLP for ``robot`` with ``n_blocks`` blocks (built on first use)."""
-    key = (robot.source, robot.ee_frame, n_blocks, solver, max_iterations, scale_jerk)
+                  scale_jerk: bool = False, far_start: bool = False) -> Transcription:
+    """The cached NLP for ``robot`` with ``n_blocks`` blocks (built on first use).
+    ``far_start`` (IPOPT): the variant for an initial guess that is not near the optimum
+    (:data:`FAR_START_OPTIONS`)."""
+    key = (robot.source, robot.ee_frame, n_blocks, solver, max_iterations, scale_jerk, far_start)
     if key not in _CACHE:
         it = {"ipopt.max_iter": max_iterations} if solver == "ipopt" else {"fatrop.max_iter": max_iterations}
+        if far_start and solver == "ipopt":
+            it.update(FAR_START_OPTIONS)
         _CACHE[key] = Transcription(robot, n_blocks, DT, solver=solver, solver_options=it, scale_jerk=scale_jerk)
         _CACHE[key].first_use = True
     else:
@@ -88,7 +97,7 @@ def optimize_path(robot: "Robot", poses: Any, q_start: Any, times: Any = None, m
                   tolerance: float = 1e-4, orientation_tolerance: float = math.radians(0.05),
                   ticks_per_block: int = 50, knots: int = 100, q_init: Any = None, solver: str = "ipopt",
                   weights: Weights = Weights(), max_iterations: int = 300, timing_margin: float = 0.01,
-                  max_refinements: int = 3, suggest: bool = True, verbose: bool = True) -> OfflineResult:
+                  max_refinements: int = 3, suggest: bool = False, verbose: bool = True) -> OfflineResult:
     """Optimise the whole joint trajectory that follows ``poses`` (N×4×4, base frame, frame
     ``robot.ee_frame``) from rest at ``q_start`` (rad) to rest.
 
@@ -106,9 +115,10 @@ def optimize_path(robot: "Robot", poses: Any, q_start: Any, times: Any = None, m
     the built-in IK chain; ``q_init="stream"`` (fixed mode) seeds it from
     :class:`qpik.StreamingIK` run over the path at 1 kHz (its commands at the knots, each
     polished onto the path by IK). ``solver``: "ipopt" (default) or "fatrop". ``suggest``
-    (fixed mode): when the result is not ok, also run the time-optimal mode on the same
-    poses and look for a uniformly slowed timing that fixed mode follows within the
-    tolerance, put in ``result.suggested_times`` (:func:`suggested_timing`; None if none found).
+    (fixed mode, off by default: it costs a time-optimal and up to three fixed-mode solves):
+    when the result is not ok, look for a uniformly slowed timing that fixed mode follows
+    within the tolerance, put in ``result.suggested_times`` (:func:`suggested_timing`; None if
+    none found).
 
     Raises :class:`qpik.InvalidTarget` (a pose is not a proper transform),
     :class:`InvalidTiming` (times missing, not finite or not increasing),
@@ -123,6 +133,8 @@ def optimize_path(robot: "Robot", poses: Any, q_start: Any, times: Any = None, m
         problem.seed(q_init, tolerance, orientation_tolerance)
         problem.setup_bounds(elbow_below, tolerance, orientation_tolerance, weights)
         result = problem.run(tolerance, orientation_tolerance, elbow_below, max_refinements, verbose)
+        if not result.ok and not suggest:
+            result.message += "\n(suggest=True looks for a uniformly slowed timing that can be followed)"
         if suggest and not result.ok and result.max_position_deviation + result.max_orientation_deviation > 0:
             result.suggested_times, note = suggested_timing(
                 robot, poses, q_start, times, tolerance, orientation_tolerance, knots, timing_margin,
@@ -223,6 +235,7 @@ class _Problem:
                  max_iterations: int):
         self.robot, self.poses, self.q_start = robot, poses, q_start
         self.tr = transcription(robot, n_blocks, solver, max_iterations, self.scale_jerk)
+        self.max_iterations, self.far_start = max_iterations, False
         self.K = n_blocks
         self.build_time = self.tr.build_time if self.tr.first_use else 0.0
         self.refs = np.empty((n_blocks + 1, 4, 4))  # reference pose at each knot
@@ -466,6 +479,10 @@ class _FixedProblem(_Problem):
         outside = (np.any(jerks < self.U_lo[:a, :7]) or np.any(jerks > self.U_hi[:a, :7])
                    or np.any(states < self.X_lo[:a + 1] - rounding) or np.any(states > self.X_hi[:a + 1] + rounding))
         if outside:
+            if self.tr.solver_name == "ipopt" and not self.far_start:  # switch to the far-start variant
+                self.far_start = True
+                self.tr = transcription(self.robot, self.K, "ipopt", self.max_iterations, self.scale_jerk, True)
+                self.build_time += self.tr.build_time if self.tr.first_use else 0.0
             return super().initial_guess(block_ticks)
         X = np.repeat(states[-1:], self.K + 1, axis=0)
         X[:a + 1] = states
