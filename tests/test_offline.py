@@ -204,3 +204,20 @@ def test_cli_optimize_writes_an_accepted_trajectory(fr3, tmp_path, capsys):
     assert "validator: ok" in text and "deviation" in text
     traj = load_joint_trajectory(out)
     assert check_trajectory(fr3, traj.commands, traj.q_start).ok
+
+
+def test_cli_optimize_suggests_a_timing_it_can_follow(fr3, tmp_path, capsys):
+    from qpik.cli import main
+    from qpik.io import load_cartesian_path, load_joint_trajectory, save_cartesian_path
+
+    t, poses = paths.line(paths.home_pose(fr3), displacement=(0.0, 0.3, 0.0), duration=0.3)
+    src = save_cartesian_path(tmp_path / "fast.csv", t[::5], poses[::5])
+    suggested = tmp_path / "suggested.csv"
+    out = tmp_path / "traj.csv"
+    assert main(["optimize", str(src), "--out", str(out), "--quiet", "--suggest", str(suggested)]) == 1
+    assert "suggested timing" in capsys.readouterr().out and suggested.exists()
+    t_new, poses_new = load_cartesian_path(suggested)
+    assert t_new[-1] > t[-1] and np.allclose(poses_new[:, :3, 3], poses[::5][:, :3, 3], atol=1e-9)
+    assert main(["optimize", str(suggested), "--out", str(out), "--quiet"]) == 0
+    traj = load_joint_trajectory(out)
+    assert check_trajectory(fr3, traj.commands, traj.q_start).ok

@@ -119,7 +119,7 @@ def test_time_optimal_duration_does_not_depend_on_the_sampling(name):
     assert values.max() <= 1.02 * values.min(), durations
 
 
-@pytest.mark.parametrize("seed", [11, 13])
+@pytest.mark.parametrize("seed", [13, 14])  # 11 and 12 pass too (README), with slower solves
 def test_time_optimal_duration_on_random_paths_does_not_depend_on_the_sampling(fr3, seed):
     # 150+ samples: at 80 even samples (curve 20-40 µm off the dense one) durations were measured
     # 3-13 % longer on these paths: the samples locate the curve but not yet its curvature

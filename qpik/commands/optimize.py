@@ -22,6 +22,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--solver", default="ipopt", choices=["ipopt", "fatrop"])
     p.add_argument("--plot", help="write q, dq, ddq, dddq against their limits to this PNG (and the deviation to *-deviation.png)")
     p.add_argument("--quiet", action="store_true", help="no solver progress line")
+    p.add_argument("--suggest", metavar="CSV", help="fixed mode: if the path's timing cannot be followed, look for a "
+                   "uniformly slowed one that can and write the path with it to this CSV")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -30,7 +32,7 @@ def run(args: argparse.Namespace) -> int:
     import numpy as np
 
     from qpik.errors import QpikError
-    from qpik.io import load_cartesian_path, save_joint_trajectory
+    from qpik.io import load_cartesian_path, save_cartesian_path, save_joint_trajectory
     from qpik.offline import optimize_path
     from qpik.offline.seed import ik
     from qpik.paths import home_configuration
@@ -51,7 +53,8 @@ def run(args: argparse.Namespace) -> int:
         result = optimize_path(robot, poses, q_start, times=None if args.time_optimal else times,
                                mode="time_optimal" if args.time_optimal else "fixed", tolerance=args.tolerance,
                                orientation_tolerance=math.radians(args.orientation_tolerance), knots=args.knots,
-                               solver=args.solver, verbose=not args.quiet)
+                               solver=args.solver, suggest=bool(args.suggest) and not args.time_optimal,
+                               verbose=not args.quiet)
     except ValueError as exc:  # bad q_start, tolerances, … (qpik's own errors are reported by qpik.cli)
         if isinstance(exc, QpikError):
             raise
@@ -60,6 +63,9 @@ def run(args: argparse.Namespace) -> int:
     print(result.summary())
     save_joint_trajectory(args.out, q_start, result.q)
     print(f"wrote {args.out}")
+    if args.suggest and result.suggested_times is not None:
+        save_cartesian_path(args.suggest, result.suggested_times, poses)
+        print(f"wrote {args.suggest} (the path with the suggested timing)")
     if args.plot:
         from qpik.plot import plot_joint_signals
 
