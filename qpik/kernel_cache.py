@@ -23,7 +23,7 @@ from numba.core.registry import CPUDispatcher
 KERNEL_MODULES = ("qpik.geometry", "qpik.reference", "qpik.qp", "qpik.tick_kernel", "qpik.limits.kernels",
                   "qpik.limits.cartesian", "qpik.limits.torque")
 # ... and at `import qpik.offline` (which alone pulls in CasADi); geometry is a callee of both
-OFFLINE_KERNEL_MODULES = ("qpik.geometry", "qpik.offline.seed", "qpik.offline.compliance")
+OFFLINE_KERNEL_MODULES = ("qpik.geometry", "qpik.offline.compliance")
 
 
 def cached_kernels(modules: list[ModuleType]) -> list[CPUDispatcher]:

@@ -190,9 +190,9 @@ def ik_chain(robot: "Robot", poses: np.ndarray, q_seed: np.ndarray, lower: np.nd
     ``seeds[k]``, N×7, when given), so the chain follows one branch and uses the redundancy
     to stay away from the limits (a potential that is zero in the middle 60 % of each
     range). When it breaks at sample ``k`` (the pose is not reached within ``tolerance``,
-    m / rad, or it is reached only by a switch of branch: a joint moving more than ``MAX_JUMP``
-    within one of ``SUBSTEPS`` sub-steps from the previous sample), other branches are tried: IK solutions of pose ``k`` from
-    ``BRANCH_RESTARTS`` random starts, and for each of the ``BRANCHES`` most central ones
+    m / rad, or it is reached only by a switch of branch: a joint moving more than
+    ``MAX_JUMP`` within one of ``SUBSTEPS`` sub-steps from the previous sample), other
+    branches are tried: IK solutions of pose ``k`` from ``BRANCH_RESTARTS`` random starts, and for each of the ``BRANCHES`` most central ones
     the chain is run again with its null space pulled towards the straight joint-space line
     from ``q_seed`` to that solution up to sample ``k`` (weight 1), released smoothly over the
     next ``k`` samples. Raises :class:`PathUnreachable` naming the sample when no IK
@@ -224,6 +224,7 @@ def ik_chain(robot: "Robot", poses: np.ndarray, q_seed: np.ndarray, lower: np.nd
                           f"{first.err:.3g}{why}; {len(candidates)} IK solution(s) of it exist, but none of the "
                           f"{min(len(candidates), BRANCHES)} branches tried through them reaches the path beyond "
                           f"sample {furthest}")
+
 
 def stream_commands(robot: "Robot", curve: Callable[[np.ndarray], np.ndarray], q_start: np.ndarray, ticks: int,
                     dt: float) -> np.ndarray:
