@@ -30,7 +30,8 @@ from qpik.offline.compliance import Excess, check_safe, joint_limit_table, rotat
 from qpik.offline.errors import InvalidTiming, PathUnreachable
 from qpik.offline.integration import advance, differences, fit_jerks, reconstruct
 from qpik.offline.result import OfflineResult
-from qpik.offline.seed import ik_chain, interpolate_poses, stream_commands
+from qpik.offline.curve import CartesianCurve
+from qpik.offline.seed import ik_chain, seed_bounds, stream_commands
 from qpik.offline.time_optimal import optimize_time_optimal
 from qpik.offline.transcription import (N_VEL, NU, NX, P_DELTA, P_POSTURE, P_REF_POS, P_REF_ROT,
                                         P_W_TRACK, NP, Transcription, Weights)
@@ -45,14 +46,26 @@ RELAXED_TRACKING = (1e-2, 1e-2)  # tracking weight factors of the re-solves afte
 # re-solves beyond max_refinements while the 1 kHz samples still exceed a safe limit (FR3 2 s
 # figure-eight: compliant after 5 refinements, its Cartesian rotation acceleration 17-19 rad/s² before)
 COMPLIANCE_RESOLVES = 5
+# IPOPT from a guess that breaks the bounds (a timing the limits cannot follow): the adaptive
+# barrier from 0.1 instead of the monotone one from 1e-6 (measured, FR3 figure-eight: 2 s 2.2 s
+# instead of 11.5 s per call, 4 s 5.9 instead of 8.9; on a near-optimal guess it costs 19
+# iterations instead of 5, hence only for these)
+FAR_START_OPTIONS = {"ipopt.mu_strategy": "adaptive", "ipopt.mu_init": 0.1, "ipopt.warm_start_init_point": "no"}
+SUGGESTED_MARGIN = 1.15  # suggested_times: first slow-down factor over max(1, time-optimal / given duration)
+SUGGESTED_STEP = 1.3  # … multiplied by this while the fixed-mode check fails
+SUGGESTED_TRIES = 3
 
 
 def transcription(robot: "Robot", n_blocks: int, solver: str = "ipopt", max_iterations: int = 300,
-                  scale_jerk: bool = False) -> Transcription:
-    """The cached NLP for ``robot`` with ``n_blocks`` blocks (built on first use)."""
-    key = (robot.source, robot.ee_frame, n_blocks, solver, max_iterations, scale_jerk)
+                  scale_jerk: bool = False, far_start: bool = False) -> Transcription:
+    """The cached NLP for ``robot`` with ``n_blocks`` blocks (built on first use).
+    ``far_start`` (IPOPT): the variant for an initial guess that is not near the optimum
+    (:data:`FAR_START_OPTIONS`)."""
+    key = (robot.source, robot.ee_frame, n_blocks, solver, max_iterations, scale_jerk, far_start)
     if key not in _CACHE:
         it = {"ipopt.max_iter": max_iterations} if solver == "ipopt" else {"fatrop.max_iter": max_iterations}
+        if far_start and solver == "ipopt":
+            it.update(FAR_START_OPTIONS)
         _CACHE[key] = Transcription(robot, n_blocks, DT, solver=solver, solver_options=it, scale_jerk=scale_jerk)
         _CACHE[key].first_use = True
     else:
@@ -84,7 +97,7 @@ def optimize_path(robot: "Robot", poses: Any, q_start: Any, times: Any = None, m
                   tolerance: float = 1e-4, orientation_tolerance: float = math.radians(0.05),
                   ticks_per_block: int = 50, knots: int = 100, q_init: Any = None, solver: str = "ipopt",
                   weights: Weights = Weights(), max_iterations: int = 300, timing_margin: float = 0.01,
-                  max_refinements: int = 3, verbose: bool = True) -> OfflineResult:
+                  max_refinements: int = 3, suggest: bool = False, verbose: bool = True) -> OfflineResult:
     """Optimise the whole joint trajectory that follows ``poses`` (N×4×4, base frame, frame
     ``robot.ee_frame``) from rest at ``q_start`` (rad) to rest.
 
@@ -101,7 +114,11 @@ def optimize_path(robot: "Robot", poses: Any, q_start: Any, times: Any = None, m
     mode: up to ``COMPLIANCE_RESOLVES`` more while a safe limit is still touched). ``q_init`` (N×7, rad) seeds the joint path at the poses instead of
     the built-in IK chain; ``q_init="stream"`` (fixed mode) seeds it from
     :class:`qpik.StreamingIK` run over the path at 1 kHz (its commands at the knots, each
-    polished onto the path by IK). ``solver``: "ipopt" (default) or "fatrop".
+    polished onto the path by IK). ``solver``: "ipopt" (default) or "fatrop". ``suggest``
+    (fixed mode, off by default: it costs a time-optimal and up to three fixed-mode solves):
+    when the result is not ok, look for a uniformly slowed timing that fixed mode follows
+    within the tolerance, put in ``result.suggested_times`` (:func:`suggested_timing`; None if
+    none found).
 
     Raises :class:`qpik.InvalidTarget` (a pose is not a proper transform),
     :class:`InvalidTiming` (times missing, not finite or not increasing),
@@ -115,13 +132,54 @@ def optimize_path(robot: "Robot", poses: Any, q_start: Any, times: Any = None, m
         problem = _FixedProblem(robot, poses, times, q_start, ticks_per_block, solver, max_iterations)
         problem.seed(q_init, tolerance, orientation_tolerance)
         problem.setup_bounds(elbow_below, tolerance, orientation_tolerance, weights)
-        return problem.run(tolerance, orientation_tolerance, elbow_below, max_refinements, verbose)
+        result = problem.run(tolerance, orientation_tolerance, elbow_below, max_refinements, verbose)
+        if not result.ok and not suggest:
+            result.message += "\n(suggest=True looks for a uniformly slowed timing that can be followed)"
+        if suggest and not result.ok and result.max_position_deviation + result.max_orientation_deviation > 0:
+            result.suggested_times, note = suggested_timing(
+                robot, poses, q_start, times, tolerance, orientation_tolerance, knots, timing_margin,
+                ticks_per_block=ticks_per_block, solver=solver, weights=weights, max_iterations=max_iterations,
+                max_refinements=max_refinements, q_init=None if q_init is None or isinstance(q_init, str) else q_init)
+            result.message = "\n".join(m for m in (result.message, note) if m)
+        return result
     # time-optimal: the joint path is fixed first, then only its timing is optimised (a 1-D
     # NLP, solved with FATROP: ``solver`` applies to fixed mode), see qpik.offline.time_optimal
     return optimize_time_optimal(robot, poses, q_start, segments=knots, tolerance=tolerance,
                                  orientation_tolerance=orientation_tolerance, margin=timing_margin,
                                  max_refinements=max_refinements, max_iterations=max_iterations, q_init=q_init,
                                  verbose=verbose)
+
+
+def suggested_timing(robot: "Robot", poses: np.ndarray, q_start: np.ndarray, times: np.ndarray, tol: float,
+                     rot_tol: float, knots: int, margin: float, **fixed: Any) -> tuple[np.ndarray | None, str]:
+    """Time stamps for ``poses`` that fixed mode follows within the tolerance: the given
+    ``times`` slowed uniformly, ``t₀ + c (t − t₀)``. The first ``c`` is ``SUGGESTED_MARGIN``
+    times the larger of 1 and T*/T, with T* the time-optimal duration of the geometric path
+    (:func:`optimize_time_optimal`, a lower bound for any timing) and T the given duration;
+    each candidate is verified by a fixed-mode solve (``fixed``: its keyword arguments) and
+    ``c`` multiplied by ``SUGGESTED_STEP`` while it fails, at most ``SUGGESTED_TRIES``
+    candidates. (The time-optimal timing itself is not suggested: measured, fixed mode's
+    blocks of constant jerk could not follow its bang-bang starts within 0.1 mm even 20 %
+    slower.) Returns (times or None, a line for the result's message)."""
+    span = times[-1] - times[0]
+    try:
+        fastest = optimize_time_optimal(robot, poses, q_start, segments=knots, tolerance=tol,
+                                        orientation_tolerance=rot_tol, margin=margin, verbose=False)
+        floor = fastest.duration if fastest.ok else span
+    except PathUnreachable:
+        floor = span
+    c = SUGGESTED_MARGIN * max(1.0, floor / span)
+    for _ in range(SUGGESTED_TRIES):
+        candidate = times[0] + c * (times - times[0])
+        again = optimize_path(robot, poses, q_start, candidate, FIXED, tolerance=tol, orientation_tolerance=rot_tol,
+                              suggest=False, verbose=False, **fixed)
+        if again.ok:
+            return candidate, (f"the given timing ({span:.3f} s) cannot be followed within the tolerance; "
+                               f"result.suggested_times, the same timing {c:.3f}x slower ({c * span:.3f} s), can "
+                               f"(verified by a fixed-mode solve; time-optimal duration of the path {floor:.3f} s)")
+        c *= SUGGESTED_STEP
+    return None, (f"no suggested timing: the given timing slowed up to {c / SUGGESTED_STEP:.3f}x was not followed "
+                  f"within the tolerance either")
 
 
 # ---------------------------------------------------------------------------- input checks
@@ -177,6 +235,7 @@ class _Problem:
                  max_iterations: int):
         self.robot, self.poses, self.q_start = robot, poses, q_start
         self.tr = transcription(robot, n_blocks, solver, max_iterations, self.scale_jerk)
+        self.max_iterations, self.far_start = max_iterations, False
         self.K = n_blocks
         self.build_time = self.tr.build_time if self.tr.first_use else 0.0
         self.refs = np.empty((n_blocks + 1, 4, 4))  # reference pose at each knot
@@ -185,25 +244,24 @@ class _Problem:
 
     # -- seed
     def seed(self, q_init: Any, tol: float, rot_tol: float) -> None:
-        sl = self.robot.safe_joint_limits
+        lower, upper = seed_bounds(self.robot, self.q_start)
         if isinstance(q_init, str):
             if q_init != "stream":
                 raise ValueError(f"q_init must be an N×7 array, None or 'stream', got {q_init!r}")
             # the streaming controller's commands at the knot ticks, each polished onto the path
             # by IK (its own start): the stream's redundancy resolution, on the path at the knots
             ticks = np.cumsum(self.block_ticks)
-            commands = stream_commands(self.robot, self.times, self.poses, self.q_start, int(ticks[-1]), DT)
+            commands = stream_commands(self.robot, self.curve, self.q_start, int(ticks[-1]), DT)
             knots = np.vstack([self.q_start[None], commands[ticks - 1]])
-            self.q_seed = ik_chain(self.robot, self.refs, self.q_start, sl.position_min, sl.position_max,
-                                   min(tol, rot_tol) * 1e-3, seeds=knots)
+            self.q_seed = ik_chain(self.robot, self.refs, self.q_start, lower, upper, min(tol, rot_tol) * 1e-3,
+                                   seeds=knots)
         elif q_init is not None:
             qi = np.asarray(q_init, dtype=float)
             if qi.shape != (len(self.poses), 7) or not np.all(np.isfinite(qi)):
                 raise ValueError(f"q_init must be {len(self.poses)}×7 finite joint angles, got shape {qi.shape}")
             self.q_seed = np.array([qi[i] for i in self.sample_of_knot])
         else:
-            self.q_seed = ik_chain(self.robot, self.refs, self.q_start, sl.position_min, sl.position_max,
-                                   min(tol, rot_tol) * 1e-3)
+            self.q_seed = ik_chain(self.robot, self.refs, self.q_start, lower, upper, min(tol, rot_tol) * 1e-3)
         self.q_seed[0] = self.q_start
 
     # -- bounds and parameters
@@ -395,7 +453,8 @@ class _FixedProblem(_Problem):
         self.block_ticks = np.full(self.K, self.M)
         self.block_ticks[needed - 1] = total - (needed - 1) * self.M  # the last block ends with the path
         knot_t = np.concatenate([[0.0], np.cumsum(self.block_ticks)]) * DT
-        self.refs = interpolate_poses(self.times, poses, knot_t)
+        self.curve = CartesianCurve.timed(self.times, poses)  # the pose due at each time (C², see curve.py)
+        self.refs = self.curve(knot_t)
         self.sample_of_knot = np.clip(np.searchsorted(self.times, knot_t), 0, len(poses) - 1)
 
     def setup_bounds(self, elbow_below, tol, rot_tol, weights):
@@ -420,6 +479,10 @@ class _FixedProblem(_Problem):
         outside = (np.any(jerks < self.U_lo[:a, :7]) or np.any(jerks > self.U_hi[:a, :7])
                    or np.any(states < self.X_lo[:a + 1] - rounding) or np.any(states > self.X_hi[:a + 1] + rounding))
         if outside:
+            if self.tr.solver_name == "ipopt" and not self.far_start:  # switch to the far-start variant
+                self.far_start = True
+                self.tr = transcription(self.robot, self.K, "ipopt", self.max_iterations, self.scale_jerk, True)
+                self.build_time += self.tr.build_time if self.tr.first_use else 0.0
             return super().initial_guess(block_ticks)
         X = np.repeat(states[-1:], self.K + 1, axis=0)
         X[:a + 1] = states
@@ -430,8 +493,8 @@ class _FixedProblem(_Problem):
 
     def deviations(self, q: np.ndarray, fk: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
         """Distance (m) and rotation angle (rad) of each command's pose ``fk = (positions,
-        rotations)`` of ``q`` from the pose due at its time."""
-        due = interpolate_poses(self.times, self.poses, DT * np.arange(1, len(q) + 1))
+        rotations)`` of ``q`` from the pose due at its time (on the C² curve through the timed poses)."""
+        due = self.curve(DT * np.arange(1, len(q) + 1))
         pos, rot = fk
         dp = np.linalg.norm(due[:, :3, 3] - pos, axis=1)
         dr = np.linalg.norm(rotation_logs(rot, np.ascontiguousarray(due[:, :3, :3])), axis=1)
