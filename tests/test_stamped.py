@@ -4,6 +4,7 @@ sequence goes through the validator."""
 
 import math
 import threading
+import time
 
 import numpy as np
 import pytest
@@ -352,8 +353,10 @@ def test_set_target_from_another_thread_is_never_torn(fr3):
     thread = threading.Thread(target=writer)
     thread.start()
     try:
-        for _ in range(1500):
+        for k in range(1500):
             ik.step()
+            if k % 50 == 0:
+                time.sleep(1e-4)  # hand the GIL to the writer now and then, however loaded the machine
     finally:
         halt.set()
         thread.join()
