@@ -41,12 +41,18 @@ Conditions (id, kind, libfranka error):
 
 ``Report.ok`` is true when every necessary, start and end condition passes;
 ``Report.recommended_ok`` when the torque conditions pass too.
+
+``limits="safe"`` judges the same conditions against the limits qpik's controllers claim to
+keep instead (``robot.safe_joint_limits``, ``robot.safe_cartesian_limits``,
+``robot.velocity_bounds(q, safe=True)``), each widened by the relative ``SAFE_TOLERANCE``
+(1e-9: solver round-off, not a margin; position: the half-range around the centre); the
+elbow flip and the rest tolerance are the same as under the spec.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -84,6 +90,7 @@ CONDITIONS: dict[str, tuple[str, str]] = {
     "end": (END, "Motion finished commanded, but the robot is still moving!"),
 }
 
+SAFE_TOLERANCE = 1e-9  # relative widening of every safe limit under limits="safe" (round-off)
 ELBOW_JOINT = 2  # joint 3 (0-based index) is libfranka's elbow signal
 FLIP_JOINT = 3  # joint 4 decides the elbow flip sign
 
@@ -304,16 +311,39 @@ def _result(name: str, ratio: np.ndarray, violated: np.ndarray | None = None, jo
 
 
 # ---------------------------------------------------------------------- main entry
-def check_trajectory(robot: "Robot", q: Any, q_start: Any, dt: float = 1e-3, frame: str | None = None) -> Report:
+def _safe_limits(robot: "Robot"):
+    """The safe joint and Cartesian limits and velocity bounds, widened by SAFE_TOLERANCE."""
+    s, c, w = robot.safe_joint_limits, robot.safe_cartesian_limits, 1.0 + SAFE_TOLERANCE
+    centre, half = 0.5 * (s.position_max + s.position_min), 0.5 * (s.position_max - s.position_min) * w
+    jl = replace(s, position_min=centre - half, position_max=centre + half,
+                 **{k: getattr(s, k) * w for k in ("velocity_max", "acceleration_max", "jerk_max", "torque_max",
+                                                   "torque_rate_max")})
+    cl = replace(c, **{k: getattr(c, k) * w for k in c.__dataclass_fields__})
+
+    def bounds(q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        lo, up = robot.velocity_bounds(q, safe=True)
+        return lo * w, up * w
+
+    return jl, cl, bounds
+
+
+def check_trajectory(robot: "Robot", q: Any, q_start: Any, dt: float = 1e-3, frame: str | None = None,
+                     limits: str = "spec") -> Report:
     """Validate the joint commands ``q`` (N×7, rad) sent every ``dt`` seconds, starting from rest
-    at ``q_start`` (7,), against ``robot``'s SPEC limits. Cartesian conditions use ``frame``
+    at ``q_start`` (7,), against ``robot``'s SPEC limits (``limits="safe"``: the safe limits
+    the controllers claim to keep, see the module docstring). Cartesian conditions use ``frame``
     (default ``robot.ee_frame``). Raises :class:`TrajectoryInputError` (a ``ValueError``) on
     malformed input. See the module docstring for the conditions and ratios."""
     q, q_start, dt = _validate(q, q_start, dt)
     frame = frame or robot.ee_frame
     kin = robot.kinematics
     kin.frame_id(frame)  # unknown frame -> ValueError before any work
-    jl, cl = robot.joint_limits, robot.cartesian_limits
+    if limits == "spec":
+        jl, cl, velocity_bounds = robot.joint_limits, robot.cartesian_limits, robot.velocity_bounds
+    elif limits == "safe":
+        jl, cl, velocity_bounds = _safe_limits(robot)
+    else:
+        raise TrajectoryInputError(f"limits must be 'spec' or 'safe', got {limits!r}")
     n = len(q)
 
     dq, ddq, dddq = _backward_differences(q, q_start, dt)
@@ -326,8 +356,8 @@ def check_trajectory(robot: "Robot", q: Any, q_start: Any, dt: float = 1e-3, fra
     position_violated = (q >= jl.position_max) | (q <= jl.position_min)  # exact, no rounding in the ratio
 
     # joint velocity, bounds at the previous and at the new command
-    lo_prev, up_prev = robot.velocity_bounds(q_prev)
-    lo_new, up_new = robot.velocity_bounds(q)
+    lo_prev, up_prev = velocity_bounds(q_prev)
+    lo_new, up_new = velocity_bounds(q)
     velocity_ratio = np.maximum(_velocity_ratio(dq, lo_prev, up_prev), _velocity_ratio(dq, lo_new, up_new))
 
     # Cartesian signals of the checked frame
@@ -393,7 +423,7 @@ def check_trajectory(robot: "Robot", q: Any, q_start: Any, dt: float = 1e-3, fra
             violated = full
         masks[result.name] = violated
     signals = dict(
-        dt=dt, frame=frame, q_start=q_start, q=q, dq=dq, ddq=ddq, dddq=dddq, tau=tau, tau_rate=tau_rate,
+        dt=dt, frame=frame, limits=limits, q_start=q_start, q=q, dq=dq, ddq=ddq, dddq=dddq, tau=tau, tau_rate=tau_rate,
         velocity_lower=np.maximum(lo_prev, lo_new), velocity_upper=np.minimum(up_prev, up_new),
         translation_velocity=v_n, translation_acceleration=a_n, translation_jerk=j_n,
         rotation_velocity=w_n, rotation_acceleration=al_n, rotation_jerk=wj_n,

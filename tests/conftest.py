@@ -5,6 +5,7 @@ from __future__ import annotations
 from importlib.metadata import PackageNotFoundError, distribution
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from qpik.robot import Robot
@@ -38,3 +39,135 @@ def panda_urdf() -> Path:
         if str(f).endswith("panda_description/urdf/panda.urdf"):
             return Path(dist.locate_file(f))
     pytest.fail("panda.urdf not found in example-robot-data")
+
+
+# ---------------------------------------------------------------------- streaming claims
+#: relative tolerances of the Cartesian per-axis rows. The rows are linear in Δ at the zero-jerk
+#: prediction (qpik/limits/cartesian.py); the validator's differences of the actual poses leave
+#: out the second-order terms: for translation ~|Δ|²·|∂²p/∂q²| ≲ 2e-10 m against row bounds of
+#: ≥ 2.6e-6 m (one tick of the per-axis jerk limit), i.e. ≲ 1e-4; for rotation the first
+#: Baker–Campbell–Hausdorff term ½|log(R₀Rₖᵀ)|·|J_ω Δ|, relative ≲ ½·ω_max·dt ≈ 1.3e-3, bounded
+#: here by ω_max·dt = 2.5e-3. Measured on the hostile corpus: 4.3e-7 (translation acceleration)
+#: and 7.1e-4 (rotation jerk). Both are far below the config's 2 % margin, which is what this
+#: check must resolve.
+CARTESIAN_TRANSLATION_TOLERANCE = 1e-4
+CARTESIAN_ROTATION_TOLERANCE = 2.5e-3
+
+# validator conditions judged against the safe limits; the joint limits are clipped exactly
+# (relaxed in the order position, velocity, acceleration when StreamingIK declares them
+# contradictory — jerk never), the Cartesian norms follow from the per-axis cube below
+RELAXABLE_JOINT_CONDITIONS = ("joint_position", "joint_velocity", "joint_acceleration", "elbow_velocity",
+                              "elbow_acceleration", "start")
+STRICT_JOINT_CONDITIONS = ("joint_jerk", "elbow_jerk")
+# reasons with which StreamingIK declares that it did not keep a class of its own limits this tick
+JOINT_EXCEPTIONS = ("joint limits contradict",)
+CARTESIAN_EXCEPTIONS = ("Cartesian rows contradict", "soft Cartesian rows", "QP failed")
+
+
+def exempt_ticks(run, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per tick of ``run.commands`` (a qpik.playback.Playback or anything with ``outputs`` and
+    ``lost_ticks``): (joint, Cartesian) masks of the ticks whose limits the controller did not
+    claim — ticks the robot extrapolated after a lost packet, and ticks whose reason declares
+    an exception (JOINT_EXCEPTIONS, CARTESIAN_EXCEPTIONS)."""
+    joint, cartesian = np.zeros(n, bool), np.zeros(n, bool)
+    lost = set(getattr(run, "lost_ticks", ()))
+    joint[list(lost)] = cartesian[list(lost)] = True
+    ticks = [k for k in range(n) if k not in lost]
+    outputs = list(getattr(run, "outputs", ()))
+    assert len(outputs) == len(ticks), "every command the robot saw is either lost or one step() output"
+    for k, cmd in zip(ticks, outputs):
+        joint[k] = any(r in cmd.reason for r in JOINT_EXCEPTIONS)
+        cartesian[k] = any(r in cmd.reason for r in CARTESIAN_EXCEPTIONS)
+    return joint, cartesian
+
+
+def cartesian_axis_ratios(robot, commands: np.ndarray, q_start: np.ndarray, dt: float = 1e-3,
+                          frame: str | None = None) -> dict[str, np.ndarray]:
+    """Per tick, the largest |component| of the end effector's translation and rotation velocity,
+    acceleration and jerk (the validator's differences) over the per-axis bound StreamingIK's
+    Cartesian rows keep: the safe norm limit / √3 (the inscribed cube)."""
+    from qpik.check import _backward_differences, _rotation_velocity
+
+    frame = frame or robot.ee_frame
+    kin, c = robot.kinematics, robot.safe_cartesian_limits
+    pos, rot = kin.fk_many(commands, frame)
+    T0 = kin.fk(q_start, frame)
+    v, a, j = _backward_differences(pos, T0[:3, 3], dt)
+    w = _rotation_velocity(rot, T0[:3, :3], dt)
+    al = np.diff(np.vstack([np.zeros((1, 3)), w]), axis=0) / dt  # ω[-1] = 0, as the validator
+    wj = np.diff(np.vstack([np.zeros((1, 3)), al]), axis=0) / dt
+    out = {}
+    for name, value, limit in (("translation_velocity", v, c.translation_velocity_max),
+                               ("translation_acceleration", a, c.translation_acceleration_max),
+                               ("translation_jerk", j, c.translation_jerk_max),
+                               ("rotation_velocity", w, c.rotation_velocity_max),
+                               ("rotation_acceleration", al, c.rotation_acceleration_max),
+                               ("rotation_jerk", wj, c.rotation_jerk_max)):
+        out[name] = np.abs(value).max(axis=1) / (limit / np.sqrt(3.0))
+    return out
+
+
+def claim_violations(robot, commands, q_start, run=None, elbow_flip_margin: float = 0.05) -> list[str]:
+    """What StreamingIK claims it keeps (qpik/limits/joint.py, cartesian.py), judged tick by tick,
+    outside the ticks it declares exempt (:func:`exempt_ticks`):
+
+    * every joint limit against the SAFE limits (validator with ``limits="safe"``, relative
+      tolerance 1e-9): positions, velocities with the FR3 curve at the previous and the new
+      position, accelerations, jerks, joint 3 under the elbow caps, the start step;
+    * joint 4 keeps ``elbow_flip_margin`` (rad) from q_elbow_flip on q_start's side (or stays
+      no closer than q_start, if that started closer);
+    * each Cartesian axis within the safe norm limit / √3 (the rows' linearisation tolerances
+      CARTESIAN_*_TOLERANCE; the norm limits follow).
+
+    Returns one line per broken claim (empty: every claim kept)."""
+    from qpik.check import check_trajectory
+
+    commands = np.asarray(commands, dtype=float)
+    q_start = np.asarray(q_start, dtype=float)
+    n = len(commands)
+    joint_exempt, cart_exempt = exempt_ticks(run, n) if run is not None else (np.zeros(n, bool),) * 2
+    lost = np.zeros(n, bool)
+    lost[list(getattr(run, "lost_ticks", ()))] = True
+    report = check_trajectory(robot, commands, q_start, limits="safe")
+    problems = []
+    for name in RELAXABLE_JOINT_CONDITIONS + STRICT_JOINT_CONDITIONS:
+        exempt = joint_exempt if name in RELAXABLE_JOINT_CONDITIONS else lost
+        bad = np.flatnonzero(report.mask(name).any(axis=1) & ~exempt)
+        if bad.size:
+            problems.append(f"safe {name}: {bad.size} ticks, first {bad[0]}, worst ratio {report[name].worst_ratio:.12g}")
+    flip = robot.q_elbow_flip
+    side = 1.0 if q_start[3] > flip else -1.0
+    keep = min(elbow_flip_margin, side * (q_start[3] - flip))
+    distance = side * (commands[:, 3] - flip)
+    bad = np.flatnonzero(distance < keep - 1e-12)
+    if bad.size:
+        problems.append(f"joint 4 within {elbow_flip_margin} rad of q_elbow_flip: {bad.size} ticks, first {bad[0]}, "
+                        f"closest {distance.min():.6g} rad")
+    for name, ratio in cartesian_axis_ratios(robot, commands, q_start).items():
+        tolerance = CARTESIAN_ROTATION_TOLERANCE if name.startswith("rotation") else CARTESIAN_TRANSLATION_TOLERANCE
+        bad = np.flatnonzero((ratio > 1.0 + tolerance) & ~cart_exempt)
+        if bad.size:
+            problems.append(f"cube {name}: {bad.size} ticks, first {bad[0]}, worst ratio {ratio[bad].max():.12g}")
+    return problems
+
+
+def assert_stream_ok(robot, run, q_start=None, commands=None, at_rest: bool = True,
+                     elbow_flip_margin: float = 0.05) -> None:
+    """The check every streaming test makes: the robot accepts the commands the robot saw
+    (validator, SPEC limits) AND StreamingIK kept the limits it claims (:func:`claim_violations`);
+    with ``at_rest`` the motion ends at rest with three identical commands. ``run``: a
+    qpik.playback.Playback (or ``commands`` and ``q_start`` given explicitly, ``run`` may then
+    hold the step() outputs for the exemptions, or be None)."""
+    from qpik.check import check_trajectory
+
+    commands = np.asarray(run.commands if commands is None else commands, dtype=float)
+    q_start = np.asarray(run.q_start if q_start is None else q_start, dtype=float)
+    report = check_trajectory(robot, commands, q_start)
+    ok = report.ok if at_rest else all(c.passed for c in report.conditions if c.kind in ("necessary", "start"))
+    assert ok, report.table()
+    problems = claim_violations(robot, commands, q_start, run, elbow_flip_margin)
+    assert not problems, "StreamingIK broke its own (safe) limits:\n" + "\n".join(problems)
+    if at_rest:
+        if run is not None and hasattr(run, "reached_rest"):
+            assert run.reached_rest
+        assert np.array_equal(commands[-1], commands[-2]) and np.array_equal(commands[-2], commands[-3])

@@ -321,10 +321,16 @@ def test_far_first_command_is_start_pose_invalid(fr3):
     assert not report.ok
 
 
-def test_first_step_within_one_jerk_step_is_a_valid_start(fr3):
-    step = 0.999 * fr3.joint_limits.jerk_max[0] * DT**3
-    q = np.repeat(with_joints(HOME, j1=step)[None], 5, axis=0)
-    assert check_trajectory(fr3, q, HOME)["start"].passed
+@pytest.mark.parametrize("factor, passes", [(0.999, True), (1.0, True), (1.001, False)])
+def test_first_step_of_one_jerk_step_is_the_start_boundary(fr3, factor, passes):
+    """|q[0] − q_start| ≤ dddq_max·dt³: just inside and on the bound pass, just outside fails
+    (a start check twice as loose would accept the last case)."""
+    step = factor * fr3.joint_limits.jerk_max[0] * DT**3
+    q = np.repeat(with_joints(HOME, j1=HOME[0] + step)[None], 5, axis=0)
+    c = check_trajectory(fr3, q, HOME)["start"]
+    assert c.passed is passes and c.worst_ratio == pytest.approx(factor, rel=1e-9)
+    if not passes:
+        assert (c.first_tick, c.joint) == (0, 1)
 
 
 def test_start_outside_position_limits(panda):
@@ -340,6 +346,23 @@ def test_motion_cut_short_fails_end_only(panda):
     report = check_trajectory(panda, q, q_a)
     assert failing(report) == {"end"}, report.table()
     assert report["end"].first_tick == len(q) - 1
+
+
+@pytest.mark.parametrize("which", ["velocity", "acceleration"])
+@pytest.mark.parametrize("factor, passes", [(0.99, True), (1.01, False)])
+def test_end_rest_tolerance_is_the_boundary(panda, which, factor, passes):
+    """The last command at rest within rest_tolerance: a residual velocity or acceleration just
+    inside passes, just outside fails (a tolerance ten times looser would accept it)."""
+    tol = getattr(panda.rest_tolerance, which)
+    q = np.repeat(HOME[None], 10, axis=0)
+    if which == "velocity":  # a constant creep of factor·tol over the last ticks: ddq[-1] = 0
+        q[-3:, 0] += factor * tol * DT * np.arange(1, 4)
+    else:  # a step of factor·tol·dt² two ticks before the end: dq[-1] = 0, |ddq[-1]| = factor·tol
+        q[-2:, 0] += factor * tol * DT**2
+    report = check_trajectory(panda, q, HOME)
+    c = report["end"]
+    assert c.passed is passes and c.worst_ratio == pytest.approx(factor, rel=1e-6), report.table()
+    assert failing(report) == (set() if passes else {"end"})
 
 
 def test_end_needs_zero_acceleration(panda):
@@ -559,3 +582,31 @@ def test_joint_conditions_agree_with_a_plain_reference(seed, fr3, panda):
         got = set(np.flatnonzero(report.mask(name).any(axis=1)).tolist())
         assert got == ticks, (name, sorted(got ^ ticks)[:5])
         assert report[name].violations == len(ticks)
+
+
+# ---------------------------------------------------------------------- limits="safe"
+@pytest.mark.parametrize("factor, passes", [(1.0, True), (1.0 + 1e-7, False)])
+def test_safe_limits_judge_against_the_margined_jerk_to_round_off(fr3, factor, passes):
+    """limits="safe": a jerk pulse exactly at the safe jerk limit passes, 1e-7 above it fails
+    (SAFE_TOLERANCE is 1e-9), while the spec check accepts both."""
+    jerk = factor * fr3.safe_joint_limits.jerk_max[1]
+    q = from_jerk(HOME, jerk_pulse(jerk_vector(j2=jerk)))
+    safe = check_trajectory(fr3, q, HOME, limits="safe")
+    assert safe["joint_jerk"].passed is passes and safe.ok is passes, safe.table()
+    assert failing(safe) == (set() if passes else {"joint_jerk"})
+    assert check_trajectory(fr3, q, HOME).ok
+
+
+def test_safe_limits_include_the_position_margin(fr3):
+    """Joint 1 held 5 mrad inside its spec limit is outside the safe range (0.01 rad margin)."""
+    edge = with_joints(HOME, j1=fr3.joint_limits.position_max[0] - 0.005)
+    q = np.repeat(edge[None], 3, axis=0)
+    assert check_trajectory(fr3, q, edge).ok
+    safe = check_trajectory(fr3, q, edge, limits="safe")
+    assert {"joint_position", "start"} <= failing(safe)
+    assert safe.limits == "safe"
+
+
+def test_unknown_limits_are_a_clear_error(fr3):
+    with pytest.raises(TrajectoryInputError, match="'spec' or 'safe'"):
+        check_trajectory(fr3, np.repeat(HOME[None], 3, axis=0), HOME, limits="margined")

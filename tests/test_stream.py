@@ -6,19 +6,12 @@ import numpy as np
 import pytest
 
 import qpik
-from qpik.check import check_trajectory
+from conftest import assert_stream_ok
 from qpik.geometry import pose_error
 from qpik.paths import circle, home_configuration, home_pose
 from qpik.playback import playback
 from qpik.stream import Status, StreamingIK
 from qpik.timing import time_optimal_joint_move
-
-
-def assert_accepted(robot, run) -> None:
-    report = check_trajectory(robot, run.commands, run.q_start)
-    assert report.ok, report.table()
-    assert run.reached_rest
-    assert np.array_equal(run.commands[-1], run.commands[-2]) and np.array_equal(run.commands[-2], run.commands[-3])
 
 
 @pytest.mark.parametrize("name", ["fr3", "panda"])
@@ -39,7 +32,7 @@ def test_smooth_circle_is_tracked_to_a_tenth_of_a_millimetre(name, request):
     k = len(poses) - 1
     err = pose_error(poses[k], robot.fk(run.outputs[k].q))
     assert np.linalg.norm(err[:3]) == pytest.approx(run.outputs[k].position_error, abs=1e-12)
-    assert_accepted(robot, run)
+    assert_stream_ok(robot, run)
 
 
 @pytest.mark.parametrize("name", ["fr3", "panda"])
@@ -58,7 +51,7 @@ def test_target_step_of_30_cm_is_reached_within_limits(name, request):
     qpik_time = (reached[0] + 1) * ik.dt
     optimal = time_optimal_joint_move(robot, q0, run.outputs[4049].q)
     assert 0 < optimal < qpik_time < 10 * optimal, (qpik_time, optimal)
-    assert_accepted(robot, run)
+    assert_stream_ok(robot, run)
 
 
 def test_invalid_targets_are_rejected_without_raising(fr3):
@@ -71,10 +64,11 @@ def test_invalid_targets_are_rejected_without_raising(fr3):
     bad_targets = [np.full((4, 4), np.nan), np.eye(3), "not a pose", None, skewed, reflected,
                    np.where(np.eye(4) > 0, np.inf, 0.0)]
     ik = StreamingIK(fr3, q0)
-    outputs = [ik.step(good)] + [ik.step(t) for t in bad_targets]
-    for cmd in outputs[1:]:
+    run = playback(ik, [good] + bad_targets)
+    for cmd in run.outputs[1:len(bad_targets) + 1]:
         assert cmd.status == Status.INVALID_TARGET
         assert cmd.reason
+    assert_stream_ok(fr3, run)
     for t in bad_targets:
         with pytest.raises(qpik.InvalidTarget):
             qpik.validate_pose(t)
@@ -100,7 +94,7 @@ def test_stop_brings_the_arm_to_rest_with_three_identical_commands(fr3):
     assert run.stop_ticks > 10
     statuses = [c.status for c in run.outputs]
     assert Status.STOPPING in statuses and statuses[-1] == Status.AT_REST
-    assert_accepted(fr3, run)
+    assert_stream_ok(fr3, run)
 
 
 def test_elbow_flip_request_is_refused_and_joint_4_keeps_its_side(fr3):
@@ -108,21 +102,24 @@ def test_elbow_flip_request_is_refused_and_joint_4_keeps_its_side(fr3):
     target = home_pose(fr3)
     target[0, 3] += 0.5  # stretches the arm towards full extension
     ik = StreamingIK(fr3, q0)
-    outputs = [ik.step(target, elbow=(0.0, +1.0)) for _ in range(1500)]
-    assert "refused" in outputs[0].reason
-    q4 = np.array([c.q[3] for c in outputs])
-    assert np.all(q4 < fr3.q_elbow_flip)
-    report = check_trajectory(fr3, np.array([c.q for c in outputs] + [outputs[-1].q] * 0), q0)
-    assert report["elbow_flip"].passed
+    run = playback(ik, [target] * 1500, elbow=(0.0, +1.0))
+    assert "refused" in run.outputs[0].reason
+    q4 = run.commands[:, 3]
+    margin = fr3.q_elbow_flip - q4  # joint 4 starts below q_elbow_flip
+    assert margin.min() >= 0.05 - 1e-12, f"joint 4 came {margin.min():.4f} rad from q_elbow_flip (README: 0.05)"
+    assert margin.min() <= 0.05 + 1e-3, f"the stretch never reached the 0.05 rad margin ({margin.min():.4f}): pins nothing"
+    assert_stream_ok(fr3, run)  # the validator's elbow_flip and every other condition, and the margin again
 
 
 def test_elbow_q3_request_moves_joint_3_in_the_null_space(fr3):
     q0 = home_configuration(fr3)
     target = home_pose(fr3)
     ik = StreamingIK(fr3, q0)
-    outputs = [ik.step(target, elbow=(0.3, -1.0)) for _ in range(3000)]
-    assert outputs[-1].q[2] == pytest.approx(0.3, abs=0.05)
-    assert outputs[-1].position_error < 1e-4
+    run = playback(ik, [target] * 3000, elbow=(0.3, -1.0))
+    outputs = run.outputs
+    assert outputs[2999].q[2] == pytest.approx(0.3, abs=0.05)
+    assert outputs[2999].position_error < 1e-4
+    assert_stream_ok(fr3, run)
 
 
 def test_other_qpsolvers_backend_gives_the_same_commands(fr3):
@@ -132,7 +129,7 @@ def test_other_qpsolvers_backend_gives_the_same_commands(fr3):
     for run in runs[1:]:
         assert np.max(np.abs(run.commands - runs[0].commands)) < 1e-8
     for run in runs:
-        assert_accepted(fr3, run)
+        assert_stream_ok(fr3, run)
 
 
 def test_unknown_solver_is_a_clear_error(fr3):
@@ -147,7 +144,7 @@ def test_unreachable_target_is_reported(fr3):
     ik = StreamingIK(fr3, q0)
     run = playback(ik, [far] * 2500)
     assert Status.UNREACHABLE.value in run.statuses
-    assert_accepted(fr3, run)
+    assert_stream_ok(fr3, run)
 
 
 def test_stream_cli_runs_a_path_file_and_writes_an_accepted_trajectory(tmp_path, capsys):
@@ -193,7 +190,7 @@ def test_a_reused_target_buffer_filled_with_nan_does_not_reach_the_arm(fr3):
     assert np.all(np.isfinite(run.commands))
     goal = home_pose(fr3)[:3, 3] + [0.0, 0.1, 0.0]
     assert np.linalg.norm(fr3.fk(run.commands[-1])[:3, 3] - goal) < 1e-4
-    assert_accepted(fr3, run)
+    assert_stream_ok(fr3, run)
 
 
 def test_cartesian_relaxed_fallback_alone_gives_accepted_commands(fr3, monkeypatch):
@@ -211,8 +208,14 @@ def test_cartesian_relaxed_fallback_alone_gives_accepted_commands(fr3, monkeypat
     solved = [c for c in run.outputs if c.status != Status.AT_REST]
     assert len(solved) >= len(poses) and all("soft Cartesian rows" in c.reason for c in solved)
     assert Status.FALLBACK not in run.statuses
-    assert max(c.position_error for c in run.outputs) < 2e-3
-    assert_accepted(fr3, run)
+    regular = playback(StreamingIK(fr3, q0), list(poses))
+    n = len(poses)
+    tracked = max(c.position_error for c in regular.outputs[:n])
+    assert tracked < 1e-9  # the regular QP tracks this circle exactly (5.7e-11 m measured)
+    assert max(c.position_error for c in run.outputs[:n]) <= tracked + 1e-9
+    assert np.max(np.abs(run.commands[:n] - regular.commands[:n])) < 1e-9  # the same commands: rows inactive
+    assert_stream_ok(fr3, regular)
+    assert_stream_ok(fr3, run)
 
 
 def test_envelope_against_cartesian_rows_is_resolved_without_a_violation():
