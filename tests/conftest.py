@@ -1,7 +1,10 @@
-"""Shared fixtures: the two robots (loaded once per session) and example-robot-data's Panda URDF."""
+"""Shared fixtures (the two robots, example-robot-data's Panda URDF), the per-run hypothesis seed,
+and the check every streaming test makes (:func:`assert_stream_ok`)."""
 
 from __future__ import annotations
 
+import os
+import time
 from importlib.metadata import PackageNotFoundError, distribution
 from pathlib import Path
 
@@ -9,6 +12,32 @@ import numpy as np
 import pytest
 
 from qpik.robot import Robot
+
+
+SEED_VARIABLE = "QPIK_HYPOTHESIS_SEED"
+
+
+def hypothesis_seed() -> int:
+    """This run's seed for the fresh hostile streams: $QPIK_HYPOTHESIS_SEED, else chosen from the
+    time in pytest_configure (and exported, so pytest-xdist's workers share it)."""
+    return int(os.environ[SEED_VARIABLE])
+
+
+def pytest_configure(config) -> None:
+    worker = getattr(config, "workerinput", None)  # a pytest-xdist worker: the controller's seed
+    if worker is not None and SEED_VARIABLE in worker:
+        os.environ[SEED_VARIABLE] = worker[SEED_VARIABLE]
+    os.environ.setdefault(SEED_VARIABLE, str(int(time.time() * 1000) % 2**31))
+
+
+@pytest.hookimpl(optionalhook=True)
+def pytest_configure_node(node) -> None:
+    """pytest-xdist: hand this run's seed to every worker."""
+    node.workerinput[SEED_VARIABLE] = os.environ[SEED_VARIABLE]
+
+
+def pytest_report_header(config) -> str:
+    return f"qpik fresh hostile streams: {SEED_VARIABLE}={hypothesis_seed()} (set it to replay this run)"
 
 
 @pytest.fixture(scope="session")
@@ -64,6 +93,20 @@ JOINT_EXCEPTIONS = ("joint limits contradict",)
 CARTESIAN_EXCEPTIONS = ("Cartesian rows contradict", "soft Cartesian rows", "QP failed")
 
 
+def extrapolation_ticks(run, n: int) -> np.ndarray:
+    """Ticks the robot extrapolated after a lost packet and the three after each (their
+    differences span the robot's extrapolation). The robot extrapolates from its own finite
+    differences while StreamingIK replays its exact state and keeps it while the two agree
+    within 1e-9 rad and 1e-6 rad/s (qpik/stream.py, _sync_to_robot); the difference (measured
+    up to 2.2e-12 rad at 30 % packet loss) shows in these ticks' jerk and acceleration as up to
+    2.3e-7 of the safe limits: beyond round-off, so the joint claims are not judged there (the
+    spec check still is)."""
+    mask = np.zeros(n, bool)
+    for k in getattr(run, "lost_ticks", ()):
+        mask[k:k + 4] = True
+    return mask
+
+
 def exempt_ticks(run, n: int) -> tuple[np.ndarray, np.ndarray]:
     """Per tick of ``run.commands`` (a qpik.playback.Playback or anything with ``outputs`` and
     ``lost_ticks``): (joint, Cartesian) masks of the ticks whose limits the controller did not
@@ -72,8 +115,11 @@ def exempt_ticks(run, n: int) -> tuple[np.ndarray, np.ndarray]:
     joint, cartesian = np.zeros(n, bool), np.zeros(n, bool)
     lost = set(getattr(run, "lost_ticks", ()))
     joint[list(lost)] = cartesian[list(lost)] = True
+    joint |= extrapolation_ticks(run, n)
     ticks = [k for k in range(n) if k not in lost]
-    outputs = list(getattr(run, "outputs", ()))
+    if not hasattr(run, "outputs"):  # no step() outputs recorded: no exception declared, none granted
+        return joint, cartesian
+    outputs = list(run.outputs)
     assert len(outputs) == len(ticks), "every command the robot saw is either lost or one step() output"
     for k, cmd in zip(ticks, outputs):
         joint[k] = any(r in cmd.reason for r in JOINT_EXCEPTIONS)
@@ -126,8 +172,7 @@ def claim_violations(robot, commands, q_start, run=None, elbow_flip_margin: floa
     q_start = np.asarray(q_start, dtype=float)
     n = len(commands)
     joint_exempt, cart_exempt = exempt_ticks(run, n) if run is not None else (np.zeros(n, bool),) * 2
-    lost = np.zeros(n, bool)
-    lost[list(getattr(run, "lost_ticks", ()))] = True
+    lost = extrapolation_ticks(run, n)
     report = check_trajectory(robot, commands, q_start, limits="safe")
     problems = []
     for name in RELAXABLE_JOINT_CONDITIONS + STRICT_JOINT_CONDITIONS:

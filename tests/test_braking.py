@@ -90,7 +90,11 @@ def test_box_next_state_is_brakeable_and_inside_every_interval(fr3):
     b = JointMotionBounds(fr3, home_configuration(fr3))
     rng = np.random.default_rng(4)
     dt = 1e-3
-    lim = fr3.safe_joint_limits
+    lim, elbow = fr3.safe_joint_limits, fr3.safe_cartesian_limits
+    jerk, acceleration, cap = lim.jerk_max.copy(), lim.acceleration_max.copy(), lim.velocity_max.copy()
+    jerk[2] = min(jerk[2], elbow.elbow_jerk_max)  # joint 3 is the elbow signal
+    acceleration[2] = min(acceleration[2], elbow.elbow_acceleration_max)
+    cap[2] = min(cap[2], elbow.elbow_velocity_max)
     for _ in range(500):
         s = JointState(rng.uniform(lim.position_min + 0.02, lim.position_max - 0.02), rng.uniform(-0.3, 0.3, 7),
                        rng.uniform(-2, 2, 7))
@@ -101,5 +105,11 @@ def test_box_next_state_is_brakeable_and_inside_every_interval(fr3):
         for delta in (lower, upper, 0.5 * (lower + upper)):
             n = s.advanced(delta, dt)
             assert b.brakeable(n).all()
-            assert np.all(np.abs(delta) <= b.jerk * dt**3 * (1 + 1e-12))
-            assert np.all(np.abs(n.a) <= b.acceleration * (1 + 1e-12))
+            # against the limits from the config, not the bounds' own copies of them
+            assert np.all(np.abs(delta) <= jerk * dt**3 * (1 + 1e-12))
+            assert np.all(np.abs(n.a) <= acceleration * (1 + 1e-12))
+            for at in (s.q, n.q):  # the FR3 curve at the previous and at the new position
+                lo, hi = fr3.velocity_bounds(at, safe=True)
+                assert np.all((n.v <= np.minimum(hi, cap) * (1 + 1e-12)) & (n.v >= np.maximum(lo, -cap) * (1 + 1e-12)))
+            assert np.all((n.q <= lim.position_max + 1e-12) & (n.q >= lim.position_min - 1e-12))
+            assert np.all(jerk < fr3.joint_limits.jerk_max) and np.all(acceleration < fr3.joint_limits.acceleration_max)

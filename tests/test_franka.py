@@ -4,6 +4,7 @@ The fake records the 1 kHz desired positions the robot executed (extrapolated cy
 lost packets included); the validator judges that sequence against the spec."""
 
 import sys
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -16,6 +17,7 @@ from qpik.geometry import so3_exp
 from qpik.io import save_cartesian_path
 from qpik.paths import figure_eight, home_configuration, home_pose
 
+from conftest import assert_stream_ok
 from fake_franka import DT, ControlException, FakeFranka, JointPositions
 
 IP = "172.16.0.2"
@@ -82,9 +84,10 @@ def test_fake_refuses_to_finish_while_moving(fr3):
 
 
 # ---------------------------------------------------------------------------- the bridge
-def test_bridge_with_lost_packets_is_accepted_and_finishes_at_rest(fr3, path):
+@pytest.mark.parametrize("drop", [0.03, 0.10, 0.30])  # the README's packet-loss rates
+def test_bridge_with_lost_packets_is_accepted_and_finishes_at_rest(fr3, path, drop):
     q0 = home_configuration(fr3)
-    fake = FakeFranka(fr3, q0, drop_probability=0.03, max_consecutive_drops=3, seed=7)
+    fake = FakeFranka(fr3, q0, drop_probability=drop, max_consecutive_drops=3, seed=7)
     result = run_path(IP, *path, fr3, franka=fake)
     assert result.error is None, result.error
     assert result.finished and result.ok and fake.finished
@@ -101,7 +104,8 @@ def test_bridge_with_lost_packets_is_accepted_and_finishes_at_rest(fr3, path):
     assert not necessary
     np.testing.assert_array_equal(seen[-1], seen[-2])
     np.testing.assert_array_equal(seen[-1], seen[-3])
-    assert result.statuses.get("at_rest", 0) >= 1
+    lost = SimpleNamespace(lost_ticks=np.flatnonzero(fake.side.extrapolated).tolist())  # the robot's, not qpik's
+    assert_stream_ok(fr3, lost, q0, seen)
     assert sum(result.statuses.values()) == result.ticks
 
 

@@ -96,7 +96,10 @@ def test_time_optimal_line_is_accepted_and_pushes_a_limit(robot):
 
 
 def test_figure_eight_within_five_percent_of_toppra(fr3):
-    toppra = pytest.importorskip("toppra")
+    try:
+        import toppra
+    except ImportError:  # a test dependency (pyproject's `test` extra): missing it is a failure, not a skip
+        pytest.fail("toppra is not installed: pip install -e '.[test]'")
     q0 = paths.home_configuration(fr3)
     poses = eight(fr3)
     res = optimize_path(fr3, poses, q0, mode="time_optimal", timing_margin=0.01, verbose=False)

@@ -5,6 +5,7 @@ import mujoco
 import numpy as np
 import pytest
 
+from conftest import assert_stream_ok
 from qpik import Robot
 from qpik.sim import (SOFT_DAMPING, SOFT_STIFFNESS, Simulator, ViewerUnavailable, build_model, launch_viewer,
                       mink_configuration, site_pose)
@@ -26,7 +27,7 @@ def test_site_poses_equal_robot_fk(name, tool):
         data.qpos[:] = q
         mujoco.mj_kinematics(model, data)
         for frame in robot.tools:
-            np.testing.assert_allclose(site_pose(model, data, frame), robot.fk(q, frame), atol=1e-9, rtol=0)
+            np.testing.assert_allclose(site_pose(model, data, frame), robot.fk(q, frame), atol=1e-14, rtol=0)
 
 
 @pytest.mark.parametrize("name,tool", ROBOTS)
@@ -40,8 +41,8 @@ def test_mass_matrix_and_gravity_equal_pinocchio(name, tool):
         data.qpos[:], data.qvel[:] = q, 0.0
         mujoco.mj_forward(model, data)
         mujoco.mj_fullM(model, data, mass)
-        np.testing.assert_allclose(mass, robot.kinematics.mass_matrix(q), atol=1e-9, rtol=0)
-        np.testing.assert_allclose(data.qfrc_bias, robot.kinematics.gravity(q), atol=1e-9, rtol=0)
+        np.testing.assert_allclose(mass, robot.kinematics.mass_matrix(q), atol=1e-14, rtol=0)  # README's figures
+        np.testing.assert_allclose(data.qfrc_bias, robot.kinematics.gravity(q), atol=1e-13, rtol=0)
 
 
 def test_model_names_ranges_and_timestep():
@@ -83,7 +84,7 @@ def smooth_motion(n, amplitude=0.3, frequency=0.5):
     return HOME + amplitude * (1 - np.cos(w * t)), amplitude * w * np.sin(w * t) * np.ones(7)
 
 
-@pytest.mark.parametrize("gains,tolerance", [(None, 3e-3), ((SOFT_STIFFNESS, SOFT_DAMPING), 1.5e-2)])
+@pytest.mark.parametrize("gains,tolerance", [(None, 1.7e-3), ((SOFT_STIFFNESS, SOFT_DAMPING), 8.5e-3)])  # README
 def test_simulator_tracks_a_smooth_joint_motion(gains, tolerance):
     robot = Robot.load("fr3")
     stiffness, damping = gains or (None, None)
@@ -172,6 +173,7 @@ def short_demo():
 def test_demo_commands_are_accepted_and_end_at_rest(short_demo):
     result = short_demo
     assert result.report.ok, result.report.table()
+    assert_stream_ok(result.robot, None, result.q_start, result.commands)
     assert result.at_rest and result.ok
     assert result.stream_ticks == 2000 and len(result.commands) == 2000 + result.stop_ticks
     np.testing.assert_array_equal(result.commands[-1], result.commands[-3])
@@ -183,8 +185,18 @@ def test_demo_hostile_segment_is_reported_as_such(short_demo):
     assert set(statuses) == {"figure-eight 1", "jump", "out of reach", "return", "figure-eight 2", "stop"}
     assert "tracking" not in statuses["out of reach"]  # 1 m beyond the reach: never plainly tracking
     assert statuses["stop"].get("at_rest", 0) >= 1
-    assert short_demo.command_position_error.max < short_demo.report.n_ticks  # finite, measured
-    assert np.isfinite(short_demo.solve_time.p999) and short_demo.step_time.max >= short_demo.step_time.p50 > 0
+    # the reported tracking errors are fk(command) and fk(simulated arm) against the target of
+    # the same tick, over the figure-eight segments: recomputed here from the logged positions
+    smooth = np.isin(short_demo.segment_of_tick, [i for i, s in enumerate(short_demo.segments) if s.smooth])
+    targets = short_demo.target_positions[smooth]
+    commanded = np.linalg.norm(short_demo.commanded_positions[smooth] - targets, axis=1)
+    measured = np.linalg.norm(short_demo.measured_positions[smooth] - targets, axis=1)
+    assert short_demo.command_position_error.max == pytest.approx(commanded.max(), abs=1e-12)
+    assert short_demo.command_position_error.p50 == pytest.approx(np.percentile(commanded, 50), abs=1e-12)
+    assert short_demo.measured_position_error.max == pytest.approx(measured.max(), abs=1e-12)
+    # the QP runs inside step(): tick by tick solve ≤ step, so every order statistic is too
+    for name in ("p50", "p99", "p999", "max"):
+        assert 0 <= getattr(short_demo.solve_time, name) <= getattr(short_demo.step_time, name), name
 
 
 def test_demo_with_a_targets_file_writes_plots_and_commands(tmp_path, monkeypatch, capsys):
@@ -212,3 +224,4 @@ def test_demo_on_the_panda_with_the_hand_is_accepted():
     result = run_demo("panda", duration=1.5, tool="hand", out=None, quiet=True)
     assert result.robot.name == "panda" and result.robot.ee_frame == "hand"
     assert result.ok, result.report.table()
+    assert_stream_ok(result.robot, None, result.q_start, result.commands)

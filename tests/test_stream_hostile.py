@@ -1,12 +1,23 @@
 """Property-based hostile target streams: whatever the caller sends, the robot accepts.
 
-Each example is a 2 000-tick stream built from random segments — holds, jumps of up to
-0.5 m, poses out of reach, the singular stretched pose, 180° orientation flips, noisy
-teleoperation, smooth drifts, invalid targets (NaN, wrong shape, non-orthonormal) — with a
-stop() at a random moment and lost packets (2 ms periods), from a random start
-configuration (sometimes with one joint 5 mrad inside a spec limit, within the safety
-margin). The validator must find zero necessary-condition violations in the 1 kHz
-command sequence the robot saw, and the motion must end at rest after stop().
+Each example is a 2 000-tick stream built from segments — holds, jumps of up to 0.5 m, poses
+out of reach, the singular stretched pose, 180° orientation flips, noisy teleoperation,
+smooth drifts, invalid targets (NaN, wrong shape, non-orthonormal) — with a stop() at a
+random moment and lost packets (2 ms periods), from a random start configuration (sometimes
+with one joint 5 mrad inside a spec limit, within the safety margin). The validator must
+find zero necessary-condition violations in the 1 kHz command sequence the robot saw,
+StreamingIK must keep its own (safe) limits (conftest.assert_stream_ok), and the motion must
+end at rest after stop().
+
+Two sets of examples (``QPIK_HOSTILE_EXAMPLES``, default 200, half each):
+
+* the fixed corpus (``derandomize=True``): the same streams every run, a floor; its stream
+  content comes from one numpy seed per example (not shrinkable);
+* fresh streams drawn by hypothesis from a seed chosen per run — ``QPIK_HYPOTHESIS_SEED``, or
+  the time; pytest prints it in its header and every failure repeats it, so setting
+  ``QPIK_HYPOTHESIS_SEED`` replays the run. Their content (segments with kinds and
+  parameters, start offsets, lost ticks) is drawn from hypothesis strategies, so a failing
+  stream shrinks.
 """
 
 from __future__ import annotations
@@ -15,10 +26,10 @@ import os
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, given, seed, settings
 from hypothesis import strategies as st
 
-from qpik.check import check_trajectory
+from conftest import assert_stream_ok, hypothesis_seed
 from qpik.paths import home_configuration
 from qpik.playback import playback
 from qpik.robot import Robot
@@ -75,6 +86,11 @@ def _segment(kind: str, base: np.ndarray, length: int, rng: np.random.Generator)
 
 SHARDS = 8  # separate test items so pytest-xdist can spread the examples over both cores
 EXAMPLES = int(os.environ.get("QPIK_HOSTILE_EXAMPLES", "200"))
+FIXED = EXAMPLES - EXAMPLES // 2  # the fixed corpus; the rest are fresh
+
+
+def _share(total: int, shard: int) -> int:
+    return total // SHARDS + (1 if shard < total % SHARDS else 0)
 
 
 @st.composite
@@ -90,8 +106,8 @@ def hostile_streams(draw, shard: int):
 
 @pytest.mark.parametrize("shard", range(SHARDS))
 def test_hostile_streams_are_always_accepted(shard):
-    """EXAMPLES streams in all, split over SHARDS shards (half of them per robot)."""
-    examples = EXAMPLES // SHARDS + (1 if shard < EXAMPLES % SHARDS else 0)
+    """The fixed corpus: FIXED streams in all, split over SHARDS shards (half of them per robot)."""
+    examples = _share(FIXED, shard)
     if examples == 0:
         pytest.skip("QPIK_HOSTILE_EXAMPLES leaves this shard empty")
 
@@ -104,15 +120,119 @@ def test_hostile_streams_are_always_accepted(shard):
     check()
 
 
-def _check_stream(name, seed, kinds, stop_at, n_lost, edge):
+# ---------------------------------------------------------------------- fresh, shrinkable streams
+@st.composite
+def segments(draw) -> tuple:
+    """One segment: (kind, length in ticks, parameters), every parameter drawn by hypothesis."""
+    kind = draw(st.sampled_from(SEGMENTS))
+    length = draw(st.integers(1, TICKS))
+    unit = st.floats(-1.0, 1.0, allow_nan=False)
+    if kind == "jump":
+        params = tuple(0.5 * draw(unit) for _ in range(3))
+    elif kind == "unreachable":
+        direction = [draw(unit) for _ in range(3)]
+        params = (*direction, draw(st.floats(1.2, 3.0)))
+    elif kind == "teleop":  # a random walk: step size (m) and the walk's seed
+        params = (draw(st.floats(0.0, 0.004)), draw(st.integers(0, 2**16)))
+    elif kind == "drift":
+        params = tuple(0.5 * draw(unit) for _ in range(3))
+    elif kind == "invalid":  # which bad inputs, cycled
+        params = tuple(draw(st.lists(st.integers(0, 4), min_size=1, max_size=5)))
+    else:
+        params = ()
+    return kind, length, params
+
+
+@st.composite
+def fresh_streams(draw, shard: int):
+    name = sorted(ROBOTS)[shard % 2]
+    offsets = tuple(draw(st.floats(-0.4, 0.4, allow_nan=False)) for _ in range(7))
+    edge = draw(st.one_of(st.none(), st.tuples(st.integers(0, 6), st.sampled_from([-1, 1]))))
+    parts = draw(st.lists(segments(), min_size=1, max_size=6))
+    stop_at = draw(st.one_of(st.none(), st.integers(0, TICKS - 1)))
+    lost = draw(st.lists(st.integers(2, TICKS - 1), max_size=20, unique=True))
+    return name, offsets, edge, parts, stop_at, lost
+
+
+@pytest.mark.parametrize("shard", range(SHARDS))
+def test_fresh_hostile_streams_are_always_accepted(shard):
+    """EXAMPLES − FIXED fresh streams, drawn from this run's seed (printed in pytest's header)."""
+    examples = _share(EXAMPLES - FIXED, shard)
+    if examples == 0:
+        pytest.skip("QPIK_HOSTILE_EXAMPLES leaves this shard empty")
+    run_seed = hypothesis_seed()
+
+    @seed(run_seed + shard)
+    @settings(max_examples=examples, deadline=None, database=None, suppress_health_check=[HealthCheck.too_slow])
+    @given(fresh_streams(shard))
+    def check(params):
+        _check_fresh_stream(*params, replay=f"QPIK_HYPOTHESIS_SEED={run_seed}")
+
+    check()
+
+
+def _fresh_segment(kind: str, length: int, params: tuple, base: np.ndarray) -> list:
+    pose = base.copy()
+    if kind == "jump":
+        pose[:3, 3] += params
+    elif kind == "unreachable":
+        direction = np.array(params[:3]) + [1e-3, 0.0, 0.0]  # never the zero vector
+        pose[:3, 3] = direction / np.linalg.norm(direction) * params[3]
+    elif kind == "teleop":
+        steps = np.random.default_rng(params[1]).normal(0.0, 1.0, (length, 3)) * params[0]
+        out = []
+        for p in base[:3, 3] + np.cumsum(steps, axis=0):
+            T = base.copy()
+            T[:3, 3] = p
+            out.append(T)
+        return out
+    elif kind == "drift":
+        out = []
+        for k in range(length):
+            T = base.copy()
+            T[:3, 3] += np.array(params) * k * 1e-3
+            out.append(T)
+        return out
+    elif kind == "invalid":
+        bad = [np.full((4, 4), np.nan), np.eye(3), base * 1.5, "garbage", None]
+        return [bad[params[k % len(params)]] for k in range(length)]
+    else:
+        return _segment(kind, base, length, np.random.default_rng(0))  # hold, singular, flip: no randomness
+    return [pose] * length
+
+
+def _check_fresh_stream(name, offsets, edge, parts, stop_at, lost, replay=""):
     robot = ROBOTS[name]
-    rng = np.random.default_rng(seed)
+    q0 = _start(robot, np.array(offsets), edge)
+    base = robot.fk(q0)
+    targets = []
+    for kind, length, params in parts:
+        targets += _fresh_segment(kind, length, params, base)
+    targets = (targets + [targets[-1]] * TICKS)[:TICKS]  # 2000 ticks: cut, or the last target held
+    run = playback(StreamingIK(robot, q0), targets, stop_at=stop_at, lost=lost)
+    try:
+        assert_stream_ok(robot, run, q0)
+    except AssertionError as exc:
+        raise AssertionError(f"{name} {[p[:2] for p in parts]} stop_at={stop_at} lost={len(lost)} edge={edge} "
+                             f"(replay: {replay})\n{exc}") from None
+
+
+def _start(robot: Robot, offsets: np.ndarray, edge) -> np.ndarray:
+    """home + offsets inside the safe limits (5 cm), optionally one joint 5 mrad inside a spec
+    limit (inside the safety margin), joint 4 at least 0.1 rad below q_elbow_flip."""
     lim = robot.safe_joint_limits
-    q0 = np.clip(home_configuration(robot) + rng.uniform(-0.4, 0.4, 7), lim.position_min + 0.05, lim.position_max - 0.05)
-    if edge is not None:  # start one joint 5 mrad inside a spec limit (inside the safety margin)
+    q0 = np.clip(home_configuration(robot) + offsets, lim.position_min + 0.05, lim.position_max - 0.05)
+    if edge is not None:
         joint, side = edge
         q0[joint] = robot.joint_limits.position_max[joint] - 0.005 if side > 0 else robot.joint_limits.position_min[joint] + 0.005
     q0[3] = min(q0[3], robot.q_elbow_flip - 0.1)
+    return q0
+
+
+def _check_stream(name, seed, kinds, stop_at, n_lost, edge):
+    robot = ROBOTS[name]
+    rng = np.random.default_rng(seed)
+    q0 = _start(robot, rng.uniform(-0.4, 0.4, 7), edge)
     base = robot.fk(q0)
     cuts = np.sort(rng.choice(np.arange(1, TICKS), size=len(kinds) - 1, replace=False)) if len(kinds) > 1 else []
     bounds = [0, *cuts, TICKS]
@@ -121,6 +241,7 @@ def _check_stream(name, seed, kinds, stop_at, n_lost, edge):
         targets += _segment(kind, base, int(b - a), rng)
     lost = rng.choice(np.arange(2, TICKS), size=n_lost, replace=False)
     run = playback(StreamingIK(robot, q0), targets, stop_at=stop_at, lost=lost)
-    report = check_trajectory(robot, run.commands, q0)
-    assert report.ok, f"{name} {kinds} stop_at={stop_at} lost={len(lost)} edge={edge}\n{report.table()}"
-    assert run.reached_rest
+    try:
+        assert_stream_ok(robot, run, q0)
+    except AssertionError as exc:
+        raise AssertionError(f"{name} seed={seed} {kinds} stop_at={stop_at} lost={len(lost)} edge={edge}\n{exc}") from None

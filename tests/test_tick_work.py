@@ -18,8 +18,7 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-pytest.importorskip("qpik.stream", reason="qpik.stream (the controller under guard) is not importable")
-
+import qpik.stream  # noqa: E402,F401  the controller under guard: an import error fails the guard, never skips it
 from benchmarks import tick_work  # noqa: E402
 
 
