@@ -5,7 +5,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.qpik-installed
 
-.PHONY: demo test bench setup clean
+.PHONY: demo test bench mutate setup clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -24,6 +24,9 @@ test: $(STAMP)
 bench: $(STAMP)
 	$(PY) -m pip install -q -e '.[bench]' || echo "some benchmark peers could not be installed; they will be skipped"
 	$(PY) benchmarks/run_all.py
+
+mutate: $(STAMP)  # planted faults against the tests (minutes; not part of CI)
+	$(PY) benchmarks/mutations.py
 
 clean:
 	rm -rf $(VENV) demo-output bench-output

@@ -1,0 +1,238 @@
+"""Planted faults in the validator and the streaming controller: does the test suite notice?
+
+Each mutant is a textual patch (search string → replacement, which must match exactly once)
+applied to a fresh copy of the repository's tracked files; the tests relevant to it run in
+that copy with its own numba cache (NUMBA_CACHE_DIR, seeded from an unmutated baseline run
+so only the patched modules recompile — :mod:`qpik.kernel_cache` flushes the kernels that
+call them) and its own ``__pycache__`` (PYTHONPYCACHEPREFIX). Outcomes:
+
+* ``caught``: some test failed (pytest exit status 1);
+* ``SURVIVED``: every test passed with the fault in place;
+* ``patch did not apply``: the search string is not in the file exactly once (the code
+  changed: update the mutant);
+* ``error (rc N)``: pytest could not run (collection error, usage error...).
+
+The fresh hostile streams run with a fixed seed (``--seed``) so that a rerun gives the same
+verdicts. Not part of CI (minutes per mutant); run with ``make mutate`` or
+``python benchmarks/mutations.py [--only NAME ...] [--list] [--keep]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parent.parent
+
+VALIDATOR_TESTS = ("tests/test_check.py",)
+STREAM_TESTS = ("tests/test_stream.py", "tests/test_stream_hostile.py", "tests/test_franka.py::"
+                "test_bridge_with_lost_packets_is_accepted_and_finishes_at_rest")
+JOINT_TESTS = STREAM_TESTS + ("tests/test_braking.py",)
+
+
+@dataclass(frozen=True)
+class Mutant:
+    name: str
+    path: str  # file in the repository
+    search: str  # must occur exactly once
+    replace: str
+    tests: tuple[str, ...]
+    what: str
+
+
+MUTANTS = [
+    # ------------------------------------------------------------------ the validator (qpik/check.py)
+    Mutant("check: position range 1 % wider", "qpik/check.py",
+           '_result("joint_position", position_ratio, position_violated | (position_ratio >= 1.0))',
+           '_result("joint_position", position_ratio, position_ratio >= 1.01)', VALIDATOR_TESTS,
+           "joint position limit widened by 1 % of the half range"),
+    Mutant("check: velocity bound 1 % wider", "qpik/check.py",
+           "bound = np.where(dq > 0, upper, lower)", "bound = np.where(dq > 0, upper, lower) * 1.01",
+           VALIDATOR_TESTS, "joint velocity bounds ×1.01"),
+    Mutant("check: FR3 bound only at the previous command", "qpik/check.py",
+           "velocity_ratio = np.maximum(_velocity_ratio(dq, lo_prev, up_prev), _velocity_ratio(dq, lo_new, up_new))",
+           "velocity_ratio = _velocity_ratio(dq, lo_prev, up_prev)", VALIDATOR_TESTS,
+           "the velocity bound at the new command dropped"),
+    Mutant("check: acceleration 1 % wider", "qpik/check.py",
+           '_result("joint_acceleration", np.abs(ddq) / jl.acceleration_max)',
+           '_result("joint_acceleration", np.abs(ddq) / (1.01 * jl.acceleration_max))', VALIDATOR_TESTS,
+           "joint acceleration limit ×1.01"),
+    Mutant("check: jerk 1 % wider", "qpik/check.py",
+           '_result("joint_jerk", np.abs(dddq) / jl.jerk_max)',
+           '_result("joint_jerk", np.abs(dddq) / (1.01 * jl.jerk_max))', VALIDATOR_TESTS, "joint jerk limit ×1.01"),
+    Mutant("check: translation velocity 1 % wider", "qpik/check.py",
+           "v_n / cl.translation_velocity_max", "v_n / (1.01 * cl.translation_velocity_max)", VALIDATOR_TESTS,
+           "Cartesian translation velocity limit ×1.01"),
+    Mutant("check: rotation jerk 1 % wider", "qpik/check.py",
+           "wj_n / cl.rotation_jerk_max", "wj_n / (1.01 * cl.rotation_jerk_max)", VALIDATOR_TESTS,
+           "Cartesian rotation jerk limit ×1.01"),
+    Mutant("check: elbow flip on q_elbow_flip allowed", "qpik/check.py",
+           "flip_violated = distance <= 0", "flip_violated = distance < 0", VALIDATOR_TESTS,
+           "joint 4 exactly on q_elbow_flip accepted"),
+    Mutant("check: start step x2", "qpik/check.py",
+           "start_step = np.abs(q[0] - q_start) / (jl.jerk_max * dt**3)",
+           "start_step = np.abs(q[0] - q_start) / (2 * jl.jerk_max * dt**3)", VALIDATOR_TESTS,
+           "first command allowed two jerk-limited steps from q_start"),
+    Mutant("check: rest velocity tolerance x10", "qpik/check.py",
+           "np.abs(dq[-1]) / rest.velocity", "np.abs(dq[-1]) / (10 * rest.velocity)", VALIDATOR_TESTS,
+           "end: rest velocity tolerance ×10"),
+    Mutant("check: rest acceleration tolerance x10", "qpik/check.py",
+           "np.abs(ddq[-1]) / rest.acceleration", "np.abs(ddq[-1]) / (10 * rest.acceleration)", VALIDATOR_TESTS,
+           "end: rest acceleration tolerance ×10"),
+    Mutant("check: torque rate 1 % wider", "qpik/check.py",
+           "np.abs(tau_rate) / jl.torque_rate_max", "np.abs(tau_rate) / (1.01 * jl.torque_rate_max)",
+           VALIDATOR_TESTS, "recommended torque-rate limit ×1.01"),
+    # ------------------------------------------------------------------ the controller's joint intervals
+    Mutant("stream: jerk interval 1 % wider", "qpik/limits/kernels.py",
+           "lower, upper = -reach[i], reach[i]", "lower, upper = -1.01 * reach[i], 1.01 * reach[i]", JOINT_TESTS,
+           "the jerk interval on Δ ×1.01"),
+    Mutant("stream: acceleration interval 1 % wider", "qpik/limits/kernels.py",
+           "hi_c = ((acceleration[i] - a[i]) * dt * dt,", "hi_c = ((1.01 * acceleration[i] - a[i]) * dt * dt,",
+           JOINT_TESTS, "upper end of the acceleration interval ×1.01"),
+    Mutant("stream: velocity interval 1 % wider", "qpik/limits/kernels.py",
+           "(vel_hi - free) * dt, position_max[i] - q0)", "(1.01 * vel_hi - free) * dt, position_max[i] - q0)",
+           JOINT_TESTS, "upper end of the velocity interval ×1.01"),
+    Mutant("stream: position interval 5 mrad wider", "qpik/limits/kernels.py",
+           "position_max[i] - q0)", "position_max[i] + 0.005 - q0)", JOINT_TESTS,
+           "upper position limit 5 mrad further out (half the margin)"),
+    Mutant("stream: FR3 bound not at the reachable position", "qpik/limits/kernels.py",
+           "velocity_bound(0, i, q0 + reach[i],", "velocity_bound(0, i, q[i],", JOINT_TESTS,
+           "the upper velocity bound only at the previous position"),
+    Mutant("stream: velocity-overshoot cut removed", "qpik/limits/kernels.py",
+           "lower, upper = max(lower, min(lo_cut, upper)), min(upper, max(hi_cut, lower))", "pass",
+           JOINT_TESTS, "v' + a'²/(2J) ≤ cap no longer enforced"),
+    Mutant("stream: envelope never cuts", "qpik/limits/kernels.py",
+           "if _side_ok(sign, q[i], v[i], a[i], end, *args):", "if True:", JOINT_TESTS,
+           "the stopping envelope accepts every interval end"),
+    Mutant("stream: envelope assumes the full limits", "qpik/limits/joint.py",
+           "envelope_deceleration_fraction: float = 0.5, envelope_jerk_fraction: float = 0.2",
+           "envelope_deceleration_fraction: float = 1.0, envelope_jerk_fraction: float = 1.0", JOINT_TESTS,
+           "no reserve between the envelope's brake and the limits"),
+    Mutant("stream: elbow flip margin 0.01 rad", "qpik/stream.py",
+           "elbow_flip_margin: float = 0.05, weights", "elbow_flip_margin: float = 0.01, weights", STREAM_TESTS,
+           "joint 4 allowed to 0.01 rad of q_elbow_flip (README: 0.05)"),
+    Mutant("stream: no clip after the QP", "qpik/tick_kernel.py",
+           "delta = min(max(delta, lower[i]), upper[i])", "delta = delta", JOINT_TESTS,
+           "the solution is not clipped into the exact joint intervals"),
+    # ------------------------------------------------------------------ Cartesian rows and the fallback
+    Mutant("stream: Cartesian rows on the norm, not the cube", "qpik/limits/cartesian.py",
+           "self.acceleration = np.repeat([c.translation_acceleration_max, c.rotation_acceleration_max], 3) / SQRT3",
+           "self.acceleration = np.repeat([c.translation_acceleration_max, c.rotation_acceleration_max], 3)",
+           STREAM_TESTS, "per-axis acceleration bound = norm limit (not /√3)"),
+    Mutant("stream: Cartesian jerk row dropped", "qpik/limits/cartesian.py",
+           "upper[i] = min(v_max[i] * dt, a_max[i] * dt * dt + base_a, j_max[i] * dt**3 + base_j) - free[i]",
+           "upper[i] = min(v_max[i] * dt, a_max[i] * dt * dt + base_a) - free[i]", STREAM_TESTS,
+           "upper Cartesian jerk bound not in the rows"),
+    Mutant("stream: no soft-Cartesian fallback", "qpik/stream.py",
+           "        if sol.z is None:\n            sol = self._solve_cartesian_relaxed(reasons)\n", "", STREAM_TESTS,
+           "both solvers failing go straight to the joints' brake"),
+    Mutant("stream: fallback brake at the full limits", "qpik/tick_kernel.py",
+           "delta = brake_jerk_scalar(v[i], a[i], joint[J_ENVELOPE_DECELERATION, i], joint[J_ENVELOPE_JERK, i],\n"
+           "                                      dt) * dt**3",
+           "delta = brake_jerk_scalar(v[i], a[i], 2 * joint[J_ACCELERATION, i], 2 * joint[J_JERK, i],\n"
+           "                                      dt) * dt**3", STREAM_TESTS,
+           "after a QP failure the brake asks twice the limits (the clip should hold it)"),
+]
+
+
+def tracked_files() -> list[str]:
+    out = subprocess.run(["git", "ls-files", "-z"], cwd=ROOT, check=True, capture_output=True).stdout
+    return [f for f in out.decode().split("\0") if f and (ROOT / f).is_file()]
+
+
+def fresh_copy(tree: Path, files: list[str]) -> None:
+    """The tracked files of the working tree (uncommitted edits included), mtimes kept."""
+    if tree.exists():
+        shutil.rmtree(tree)
+    for f in files:
+        target = tree / f
+        target.parent.mkdir(parents=True, exist_ok=True)
+        shutil.copy2(ROOT / f, target)
+
+
+def apply(tree: Path, mutant: Mutant) -> bool:
+    path = tree / mutant.path
+    text = path.read_text()
+    if text.count(mutant.search) != 1:
+        return False
+    path.write_text(text.replace(mutant.search, mutant.replace))
+    return True
+
+
+def run_tests(tree: Path, cache: Path, tests: tuple[str, ...], seed: int, log: Path) -> tuple[int, float]:
+    env = dict(os.environ, PYTHONPATH=str(tree), NUMBA_CACHE_DIR=str(cache),
+               PYTHONPYCACHEPREFIX=str(tree / ".pycache"), QPIK_HYPOTHESIS_SEED=str(seed))
+    env.pop("PYTEST_ADDOPTS", None)
+    t0 = time.perf_counter()
+    with log.open("w") as out:
+        rc = subprocess.run([sys.executable, "-m", "pytest", "-q", "-x", "-p", "no:cacheprovider", "-p", "no:xdist",
+                             "-p", "no:randomly", *tests], cwd=tree, env=env, stdout=out, stderr=subprocess.STDOUT).returncode
+    return rc, time.perf_counter() - t0
+
+
+def first_failure(log: Path) -> str:
+    for line in log.read_text().splitlines():
+        if line.startswith("FAILED ") or line.startswith("ERROR "):
+            return line.split(" - ")[0][7:][:90]
+    return ""
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--only", nargs="*", help="run the mutants whose name contains one of these")
+    parser.add_argument("--list", action="store_true", help="list the mutants and exit")
+    parser.add_argument("--seed", type=int, default=20261215, help="QPIK_HYPOTHESIS_SEED for the fresh streams")
+    parser.add_argument("--keep", action="store_true", help="keep the work directory (logs)")
+    args = parser.parse_args(argv)
+    mutants = [m for m in MUTANTS if not args.only or any(s in m.name for s in args.only)]
+    if args.list:
+        for m in mutants:
+            print(f"{m.name:50s} {m.path:28s} {m.what}")
+        return 0
+    from common import machine_line  # benchmarks/common.py
+
+    print(machine_line())
+    work = Path(tempfile.mkdtemp(prefix="qpik-mutants-"))
+    tree, files = work / "tree", tracked_files()
+    baseline_cache = work / "numba-baseline"
+    fresh_copy(tree, files)
+    all_tests = tuple(sorted({t for m in mutants for t in m.tests}))
+    print(f"baseline: {' '.join(all_tests)} (work directory {work})", flush=True)
+    rc, seconds = run_tests(tree, baseline_cache, all_tests, args.seed, work / "baseline.log")
+    if rc != 0:
+        print(f"the unmutated suite does not pass (rc {rc}, see {work / 'baseline.log'}): no verdicts")
+        return 2
+    print(f"baseline passes ({seconds:.0f} s)\n", flush=True)
+    rows = []
+    print(f"| mutant | file | outcome | first failing test | s |\n|---|---|---|---|---|", flush=True)
+    for i, m in enumerate(mutants):
+        fresh_copy(tree, files)
+        cache = work / f"numba-{i}"
+        shutil.copytree(baseline_cache, cache)
+        if not apply(tree, m):
+            outcome, failing, seconds = "patch did not apply", "", 0.0
+        else:
+            log = work / f"mutant-{i}.log"
+            rc, seconds = run_tests(tree, cache, m.tests, args.seed, log)
+            outcome = {0: "SURVIVED", 1: "caught"}.get(rc, f"error (rc {rc})")
+            failing = first_failure(log) if rc else ""
+        shutil.rmtree(cache, ignore_errors=True)
+        rows.append((m, outcome))
+        print(f"| {m.name} | {m.path} | {outcome} | {failing} | {seconds:.0f} |", flush=True)
+    counts = {o: sum(1 for _, x in rows if x == o) for o in sorted({x for _, x in rows})}
+    print("\n" + ", ".join(f"{n} {o}" for o, n in counts.items()) + f" of {len(rows)} mutants")
+    if not args.keep:
+        shutil.rmtree(work, ignore_errors=True)
+    return 1 if any(o != "caught" for _, o in rows) else 0
+
+
+if __name__ == "__main__":
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    raise SystemExit(main())
