@@ -4,7 +4,11 @@ runs): tick latency, streaming peers, offline peers, the offline optimiser's sca
 
 Prints each benchmark's tables as it goes, then the wall time of each and the total, and
 collects the Markdown tables of all of them into ``bench-output/results.md`` (date and
-machine on top) for the README. ``--quick`` passes ``--quick`` on for a short smoke run.
+machine on top) and into ``benchmarks/results/YYYY-MM-DD.md`` (UTC date; ``-quick`` appended
+for ``--quick``), which is committed: the README quotes figures from these files only. That
+file also holds the machine (CPU, cores, OS, load, packages), an interruption probe of the
+pinned core before the benchmarks and the wall time of each. ``--quick`` passes ``--quick`` on
+for a short smoke run.
 
     python benchmarks/run_all.py [--quick]
 """
@@ -19,9 +23,11 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from benchmarks.common import machine_info, machine_line, output_dir, print_machine  # noqa: E402
+from benchmarks.common import (interruption_line, interruption_probe, machine_info, machine_line,  # noqa: E402
+                               output_dir, pin_core, pinned, print_machine)
 
 HERE = Path(__file__).resolve().parent
+RESULTS = HERE / "results"
 #: script, its arguments for the full run, for --quick, and the Markdown file it writes.
 #: offline_scaling.py (the offline optimiser's own scaling study) runs in full: both
 #: robots, 1–16 s figure-eights and the 4 s line, 3 repeats (~4 min).
@@ -43,6 +49,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--quick", action="store_true", help="short smoke run of every benchmark")
     args = parser.parse_args(argv)
     info = print_machine(machine_info())
+    with pinned(pin_core()) as cores:
+        probe = interruption_probe(1.0 if args.quick else 3.0)
+    probe_line = f"core {min(cores)}: " + interruption_line(probe)
+    print(probe_line)
     start = time.perf_counter()
     summary: list[tuple[str, float, int]] = []
     for script, full_args, quick_args, _ in BENCHMARKS:
@@ -68,7 +78,31 @@ def main(argv: list[str] | None = None) -> int:
             parts.append((output_dir() / md).read_text())
     (output_dir() / "results.md").write_text("\n\n".join(parts) + "\n")
     print(f"wrote {output_dir().relative_to(HERE.parent) / 'results.md'}")
+    write_results(info, probe_line, summary, total, parts[1:], args.quick)
     return 0 if all(rc == 0 for _, _, rc in summary) else 1
+
+
+def write_results(info: dict, probe_line: str, summary: list[tuple[str, float, int]], total: float,
+                  tables: list[str], quick: bool) -> Path:
+    """benchmarks/results/YYYY-MM-DD[-quick].md: machine, probe, per-benchmark wall time, tables."""
+    RESULTS.mkdir(exist_ok=True)
+    path = RESULTS / f"{info['date_utc'][:10]}{'-quick' if quick else ''}.md"
+    load = ", ".join(f"{x:.2f}" for x in info["load_average_1_5_15min"])
+    packages = ", ".join(f"{k} {v}" for k, v in info["packages"].items() if v)
+    absent = ", ".join(k for k, v in info["packages"].items() if not v) or "none"
+    lines = [f"# qpik benchmarks, {info['date_utc']}{' (--quick)' if quick else ''}", "",
+             f"`python benchmarks/run_all.py{' --quick' if quick else ''}` (what `make bench` runs), "
+             f"{total / 60:.1f} min.", "",
+             f"- machine: {info['cpu']}, {info['logical_cores']} logical cores ({info['cores_available']} available), "
+             f"{info['os']}, Python {info['python']}",
+             f"- load average (1, 5, 15 min) at the start: {load}",
+             f"- packages: {packages}; absent: {absent}",
+             f"- {probe_line}", "",
+             "| benchmark | wall (s) | exit |", "|---|---|---|",
+             *(f"| {script} | {seconds:.1f} | {rc} |" for script, seconds, rc in summary), "", *tables]
+    path.write_text("\n".join(lines).rstrip() + "\n")
+    print(f"wrote {path.relative_to(HERE.parent)} (commit it with the README figures it backs)")
+    return path
 
 
 if __name__ == "__main__":

@@ -128,7 +128,7 @@ class Report:
     """All condition results of one trajectory plus the recomputed signals.
 
     Attributes: ``conditions`` (list of :class:`ConditionResult`), ``n_ticks``, ``robot``,
-    ``dt``, ``frame``, ``q_start``, ``q`` (N×7), ``dq``, ``ddq``, ``dddq`` (N×7, rad/s,
+    ``dt``, ``frame``, ``limits`` ("spec" or "safe"), ``q_start``, ``q`` (N×7), ``dq``, ``ddq``, ``dddq`` (N×7, rad/s,
     rad/s², rad/s³), ``tau`` (N×7, Nm, gravity excluded), ``tau_rate`` (N×7, Nm/s),
     ``translation_velocity|acceleration|jerk`` and ``rotation_velocity|acceleration|jerk``
     (N-vectors of norms), ``velocity_lower``/``velocity_upper`` (N×7, the tighter of the
@@ -311,7 +311,7 @@ def _result(name: str, ratio: np.ndarray, violated: np.ndarray | None = None, jo
 
 
 # ---------------------------------------------------------------------- main entry
-def _safe_limits(robot: "Robot"):
+def _safe_limits(robot: "Robot") -> tuple[Any, Any, Any]:
     """The safe joint and Cartesian limits and velocity bounds, widened by SAFE_TOLERANCE."""
     s, c, w = robot.safe_joint_limits, robot.safe_cartesian_limits, 1.0 + SAFE_TOLERANCE
     centre, half = 0.5 * (s.position_max + s.position_min), 0.5 * (s.position_max - s.position_min) * w

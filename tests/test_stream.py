@@ -223,7 +223,7 @@ def test_envelope_against_cartesian_rows_is_resolved_without_a_violation():
     towards its limit by an unreachable target, must brake at full jerk while the Cartesian
     jerk rows cannot all be met. Both QP solvers report infeasible there; the soft-Cartesian
     fallback keeps the commands acceptable (the joint-by-joint brake alone broke the
-    Cartesian jerk limit by 28 %)."""
+    Cartesian jerk limit there)."""
     from test_stream_hostile import _check_stream
 
     _check_stream("fr3", 220783096, ["unreachable", "unreachable", "drift", "drift"], None, 2, (1, 1))
