@@ -159,7 +159,8 @@ def claim_violations(robot, commands, q_start, run=None, elbow_flip_margin: floa
 
     * every joint limit against the SAFE limits (validator with ``limits="safe"``, relative
       tolerance 1e-9): positions, velocities with the FR3 curve at the previous and the new
-      position, accelerations, jerks, joint 3 under the elbow caps, the start step;
+      position, accelerations, jerks, joint 3 under the elbow caps, the start step (a joint
+      started outside the safe range may stay as far out as it started);
     * joint 4 keeps ``elbow_flip_margin`` (rad) from q_elbow_flip on q_start's side (or stays
       no closer than q_start, if that started closer);
     * each Cartesian axis within the safe norm limit / √3 (the rows' linearisation tolerances
@@ -175,9 +176,20 @@ def claim_violations(robot, commands, q_start, run=None, elbow_flip_margin: floa
     lost = extrapolation_ticks(run, n)
     report = check_trajectory(robot, commands, q_start, limits="safe")
     problems = []
+    # a joint the caller starts outside the safe range (inside the spec's) is the caller's: it
+    # may stay as far out as it started, never further (the start step is the jerk at tick 0)
+    safe = robot.safe_joint_limits
+    centre, half = 0.5 * (safe.position_max + safe.position_min), 0.5 * (safe.position_max - safe.position_min)
+    allowed = np.maximum(half, np.abs(q_start - centre)) * (1.0 + 1e-9)
+    beyond = np.abs(commands - centre) > allowed
     for name in RELAXABLE_JOINT_CONDITIONS + STRICT_JOINT_CONDITIONS:
         exempt = joint_exempt if name in RELAXABLE_JOINT_CONDITIONS else lost
-        bad = np.flatnonzero(report.mask(name).any(axis=1) & ~exempt)
+        mask = report.mask(name)
+        if name == "joint_position":
+            mask = mask & beyond
+        elif name == "start" and np.any(np.abs(q_start - centre) >= half):
+            mask = np.zeros_like(mask)
+        bad = np.flatnonzero(mask.any(axis=1) & ~exempt)
         if bad.size:
             problems.append(f"safe {name}: {bad.size} ticks, first {bad[0]}, worst ratio {report[name].worst_ratio:.12g}")
     flip = robot.q_elbow_flip
