@@ -147,14 +147,14 @@ def tracked_files() -> list[str]:
     return [f for f in out.decode().split("\0") if f and (ROOT / f).is_file()]
 
 
-def fresh_copy(tree: Path, files: list[str]) -> None:
-    """The tracked files of the working tree (uncommitted edits included), mtimes kept."""
+def fresh_copy(source: Path, tree: Path, files: list[str]) -> None:
+    """The tracked ``files`` of ``source`` copied to an empty ``tree``, mtimes kept."""
     if tree.exists():
         shutil.rmtree(tree)
     for f in files:
         target = tree / f
         target.parent.mkdir(parents=True, exist_ok=True)
-        shutil.copy2(ROOT / f, target)
+        shutil.copy2(source / f, target)
 
 
 def apply(tree: Path, mutant: Mutant) -> bool:
@@ -201,8 +201,10 @@ def main(argv: list[str] | None = None) -> int:
     print(machine_line())
     work = Path(tempfile.mkdtemp(prefix="qpik-mutants-"))
     tree, files = work / "tree", tracked_files()
+    pristine = work / "pristine"  # the working tree (uncommitted edits included) as it was at the start
+    fresh_copy(ROOT, pristine, files)
     baseline_cache = work / "numba-baseline"
-    fresh_copy(tree, files)
+    fresh_copy(pristine, tree, files)
     all_tests = tuple(sorted({t for m in mutants for t in m.tests}))
     print(f"baseline: {' '.join(all_tests)} (work directory {work})", flush=True)
     rc, seconds = run_tests(tree, baseline_cache, all_tests, args.seed, work / "baseline.log")
@@ -213,7 +215,7 @@ def main(argv: list[str] | None = None) -> int:
     rows = []
     print(f"| mutant | file | outcome | first failing test | s |\n|---|---|---|---|---|", flush=True)
     for i, m in enumerate(mutants):
-        fresh_copy(tree, files)
+        fresh_copy(pristine, tree, files)
         cache = work / f"numba-{i}"
         shutil.copytree(baseline_cache, cache)
         if not apply(tree, m):
