@@ -91,7 +91,7 @@ def write_results(info: dict, probe_line: str, summary: list[tuple[str, float, i
     packages = ", ".join(f"{k} {v}" for k, v in info["packages"].items() if v)
     absent = ", ".join(k for k, v in info["packages"].items() if not v) or "none"
     lines = [f"# qpik benchmarks, {info['date_utc']}{' (--quick)' if quick else ''}", "",
-             f"`python benchmarks/run_all.py{' --quick' if quick else ''}` (what `make bench` runs), "
+             f"`python benchmarks/run_all.py{' --quick' if quick else ''}`{'' if quick else ' (what `make bench` runs)'}, "
              f"{total / 60:.1f} min.", "",
              f"- machine: {info['cpu']}, {info['logical_cores']} logical cores ({info['cores_available']} available), "
              f"{info['os']}, Python {info['python']}",
