@@ -610,3 +610,45 @@ def test_safe_limits_include_the_position_margin(fr3):
 def test_unknown_limits_are_a_clear_error(fr3):
     with pytest.raises(TrajectoryInputError, match="'spec' or 'safe'"):
         check_trajectory(fr3, np.repeat(HOME[None], 3, axis=0), HOME, limits="margined")
+
+
+# ---------------------------------------------------------------------- ratios against the config's limits
+def reference_worst_ratios(robot: Robot, q: np.ndarray, q_start: np.ndarray) -> dict[str, float]:
+    """Every rate condition's worst value/limit from a plain per-tick loop: FK per command,
+    rotation log per tick, the spec's limits straight from the config."""
+    from qpik.geometry import so3_log
+
+    jl, cl = robot.joint_limits, robot.cartesian_limits
+    dq, ddq, dddq = reference_differences(q, q_start)
+    poses = [robot.fk(q_start)] + [robot.fk(x) for x in q]
+    v = [np.zeros(3)] * 2 + [(b[:3, 3] - a[:3, 3]) / DT for a, b in zip(poses[:-1], poses[1:])]
+    w = [np.zeros(3)] * 2 + [so3_log(b[:3, :3] @ a[:3, :3].T) / DT for a, b in zip(poses[:-1], poses[1:])]
+    out = {}
+    for kind, x, c in (("translation", np.array(v), "translation"), ("rotation", np.array(w), "rotation")):
+        a = np.diff(x, axis=0) / DT
+        j = np.diff(a, axis=0) / DT
+        for rate, series in (("velocity", x[2:]), ("acceleration", a[1:]), ("jerk", j)):
+            out[f"cartesian_{kind}_{rate}"] = np.linalg.norm(series, axis=1).max() / getattr(cl, f"{c}_{rate}_max")
+    out["joint_acceleration"] = np.max(np.abs(ddq) / jl.acceleration_max)
+    out["joint_jerk"] = np.max(np.abs(dddq) / jl.jerk_max)
+    for rate, series in (("velocity", dq), ("acceleration", ddq), ("jerk", dddq)):
+        out[f"elbow_{rate}"] = np.max(np.abs(series[:, 2])) / getattr(cl, f"elbow_{rate}_max")
+    tau = np.array([robot.inverse_dynamics(a, b, c) for a, b, c in zip(q, dq, ddq)])
+    out["torque"] = np.max(np.abs(tau) / jl.torque_max)
+    out["torque_rate"] = np.max(np.abs(np.diff(np.vstack([np.zeros(7), tau]), axis=0)) / DT / jl.torque_rate_max)
+    return out
+
+
+@pytest.mark.parametrize("name", ["fr3", "panda"])
+def test_every_rate_ratio_is_value_over_the_config_limit(name):
+    """A near-limit motion (planted rotation-jerk pattern plus a stretched-arm translation): each
+    condition's worst ratio equals a plain computation against the config's limit, so a limit
+    scaled by even 1e-6 in the validator shows."""
+    robot = Robot.load(name)
+    jerk = 0.9 * robot.joint_limits.jerk_max
+    q = from_jerk(STRETCHED, np.vstack([acceleration_pulse(jerk_vector(j1=0.08 * jerk[0], j2=0.04 * jerk[1]), 10, 30),
+                                        jerk_pulse(jerk_vector(j1=jerk[0], j3=0.5 * jerk[2], j7=-jerk[6]))]))
+    report = check_trajectory(robot, q, STRETCHED)
+    for condition, ratio in reference_worst_ratios(robot, q, STRETCHED).items():
+        assert report[condition].worst_ratio == pytest.approx(ratio, rel=1e-7, abs=1e-12), condition
+        assert ratio > 1e-4, f"{condition}: the motion does not exercise it"
