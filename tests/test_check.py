@@ -652,3 +652,17 @@ def test_every_rate_ratio_is_value_over_the_config_limit(name):
     for condition, ratio in reference_worst_ratios(robot, q, STRETCHED).items():
         assert report[condition].worst_ratio == pytest.approx(ratio, rel=1e-7, abs=1e-12), condition
         assert ratio > 1e-4, f"{condition}: the motion does not exercise it"
+
+
+@pytest.mark.parametrize("gap, passes", [(1e-9, True), (0.0, False)])
+def test_joint_4_exactly_on_q_elbow_flip_violates(fr3, gap, passes):
+    """The flip condition is strict: joint 4 ending 1 nrad short of q_elbow_flip passes, ending
+    exactly on it does not."""
+    q_a = with_joints(HOME, j4=-0.6)
+    q_b = with_joints(HOME, j4=fr3.q_elbow_flip - gap)
+    q = septic(q_a, q_b, 1.0)
+    q[-3:] = q_b  # bit-exact end
+    c = check_trajectory(fr3, q, q_a)["elbow_flip"]
+    assert c.passed is passes
+    if not passes:
+        assert c.joint == 4 and c.first_tick == int(np.flatnonzero(q[:, 3] >= fr3.q_elbow_flip)[0])
