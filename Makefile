@@ -5,7 +5,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.qpik-installed
 
-.PHONY: demo test bench fuzz setup clean
+.PHONY: demo test bench fuzz mutate setup clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -25,8 +25,11 @@ bench: $(STAMP)
 	$(PY) -m pip install -q -e '.[bench]' || echo "some benchmark peers could not be installed; they will be skipped"
 	$(PY) benchmarks/run_all.py
 
-fuzz: $(STAMP)
+fuzz: $(STAMP)  # hostile streams, 10^6 ticks per robot (minutes; not part of CI)
 	$(PY) benchmarks/fuzz.py --ticks 1000000
+
+mutate: $(STAMP)  # planted faults against the tests (minutes; not part of CI)
+	$(PY) benchmarks/mutations.py
 
 clean:
 	rm -rf $(VENV) demo-output bench-output

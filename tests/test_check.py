@@ -321,10 +321,16 @@ def test_far_first_command_is_start_pose_invalid(fr3):
     assert not report.ok
 
 
-def test_first_step_within_one_jerk_step_is_a_valid_start(fr3):
-    step = 0.999 * fr3.joint_limits.jerk_max[0] * DT**3
-    q = np.repeat(with_joints(HOME, j1=step)[None], 5, axis=0)
-    assert check_trajectory(fr3, q, HOME)["start"].passed
+@pytest.mark.parametrize("factor, passes", [(0.999, True), (1.0, True), (1.001, False)])
+def test_first_step_of_one_jerk_step_is_the_start_boundary(fr3, factor, passes):
+    """|q[0] − q_start| ≤ dddq_max·dt³: just inside and on the bound pass, just outside fails
+    (a start check twice as loose would accept the last case)."""
+    step = factor * fr3.joint_limits.jerk_max[0] * DT**3
+    q = np.repeat(with_joints(HOME, j1=HOME[0] + step)[None], 5, axis=0)
+    c = check_trajectory(fr3, q, HOME)["start"]
+    assert c.passed is passes and c.worst_ratio == pytest.approx(factor, rel=1e-9)
+    if not passes:
+        assert (c.first_tick, c.joint) == (0, 1)
 
 
 def test_start_outside_position_limits(panda):
@@ -340,6 +346,23 @@ def test_motion_cut_short_fails_end_only(panda):
     report = check_trajectory(panda, q, q_a)
     assert failing(report) == {"end"}, report.table()
     assert report["end"].first_tick == len(q) - 1
+
+
+@pytest.mark.parametrize("which", ["velocity", "acceleration"])
+@pytest.mark.parametrize("factor, passes", [(0.99, True), (1.01, False)])
+def test_end_rest_tolerance_is_the_boundary(panda, which, factor, passes):
+    """The last command at rest within rest_tolerance: a residual velocity or acceleration just
+    inside passes, just outside fails (a tolerance ten times looser would accept it)."""
+    tol = getattr(panda.rest_tolerance, which)
+    q = np.repeat(HOME[None], 10, axis=0)
+    if which == "velocity":  # a constant creep of factor·tol over the last ticks: ddq[-1] = 0
+        q[-3:, 0] += factor * tol * DT * np.arange(1, 4)
+    else:  # a step of factor·tol·dt² two ticks before the end: dq[-1] = 0, |ddq[-1]| = factor·tol
+        q[-2:, 0] += factor * tol * DT**2
+    report = check_trajectory(panda, q, HOME)
+    c = report["end"]
+    assert c.passed is passes and c.worst_ratio == pytest.approx(factor, rel=1e-6), report.table()
+    assert failing(report) == (set() if passes else {"end"})
 
 
 def test_end_needs_zero_acceleration(panda):
@@ -559,3 +582,87 @@ def test_joint_conditions_agree_with_a_plain_reference(seed, fr3, panda):
         got = set(np.flatnonzero(report.mask(name).any(axis=1)).tolist())
         assert got == ticks, (name, sorted(got ^ ticks)[:5])
         assert report[name].violations == len(ticks)
+
+
+# ---------------------------------------------------------------------- limits="safe"
+@pytest.mark.parametrize("factor, passes", [(1.0, True), (1.0 + 1e-7, False)])
+def test_safe_limits_judge_against_the_margined_jerk_to_round_off(fr3, factor, passes):
+    """limits="safe": a jerk pulse exactly at the safe jerk limit passes, 1e-7 above it fails
+    (SAFE_TOLERANCE is 1e-9), while the spec check accepts both."""
+    jerk = factor * fr3.safe_joint_limits.jerk_max[1]
+    q = from_jerk(HOME, jerk_pulse(jerk_vector(j2=jerk)))
+    safe = check_trajectory(fr3, q, HOME, limits="safe")
+    assert safe["joint_jerk"].passed is passes and safe.ok is passes, safe.table()
+    assert failing(safe) == (set() if passes else {"joint_jerk"})
+    assert check_trajectory(fr3, q, HOME).ok
+
+
+def test_safe_limits_include_the_position_margin(fr3):
+    """Joint 1 held 5 mrad inside its spec limit is outside the safe range (0.01 rad margin)."""
+    edge = with_joints(HOME, j1=fr3.joint_limits.position_max[0] - 0.005)
+    q = np.repeat(edge[None], 3, axis=0)
+    assert check_trajectory(fr3, q, edge).ok
+    safe = check_trajectory(fr3, q, edge, limits="safe")
+    assert {"joint_position", "start"} <= failing(safe)
+    assert safe.limits == "safe"
+
+
+def test_unknown_limits_are_a_clear_error(fr3):
+    with pytest.raises(TrajectoryInputError, match="'spec' or 'safe'"):
+        check_trajectory(fr3, np.repeat(HOME[None], 3, axis=0), HOME, limits="margined")
+
+
+# ---------------------------------------------------------------------- ratios against the config's limits
+def reference_worst_ratios(robot: Robot, q: np.ndarray, q_start: np.ndarray) -> dict[str, float]:
+    """Every rate condition's worst value/limit from a plain per-tick loop: FK per command,
+    rotation log per tick, the spec's limits straight from the config."""
+    from qpik.geometry import so3_log
+
+    jl, cl = robot.joint_limits, robot.cartesian_limits
+    dq, ddq, dddq = reference_differences(q, q_start)
+    poses = [robot.fk(q_start)] + [robot.fk(x) for x in q]
+    v = [np.zeros(3)] * 2 + [(b[:3, 3] - a[:3, 3]) / DT for a, b in zip(poses[:-1], poses[1:])]
+    w = [np.zeros(3)] * 2 + [so3_log(b[:3, :3] @ a[:3, :3].T) / DT for a, b in zip(poses[:-1], poses[1:])]
+    out = {}
+    for kind, x, c in (("translation", np.array(v), "translation"), ("rotation", np.array(w), "rotation")):
+        a = np.diff(x, axis=0) / DT
+        j = np.diff(a, axis=0) / DT
+        for rate, series in (("velocity", x[2:]), ("acceleration", a[1:]), ("jerk", j)):
+            out[f"cartesian_{kind}_{rate}"] = np.linalg.norm(series, axis=1).max() / getattr(cl, f"{c}_{rate}_max")
+    out["joint_acceleration"] = np.max(np.abs(ddq) / jl.acceleration_max)
+    out["joint_jerk"] = np.max(np.abs(dddq) / jl.jerk_max)
+    for rate, series in (("velocity", dq), ("acceleration", ddq), ("jerk", dddq)):
+        out[f"elbow_{rate}"] = np.max(np.abs(series[:, 2])) / getattr(cl, f"elbow_{rate}_max")
+    tau = np.array([robot.inverse_dynamics(a, b, c) for a, b, c in zip(q, dq, ddq)])
+    out["torque"] = np.max(np.abs(tau) / jl.torque_max)
+    out["torque_rate"] = np.max(np.abs(np.diff(np.vstack([np.zeros(7), tau]), axis=0)) / DT / jl.torque_rate_max)
+    return out
+
+
+@pytest.mark.parametrize("name", ["fr3", "panda"])
+def test_every_rate_ratio_is_value_over_the_config_limit(name):
+    """A near-limit motion (planted rotation-jerk pattern plus a stretched-arm translation): each
+    condition's worst ratio equals a plain computation against the config's limit, so a limit
+    scaled by even 1e-6 in the validator shows."""
+    robot = Robot.load(name)
+    jerk = 0.9 * robot.joint_limits.jerk_max
+    q = from_jerk(STRETCHED, np.vstack([acceleration_pulse(jerk_vector(j1=0.08 * jerk[0], j2=0.04 * jerk[1]), 10, 30),
+                                        jerk_pulse(jerk_vector(j1=jerk[0], j3=0.5 * jerk[2], j7=-jerk[6]))]))
+    report = check_trajectory(robot, q, STRETCHED)
+    for condition, ratio in reference_worst_ratios(robot, q, STRETCHED).items():
+        assert report[condition].worst_ratio == pytest.approx(ratio, rel=1e-7, abs=1e-12), condition
+        assert ratio > 1e-4, f"{condition}: the motion does not exercise it"
+
+
+@pytest.mark.parametrize("gap, passes", [(1e-9, True), (0.0, False)])
+def test_joint_4_exactly_on_q_elbow_flip_violates(fr3, gap, passes):
+    """The flip condition is strict: joint 4 ending 1 nrad short of q_elbow_flip passes, ending
+    exactly on it does not."""
+    q_a = with_joints(HOME, j4=-0.6)
+    q_b = with_joints(HOME, j4=fr3.q_elbow_flip - gap)
+    q = septic(q_a, q_b, 1.0)
+    q[-3:] = q_b  # bit-exact end
+    c = check_trajectory(fr3, q, q_a)["elbow_flip"]
+    assert c.passed is passes
+    if not passes:
+        assert c.joint == 4 and c.first_tick == int(np.flatnonzero(q[:, 3] >= fr3.q_elbow_flip)[0])
