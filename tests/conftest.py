@@ -131,8 +131,11 @@ def cartesian_axis_ratios(robot, commands: np.ndarray, q_start: np.ndarray, dt: 
                           frame: str | None = None) -> dict[str, np.ndarray]:
     """Per tick, the largest |component| of the end effector's translation and rotation velocity,
     acceleration and jerk (the validator's differences) over the per-axis bound StreamingIK's
-    Cartesian rows keep: the safe norm limit / √3 (the inscribed cube)."""
+    Cartesian rows keep (qpik/limits/cartesian.py): acceleration and jerk in the base frame
+    against the safe norm limit / √3 (the inscribed cube); velocity in the row frame aligned
+    with the previous tick's velocity against the box (0.95, 0.22, 0.22) × the safe limit."""
     from qpik.check import _backward_differences, _rotation_velocity
+    from qpik.limits.cartesian import VELOCITY_ACROSS, VELOCITY_ALONG, row_frames
 
     frame = frame or robot.ee_frame
     kin, c = robot.kinematics, robot.safe_cartesian_limits
@@ -143,13 +146,21 @@ def cartesian_axis_ratios(robot, commands: np.ndarray, q_start: np.ndarray, dt: 
     al = np.diff(np.vstack([np.zeros((1, 3)), w]), axis=0) / dt  # ω[-1] = 0, as the validator
     wj = np.diff(np.vstack([np.zeros((1, 3)), al]), axis=0) / dt
     out = {}
-    for name, value, limit in (("translation_velocity", v, c.translation_velocity_max),
-                               ("translation_acceleration", a, c.translation_acceleration_max),
+    for name, value, limit in (("translation_acceleration", a, c.translation_acceleration_max),
                                ("translation_jerk", j, c.translation_jerk_max),
-                               ("rotation_velocity", w, c.rotation_velocity_max),
                                ("rotation_acceleration", al, c.rotation_acceleration_max),
                                ("rotation_jerk", wj, c.rotation_jerk_max)):
         out[name] = np.abs(value).max(axis=1) / (limit / np.sqrt(3.0))
+    widths = np.array([VELOCITY_ALONG, VELOCITY_ACROSS, VELOCITY_ACROSS])
+    frames = np.stack([np.eye(3), np.eye(3)])
+    previous = np.zeros(6)
+    ratios = np.empty((len(v), 2))
+    for k in range(len(v)):
+        row_frames(previous, frames)  # the frame the controller used at tick k: aligned with tick k−1
+        ratios[k, 0] = np.max(np.abs(frames[0].T @ v[k]) / (widths * c.translation_velocity_max))
+        ratios[k, 1] = np.max(np.abs(frames[1].T @ w[k]) / (widths * c.rotation_velocity_max))
+        previous = np.concatenate([v[k], w[k]])
+    out["translation_velocity"], out["rotation_velocity"] = ratios[:, 0], ratios[:, 1]
     return out
 
 

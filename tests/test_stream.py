@@ -252,7 +252,7 @@ def test_null_space_moves_joints_out_of_the_zone_next_to_their_limits(name, requ
         run = playback(ik, [target] * 3000)
         worst = max(max(c.position_error, 0.1 * c.orientation_error) for c in run.outputs[:3000])
         assert worst < 1e-4
-        assert_accepted(robot, run)
+        assert_stream_ok(robot, run)
         finals[zone] = robot.safe_joint_limits.position_max[6] - run.commands[-1][6]
     assert finals[0.3] >= 0.2
     assert abs(finals[0.0] - 0.1) < 1e-3
