@@ -26,6 +26,7 @@ import numpy as np
 from qpik.errors import ConfigError
 
 if TYPE_CHECKING:
+    from qpik.collision import CapsuleModel
     from qpik.kinematics import Kinematics
 
 CONFIG_DIR = Path(__file__).resolve().parent.parent / "configs"
@@ -175,11 +176,15 @@ class DH:
 @dataclass(frozen=True)
 class Margins:
     """Distance kept below the spec: absolute (each limit's unit), relative (fraction of
-    rate limits) and position (rad inside each joint position limit)."""
+    rate limits), position (rad inside each joint position limit), and the distances (m)
+    the controllers keep between capsules (``self_collision``) and to obstacles (``scene``);
+    the validator judges contact (distance ≤ 0) itself."""
 
     absolute: float
     relative: float
     position: float
+    self_collision: float = 0.0  # m kept between checked capsule pairs by the controllers
+    scene: float = 0.0  # m kept between the capsules and the scene's obstacles by the controllers
 
     def shrink(self, limit: np.ndarray | float) -> np.ndarray | float:
         return limit * (1.0 - self.relative) - self.absolute
@@ -212,13 +217,15 @@ class Robot:
                          _vec(kin["alpha"], "kinematics.alpha"), float(kin["flange_d"]))
             self.q_elbow_flip = float(kin["q_elbow_flip"])
             m = config["margins"]
-            self.margins = Margins(float(m["absolute"]), float(m["relative"]), float(m["position"]))
+            self.margins = Margins(float(m["absolute"]), float(m["relative"]), float(m["position"]),
+                                   float(m.get("self_collision", 0.0)), float(m.get("scene", 0.0)))
             rt = config["rest_tolerance"]
             self.rest_tolerance = RestTolerance(float(rt["velocity"]), float(rt["acceleration"]))
             self.tools = {name: Tool(name, _vec(t["xyz"], "xyz", 3), _vec(t["rpy"], "rpy", 3), t.get("payload"))
                           for name, t in config["tools"].items()}
             self.links = [_inertial(x) for x in config["links"]]
             self.payloads = {name: [_inertial(x) for x in items] for name, items in config.get("payloads", {}).items()}
+            self._collision_config = config.get("collision")
             rect = config.get("rectangular_limits")
             self.rectangular_limits = None if rect is None else {k: _vec(v, f"rectangular_limits.{k}") for k, v in rect.items()}
         except KeyError as exc:
@@ -300,6 +307,29 @@ class Robot:
     def jacobian(self, q: np.ndarray, frame: str | None = None) -> np.ndarray:
         """6×7 Jacobian [linear; angular] of ``frame`` origin, expressed in the base frame."""
         return self.kinematics.jacobian(q, frame or self.ee_frame)
+
+    # ------------------------------------------------------------------ collision
+    @cached_property
+    def collision(self) -> "CapsuleModel":
+        """The self-collision capsules of the arm and the tool, with the checked pairs
+        (config ``[collision]``, see :mod:`qpik.collision`). ConfigError if the config has none."""
+        from qpik.collision import build_capsule_model
+
+        if self._collision_config is None:
+            raise ConfigError(f"{self.source}: no [collision] section: this robot has no self-collision model")
+        tools = self._collision_config.get("tools", {})
+        return build_capsule_model(self._collision_config, tools.get(self.ee_frame), self.source)
+
+    @property
+    def has_collision_model(self) -> bool:
+        return self._collision_config is not None
+
+    def self_collision_distance(self, q: Any):
+        """Smallest distance (m) between the checked capsule pairs at q and the link pair:
+        ``q`` (7,) → (float, (link_a, link_b)); (N, 7) → (distances (N,), list of N pairs)."""
+        from qpik.collision import self_collision_distance
+
+        return self_collision_distance(self, q)
 
     def inverse_dynamics(self, q: np.ndarray, dq: np.ndarray, ddq: np.ndarray) -> np.ndarray:
         """Desired joint torque τ_jd = M(q) ddq + C(q, dq) dq (Nm), gravity excluded, as the robot reports it."""
