@@ -8,9 +8,10 @@ from qpik.check import Report, check_trajectory  # noqa: E402
 from qpik.errors import ConfigError, InvalidTarget, QpikError, TrajectoryFileError  # noqa: E402
 from qpik.geometry import validate_pose  # noqa: E402
 from qpik.robot import Robot  # noqa: E402
+from qpik.scene import Scene  # noqa: E402
 from qpik.stream import Command, Status, StreamingIK  # noqa: E402
 
-__all__ = ["Robot", "StreamingIK", "Command", "Status", "check_trajectory", "Report", "optimize_path", "OfflineResult",
+__all__ = ["Robot", "Scene", "StreamingIK", "Command", "Status", "check_trajectory", "Report", "optimize_path", "OfflineResult",
            "validate_pose", "InvalidTarget", "ConfigError", "QpikError", "TrajectoryFileError"]
 __version__ = "0.1.0"
 

@@ -1,0 +1,357 @@
+"""What the robot stands in: planes, boxes, spheres and capsules, in the base frame (m).
+
+The robot's controller knows nothing about them (``shared/spec/geometry-notes.md``): an arm
+driven through its mounting surface is stopped only by the contact. qpik keeps the robot's
+capsules (:mod:`qpik.collision`) away from every obstacle of a :class:`Scene`.
+
+Distances between a capsule (segment [w0, w1], radius r) and an obstacle, each with the
+witness point w on the capsule's segment and the unit normal n (from the obstacle towards
+the capsule, so that moving w along n increases the distance at rate 1):
+
+* plane {x : n·x = o} (free side n·x > o): d = min(n·w0, n·w1) − o − r — exact; the witness
+  is the lower end (the middle of the segment when both are level within 1e-12 m);
+* sphere (c, R): d = |w − c| − r − R with w the closest point of the segment to c — exact;
+* capsule (p0, p1, ρ): d = |w − v| − r − ρ with the closed-form segment–segment closest
+  points (:func:`qpik.collision.segment_segment`) — exact;
+* box (c, half extents h, rotation R): d = min over t ∈ [0, 1] of sdf(w0 + t (w1 − w0)) − r,
+  sdf the box's signed distance (x = Rᵀ(p − c), e = |x| − h: |max(e, 0)| + min(max eᵢ, 0)).
+  The signed distance of a convex set is convex, so along the segment it is a convex
+  function of t and golden-section search finds its minimum: exact up to the search's
+  tolerance (0.618⁶⁰ of the segment's length, < 1e-12 m here), negative inside the box.
+"""
+
+from __future__ import annotations
+
+import math
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numba
+import numpy as np
+
+from qpik.collision import N_FRAMES, capsule_world, dh_arrays, link_frames, point_segment, segment_segment
+from qpik.errors import QpikError
+
+PLANE, SPHERE, CAPSULE, BOX = 0, 1, 2, 3
+KIND_NAMES = {PLANE: "plane", SPHERE: "sphere", CAPSULE: "capsule", BOX: "box"}
+N_PARAMS = 16  # plane: n, o; sphere: c, R; capsule: p0, p1, ρ; box: c, h, R (row-major)
+GOLDEN_ITERATIONS = 60
+
+
+class SceneError(QpikError, ValueError):
+    """A scene obstacle or scene file is malformed (the message names it)."""
+
+
+# ---------------------------------------------------------------------- kernels
+@numba.njit(cache=True)
+def _box_sdf(p, par, normal):
+    """Signed distance (m) of point p to the box in ``par``; writes the outward unit normal
+    of the nearest surface point (the gradient of the sdf) to ``normal``."""
+    x = np.empty(3)
+    for i in range(3):
+        x[i] = (par[6 + i] * (p[0] - par[0]) + par[9 + i] * (p[1] - par[1]) + par[12 + i] * (p[2] - par[2]))
+    outside = 0.0
+    inside = -1e300
+    axis = 0
+    for i in range(3):
+        e = abs(x[i]) - par[3 + i]
+        if e > 0.0:
+            outside += e * e
+        if e > inside:
+            inside, axis = e, i
+    nl = np.zeros(3)
+    if outside > 0.0:
+        outside = math.sqrt(outside)
+        for i in range(3):
+            e = abs(x[i]) - par[3 + i]
+            if e > 0.0:
+                nl[i] = math.copysign(e / outside, x[i])
+        sdf = outside
+    else:
+        nl[axis] = 1.0 if x[axis] >= 0.0 else -1.0
+        sdf = inside
+    for r in range(3):
+        normal[r] = par[6 + 3 * r] * nl[0] + par[7 + 3 * r] * nl[1] + par[8 + 3 * r] * nl[2]
+    return sdf
+
+
+@numba.njit(cache=True)
+def capsule_obstacle(w0, w1, r, kind, par, witness, normal):
+    """Distance (m) between the capsule (w0, w1, r) and one obstacle (module doc); writes the
+    witness point on the capsule's segment and the unit normal from the obstacle to it."""
+    if kind == PLANE:
+        h0 = par[0] * w0[0] + par[1] * w0[1] + par[2] * w0[2]
+        h1 = par[0] * w1[0] + par[1] * w1[1] + par[2] * w1[2]
+        t = 0.0 if h0 < h1 - 1e-12 else (1.0 if h1 < h0 - 1e-12 else 0.5)
+        for i in range(3):
+            witness[i] = w0[i] + t * (w1[i] - w0[i])
+            normal[i] = par[i]
+        return min(h0, h1) - par[3] - r
+    if kind == SPHERE:
+        t, dist = point_segment(par[:3], w0, w1)
+        for i in range(3):
+            witness[i] = w0[i] + t * (w1[i] - w0[i])
+        _unit(witness, par[:3], dist, w1, w0, normal)
+        return dist - r - par[3]
+    if kind == CAPSULE:
+        s, t, dist = segment_segment(w0, w1, par[0:3], par[3:6])
+        other = np.empty(3)
+        for i in range(3):
+            witness[i] = w0[i] + s * (w1[i] - w0[i])
+            other[i] = par[i] + t * (par[3 + i] - par[i])
+        _unit(witness, other, dist, w1, w0, normal)
+        return dist - r - par[6]
+    # BOX: golden-section search of the convex sdf along the segment
+    p = np.empty(3)
+    g = np.empty(3)
+    inv_phi = 0.6180339887498949
+    lo, hi = 0.0, 1.0
+    a = hi - inv_phi * (hi - lo)
+    b = lo + inv_phi * (hi - lo)
+    fa = _box_sdf_at(w0, w1, a, par, p, g)
+    fb = _box_sdf_at(w0, w1, b, par, p, g)
+    for _ in range(GOLDEN_ITERATIONS):
+        if fa <= fb:
+            hi, b, fb = b, a, fa
+            a = hi - inv_phi * (hi - lo)
+            fa = _box_sdf_at(w0, w1, a, par, p, g)
+        else:
+            lo, a, fa = a, b, fb
+            b = lo + inv_phi * (hi - lo)
+            fb = _box_sdf_at(w0, w1, b, par, p, g)
+    t = 0.5 * (lo + hi)
+    best = _box_sdf_at(w0, w1, t, par, p, g)
+    for end in (0.0, 1.0):  # the minimum of a convex function on [0, 1] may sit on an end
+        f = _box_sdf_at(w0, w1, end, par, p, g)
+        if f < best:
+            best, t = f, end
+    best = _box_sdf_at(w0, w1, t, par, witness, normal)
+    return best - r
+
+
+@numba.njit(cache=True)
+def _box_sdf_at(w0, w1, t, par, p, normal):
+    for i in range(3):
+        p[i] = w0[i] + t * (w1[i] - w0[i])
+    return _box_sdf(p, par, normal)
+
+
+@numba.njit(cache=True)
+def _unit(a, b, dist, w1, w0, out):
+    """(a − b)/dist, or — when the two points coincide — a unit vector normal to the segment
+    (any direction is a valid normal of a contact at a point: the gradient is not unique)."""
+    if dist > 1e-12:
+        for i in range(3):
+            out[i] = (a[i] - b[i]) / dist
+        return
+    ux, uy, uz = w1[0] - w0[0], w1[1] - w0[1], w1[2] - w0[2]
+    cx, cy, cz = -uy, ux, 0.0  # u × z
+    if cx * cx + cy * cy < 1e-24:
+        cx, cy, cz = 0.0, -uz, uy  # u × x
+    n = math.sqrt(cx * cx + cy * cy + cz * cz)
+    if n < 1e-300:
+        out[0], out[1], out[2] = 0.0, 0.0, 1.0
+        return
+    out[0], out[1], out[2] = cx / n, cy / n, cz / n
+
+
+@numba.njit(cache=True)
+def scene_distances_many(Q, a, d, alpha, flange_d, cap_frame, cap_p0, cap_p1, cap_r, kinds, params, pair_cap,
+                         pair_obs, out):
+    """Distances (m) of the (capsule, obstacle) pairs at every row of Q (N, 7) → out (N, K)."""
+    frames = np.empty((N_FRAMES, 4, 4))
+    C = cap_frame.shape[0]
+    w0, w1 = np.empty((C, 3)), np.empty((C, 3))
+    witness, normal = np.empty(3), np.empty(3)
+    for n in range(Q.shape[0]):
+        link_frames(Q[n], a, d, alpha, flange_d, frames)
+        capsule_world(frames, cap_frame, cap_p0, cap_p1, w0, w1)
+        for k in range(pair_cap.shape[0]):
+            c, o = pair_cap[k], pair_obs[k]
+            out[n, k] = capsule_obstacle(w0[c], w1[c], cap_r[c], kinds[o], params[o], witness, normal)
+
+
+# ---------------------------------------------------------------------- the scene
+@dataclass(frozen=True)
+class Obstacle:
+    """One obstacle: ``kind`` (PLANE, SPHERE, CAPSULE, BOX), its parameter row (N_PARAMS),
+    a ``name`` and the robot links it is not checked against (``exempt``)."""
+
+    kind: int
+    params: np.ndarray
+    name: str
+    exempt: tuple[str, ...] = ()
+
+    def describe(self) -> str:
+        p = self.params
+        v = lambda x: "(" + ", ".join(f"{y:+.3f}" for y in x) + ")"  # noqa: E731
+        if self.kind == PLANE:
+            text = f"plane normal {v(p[:3])}, offset {p[3]:+.3f} m"
+        elif self.kind == SPHERE:
+            text = f"sphere centre {v(p[:3])}, radius {p[3]:.3f} m"
+        elif self.kind == CAPSULE:
+            text = f"capsule {v(p[:3])} – {v(p[3:6])}, radius {p[6]:.3f} m"
+        else:
+            text = f"box centre {v(p[:3])}, half extents {v(p[3:6])}"
+        return f"{self.name}: {text}" + (f"; exempt: {', '.join(self.exempt)}" if self.exempt else "")
+
+
+@dataclass
+class Scene:
+    """Obstacles in the robot's base frame. Build with ``Scene.empty()`` / ``Scene.default()``
+    (the mounting surface, plane z = 0, links 0 and 1 exempt: they stand on it) /
+    ``Scene.load(path.toml)`` and the ``add_*`` methods (each returns the scene)."""
+
+    obstacles: list[Obstacle] = field(default_factory=list)
+
+    @classmethod
+    def empty(cls) -> "Scene":
+        return cls()
+
+    @classmethod
+    def default(cls) -> "Scene":
+        """The plane z = 0 of the base frame (what the arm is mounted on); link0 and link1 are
+        exempt (link0 stands on it, link1's capsule reaches below the base's top)."""
+        return cls().add_plane((0.0, 0.0, 1.0), 0.0, name="mounting_plane", exempt=("link0", "link1"))
+
+    def _add(self, kind: int, values: list[float], name: str | None, exempt) -> "Scene":
+        params = np.zeros(N_PARAMS)
+        params[:len(values)] = values
+        if not np.all(np.isfinite(params)):
+            raise SceneError(f"{KIND_NAMES[kind]} {name or ''}: parameters must be finite")
+        name = name or f"{KIND_NAMES[kind]}{len(self.obstacles)}"
+        if any(o.name == name for o in self.obstacles):
+            raise SceneError(f"obstacle name {name!r} is used twice")
+        self.obstacles.append(Obstacle(kind, params, name, tuple(str(x) for x in exempt)))
+        return self
+
+    def add_plane(self, normal, offset: float, name: str | None = None, exempt=()) -> "Scene":
+        """The half-space n·x ≤ offset is solid (n normalised here; the robot is on n·x > offset)."""
+        n = _vector(normal, 3, "plane normal")
+        norm = float(np.linalg.norm(n))
+        if norm < 1e-9:
+            raise SceneError("plane normal must be nonzero")
+        return self._add(PLANE, [*(n / norm), float(offset) / norm], name, exempt)
+
+    def add_box(self, center, half_extents, rotation=None, name: str | None = None, exempt=()) -> "Scene":
+        """A box: centre (m), half extents (m, > 0), rotation (3×3, box axes in the base frame)."""
+        c, h = _vector(center, 3, "box center"), _vector(half_extents, 3, "box half_extents")
+        if np.any(h <= 0):
+            raise SceneError(f"box half_extents must be > 0, got {h.tolist()}")
+        R = np.eye(3) if rotation is None else np.asarray(rotation, dtype=float)
+        if R.shape != (3, 3) or not np.allclose(R.T @ R, np.eye(3), atol=1e-6) or np.linalg.det(R) < 0:
+            raise SceneError("box rotation must be a 3×3 rotation matrix")
+        return self._add(BOX, [*c, *h, *R.ravel()], name, exempt)
+
+    def add_sphere(self, center, radius: float, name: str | None = None, exempt=()) -> "Scene":
+        c = _vector(center, 3, "sphere center")
+        if not float(radius) > 0:
+            raise SceneError(f"sphere radius must be > 0, got {radius}")
+        return self._add(SPHERE, [*c, float(radius)], name, exempt)
+
+    def add_capsule(self, p0, p1, radius: float, name: str | None = None, exempt=()) -> "Scene":
+        a, b = _vector(p0, 3, "capsule p0"), _vector(p1, 3, "capsule p1")
+        if not float(radius) > 0:
+            raise SceneError(f"capsule radius must be > 0, got {radius}")
+        return self._add(CAPSULE, [*a, *b, float(radius)], name, exempt)
+
+    @classmethod
+    def load(cls, path: str | Path) -> "Scene":
+        """A TOML scene: arrays of tables ``[[plane]]`` (normal, offset), ``[[box]]`` (center,
+        half_extents, optional rotation 3×3), ``[[sphere]]`` (center, radius), ``[[capsule]]``
+        (p0, p1, radius); each may have ``name`` and ``exempt`` (link names)."""
+        path = Path(path)
+        try:
+            data = tomllib.loads(path.read_text())
+        except (OSError, tomllib.TOMLDecodeError) as exc:
+            raise SceneError(f"{path}: {exc}") from None
+        scene = cls()
+        known = {"plane": ("normal", "offset"), "box": ("center", "half_extents"), "sphere": ("center", "radius"),
+                 "capsule": ("p0", "p1", "radius")}
+        unknown = set(data) - set(known) - {"description"}
+        if unknown:
+            raise SceneError(f"{path}: unknown obstacle kind(s) {sorted(unknown)}; known: {sorted(known)}")
+        for kind, keys in known.items():
+            for k, entry in enumerate(data.get(kind, [])):
+                try:
+                    args = [entry[key] for key in keys]
+                except KeyError as exc:
+                    raise SceneError(f"{path}: {kind} {k}: missing key {exc}") from None
+                extra = {"name": entry.get("name"), "exempt": entry.get("exempt", ())}
+                if kind == "box":
+                    extra["rotation"] = entry.get("rotation")
+                try:
+                    getattr(scene, f"add_{kind}")(*args, **extra)
+                except SceneError as exc:
+                    raise SceneError(f"{path}: {kind} {k}: {exc}") from None
+        return scene
+
+    def __len__(self) -> int:
+        return len(self.obstacles)
+
+    def summary(self) -> str:
+        if not self.obstacles:
+            return "scene: empty"
+        return "scene:\n" + "\n".join("  " + o.describe() for o in self.obstacles)
+
+    # ------------------------------------------------------------------ arrays for the kernels
+    def arrays(self, model) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """(kinds (O,), params (O, N_PARAMS), pair_cap (K,), pair_obs (K,)): every capsule of
+        ``model`` (a :class:`qpik.collision.CapsuleModel`) against every obstacle that does
+        not exempt its link."""
+        kinds = np.array([o.kind for o in self.obstacles], dtype=np.int64)
+        params = np.array([o.params for o in self.obstacles]).reshape(-1, N_PARAMS)
+        pc, po = [], []
+        for j, o in enumerate(self.obstacles):
+            for i, name in enumerate(model.names):
+                if name not in o.exempt:
+                    pc.append(i)
+                    po.append(j)
+        return kinds, params, np.asarray(pc, dtype=np.int64), np.asarray(po, dtype=np.int64)
+
+    def distances(self, robot, q) -> np.ndarray:
+        """Distances (m) of every (capsule, obstacle) pair of :meth:`arrays` at q ((7,) → (K,),
+        (N, 7) → (N, K))."""
+        from qpik.collision import _as_q
+
+        model = robot.collision
+        Q, single = _as_q(q)
+        kinds, params, pc, po = self.arrays(model)
+        out = np.empty((len(Q), len(pc)))
+        if len(pc):
+            scene_distances_many(Q, *dh_arrays(robot), model.frame, model.p0, model.p1, model.radius, kinds, params,
+                                 pc, po, out)
+        return out[0] if single else out
+
+    def pair_names(self, robot) -> list[tuple[str, str]]:
+        """(link, obstacle name) of each pair of :meth:`arrays`, in order."""
+        model = robot.collision
+        _, _, pc, po = self.arrays(model)
+        return [(model.names[c], self.obstacles[o].name) for c, o in zip(pc, po)]
+
+    def smallest_distance(self, robot, q):
+        """Smallest capsule–obstacle distance (m) at q and its (link, obstacle) pair:
+        (7,) → (float, pair); (N, 7) → (distances (N,), list of N pairs)."""
+        from qpik.collision import _as_q
+
+        Q, single = _as_q(q)
+        d = self.distances(robot, Q)
+        if d.shape[1] == 0:
+            return (math.inf, ("", "")) if single else (np.full(len(Q), np.inf), [("", "")] * len(Q))
+        k = np.argmin(d, axis=1)
+        names = self.pair_names(robot)
+        best = d[np.arange(len(Q)), k]
+        pairs = [names[i] for i in k]
+        return (float(best[0]), pairs[0]) if single else (best, pairs)
+
+
+def _vector(x: Any, n: int, what: str) -> np.ndarray:
+    try:
+        arr = np.asarray(x, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        raise SceneError(f"{what}: expected {n} numbers, got {x!r}") from None
+    if arr.shape != (n,) or not np.all(np.isfinite(arr)):
+        raise SceneError(f"{what}: expected {n} finite numbers, got {x!r}")
+    return arr

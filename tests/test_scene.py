@@ -1,0 +1,111 @@
+"""qpik.Scene: obstacle distances against closed forms and brute force, loading, defaults."""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from qpik.collision import capsules_world
+from qpik.paths import HOME
+from qpik.robot import Robot
+from qpik.scene import BOX, Scene, SceneError, capsule_obstacle
+
+SCENES = Path(__file__).resolve().parent.parent / "configs" / "scenes"
+
+
+def _one(scene: Scene, w0, w1, r):
+    o = scene.obstacles[0]
+    witness, normal = np.empty(3), np.empty(3)
+    d = capsule_obstacle(np.asarray(w0, float), np.asarray(w1, float), r, o.kind, o.params, witness, normal)
+    return d, witness, normal
+
+
+def _rotation(rng):
+    q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    return q * np.sign(np.linalg.det(q))
+
+
+def _box_sdf_numpy(p, c, h, R):
+    """Independent sdf of a box (vectorised over points p, (M, 3))."""
+    x = (p - c) @ R
+    e = np.abs(x) - h
+    return np.linalg.norm(np.maximum(e, 0.0), axis=1) + np.minimum(e.max(axis=1), 0.0)
+
+
+def test_plane_distance_is_the_lowest_end_minus_the_radius():
+    s = Scene.empty().add_plane((0, 0, 2.0), 0.2)  # normalised: z = 0.1
+    d, w, n = _one(s, (0, 0, 0.5), (1, 0, 0.3), 0.05)
+    assert d == pytest.approx(0.3 - 0.1 - 0.05) and np.allclose(w, (1, 0, 0.3)) and np.allclose(n, (0, 0, 1))
+    d, w, _ = _one(s, (0, 0, 0.0), (1, 0, 0.0), 0.05)  # level: witness in the middle; below: negative
+    assert d == pytest.approx(-0.15) and np.allclose(w, (0.5, 0, 0))
+
+
+def test_sphere_and_capsule_distances_are_exact():
+    s = Scene.empty().add_sphere((0, 1, 0), 0.25)
+    d, w, n = _one(s, (-1, 0, 0), (1, 0, 0), 0.1)
+    assert d == pytest.approx(1 - 0.25 - 0.1) and np.allclose(w, 0) and np.allclose(n, (0, -1, 0))
+    s = Scene.empty().add_capsule((0, -1, 0.5), (0, 1, 0.5), 0.1)
+    d, w, n = _one(s, (-1, 0, 0), (1, 0, 0), 0.1)
+    assert d == pytest.approx(0.3) and np.allclose(n, (0, 0, -1))
+
+
+def test_box_distance_matches_a_dense_sampling_of_the_segment():
+    rng = np.random.default_rng(7)
+    t = np.linspace(0, 1, 20001)
+    for _ in range(200):
+        c, h, R = rng.normal(size=3) * 0.3, rng.uniform(0.02, 0.3, size=3), _rotation(rng)
+        w0, w1 = rng.normal(size=(2, 3)) * 0.4
+        r = rng.uniform(0.0, 0.1)
+        s = Scene.empty().add_box(c, h, R)
+        d, w, n = _one(s, w0, w1, r)
+        brute = _box_sdf_numpy(w0 + t[:, None] * (w1 - w0), c, h, R).min() - r
+        assert d <= brute + 1e-12 and d >= brute - 1e-4 * np.linalg.norm(w1 - w0), (d, brute)
+        assert np.linalg.norm(n) == pytest.approx(1.0)
+        # the normal is the sdf's gradient at the witness: a small step along it adds its length
+        step = 1e-6
+        assert _box_sdf_numpy((w + step * n)[None], c, h, R)[0] - _box_sdf_numpy(w[None], c, h, R)[0] == \
+            pytest.approx(step, rel=1e-3)
+
+
+def test_box_inside_is_negative():
+    s = Scene.empty().add_box((0, 0, 0), (0.1, 0.2, 0.3))
+    d, _, n = _one(s, (0.05, -0.05, 0), (0.05, 0.05, 0), 0.01)
+    assert d == pytest.approx(-0.05 - 0.01) and np.allclose(n, (1, 0, 0))
+
+
+def test_default_scene_is_the_mounting_plane_with_the_base_exempt():
+    robot = Robot.load("fr3", tool="hand")
+    scene = Scene.default()
+    assert len(scene) == 1 and scene.obstacles[0].exempt == ("link0", "link1")
+    names = scene.pair_names(robot)
+    assert {link for link, _ in names} == set(robot.collision.names) - {"link0", "link1"}
+    d, pair = scene.smallest_distance(robot, HOME)
+    w0, w1, r = capsules_world(robot, HOME)
+    checked = [k for k, n in enumerate(robot.collision.names) if n not in ("link0", "link1")]
+    assert d == pytest.approx(min(min(w0[k, 2], w1[k, 2]) - r[k] for k in checked))
+    assert d > 0.1  # home is well above the table
+    q = np.tile(HOME, (5, 1))
+    q[:, 1] = np.linspace(-0.8, 1.7, 5)  # bending forward takes the hand below z = 0
+    ds, _ = scene.smallest_distance(robot, q)
+    assert ds.shape == (5,) and ds[-1] < 0 < ds[0]
+    assert Scene.empty().smallest_distance(robot, HOME)[0] == math.inf
+
+
+def test_load_the_table_scene_and_reject_bad_files(tmp_path):
+    scene = Scene.load(SCENES / "table.toml")
+    assert [o.name for o in scene.obstacles] == ["table", "box"] and scene.obstacles[1].kind == BOX
+    assert "box" in scene.summary()
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[[box]]\ncenter = [0, 0, 0]\nhalf_extents = [0.1, -0.1, 0.1]\n")
+    with pytest.raises(SceneError, match="box 0"):
+        Scene.load(bad)
+    bad.write_text("[[cone]]\n")
+    with pytest.raises(SceneError, match="unknown obstacle"):
+        Scene.load(bad)
+    with pytest.raises(SceneError):
+        Scene.empty().add_plane((0, 0, 0), 1.0)
+    with pytest.raises(SceneError):
+        Scene.empty().add_box((0, 0, 0), (1, 1, 1), rotation=np.diag([1.0, 1.0, -1.0]))
