@@ -39,14 +39,26 @@ Conditions (id, kind, libfranka error):
 * ``end``: at rest after the last command: |dq[N-1]| ≤ rest_tolerance.velocity and
   |ddq[N-1]| ≤ rest_tolerance.acceleration (ratio: the larger of the two quotients).
 
-``Report.ok`` is true when every necessary, start and end condition passes;
+* ``self_collision`` (necessary, always when the robot's config has a ``[collision]`` model):
+  the smallest distance d between the checked capsule pairs of the arm and its tool
+  (:mod:`qpik.collision`) at each command stays > 0 — what the robot's own self-collision
+  check would stop; ratio max(0, 1 − d / 0.1 m) (≥ 1 at contact), with the pair and the
+  smallest distance reported.
+* ``scene_collision`` (kind ``scene``, only with ``scene=``; counted in ``ok``, no robot error:
+  the robot does not know the scene, the motion ends in a crash): the smallest distance
+  between the robot's capsules and the obstacles (:mod:`qpik.scene`) stays > 0; same ratio.
+
+The collision conditions judge contact of the unmargined capsules (safety_distance = 0);
+the controllers keep the config's ``[margins]`` distances on top.
+
+``Report.ok`` is true when every necessary, start, end and scene condition passes;
 ``Report.recommended_ok`` when the torque conditions pass too.
 """
 
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -56,11 +68,14 @@ from qpik.geometry import so3_log
 
 if TYPE_CHECKING:
     from qpik.robot import Robot
+    from qpik.scene import Scene
 
 NECESSARY = "necessary"
 RECOMMENDED = "recommended"
 START = "start"
 END = "end"
+SCENE = "scene"
+CLEARANCE_SCALE = 0.1  # m: distance at which a collision condition's ratio is 0 (1 at contact)
 
 #: condition id -> (kind, libfranka error name)
 CONDITIONS: dict[str, tuple[str, str]] = {
@@ -80,6 +95,8 @@ CONDITIONS: dict[str, tuple[str, str]] = {
     "elbow_flip": (NECESSARY, "cartesian_motion_generator_elbow_sign_inconsistent"),
     "torque": (RECOMMENDED, "(recommended, no abort) tau_J_d beyond tau_max: the robot modifies the motion"),
     "torque_rate": (RECOMMENDED, "controller_torque_discontinuity"),
+    "self_collision": (NECESSARY, "self_collision_avoidance_violation"),
+    "scene_collision": (SCENE, "(no robot error: the robot does not know the scene) contact with an obstacle"),
     "start": (START, "joint_position_motion_generator_start_pose_invalid"),
     "end": (END, "Motion finished commanded, but the robot is still moving!"),
 }
@@ -110,10 +127,22 @@ class ConditionResult:
     worst_tick: int
     worst_joint: int | None
     error: str
+    pair: tuple[str, str] | None = None  # collision conditions: the pair at the first violation, else at the closest
+    distance: float | None = None  # collision conditions: the smallest distance over the trajectory (m)
+
+    @property
+    def detail(self) -> str:
+        """Collision conditions: the smallest distance and its pair; empty otherwise."""
+        if self.distance is None:
+            return ""
+        where = f" ({self.pair[0]}-{self.pair[1]})" if self.pair and self.pair[0] else ""
+        return f"smallest distance {self.distance * 1e3:.1f} mm{where}"
 
     def to_dict(self) -> dict[str, Any]:
         out = asdict(self)
         out["worst_ratio"] = _json_float(self.worst_ratio)
+        if self.distance is not None:
+            out["distance"] = _json_float(self.distance)
         return out
 
 
@@ -172,7 +201,7 @@ class Report:
         for c in self.conditions:
             rows.append((c.name, c.kind, "ok" if c.passed else "FAIL", str(c.violations), _opt(c.first_tick),
                          _opt(c.joint), f"{c.worst_ratio:.4f}", str(c.worst_tick), _opt(c.worst_joint),
-                         "" if c.passed else c.error))
+                         "; ".join(x for x in ("" if c.passed else c.error, c.detail) if x)))
         widths = [max(len(r[i]) for r in rows) for i in range(len(head))]
         lines = ["  ".join(cell.ljust(w) for cell, w in zip(r, widths)).rstrip() for r in rows]
         lines.insert(1, "  ".join("-" * w for w in widths))
@@ -303,11 +332,23 @@ def _result(name: str, ratio: np.ndarray, violated: np.ndarray | None = None, jo
     return result, violated
 
 
+def _distance_result(name: str, d: np.ndarray, pairs: list[tuple[str, str]]) -> tuple[ConditionResult, np.ndarray]:
+    """A collision condition from the smallest distance per tick (m) and its pair: violated
+    where d ≤ 0; ratio max(0, 1 − d / CLEARANCE_SCALE)."""
+    ratio = np.maximum(0.0, 1.0 - d / CLEARANCE_SCALE)
+    result, violated = _result(name, ratio, d <= 0.0, joint_offset=None)
+    tick = result.first_tick if result.first_tick is not None else int(np.argmin(d))
+    return replace(result, pair=tuple(pairs[tick]), distance=float(np.min(d))), violated
+
+
 # ---------------------------------------------------------------------- main entry
-def check_trajectory(robot: "Robot", q: Any, q_start: Any, dt: float = 1e-3, frame: str | None = None) -> Report:
+def check_trajectory(robot: "Robot", q: Any, q_start: Any, dt: float = 1e-3, frame: str | None = None,
+                     scene: "Scene | None" = None) -> Report:
     """Validate the joint commands ``q`` (N×7, rad) sent every ``dt`` seconds, starting from rest
     at ``q_start`` (7,), against ``robot``'s SPEC limits. Cartesian conditions use ``frame``
-    (default ``robot.ee_frame``). Raises :class:`TrajectoryInputError` (a ``ValueError``) on
+    (default ``robot.ee_frame``). Self-collision is always checked when the robot has a
+    collision model (the capsules of its tool included); ``scene`` (a :class:`qpik.Scene`) adds
+    the scene condition. Raises :class:`TrajectoryInputError` (a ``ValueError``) on
     malformed input. See the module docstring for the conditions and ratios."""
     q, q_start, dt = _validate(q, q_start, dt)
     frame = frame or robot.ee_frame
@@ -385,6 +426,15 @@ def check_trajectory(robot: "Robot", q: Any, q_start: Any, dt: float = 1e-3, fra
         _result("start", start_ratio, start_violated),
         _result("end", end_ratio, end_ratio > 1.0, tick_offset=n - 1),
     ]
+    distance_signals = {}
+    if robot.has_collision_model and robot.urdf is None:
+        d, pairs = robot.self_collision_distance(q)
+        results.insert(-2, _distance_result("self_collision", d, pairs))
+        distance_signals["self_collision_distance"] = d
+    if scene is not None:
+        d, pairs = scene.smallest_distance(robot, q)
+        results.insert(-2, _distance_result("scene_collision", d, pairs))
+        distance_signals["scene_distance"] = d
     masks = {}
     for result, violated in results:
         if result.name in ("start", "end"):  # one row, placed at the first / last tick
@@ -396,6 +446,6 @@ def check_trajectory(robot: "Robot", q: Any, q_start: Any, dt: float = 1e-3, fra
         dt=dt, frame=frame, q_start=q_start, q=q, dq=dq, ddq=ddq, dddq=dddq, tau=tau, tau_rate=tau_rate,
         velocity_lower=np.maximum(lo_prev, lo_new), velocity_upper=np.minimum(up_prev, up_new),
         translation_velocity=v_n, translation_acceleration=a_n, translation_jerk=j_n,
-        rotation_velocity=w_n, rotation_acceleration=al_n, rotation_jerk=wj_n,
+        rotation_velocity=w_n, rotation_acceleration=al_n, rotation_jerk=wj_n, **distance_signals,
     )
     return Report(robot, [r for r, _ in results], signals, masks)

@@ -17,7 +17,7 @@ the capsule, so that moving w along n increases the distance at rate 1):
   sdf the box's signed distance (x = Rᵀ(p − c), e = |x| − h: |max(e, 0)| + min(max eᵢ, 0)).
   The signed distance of a convex set is convex, so along the segment it is a convex
   function of t and golden-section search finds its minimum: exact up to the search's
-  tolerance (0.618⁶⁰ of the segment's length, < 1e-12 m here), negative inside the box.
+  tolerance (0.618⁵⁰ = 3.5e-11 of the segment's length), negative inside the box.
 """
 
 from __future__ import annotations
@@ -37,7 +37,7 @@ from qpik.errors import QpikError
 PLANE, SPHERE, CAPSULE, BOX = 0, 1, 2, 3
 KIND_NAMES = {PLANE: "plane", SPHERE: "sphere", CAPSULE: "capsule", BOX: "box"}
 N_PARAMS = 16  # plane: n, o; sphere: c, R; capsule: p0, p1, ρ; box: c, h, R (row-major)
-GOLDEN_ITERATIONS = 60
+GOLDEN_ITERATIONS = 50
 
 
 class SceneError(QpikError, ValueError):
@@ -46,34 +46,29 @@ class SceneError(QpikError, ValueError):
 
 # ---------------------------------------------------------------------- kernels
 @numba.njit(cache=True)
-def _box_sdf(p, par, normal):
-    """Signed distance (m) of point p to the box in ``par``; writes the outward unit normal
-    of the nearest surface point (the gradient of the sdf) to ``normal``."""
-    x = np.empty(3)
-    for i in range(3):
-        x[i] = (par[6 + i] * (p[0] - par[0]) + par[9 + i] * (p[1] - par[1]) + par[12 + i] * (p[2] - par[2]))
-    outside = 0.0
-    inside = -1e300
-    axis = 0
-    for i in range(3):
-        e = abs(x[i]) - par[3 + i]
-        if e > 0.0:
-            outside += e * e
-        if e > inside:
-            inside, axis = e, i
-    nl = np.zeros(3)
+def _box_sdf(px, py, pz, par, normal):
+    """Signed distance (m) of the point (px, py, pz) to the box in ``par``; writes the outward
+    unit normal of the nearest surface point (the gradient of the sdf) to ``normal``."""
+    dx, dy, dz = px - par[0], py - par[1], pz - par[2]
+    x0 = par[6] * dx + par[9] * dy + par[12] * dz  # x = Rᵀ (p − c)
+    x1 = par[7] * dx + par[10] * dy + par[13] * dz
+    x2 = par[8] * dx + par[11] * dy + par[14] * dz
+    e0, e1, e2 = abs(x0) - par[3], abs(x1) - par[4], abs(x2) - par[5]
+    o0, o1, o2 = max(e0, 0.0), max(e1, 0.0), max(e2, 0.0)
+    outside = math.sqrt(o0 * o0 + o1 * o1 + o2 * o2)
     if outside > 0.0:
-        outside = math.sqrt(outside)
-        for i in range(3):
-            e = abs(x[i]) - par[3 + i]
-            if e > 0.0:
-                nl[i] = math.copysign(e / outside, x[i])
+        n0, n1, n2 = math.copysign(o0, x0) / outside, math.copysign(o1, x1) / outside, math.copysign(o2, x2) / outside
         sdf = outside
     else:
-        nl[axis] = 1.0 if x[axis] >= 0.0 else -1.0
-        sdf = inside
+        n0 = n1 = n2 = 0.0
+        if e0 >= e1 and e0 >= e2:
+            n0, sdf = math.copysign(1.0, x0), e0
+        elif e1 >= e2:
+            n1, sdf = math.copysign(1.0, x1), e1
+        else:
+            n2, sdf = math.copysign(1.0, x2), e2
     for r in range(3):
-        normal[r] = par[6 + 3 * r] * nl[0] + par[7 + 3 * r] * nl[1] + par[8 + 3 * r] * nl[2]
+        normal[r] = par[6 + 3 * r] * n0 + par[7 + 3 * r] * n1 + par[8 + 3 * r] * n2
     return sdf
 
 
@@ -104,27 +99,26 @@ def capsule_obstacle(w0, w1, r, kind, par, witness, normal):
         _unit(witness, other, dist, w1, w0, normal)
         return dist - r - par[6]
     # BOX: golden-section search of the convex sdf along the segment
-    p = np.empty(3)
-    g = np.empty(3)
+    g = normal  # scratch until the final evaluation
     inv_phi = 0.6180339887498949
     lo, hi = 0.0, 1.0
     a = hi - inv_phi * (hi - lo)
     b = lo + inv_phi * (hi - lo)
-    fa = _box_sdf_at(w0, w1, a, par, p, g)
-    fb = _box_sdf_at(w0, w1, b, par, p, g)
+    fa = _box_sdf_at(w0, w1, a, par, witness, g)
+    fb = _box_sdf_at(w0, w1, b, par, witness, g)
     for _ in range(GOLDEN_ITERATIONS):
         if fa <= fb:
             hi, b, fb = b, a, fa
             a = hi - inv_phi * (hi - lo)
-            fa = _box_sdf_at(w0, w1, a, par, p, g)
+            fa = _box_sdf_at(w0, w1, a, par, witness, g)
         else:
             lo, a, fa = a, b, fb
             b = lo + inv_phi * (hi - lo)
-            fb = _box_sdf_at(w0, w1, b, par, p, g)
+            fb = _box_sdf_at(w0, w1, b, par, witness, g)
     t = 0.5 * (lo + hi)
-    best = _box_sdf_at(w0, w1, t, par, p, g)
+    best = _box_sdf_at(w0, w1, t, par, witness, g)
     for end in (0.0, 1.0):  # the minimum of a convex function on [0, 1] may sit on an end
-        f = _box_sdf_at(w0, w1, end, par, p, g)
+        f = _box_sdf_at(w0, w1, end, par, witness, g)
         if f < best:
             best, t = f, end
     best = _box_sdf_at(w0, w1, t, par, witness, normal)
@@ -133,9 +127,10 @@ def capsule_obstacle(w0, w1, r, kind, par, witness, normal):
 
 @numba.njit(cache=True)
 def _box_sdf_at(w0, w1, t, par, p, normal):
+    """sdf at p = w0 + t (w1 − w0), written to ``p``; the normal to ``normal``."""
     for i in range(3):
         p[i] = w0[i] + t * (w1[i] - w0[i])
-    return _box_sdf(p, par, normal)
+    return _box_sdf(p[0], p[1], p[2], par, normal)
 
 
 @numba.njit(cache=True)
@@ -171,6 +166,32 @@ def scene_distances_many(Q, a, d, alpha, flange_d, cap_frame, cap_p0, cap_p1, ca
         for k in range(pair_cap.shape[0]):
             c, o = pair_cap[k], pair_obs[k]
             out[n, k] = capsule_obstacle(w0[c], w1[c], cap_r[c], kinds[o], params[o], witness, normal)
+
+
+@numba.njit(cache=True)
+def scene_smallest_many(Q, a, d, alpha, flange_d, cap_frame, cap_p0, cap_p1, cap_r, kinds, params, pair_cap,
+                        pair_obs, best, which):
+    """Smallest (capsule, obstacle) distance (m) at every row of Q → best (N,), and its pair
+    index → which (N,). A box pair is evaluated only when its cheap lower bound (segment to
+    the box's centre, minus the half-diagonal and the radius) is below the best so far."""
+    frames = np.empty((N_FRAMES, 4, 4))
+    C = cap_frame.shape[0]
+    w0, w1 = np.empty((C, 3)), np.empty((C, 3))
+    witness, normal = np.empty(3), np.empty(3)
+    for n in range(Q.shape[0]):
+        link_frames(Q[n], a, d, alpha, flange_d, frames)
+        capsule_world(frames, cap_frame, cap_p0, cap_p1, w0, w1)
+        best[n], which[n] = np.inf, -1
+        for k in range(pair_cap.shape[0]):
+            c, o = pair_cap[k], pair_obs[k]
+            if kinds[o] == BOX:
+                _, to_centre = point_segment(params[o, :3], w0[c], w1[c])
+                half = math.sqrt(params[o, 3] ** 2 + params[o, 4] ** 2 + params[o, 5] ** 2)
+                if to_centre - half - cap_r[c] >= best[n]:
+                    continue
+            dist = capsule_obstacle(w0[c], w1[c], cap_r[c], kinds[o], params[o], witness, normal)
+            if dist < best[n]:
+                best[n], which[n] = dist, k
 
 
 # ---------------------------------------------------------------------- the scene
@@ -337,12 +358,14 @@ class Scene:
         from qpik.collision import _as_q
 
         Q, single = _as_q(q)
-        d = self.distances(robot, Q)
-        if d.shape[1] == 0:
+        model = robot.collision
+        kinds, params, pc, po = self.arrays(model)
+        if len(pc) == 0:
             return (math.inf, ("", "")) if single else (np.full(len(Q), np.inf), [("", "")] * len(Q))
-        k = np.argmin(d, axis=1)
+        best, k = np.empty(len(Q)), np.empty(len(Q), dtype=np.int64)
+        scene_smallest_many(Q, *dh_arrays(robot), model.frame, model.p0, model.p1, model.radius, kinds, params, pc, po,
+                            best, k)
         names = self.pair_names(robot)
-        best = d[np.arange(len(Q)), k]
         pairs = [names[i] for i in k]
         return (float(best[0]), pairs[0]) if single else (best, pairs)
 

@@ -20,6 +20,8 @@ from qpik.robot import Robot
 DT = 1e-3
 LEAD = 5  # rest ticks before a jerk pattern starts
 STRETCHED = np.array([0.0, 1.2, 0.0, -0.5, 0.0, 1.9, 0.785])  # flange ~0.82 m from the base axis
+# HOME with the elbow opened: at the joint-2 limit the home elbow puts link 6 into link 1 (self-collision)
+OPENED = np.array([0.0, -np.pi / 4, 0.0, -1.5, 0.0, np.pi / 2, np.pi / 4])
 
 
 # ---------------------------------------------------------------------- trajectory builders
@@ -124,7 +126,7 @@ def _scenarios():
     s["position_panda_j1"] = (panda, with_joints(HOME, j1=2.80), septic(with_joints(HOME, j1=2.80), with_joints(HOME, j1=2.90), 2.0),
                               {"joint_position"}, ("joint_position", 1))
     # FR3 joint 2 keeps a positive velocity bound up to 1.7841 > q_max = 1.7837: crossing q_max slowly is possible
-    s["position_fr3_j2"] = (fr3, with_joints(HOME, j2=1.7830), septic(with_joints(HOME, j2=1.7830), with_joints(HOME, j2=1.7839), 2.0),
+    s["position_fr3_j2"] = (fr3, with_joints(OPENED, j2=1.7830), septic(with_joints(OPENED, j2=1.7830), with_joints(OPENED, j2=1.7839), 2.0),
                             {"joint_position"}, ("joint_position", 2))
     s["velocity_panda_j1"] = (panda, with_joints(HOME, j1=-1.0), septic(with_joints(HOME, j1=-1.0), with_joints(HOME, j1=1.0), 1.9),
                               {"joint_velocity"}, ("joint_velocity", 1))
@@ -328,7 +330,7 @@ def test_first_step_within_one_jerk_step_is_a_valid_start(fr3):
 
 
 def test_start_outside_position_limits(panda):
-    start = with_joints(HOME, j2=panda.joint_limits.position_max[1])  # on the limit: strict inequality fails
+    start = with_joints(OPENED, j2=panda.joint_limits.position_max[1])  # on the limit: strict inequality fails
     report = check_trajectory(panda, np.repeat(start[None], 3, axis=0), start)
     assert not report["start"].passed and report["start"].joint == 2
     assert failing(report) == {"start", "joint_position"}
@@ -355,12 +357,12 @@ def test_end_needs_zero_acceleration(panda):
 def test_report_interface(fr3):
     q = compliant_motion(fr3, HOME)
     report = check_trajectory(fr3, q, HOME)
-    assert [c.name for c in report.conditions] == list(CONDITIONS)
+    assert [c.name for c in report.conditions] == [n for n in CONDITIONS if n != "scene_collision"]  # no scene given
     assert report.failed() == []
     table = report.table()
     assert "joint_velocity" in table and "ACCEPTED" in table
     data = json.loads(json.dumps(report.to_dict(), allow_nan=False))
-    assert data["ok"] is True and len(data["conditions"]) == len(CONDITIONS)
+    assert data["ok"] is True and len(data["conditions"]) == len(CONDITIONS) - 1
     with pytest.raises(KeyError):
         report["no_such_condition"]
     bad = check_trajectory(fr3, np.repeat(with_joints(HOME, j1=2.7435)[None], 3, axis=0), with_joints(HOME, j1=2.7430))

@@ -109,3 +109,15 @@ def test_load_the_table_scene_and_reject_bad_files(tmp_path):
         Scene.empty().add_plane((0, 0, 0), 1.0)
     with pytest.raises(SceneError):
         Scene.empty().add_box((0, 0, 0), (1, 1, 1), rotation=np.diag([1.0, 1.0, -1.0]))
+
+
+def test_smallest_distance_with_pruning_equals_the_minimum_over_all_pairs():
+    robot = Robot.load("panda", tool="hand")
+    scene = Scene.load(SCENES / "table.toml").add_sphere((0.3, -0.3, 0.5), 0.1).add_capsule((0.5, 0, 0.0), (0.5, 0, 1), 0.05)
+    rng = np.random.default_rng(8)
+    Q = rng.uniform(robot.joint_limits.position_min, robot.joint_limits.position_max, size=(500, 7))
+    all_pairs = scene.distances(robot, Q)
+    d, pairs = scene.smallest_distance(robot, Q)
+    np.testing.assert_array_equal(d, all_pairs.min(axis=1))
+    names = scene.pair_names(robot)
+    assert pairs == [names[k] for k in all_pairs.argmin(axis=1)]

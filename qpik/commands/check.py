@@ -16,6 +16,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--robot", default="fr3", help="fr3, panda or a path to a .toml config (default fr3)")
     p.add_argument("--tool", default="flange", help="end-effector frame for the Cartesian checks: flange or hand")
     p.add_argument("--json", action="store_true", help="print the report as JSON instead of a table")
+    p.add_argument("--scene", default=None, metavar="SCENE.toml",
+                   help="also check the distances to a scene's obstacles (e.g. configs/scenes/table.toml); "
+                        "self-collision is always checked")
     p.add_argument("--q-start", default=None, metavar="Q1,...,Q7",
                    help="start state (rad) to use instead of the file's first row (the robot's measured q)")
 
@@ -39,7 +42,12 @@ def run(args: argparse.Namespace) -> int:
     robot = Robot.load(args.robot, tool=args.tool)
     traj = load_joint_trajectory(args.trajectory)
     q_start = traj.q_start if args.q_start is None else parse_q_start(args.q_start)
-    report = check_trajectory(robot, traj.commands, q_start, dt=traj.dt)
+    scene = None
+    if args.scene is not None:
+        from qpik.scene import Scene
+
+        scene = Scene.load(args.scene)
+    report = check_trajectory(robot, traj.commands, q_start, dt=traj.dt, scene=scene)
     if args.json:
         print(json.dumps(report.to_dict(), indent=2, allow_nan=False))
     else:
