@@ -118,13 +118,18 @@ class StreamingIK:
     "osqp", or any qpsolvers backend name; the other of daqp/osqp is the backup), ``posture`` (7, rad; null-space target, default q_start),
     ``reference_limits`` (the target shaping, default half of the Cartesian limits),
     ``enforce_torque`` (soft recommended torque rows), ``elbow_flip_margin`` (rad).
+    ``self_collision`` (default on when the robot has a collision model): distance rows keep
+    the checked capsule pairs ``margins.self_collision`` apart; ``scene`` (a :class:`qpik.Scene`,
+    e.g. ``Scene.default()``, the mounting plane): rows keep every capsule ``margins.scene``
+    from its obstacles (:mod:`qpik.limits.distance`).
     ``weights`` and ``tolerances`` are copied into the compiled tick's parameter tables at
     construction: build a new controller to change them.
     """
 
     def __init__(self, robot: Robot, q_start, dt: float = 1e-3, frame: str | None = None, solver: str = "daqp",
                  posture=None, reference_limits: ReferenceLimits | None = None, enforce_torque: bool = True,
-                 elbow_flip_margin: float = 0.05, weights: Weights | None = None, tolerances: Tolerances | None = None):
+                 elbow_flip_margin: float = 0.05, weights: Weights | None = None, tolerances: Tolerances | None = None,
+                 scene=None, self_collision: bool = True):
         q_start = np.asarray(q_start, dtype=float)
         if q_start.shape != (N,) or not np.all(np.isfinite(q_start)):
             raise ValueError(f"q_start must be 7 finite joint angles (rad), got {q_start!r}")
@@ -143,8 +148,10 @@ class StreamingIK:
         self._frame_id = self.kin.frame_id(self.frame)
         self.bounds = JointMotionBounds(robot, q_start, dt, elbow_flip_margin=elbow_flip_margin)
         self.scale = self.bounds.jerk * dt**3  # rad per unit of x
-        self.solver = make_solver(solver, 2 * N, N + 6 + N, N)
-        self.backup_solver = make_solver("osqp" if solver == "daqp" else "daqp", 2 * N, N + 6 + N, N)
+        self._distance = _distance_rows(robot, scene, self_collision, dt, N + 6 + N)
+        self._extra_rows = 0 if self._distance is None else self._distance.max_rows
+        self.solver = make_solver(solver, 2 * N, N + 6 + N + self._extra_rows, N)
+        self.backup_solver = make_solver("osqp" if solver == "daqp" else "daqp", 2 * N, N + 6 + N + self._extra_rows, N)
         self.state = JointState(q_start.copy(), np.zeros(N), np.zeros(N))
         pose = self.kin.fk(q_start, self.frame)
         self.history = CartesianHistory(pose)
@@ -160,6 +167,9 @@ class StreamingIK:
         self._allocate_tables(q_start if posture is None else np.asarray(posture, dtype=float))
         self._allocate_problem()
         _warm_up_kernels(self)
+        if self._distance is not None:  # compile/load the distance kernel now, on copies, not in the first tick
+            self._distance.write(self.state.q, self.state.q, self.state.v, self._upper * 0, self._upper * 0, self.scale,
+                                 self._tuning[tk.T_SCALE_REF], self._A.copy(), self._lo.copy(), self._hi.copy())
 
     # ------------------------------------------------------------------ public API
     @property
@@ -233,6 +243,9 @@ class StreamingIK:
                                 ref.position, ref.rotation, ref.velocity, ref.acceleration, ref.last_target,
                                 ref.target_velocity, ref.has_last, h.position, h.rotation, h.velocity, h.acceleration,
                                 *self._fixed_arguments)
+        if self._distance is not None:
+            self._distance.write(s.q, self._q0, s.v, self._lower, self._upper, self.scale, self._tuning[tk.T_SCALE_REF],
+                                 self._A, self._lo, self._hi)
         if flags & EXPLAINED:
             self._explain(flags, reasons)
         return flags
@@ -263,6 +276,10 @@ class StreamingIK:
         s = self.state
         relaxed = tk.finish_tick(sol.z if solved else self._no_solution, solved, s.q, s.v, s.a, self._lower,
                                  self._upper, self._joint, self._tuning, self.enforce_torque, self._relaxed)
+        if solved and self._distance is not None and self._distance.count:
+            held = self._distance.active(self._A, self._lo, sol.z)
+            if held:
+                reasons.append(self._distance.describe(held))
         if relaxed:
             reasons.append("recommended torque / torque-rate limit relaxed on joint(s) "
                            f"{(np.flatnonzero(self._relaxed) + 1).tolist()}")
@@ -273,7 +290,7 @@ class StreamingIK:
         weight ``weights.cartesian_slack`` ‖s‖². Only the joint intervals stay hard, and they
         are never empty, so this is feasible whenever the stopping envelope and the Cartesian
         rows contradict each other (e.g. a joint braking at its position limit)."""
-        n, m = 2 * N, N + 6 + N
+        n, m = 2 * N, N + 6 + N + self._extra_rows
         P, qv, A = self._relaxed_P, self._relaxed_q, self._relaxed_A
         P[:n, :n], qv[:n], A[:, :n] = self._P, self._qv, self._A
         sol = self._relaxed_solver.solve(TickProblem(P, qv, A, self._lo, self._hi))
@@ -352,13 +369,13 @@ class StreamingIK:
 
     def _allocate_problem(self) -> None:
         """The QP arrays and tick buffers, reused every tick; the constant blocks are filled once."""
-        m = N + 6 + N
+        m = N + 6 + N + self._extra_rows
         self._P = np.zeros((2 * N, 2 * N))
         self._P[N:, N:] = np.eye(N) * self.weights.torque_slack / 1e2
         self._qv = np.zeros(2 * N)
         self._A = np.zeros((m, 2 * N))
         self._A[:N, :N] = np.eye(N)
-        self._A[N + 6:, N:] = -np.eye(N) if self.enforce_torque else np.eye(N)
+        self._A[N + 6:N + 6 + N, N:] = -np.eye(N) if self.enforce_torque else np.eye(N)
         self._lo = np.full(m, -INFINITY)
         self._hi = np.full(m, INFINITY)
         self._problem = TickProblem(self._P, self._qv, self._A, self._lo, self._hi)
@@ -438,6 +455,18 @@ class StreamingIK:
             self.history.position, self.history.rotation = pose[:3, 3].copy(), pose[:3, :3].copy()
             J = self.kin.jacobian(q_d, self.frame)
             self.history.velocity, self.history.acceleration = J @ dq_d, J @ ddq_d
+
+
+def _distance_rows(robot: Robot, scene, self_collision: bool, dt: float, row0: int):
+    """The distance rows (:mod:`qpik.limits.distance`) appended after the QP's own rows, or
+    None when there is nothing to keep apart."""
+    from qpik.limits.distance import DistanceRows
+
+    self_collision = self_collision and robot.has_collision_model
+    if not self_collision and (scene is None or not len(scene)):
+        return None
+    rows = DistanceRows(robot, scene, self_collision, dt, row0)
+    return rows if len(rows) else None
 
 
 _KERNELS_WARM = False
