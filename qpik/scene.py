@@ -92,11 +92,10 @@ def capsule_obstacle(w0, w1, r, kind, par, witness, normal):
         return dist - r - par[3]
     if kind == CAPSULE:
         s, t, dist = segment_segment(w0, w1, par[0:3], par[3:6])
-        other = np.empty(3)
         for i in range(3):
             witness[i] = w0[i] + s * (w1[i] - w0[i])
-            other[i] = par[i] + t * (par[3 + i] - par[i])
-        _unit(witness, other, dist, w1, w0, normal)
+            normal[i] = par[i] + t * (par[3 + i] - par[i])  # the obstacle's closest point, for now
+        _unit(witness, normal, dist, w1, w0, normal)
         return dist - r - par[6]
     # BOX: golden-section search of the convex sdf along the segment
     g = normal  # scratch until the final evaluation

@@ -228,3 +228,31 @@ def test_distances_match_brute_force_sampling_of_the_capsule_surfaces():
             assert brute - exact[k] <= 0.012, (model.names[i], model.names[j], exact[k], brute)
             checked += 1
     assert checked > 100
+
+
+def test_distances_match_coal_at_random_configurations():
+    """Second implementation: coal's GJK on capsules placed with Pinocchio's frames."""
+    from coal_reference import scene_distances, self_distances
+
+    from qpik.scene import Scene
+
+    scene = (Scene.default().add_box((0.4, 0.2, 0.3), (0.1, 0.05, 0.2), _rz(0.4)).add_sphere((0.3, -0.3, 0.4), 0.1)
+             .add_capsule((-0.3, 0.3, 0.1), (0.2, 0.5, 0.6), 0.05))
+    rng = np.random.default_rng(9)
+    for name, tool in (("fr3", "hand"), ("panda", "flange")):
+        robot = Robot.load(name, tool=tool)
+        jl = robot.joint_limits
+        for _ in range(25):
+            q = rng.uniform(jl.position_min, jl.position_max)
+            ours, theirs = pair_distances(robot, q), self_distances(robot, q)
+            apart = (ours > 1e-4) & (theirs > 1e-4)  # penetration depths are defined differently
+            np.testing.assert_allclose(ours[apart], theirs[apart], atol=1e-6)
+            assert np.all((ours <= 0) == (theirs <= 1e-9))
+            ours, theirs = scene.distances(robot, q), scene_distances(robot, scene, q)
+            apart = (ours > 1e-4) & (theirs > 1e-4)
+            np.testing.assert_allclose(ours[apart], theirs[apart], atol=1e-6)
+
+
+def _rz(angle):
+    c, s = math.cos(angle), math.sin(angle)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])

@@ -5,8 +5,11 @@ Each example is a 2 000-tick stream built from random segments — holds, jumps 
 teleoperation, smooth drifts, invalid targets (NaN, wrong shape, non-orthonormal) — with a
 stop() at a random moment and lost packets (2 ms periods), from a random start
 configuration (sometimes with one joint 5 mrad inside a spec limit, within the safety
-margin). The validator must find zero necessary-condition violations in the 1 kHz
-command sequence the robot saw, and the motion must end at rest after stop().
+margin; start configurations in contact with the arm itself or the mounting plane are
+discarded: the robot cannot be there). The controller keeps self-collision and the default
+scene (the mounting plane); the validator, with that scene, must find zero violations of any
+necessary, collision, start or end condition in the 1 kHz command sequence the robot saw,
+and the motion must end at rest after stop().
 """
 
 from __future__ import annotations
@@ -15,13 +18,14 @@ import os
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, assume, given, settings
 from hypothesis import strategies as st
 
 from qpik.check import check_trajectory
 from qpik.paths import home_configuration
 from qpik.playback import playback
 from qpik.robot import Robot
+from qpik.scene import Scene
 from qpik.stream import StreamingIK
 
 TICKS = 2000
@@ -113,6 +117,9 @@ def _check_stream(name, seed, kinds, stop_at, n_lost, edge):
         joint, side = edge
         q0[joint] = robot.joint_limits.position_max[joint] - 0.005 if side > 0 else robot.joint_limits.position_min[joint] + 0.005
     q0[3] = min(q0[3], robot.q_elbow_flip - 0.1)
+    scene = Scene.default()
+    assume(robot.self_collision_distance(q0)[0] > robot.margins.self_collision)
+    assume(scene.smallest_distance(robot, q0)[0] > robot.margins.scene)
     base = robot.fk(q0)
     cuts = np.sort(rng.choice(np.arange(1, TICKS), size=len(kinds) - 1, replace=False)) if len(kinds) > 1 else []
     bounds = [0, *cuts, TICKS]
@@ -120,7 +127,7 @@ def _check_stream(name, seed, kinds, stop_at, n_lost, edge):
     for kind, a, b in zip(kinds, bounds[:-1], bounds[1:]):
         targets += _segment(kind, base, int(b - a), rng)
     lost = rng.choice(np.arange(2, TICKS), size=n_lost, replace=False)
-    run = playback(StreamingIK(robot, q0), targets, stop_at=stop_at, lost=lost)
-    report = check_trajectory(robot, run.commands, q0)
+    run = playback(StreamingIK(robot, q0, scene=scene), targets, stop_at=stop_at, lost=lost)
+    report = check_trajectory(robot, run.commands, q0, scene=scene)
     assert report.ok, f"{name} {kinds} stop_at={stop_at} lost={len(lost)} edge={edge}\n{report.table()}"
     assert run.reached_rest

@@ -30,14 +30,17 @@ the joint intervals delivers to all rows at once (``clipped``: the rows then ask
 fastest common separation the joint box allows, and stay jointly feasible), the reason says
 so, and the tests measure the distances through the validator.
 
-**Which pairs get rows (the cheap bound first).** Each capsule's bounding sphere (centre of
-its segment, radius half-length + r) gives a lower bound lb ≤ d for a pair in a few flops.
-The closing speed of any two points is at most 2 R Σ|v_j| (R = ``reach``, the arm's largest
-distance from a joint axis, m; v the joint velocities, rad/s). A pair whose bound exceeds
-the margin by more than the braking distance s(2 R Σ|v_j|) plus ``LOOKAHEAD`` cannot bind
-this tick: it gets no row. Only the rest are evaluated exactly (closest points, Jacobians).
-At most ``max_rows`` rows are kept (the ones with the least slack); the remainder keep a
-zero row with open bounds.
+**Which pairs get rows (the cheap bound first).** Each capsule's bounding sphere (centre c
+of its segment, radius ρ = half-length + r) gives a lower bound lb ≤ d for a pair in a few
+flops; every point of a capsule moves at its centre's velocity v_c = J_c v plus at most
+|ω| ρ (v the joint velocities, ω its frame's angular velocity), so a pair closes at most at
+|v_c,a − v_c,b| + |ω_a| ρ_a + |ω_b| ρ_b (|v_c,a| + |ω_a| ρ_a against an obstacle). A pair whose bound exceeds the margin by more than
+the braking distance s(closing bound) plus ``LOOKAHEAD`` cannot bind this tick (nor, within
+the look-ahead, the next ones): it gets no row. Only the rest are evaluated exactly (closest
+points, Jacobians), and only the components (:func:`_component`) within that reach become
+rows; at most ``max_rows`` are kept (the ones with the least slack), rows that repeat a kept
+one (parallel gradient, no tighter) are dropped, and the remainder keep a zero row with open
+bounds.
 """
 
 from __future__ import annotations
@@ -54,10 +57,11 @@ from qpik.scene import BOX, CAPSULE, PLANE, SPHERE, capsule_obstacle
 DECELERATION = 2.0  # a_d, m/s²: distance deceleration the rows budget for (module doc)
 DISTANCE_JERK = 100.0  # j_d, m/s³
 LOOKAHEAD = 0.02  # m: pairs this much beyond their braking distance still get a row
-REACH = 1.3  # m: bound on any capsule point's distance from a joint axis (FR3/Panda reach 0.855 m + hand)
 MAX_ROWS = 24
 # entries of ``settings``
-S_DT, S_DECELERATION, S_TAU, S_REACH, S_LOOKAHEAD = range(5)
+S_DT, S_DECELERATION, S_TAU, S_LOOKAHEAD = range(4)
+# columns of the candidate table
+C_FLOOR, C_CURRENT, C_PREDICTED, C_SLACK = range(4)
 
 
 @numba.njit(cache=True)
@@ -77,16 +81,18 @@ def braking_distance(speed, deceleration, tau):
 
 
 @numba.njit(cache=True)
-def _bound(kind, w0, w1, r, par, half):
-    """Lower bound (m) of the capsule–obstacle distance from the capsule's bounding sphere."""
-    cx, cy, cz = 0.5 * (w0[0] + w1[0]), 0.5 * (w0[1] + w1[1]), 0.5 * (w0[2] + w1[2])
+def _bound(kind, w0, w1, par, half, scratch):
+    """Lower bound (m) of the capsule–obstacle distance from the capsule's bounding sphere
+    (centre of its segment, radius ``half`` = half-length + r)."""
+    for i in range(3):
+        scratch[i] = 0.5 * (w0[i] + w1[i])
+    cx, cy, cz = scratch[0], scratch[1], scratch[2]
     if kind == PLANE:
         return par[0] * cx + par[1] * cy + par[2] * cz - par[3] - half
     if kind == SPHERE:
         return math.sqrt((cx - par[0]) ** 2 + (cy - par[1]) ** 2 + (cz - par[2]) ** 2) - half - par[3]
     if kind == CAPSULE:
-        c = np.array([cx, cy, cz])
-        _, _, dist = segment_segment(c, c, par[0:3], par[3:6])
+        _, dist = point_segment(scratch, par[0:3], par[3:6])
         return dist - half - par[6]
     # BOX: centre distance minus the half-diagonal
     return (math.sqrt((cx - par[0]) ** 2 + (cy - par[1]) ** 2 + (cz - par[2]) ** 2) - half
@@ -95,10 +101,12 @@ def _bound(kind, w0, w1, r, par, half):
 
 @numba.njit(cache=True)
 def _component(p, variant, frames, w0, w1, cap_frame, cap_r, pair_a, pair_b, pair_obstacle, kinds, params,
-               grad, jac_a, jac_b, check):
+               grad, jac_a, jac_b, work, check):  # check: at the current command (no gradient needed)
     """Value (m) of one smooth component of pair p's distance and its gradient (7,) at the
-    frames' configuration; with ``check``, also whether the component is needed (else it is
-    dominated by, or equal to, another one and gets no row). Returns (value, needed).
+    frames' configuration; with ``check``, instead of the gradient, whether the component is
+    needed (else it is dominated by, or equal to, another one and gets no row). Returns
+    (value, needed).
+    ``work``: scratch (≥ 9).
 
     A capsule pair's distance is the minimum of its components — 0: the interior closest
     pair of the segments (needed only when both parameters are strictly inside (0, 1)); 1, 2:
@@ -108,9 +116,7 @@ def _component(p, variant, frames, w0, w1, cap_frame, cap_r, pair_a, pair_b, pai
     component keeps the braking bound continuous. Planes: the two ends (1, 2); boxes: the
     interior minimum (0) and the two ends; spheres: one component."""
     a = pair_a[p]
-    n = np.empty(3)
-    ca = np.empty(3)
-    cb = np.empty(3)
+    n, ca, cb = work[0:3], work[3:6], work[6:9]
     needed = True
     if pair_obstacle[p]:
         o = pair_b[p]
@@ -122,25 +128,28 @@ def _component(p, variant, frames, w0, w1, cap_frame, cap_r, pair_a, pair_b, pai
                 ca[i] = end[i]
             d = capsule_obstacle(ca, ca, cap_r[a], kind, par, cb, n)
         elif kind == CAPSULE:
-            d = _segment_component(variant, w0[a], w1[a], par[0:3], par[3:6], ca, cb, n, check)
-            needed = d[1]
-            d = d[0] - cap_r[a] - par[6]
+            dist, needed = _segment_component(variant, w0[a], w1[a], par[0:3], par[3:6], ca, cb, n, check)
+            d = dist - cap_r[a] - par[6]
         else:
             d = capsule_obstacle(w0[a], w1[a], cap_r[a], kind, par, ca, n)
             if check and kind == BOX:
                 needed = _distinct(ca, w0[a]) and _distinct(ca, w1[a])
+        if check:
+            return d, needed
         point_jacobian(frames, cap_frame[a], ca, jac_a)
         for j in range(7):
             grad[j] = n[0] * jac_a[0, j] + n[1] * jac_a[1, j] + n[2] * jac_a[2, j]
         return d, needed
     b = pair_b[p]
-    res = _segment_component(variant, w0[a], w1[a], w0[b], w1[b], ca, cb, n, check)
+    dist, needed = _segment_component(variant, w0[a], w1[a], w0[b], w1[b], ca, cb, n, check)
+    if check:
+        return dist - cap_r[a] - cap_r[b], needed
     point_jacobian(frames, cap_frame[a], ca, jac_a)
     point_jacobian(frames, cap_frame[b], cb, jac_b)
     for j in range(7):
         grad[j] = (n[0] * (jac_a[0, j] - jac_b[0, j]) + n[1] * (jac_a[1, j] - jac_b[1, j])
                    + n[2] * (jac_a[2, j] - jac_b[2, j]))
-    return res[0] - cap_r[a] - cap_r[b], res[1]
+    return dist - cap_r[a] - cap_r[b], needed
 
 
 @numba.njit(cache=True)
@@ -209,42 +218,71 @@ def _duplicate(grad, floor, d0, order, r, k):
 
 
 @numba.njit(cache=True)
-def distance_rows(q, q0, v, dh_a, dh_d, dh_alpha, flange_d, cap_frame, cap_p0, cap_p1, cap_r, cap_half,
-                  pair_a, pair_b, pair_obstacle, pair_margin, kinds, params, settings, lower, upper, S, s_ref,
-                  A, lo, hi, row0, max_rows, frames, w0, w1, cand_grad, cand_floor, cand_d0, cand_pair,
-                  cand_variant, out_pair, out_distance, out_clipped):
+def _capsule_motion(frames, cap_frame, w0, w1, cap_half, v, velocity, spin):
+    """Velocity (m/s) of each capsule's segment centre c, Σ_j v_j z_j × (c − o_j) over the
+    joints j ≤ L moving its frame L, into ``velocity`` (C, 3), and |ω_L| ρ into ``spin`` (C,)
+    (ω_L = Σ_j z_j v_j, ρ the bounding radius): every point of the capsule moves at
+    velocity + at most spin."""
+    for k in range(cap_frame.shape[0]):
+        cx, cy, cz = 0.5 * (w0[k, 0] + w1[k, 0]), 0.5 * (w0[k, 1] + w1[k, 1]), 0.5 * (w0[k, 2] + w1[k, 2])
+        vx, vy, vz, wx, wy, wz = 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
+        for j in range(min(cap_frame[k], 7)):
+            if v[j] == 0.0:
+                continue
+            T = frames[j + 1]
+            zx, zy, zz = T[0, 2] * v[j], T[1, 2] * v[j], T[2, 2] * v[j]
+            rx, ry, rz = cx - T[0, 3], cy - T[1, 3], cz - T[2, 3]
+            vx += zy * rz - zz * ry
+            vy += zz * rx - zx * rz
+            vz += zx * ry - zy * rx
+            wx += zx
+            wy += zy
+            wz += zz
+        velocity[k, 0], velocity[k, 1], velocity[k, 2] = vx, vy, vz
+        spin[k] = math.sqrt(wx * wx + wy * wy + wz * wz) * cap_half[k]
+
+
+@numba.njit(cache=True)
+def distance_rows(q, q0, v, dh, cap_frame, cap_geometry, pairs, pair_margin, kinds, params, settings, lower, upper,
+                  S, s_ref, A, lo, hi, row0, max_rows, frames, w0, w1, cand, cand_grad, cand_index, out_pair,
+                  out_values, work):
     """Write this tick's distance rows into A[row0:row0+max_rows, :7], lo, hi (scaled like the
     Cartesian rows: ∇d·S/s̄ ≥ (d_floor − d(q₀))/s̄), one per needed component
     (:func:`_component`) of every pair the cheap bound keeps, and return how many were written.
 
     ``q`` (rad): the current command (d there decides the floor), ``q0``: the zero-jerk
     prediction (linearisation point), ``v`` (rad/s): the current joint velocity (cheap bound).
-    ``lower``/``upper`` (rad): this tick's joint intervals on Δ. The rows are made jointly
-    feasible with them: a box corner Δ_w is picked (below) and a floor beyond what Δ_w
-    delivers is lowered to it (``out_clipped``), so the QP with soft Cartesian rows always
-    has a solution. ``out_pair``, ``out_distance`` (m, at
-    the current command): per written row."""
+    ``dh`` (4, 7): a, d, alpha and [flange_d, 0…]; ``cap_geometry`` (C, 8): p0, p1, r, ρ;
+    ``pairs`` (P, 3): a, b, is-obstacle. ``lower``/``upper`` (rad): this tick's joint
+    intervals on Δ. The rows are made jointly feasible with them: a box corner Δ_w is picked
+    (below) and a floor beyond what Δ_w delivers is lowered to 80 % of it (``out_values[:, 1]``
+    = 1: clipped), so the QP with soft Cartesian rows always has a solution. ``out_pair``,
+    ``out_values[:, 0]`` (m, the distance at the current command): per written row."""
     dt, a_d, tau = settings[S_DT], settings[S_DECELERATION], settings[S_TAU]
-    speed = 0.0
-    for j in range(7):
-        speed += abs(v[j])
-    speed *= 2.0 * settings[S_REACH]
-    reach = braking_distance(speed, a_d, tau) + settings[S_LOOKAHEAD]
-    link_frames(q, dh_a, dh_d, dh_alpha, flange_d, frames)
+    C = cap_frame.shape[0]
+    cap_p0, cap_p1, cap_r, cap_half = cap_geometry[:, 0:3], cap_geometry[:, 3:6], cap_geometry[:, 6], cap_geometry[:, 7]
+    pair_a, pair_b, pair_obstacle = pairs[:, 0], pairs[:, 1], pairs[:, 2]
+    jac_a, jac_b = work[0:21].reshape((3, 7)), work[21:42].reshape((3, 7))
+    grad, scratch, spin = work[42:49], work[49:61], work[61:61 + C]
+    velocity = work[68 + C:68 + 4 * C].reshape((C, 3))
+    link_frames(q, dh[0], dh[1], dh[2], dh[3, 0], frames)
     capsule_world(frames, cap_frame, cap_p0, cap_p1, w0, w1)
+    _capsule_motion(frames, cap_frame, w0, w1, cap_half, v, velocity, spin)
     count = 0
-    grad = np.empty(7)
-    jac_a, jac_b = np.empty((3, 7)), np.empty((3, 7))
     for p in range(pair_a.shape[0]):
         a = pair_a[p]
         if pair_obstacle[p]:
             o = pair_b[p]
-            lb = _bound(kinds[o], w0[a], w1[a], cap_r[a], params[o], cap_half[a])
+            lb = _bound(kinds[o], w0[a], w1[a], params[o], cap_half[a], scratch)
+            closing = math.sqrt(velocity[a, 0] ** 2 + velocity[a, 1] ** 2 + velocity[a, 2] ** 2) + spin[a]
         else:
             b = pair_b[p]
             lb = math.sqrt((0.5 * (w0[a, 0] + w1[a, 0] - w0[b, 0] - w1[b, 0])) ** 2
                            + (0.5 * (w0[a, 1] + w1[a, 1] - w0[b, 1] - w1[b, 1])) ** 2
                            + (0.5 * (w0[a, 2] + w1[a, 2] - w0[b, 2] - w1[b, 2])) ** 2) - cap_half[a] - cap_half[b]
+            closing = (math.sqrt((velocity[a, 0] - velocity[b, 0]) ** 2 + (velocity[a, 1] - velocity[b, 1]) ** 2
+                                 + (velocity[a, 2] - velocity[b, 2]) ** 2) + spin[a] + spin[b])
+        reach = braking_distance(closing, a_d, tau) + settings[S_LOOKAHEAD]
         if lb - pair_margin[p] > reach:
             continue
         for variant in range(5):
@@ -254,54 +292,53 @@ def distance_rows(q, q0, v, dh_a, dh_d, dh_alpha, flange_d, cap_frame, cap_p0, c
                         (kind == BOX and variant > 2):
                     continue
             d, needed = _component(p, variant, frames, w0, w1, cap_frame, cap_r, pair_a, pair_b, pair_obstacle,
-                                   kinds, params, grad, jac_a, jac_b, True)
+                                   kinds, params, grad, jac_a, jac_b, scratch, True)
             if not needed or d - pair_margin[p] > reach:
                 continue
             gap = d - pair_margin[p]
-            cand_floor[count] = d if gap <= 0.0 else max(pair_margin[p], d - dt * braking_speed(gap, a_d, tau))
-            cand_pair[count] = p
-            cand_variant[count] = variant
-            cand_d0[count] = d  # the distance at the current command, replaced by d(q₀) below
+            cand[count, C_FLOOR] = d if gap <= 0.0 else max(pair_margin[p], d - dt * braking_speed(gap, a_d, tau))
+            cand[count, C_CURRENT] = d
+            cand_index[count, 0] = p
+            cand_index[count, 1] = variant
             count += 1
     n_rows = 0
     if count > 0:
-        link_frames(q0, dh_a, dh_d, dh_alpha, flange_d, frames)
+        link_frames(q0, dh[0], dh[1], dh[2], dh[3, 0], frames)
         capsule_world(frames, cap_frame, cap_p0, cap_p1, w0, w1)
-        slack = np.empty(count)
-        current = np.empty(count)
         for k in range(count):
-            current[k] = cand_d0[k]
-            cand_d0[k] = _component(cand_pair[k], cand_variant[k], frames, w0, w1, cap_frame, cap_r, pair_a, pair_b,
-                                    pair_obstacle, kinds, params, cand_grad[k], jac_a, jac_b, False)[0]
-            slack[k] = cand_d0[k] - cand_floor[k]
-        order = np.argsort(slack)
+            cand[k, C_PREDICTED] = _component(cand_index[k, 0], cand_index[k, 1], frames, w0, w1, cap_frame, cap_r,
+                                              pair_a, pair_b, pair_obstacle, kinds, params, cand_grad[k], jac_a,
+                                              jac_b, scratch, False)[0]
+            cand[k, C_SLACK] = cand[k, C_PREDICTED] - cand[k, C_FLOOR]
+        order = np.argsort(cand[:count, C_SLACK])
         n_rows = min(count, max_rows)
         # a witness Δ_w in the joint intervals for every row at once: the box corner that moves
         # the rows asking for separation (need > 0) apart fastest, each weighted by 1/|∇d|;
         # a row asking for more than Δ_w gives is lowered to 80 % of it (room for the solver).
-        combined = np.zeros(7)
+        combined, witness = scratch[0:7], work[61 + C:68 + C]
+        combined[:] = 0.0
         for r in range(n_rows):
             k = order[r]
-            if cand_floor[k] - cand_d0[k] > 0.0:
+            if cand[k, C_FLOOR] - cand[k, C_PREDICTED] > 0.0:
                 norm = 0.0
                 for j in range(7):
                     norm += cand_grad[k, j] ** 2
                 if norm > 0.0:
                     for j in range(7):
                         combined[j] += cand_grad[k, j] / math.sqrt(norm)
-        witness = np.empty(7)
         for j in range(7):
             witness[j] = upper[j] if combined[j] > 0.0 else (lower[j] if combined[j] < 0.0 else
                                                               min(max(0.0, lower[j]), upper[j]))
         written = 0
+        floor, predicted = cand[:, C_FLOOR], cand[:, C_PREDICTED]
         for r in range(n_rows):
             k = order[r]
-            if _duplicate(cand_grad, cand_floor, cand_d0, order, r, k):
+            if _duplicate(cand_grad, floor, predicted, order, r, k):
                 continue
             gives = 0.0
             for j in range(7):
                 gives += cand_grad[k, j] * witness[j]
-            need = cand_floor[k] - cand_d0[k]
+            need = cand[k, C_FLOOR] - cand[k, C_PREDICTED]
             limit = gives - 0.2 * abs(gives) - 1e-12
             clipped = need > limit
             if clipped:
@@ -310,9 +347,9 @@ def distance_rows(q, q0, v, dh_a, dh_d, dh_alpha, flange_d, cap_frame, cap_p0, c
                 A[row0 + written, j] = cand_grad[k, j] * S[j] / s_ref
             lo[row0 + written] = need / s_ref
             hi[row0 + written] = INFINITY
-            out_pair[written] = cand_pair[k]
-            out_distance[written] = current[k]
-            out_clipped[written] = clipped
+            out_pair[written] = cand_index[k, 0]
+            out_values[written, 0] = cand[k, C_CURRENT]
+            out_values[written, 1] = 1.0 if clipped else 0.0
             written += 1
         n_rows = written
     for r in range(n_rows, max_rows):
@@ -356,38 +393,35 @@ class DistanceRows:
         else:
             kinds, params = np.zeros(1, dtype=np.int64), np.zeros((1, 16))
         self.kinds, self.params = kinds, np.ascontiguousarray(params)
-        self.pair_a = np.asarray(pa, dtype=np.int64)
-        self.pair_b = np.asarray(pb, dtype=np.int64)
-        self.pair_obstacle = np.asarray(po, dtype=np.bool_)
+        self.pairs = np.array([pa, pb, po], dtype=np.int64).T.reshape(-1, 3).copy()
         self.pair_margin = np.asarray(margin, dtype=float)
         self.names = names
-        self.cap_half = 0.5 * np.linalg.norm(model.p1 - model.p0, axis=1) + model.radius
-        self.settings = np.zeros(5)
+        a, d, alpha, flange_d = self.dh
+        self.dh_table = np.zeros((4, 7))
+        self.dh_table[0], self.dh_table[1], self.dh_table[2], self.dh_table[3, 0] = a, d, alpha, flange_d
+        half = 0.5 * np.linalg.norm(model.p1 - model.p0, axis=1) + model.radius
+        self.cap_geometry = np.ascontiguousarray(np.column_stack([model.p0, model.p1, model.radius, half]))
+        self.settings = np.zeros(4)
         self.settings[S_DT], self.settings[S_DECELERATION] = dt, DECELERATION
-        self.settings[S_TAU], self.settings[S_REACH], self.settings[S_LOOKAHEAD] = (DECELERATION / DISTANCE_JERK,
-                                                                                    REACH, LOOKAHEAD)
+        self.settings[S_TAU], self.settings[S_LOOKAHEAD] = DECELERATION / DISTANCE_JERK, LOOKAHEAD
         n, C = 5 * max(len(pa), 1), len(model.names)  # up to 5 components per pair
         self.frames = np.empty((9, 4, 4))
         self.w0, self.w1 = np.empty((C, 3)), np.empty((C, 3))
-        self.cand_grad, self.cand_floor = np.empty((n, 7)), np.empty(n)
-        self.cand_d0, self.cand_pair = np.empty(n), np.empty(n, dtype=np.int64)
-        self.cand_variant = np.empty(n, dtype=np.int64)
+        self.cand, self.cand_grad = np.empty((n, 4)), np.empty((n, 7))
+        self.cand_index = np.empty((n, 2), dtype=np.int64)
         self.out_pair = np.zeros(max_rows, dtype=np.int64)
-        self.out_distance = np.zeros(max_rows)
-        self.out_clipped = np.zeros(max_rows, dtype=np.bool_)
+        self.out_values = np.zeros((max_rows, 2))
+        self.work = np.empty(68 + 4 * C)
         self.count = 0
 
     def __len__(self) -> int:
-        return len(self.pair_a)
+        return len(self.pairs)
 
     def write(self, q, q0, v, lower, upper, S, s_ref, A, lo, hi) -> int:
-        self.count = distance_rows(q, q0, v, *self.dh, self.model.frame, self.model.p0, self.model.p1,
-                                   self.model.radius, self.cap_half, self.pair_a, self.pair_b, self.pair_obstacle,
+        self.count = distance_rows(q, q0, v, self.dh_table, self.model.frame, self.cap_geometry, self.pairs,
                                    self.pair_margin, self.kinds, self.params, self.settings, lower, upper, S, s_ref,
-                                   A, lo, hi, self.row0, self.max_rows, self.frames, self.w0, self.w1,
-                                   self.cand_grad, self.cand_floor, self.cand_d0, self.cand_pair, self.cand_variant,
-                                   self.out_pair,
-                                   self.out_distance, self.out_clipped)
+                                   A, lo, hi, self.row0, self.max_rows, self.frames, self.w0, self.w1, self.cand,
+                                   self.cand_grad, self.cand_index, self.out_pair, self.out_values, self.work)
         return self.count
 
     def active(self, A, lo, z, tolerance: float = 1e-6) -> list[int]:
@@ -403,8 +437,8 @@ class DistanceRows:
         parts = []
         for r in rows:
             p = int(self.out_pair[r])
-            text = f"{self.names[p]} at {self.out_distance[r] * 1e3:.1f} mm (margin {self.pair_margin[p] * 1e3:.0f} mm)"
-            if self.out_clipped[r]:
+            text = f"{self.names[p]} at {self.out_values[r, 0] * 1e3:.1f} mm (margin {self.pair_margin[p] * 1e3:.0f} mm)"
+            if self.out_values[r, 1]:
                 text += ", braking as hard as the joint limits allow"
             parts.append(text)
         return "keeping distance: " + "; ".join(parts)

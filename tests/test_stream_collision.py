@@ -1,0 +1,95 @@
+"""StreamingIK keeps its distances: targets inside the body, below the table and behind a box
+are approached as close as the margins allow, every stream passes every FCI condition (the
+validator with the scene), and the distances are checked again with coal."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from coal_reference import scene_distances, self_distances
+
+from qpik.check import check_trajectory
+from qpik.paths import HOME
+from qpik.robot import Robot
+from qpik.scene import Scene
+from qpik.stream import Status, StreamingIK
+
+PROBES = {"base": (0.0, 0.0, 0.05), "beside": (0.05, 0.0, 0.15), "behind": (-0.2, 0.0, 0.3),
+          "below_table": (0.15, 0.0, -0.1)}
+HOLD = 2500  # ticks the target is held (2.5 s: the arm reaches the body after ~0.8 s)
+LINEARISATION = 5e-4  # m: how far below its margin a distance may dip (the rows are first order)
+
+
+def _stream(robot, scene, target, ticks=HOLD):
+    ik = StreamingIK(robot, HOME, scene=scene)
+    commands, statuses, reasons = [], [], []
+    for _ in range(ticks):
+        c = ik.step(target)
+        commands.append(c.q)
+        statuses.append(c.status)
+        reasons.append(c.reason)
+    ik.stop()
+    while not ik.at_rest:
+        commands.append(ik.step(None).q)
+    commands += [commands[-1]] * 2
+    return np.array(commands), statuses, reasons
+
+
+def _check_distances(robot, scene, q):
+    d, pairs = robot.self_collision_distance(q)
+    ds, spairs = scene.smallest_distance(robot, q)
+    k, ks = int(np.argmin(d)), int(np.argmin(ds))
+    assert d[k] > robot.margins.self_collision - LINEARISATION, f"{pairs[k]} at {d[k] * 1e3:.2f} mm"
+    assert ds[ks] > robot.margins.scene - LINEARISATION, f"{spairs[ks]} at {ds[ks] * 1e3:.2f} mm"
+    for tick in {k, ks, len(q) - 1}:  # the closest moments, again with coal on Pinocchio's frames
+        assert self_distances(robot, q[tick]).min() > robot.margins.self_collision - LINEARISATION - 1e-6
+        assert scene_distances(robot, scene, q[tick]).min() > robot.margins.scene - LINEARISATION - 1e-6
+
+
+@pytest.mark.parametrize("probe", sorted(PROBES))
+@pytest.mark.parametrize("name, tool", [("fr3", "hand"), ("panda", "hand"), ("fr3", "flange"), ("panda", "flange")])
+def test_targets_into_the_body_and_below_the_table_keep_every_distance(name, tool, probe):
+    robot = Robot.load(name, tool=tool)
+    scene = Scene.default()
+    target = robot.fk(HOME).copy()
+    target[:3, 3] = PROBES[probe]
+    q, statuses, reasons = _stream(robot, scene, target)
+    report = check_trajectory(robot, q, HOME, scene=scene)
+    assert report.ok, report.table()
+    _check_distances(robot, scene, q)
+    assert Status.FALLBACK not in statuses
+    assert statuses[HOLD - 1] in (Status.LIMITED, Status.UNREACHABLE)
+    assert any("keeping distance:" in r for r in reasons) or statuses[HOLD - 1] == Status.UNREACHABLE
+
+
+def test_a_box_on_the_straight_path_is_gone_around_or_stopped_at():
+    robot = Robot.load("fr3", tool="hand")
+    start = robot.fk(HOME)
+    target = start.copy()
+    target[:3, 3] = (0.55, 0.0, 0.2)
+    middle = 0.5 * (start[:3, 3] + target[:3, 3])
+    scene = Scene.default().add_box(middle, (0.05, 0.15, 0.03), name="box")
+    q, statuses, reasons = _stream(robot, scene, target, ticks=3000)
+    report = check_trajectory(robot, q, HOME, scene=scene)
+    assert report.ok, report.table()
+    _check_distances(robot, scene, q)
+    assert any("-box" in r for r in reasons)
+
+
+@pytest.mark.parametrize("name", ["fr3", "panda"])
+def test_a_reachable_target_outside_the_obstacles_is_still_reached(name):
+    robot = Robot.load(name, tool="hand")
+    scene = Scene.default().add_box((0.5, 0.3, 0.075), (0.075, 0.075, 0.075), name="box")
+    target = robot.fk(HOME).copy()
+    target[:3, 3] += (0.1, -0.15, -0.25)
+    ik = StreamingIK(robot, HOME, scene=scene)
+    errors = [ik.step(target).position_error for _ in range(3000)]
+    assert errors[-1] < 1e-3
+    assert ik.step(target).status == Status.TRACKING
+
+
+def test_self_collision_rows_can_be_switched_off_and_follow_the_tool():
+    robot = Robot.load("fr3", tool="hand")
+    assert StreamingIK(robot, HOME)._distance is not None  # on by default: it is what the robot checks
+    assert StreamingIK(robot, HOME, self_collision=False)._distance is None
+    assert len(StreamingIK(robot, HOME, self_collision=False, scene=Scene.default())._distance) == 10
