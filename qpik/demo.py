@@ -8,14 +8,20 @@ segment            time          target
 =================  ============  =======================================================
 figure-eight 1     0 – 0.35 D    first half of ``qpik.paths.figure_eight(c, width=0.2,
                                  height=0.15, duration=0.7 D, plane="yz")``
-jump               0.35 – 0.42   c moved by 0.3 m along +x, held
-out of reach       0.42 – 0.49   c moved by 1.0 m along +x (beyond the arm's reach), held
-return             0.49 – 0.65   c, held (the controller comes back)
+jump               0.35 – 0.40   c moved by 0.3 m along +x, held
+out of reach       0.40 – 0.45   c moved by 1.0 m along +x (beyond the arm's reach), held
+into the base      0.45 – 0.52   c's orientation at (0, 0, 0.05): inside the arm's own base
+below the table    0.52 – 0.59   c's orientation at (0.15, 0, −0.1): under the mounting plane
+return             0.59 – 0.65   c, held (the controller comes back)
 figure-eight 2     0.65 – 1.0    second half of the figure-eight (it resumes at c)
 stop               after D       ``ik.stop()``; stepped until at rest, 3 identical commands
 =================  ============  =======================================================
 
-(D = 10 s gives a 7 s figure-eight, peak speed ≈ 0.33 m/s, and 1.6 s to come back.)
+(D = 10 s gives a 7 s figure-eight, peak speed ≈ 0.33 m/s, and 0.6 s to come back.) The
+controller keeps self-collision and the mounting plane (``Scene.default()``): the two
+geometric targets are approached only as far as the distance rows allow; the validator
+checks both collision conditions, the simulator draws the capsules and the plane, and
+``distances.png`` plots the smallest distances over time.
 
 With ``targets`` (a Cartesian CSV, :func:`qpik.io.load_cartesian_path`) the file's path is
 streamed instead (one segment; D defaults to the file's last time), sampled by
@@ -46,6 +52,9 @@ from qpik.robot import Robot
 #: hostile segment: the size of the target jump (m, +x) and of the out-of-reach offset (m, +x)
 JUMP = 0.3
 OUT_OF_REACH = 1.0
+#: hostile targets the distance rows must refuse (m, base frame): inside the base, under the mounting plane
+INTO_BASE = (0.0, 0.0, 0.05)
+BELOW_TABLE = (0.15, 0.0, -0.1)
 #: longest time (s) the demo waits for the controller to come to rest after stop()
 MAX_STOP_TIME = 5.0
 
@@ -169,9 +178,11 @@ def demo_segments(robot: Robot, duration: float) -> list[Segment]:
     half = 0.35 * duration
     eight = PathSampler(*figure_eight(centre, width=0.2, height=0.15, duration=2 * half, plane="yz"))
     spans = [("figure-eight 1", 0.0, 0.35, eight, True),
-             ("jump", 0.35, 0.42, _held(centre, [JUMP, 0, 0]), False),
-             ("out of reach", 0.42, 0.49, _held(centre, [OUT_OF_REACH, 0, 0]), False),
-             ("return", 0.49, 0.65, _held(centre, [0, 0, 0]), False),
+             ("jump", 0.35, 0.40, _held(centre, [JUMP, 0, 0]), False),
+             ("out of reach", 0.40, 0.45, _held(centre, [OUT_OF_REACH, 0, 0]), False),
+             ("into the base", 0.45, 0.52, _at(centre, INTO_BASE), False),
+             ("below the table", 0.52, 0.59, _at(centre, BELOW_TABLE), False),
+             ("return", 0.59, 0.65, _held(centre, [0, 0, 0]), False),
              ("figure-eight 2", 0.65, 1.0, lambda u: eight(u + half), True)]
     return [Segment(name, a * duration, b * duration, target, smooth) for name, a, b, target, smooth in spans]
 
@@ -183,6 +194,13 @@ def file_segments(path: str | Path, duration: float | None) -> tuple[list[Segmen
     sampler = PathSampler(*load_cartesian_path(path))
     total = sampler.end if duration is None else duration
     return [Segment(Path(path).name, 0.0, total, sampler, True)], total
+
+
+def _at(pose: np.ndarray, position: tuple[float, float, float]) -> Callable[[float], np.ndarray]:
+    """A constant target: ``pose``'s orientation at ``position`` (m, base frame)."""
+    target = pose.copy()
+    target[:3, 3] = position
+    return lambda _t: target
 
 
 def _held(pose: np.ndarray, offset: list[float]) -> Callable[[float], np.ndarray]:
@@ -201,6 +219,7 @@ def run_demo(robot_name: str = "fr3", duration: float | None = 10.0, *, tool: st
     ``solver`` None keeps StreamingIK's default QP solver."""
     from qpik.check import check_trajectory
     from qpik.paths import home_configuration
+    from qpik.scene import Scene
     from qpik.sim import Simulator, ViewerUnavailable
     from qpik.stream import Status, StreamingIK
 
@@ -213,8 +232,9 @@ def run_demo(robot_name: str = "fr3", duration: float | None = 10.0, *, tool: st
     if not (np.isfinite(duration) and duration >= 10 * dt):
         raise ValueError(f"duration must be at least {10 * dt:g} s, got {duration!r}")
     q_start = home_configuration(robot)
-    ik = StreamingIK(robot, q_start, dt=dt, **({} if solver is None else {"solver": solver}))
-    sim = Simulator(robot, q_start, dt=dt)
+    scene = Scene.default()  # the mounting plane; self-collision rows are on by default
+    ik = StreamingIK(robot, q_start, dt=dt, scene=scene, **({} if solver is None else {"solver": solver}))
+    sim = Simulator(robot, q_start, dt=dt, scene=scene)
     if viewer:
         try:
             sim.open_viewer()
@@ -249,7 +269,7 @@ def run_demo(robot_name: str = "fr3", duration: float | None = 10.0, *, tool: st
     sim.close_viewer()
 
     commands, measured = np.array(log.q), sim.history().q
-    report = check_trajectory(robot, commands, q_start, dt=dt)
+    report = check_trajectory(robot, commands, q_start, dt=dt, scene=scene)
     seg_of_tick = np.array(log.segment)
     names = [s.name for s in segments] + ["stop"]
     statuses = {name: dict(Counter(s for s, k in zip(log.status, seg_of_tick) if k == i))
@@ -328,14 +348,16 @@ def write_outputs(result: DemoResult, out: Path) -> list[Path]:
     """Plots (joints against limits, position–velocity, Cartesian path vs target) and the
     command trajectory (``commands.csv``, :func:`qpik.io.save_joint_trajectory`) in ``out``."""
     from qpik.io import save_joint_trajectory
-    from qpik.plot import plot_joint_signals, plot_position_velocity
+    from qpik.plot import plot_distances, plot_joint_signals, plot_position_velocity
+    from qpik.scene import Scene
 
     out.mkdir(parents=True, exist_ok=True)
     robot, q_start, commands, dt = result.robot, result.q_start, result.commands, result.report.dt
     return [save_joint_trajectory(out / "commands.csv", q_start, commands, dt=dt),
             plot_joint_signals(robot, q_start, commands, out / "joints.png", dt=dt),
             plot_position_velocity(robot, q_start, commands, out / "position_velocity.png", dt=dt),
-            plot_cartesian(result, out / "cartesian.png")]
+            plot_cartesian(result, out / "cartesian.png"),
+            plot_distances(robot, commands, out / "distances.png", dt=dt, scene=Scene.default())]
 
 
 def plot_cartesian(result: DemoResult, path: Path) -> Path:

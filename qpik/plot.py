@@ -6,6 +6,8 @@
   the figure of the spec's "Visualization of the joint limits of FR3".
 * :func:`plot_joint_signals`: q, dq, ddq, dddq over time per joint against their limits,
   with the ticks the validator flags marked in red.
+* :func:`plot_distances`: the smallest self-collision distance (and, with a scene, the
+  smallest distance to an obstacle) over time, against the controllers' margins and contact.
 """
 
 from __future__ import annotations
@@ -129,6 +131,33 @@ def plot_joint_signals(robot: "Robot", q_start, commands, path: str | Path, dt: 
                 ax.set_ylabel(f"joint {i + 1}")
         axes[-1, c].set_xlabel("t (s)")
     fig.suptitle(_title(report) + " — dashed: spec limits; red: violating ticks", fontsize=13)
+    path = Path(path)
+    fig.savefig(path, dpi=80)
+    plt.close(fig)
+    return path
+
+
+def plot_distances(robot: "Robot", commands, path: str | Path, dt: float = 1e-3, scene=None) -> Path:
+    """Write the smallest capsule distances (mm) over time to ``path`` (PNG): self-collision
+    (:meth:`qpik.Robot.self_collision_distance`) and, with ``scene``, to its obstacles; dashed:
+    the config's margins; red: contact (0). Returns the path."""
+    q = np.asarray(commands, dtype=float)
+    t = np.arange(1, len(q) + 1) * dt
+    fig, ax = plt.subplots(figsize=(12, 4), layout="constrained")
+    series = [("self-collision", *robot.self_collision_distance(q), robot.margins.self_collision, "C0")]
+    if scene is not None and len(scene):
+        series.append(("scene", *scene.smallest_distance(robot, q), robot.margins.scene, "C2"))
+    for label, d, pairs, margin, color in series:
+        k = int(np.argmin(d))
+        ax.plot(t, d * 1e3, color=color, lw=1.2,
+                label=f"{label}: smallest {d[k] * 1e3:.1f} mm ({pairs[k][0]}-{pairs[k][1]}, t = {t[k]:.3f} s)")
+        ax.axhline(margin * 1e3, color=color, ls="--", lw=0.8)
+    ax.axhline(0.0, color=VIOLATION, lw=1.0, label="contact")
+    ax.set_xlabel("t (s)")
+    ax.set_ylabel("smallest distance (mm)")
+    ax.set_ylim(bottom=min(-5.0, ax.get_ylim()[0]))
+    ax.legend(loc="upper right", fontsize=9)
+    ax.set_title(f"{robot.description} ({robot.ee_frame}): smallest capsule distances; dashed: controller margins")
     path = Path(path)
     fig.savefig(path, dpi=80)
     plt.close(fig)

@@ -6,7 +6,10 @@ Model (:func:`build_model`)
     hinge joints ``joint1``…``joint7`` about each body's z axis with the spec's position
     ranges, inertials from ``robot.links`` (+ the tool's payload when ``robot.tool.payload``),
     capsules as visual-only geometry (contacts disabled), a site ``"flange"`` and one site
-    per tool (``robot.tools``). Timestep 1 ms, semi-implicit Euler integrator, no joint
+    per tool (``robot.tools``). The self-collision capsules of :mod:`qpik.collision` (geoms
+    ``sc_<link>_<k>``, translucent orange, group 1) and the obstacles of a :class:`qpik.Scene`
+    (geoms ``scene_<name>``, translucent blue, group 2) are added as geoms too — visual only
+    (contype = conaffinity = 0), so the viewer shows what the controller keeps apart. Timestep 1 ms, semi-implicit Euler integrator, no joint
     damping, armature, friction or springs: the only forces are gravity, the joint torque
     the :class:`Simulator` applies, and MuJoCo's joint-limit constraint.
 
@@ -67,13 +70,13 @@ class ViewerUnavailable(RuntimeError):
 
 
 # ---------------------------------------------------------------------------- model
-def build_model(robot: Robot, timestep: float = TIMESTEP) -> mujoco.MjModel:
+def build_model(robot: Robot, timestep: float = TIMESTEP, scene=None) -> mujoco.MjModel:
     """MuJoCo model of ``robot`` (see the module docstring); FK of its sites equals
-    ``robot.fk(q, frame)``."""
-    return _build_spec(robot, timestep).compile()
+    ``robot.fk(q, frame)``. ``scene``: a :class:`qpik.Scene` whose obstacles become geoms."""
+    return _build_spec(robot, timestep, scene).compile()
 
 
-def _build_spec(robot: Robot, timestep: float) -> mujoco.MjSpec:
+def _build_spec(robot: Robot, timestep: float, scene=None) -> mujoco.MjSpec:
     spec = mujoco.MjSpec()
     spec.modelname = robot.name
     spec.option.timestep = timestep
@@ -84,6 +87,7 @@ def _build_spec(robot: Robot, timestep: float) -> mujoco.MjSpec:
     spec.compiler.degree = False  # joint ranges in rad
 
     parent = spec.worldbody
+    bodies = [parent]
     _capsule(parent, np.zeros(3), robot.dh.joint_placement(0)[:3, 3])
     for i in range(DOF):
         placement = robot.dh.joint_placement(i)
@@ -95,7 +99,11 @@ def _build_spec(robot: Robot, timestep: float) -> mujoco.MjSpec:
                        damping=0.0, armature=0.0, frictionloss=0.0, stiffness=0.0)
         child = robot.dh.joint_placement(i + 1)[:3, 3] if i + 1 < DOF else np.array([0.0, 0.0, robot.dh.flange_d])
         _capsule(body, np.zeros(3), child)
+        bodies.append(body)
         parent = body
+    _collision_geoms(robot, bodies)
+    if scene is not None:
+        _scene_geoms(spec.worldbody, scene)
 
     T_flange = np.eye(4)
     T_flange[2, 3] = robot.dh.flange_d
@@ -130,6 +138,50 @@ def _capsule(body: Any, start: np.ndarray, end: np.ndarray) -> None:
         return
     body.add_geom(type=mujoco.mjtGeom.mjGEOM_CAPSULE, size=[_CAPSULE_RADIUS, 0.0, 0.0],
                   fromto=np.concatenate([start, end]), contype=0, conaffinity=0, rgba=[0.9, 0.9, 0.9, 1.0])
+
+
+SC_RGBA = [1.0, 0.55, 0.1, 0.35]
+SCENE_RGBA = [0.3, 0.5, 0.9, 0.45]
+
+
+def _collision_geoms(robot: Robot, bodies: list) -> None:
+    """The self-collision capsules (visual only) on the bodies of their frames; the flange
+    frame (8) is link7's body shifted by flange_d."""
+    if not robot.has_collision_model or robot.urdf is not None:
+        return
+    model = robot.collision
+    count: dict[str, int] = {}
+    for k, name in enumerate(model.names):
+        frame = int(model.frame[k])
+        shift = np.array([0.0, 0.0, robot.dh.flange_d]) if frame == 8 else np.zeros(3)
+        body = bodies[min(frame, 7)]
+        count[name] = count.get(name, -1) + 1
+        body.add_geom(name=f"sc_{name}_{count[name]}", type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+                      size=[float(model.radius[k]), 0.0, 0.0],
+                      fromto=np.concatenate([model.p0[k] + shift, model.p1[k] + shift]),
+                      contype=0, conaffinity=0, group=1, rgba=SC_RGBA)
+
+
+def _scene_geoms(world: Any, scene) -> None:
+    """The scene's obstacles as visual-only world geoms (a plane is drawn 2 m × 2 m)."""
+    from qpik.scene import BOX, CAPSULE, PLANE, SPHERE
+
+    for o in scene.obstacles:
+        p = o.params
+        common = dict(name=f"scene_{o.name}", contype=0, conaffinity=0, group=2, rgba=SCENE_RGBA)
+        if o.kind == PLANE:
+            z = p[:3]
+            x = np.cross(z, [1.0, 0.0, 0.0] if abs(z[0]) < 0.9 else [0.0, 1.0, 0.0])
+            x /= np.linalg.norm(x)
+            R = np.column_stack([x, np.cross(z, x), z])
+            world.add_geom(type=mujoco.mjtGeom.mjGEOM_PLANE, size=[1.0, 1.0, 0.1], pos=z * p[3], quat=_quat(R), **common)
+        elif o.kind == SPHERE:
+            world.add_geom(type=mujoco.mjtGeom.mjGEOM_SPHERE, size=[p[3], 0.0, 0.0], pos=p[:3], **common)
+        elif o.kind == CAPSULE:
+            world.add_geom(type=mujoco.mjtGeom.mjGEOM_CAPSULE, size=[p[6], 0.0, 0.0], fromto=p[:6], **common)
+        elif o.kind == BOX:
+            world.add_geom(type=mujoco.mjtGeom.mjGEOM_BOX, size=p[3:6], pos=p[:3], quat=_quat(p[6:15].reshape(3, 3)),
+                           **common)
 
 
 def _quat(R: np.ndarray) -> np.ndarray:
@@ -182,10 +234,11 @@ class SimHistory:
 
 class Simulator:
     """The arm in MuJoCo under a joint impedance controller (module docstring), 1 step per
-    command. ``stiffness``/``damping`` (7,) default to :data:`STIFF_STIFFNESS`/:data:`STIFF_DAMPING`."""
+    command. ``stiffness``/``damping`` (7,) default to :data:`STIFF_STIFFNESS`/:data:`STIFF_DAMPING`;
+    ``scene`` (a :class:`qpik.Scene`) is drawn (visual geoms only)."""
 
     def __init__(self, robot: Robot, q0: np.ndarray, dt: float = TIMESTEP,
-                 stiffness: np.ndarray | None = None, damping: np.ndarray | None = None):
+                 stiffness: np.ndarray | None = None, damping: np.ndarray | None = None, scene=None):
         if not (np.isfinite(dt) and dt > 0):
             raise ValueError(f"dt must be a positive number of seconds, got {dt!r}")
         self.robot = robot
@@ -197,7 +250,7 @@ class Simulator:
         if np.any(q0 < lo) or np.any(q0 > hi):
             bad = [i + 1 for i in range(DOF) if not lo[i] <= q0[i] <= hi[i]]
             raise ValueError(f"q0 is outside the joint position limits on joints {bad}")
-        self.model = build_model(robot, self.dt)
+        self.model = build_model(robot, self.dt, scene)
         self.data = mujoco.MjData(self.model)
         self.data.qpos[:] = q0
         mujoco.mj_forward(self.model, self.data)

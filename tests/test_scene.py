@@ -121,3 +121,32 @@ def test_smallest_distance_with_pruning_equals_the_minimum_over_all_pairs():
     np.testing.assert_array_equal(d, all_pairs.min(axis=1))
     names = scene.pair_names(robot)
     assert pairs == [names[k] for k in all_pairs.argmin(axis=1)]
+
+
+def test_mujoco_model_carries_the_capsules_and_the_scene_as_visual_geoms():
+    import mujoco
+
+    from qpik.collision import capsules_world
+    from qpik.sim import build_model
+
+    robot = Robot.load("fr3", tool="hand")
+    scene = Scene.load(SCENES / "table.toml")
+    model = build_model(robot, scene=scene)
+    data = mujoco.MjData(model)
+    q = HOME + np.array([0.3, -0.2, 0.1, 0.2, -0.3, 0.2, 0.4])
+    data.qpos[:] = q
+    mujoco.mj_forward(model, data)
+    w0, w1, r = capsules_world(robot, q)
+    names = robot.collision.names
+    for k in range(len(names)):
+        g = model.geom(f"sc_{names[k]}_{names[:k].count(names[k])}")
+        assert g.contype[0] == 0 and g.conaffinity[0] == 0 and g.size[0] == pytest.approx(r[k])
+        axis = data.geom_xmat[g.id].reshape(3, 3)[:, 2]
+        centre = data.geom_xpos[g.id]
+        half = g.size[1]
+        ends = sorted([centre - half * axis, centre + half * axis], key=lambda p: np.linalg.norm(p - w0[k]))
+        np.testing.assert_allclose(ends[0], w0[k], atol=1e-9)
+        np.testing.assert_allclose(ends[1], w1[k], atol=1e-9)
+    box = model.geom("scene_box")
+    np.testing.assert_allclose(data.geom_xpos[box.id], scene.obstacles[1].params[:3])
+    assert model.geom("scene_table").conaffinity[0] == 0

@@ -180,7 +180,8 @@ def test_demo_commands_are_accepted_and_end_at_rest(short_demo):
 
 def test_demo_hostile_segment_is_reported_as_such(short_demo):
     statuses = short_demo.statuses
-    assert set(statuses) == {"figure-eight 1", "jump", "out of reach", "return", "figure-eight 2", "stop"}
+    assert set(statuses) == {"figure-eight 1", "jump", "out of reach", "into the base", "below the table", "return",
+                             "figure-eight 2", "stop"}
     assert "tracking" not in statuses["out of reach"]  # 1 m beyond the reach: never plainly tracking
     assert statuses["stop"].get("at_rest", 0) >= 1
     assert short_demo.command_position_error.max < short_demo.report.n_ticks  # finite, measured

@@ -223,4 +223,5 @@ def test_envelope_against_cartesian_rows_is_resolved_without_a_violation():
     Cartesian jerk limit by 28 %)."""
     from test_stream_hostile import _check_stream
 
-    _check_stream("fr3", 220783096, ["unreachable", "unreachable", "drift", "drift"], None, 2, (1, 1))
+    # its start is 0.28 m under the mounting plane (the wrist, joint 2 at its limit): run without the scene
+    _check_stream("fr3", 220783096, ["unreachable", "unreachable", "drift", "drift"], None, 2, (1, 1), with_scene=False)

@@ -108,7 +108,7 @@ def test_hostile_streams_are_always_accepted(shard):
     check()
 
 
-def _check_stream(name, seed, kinds, stop_at, n_lost, edge):
+def _check_stream(name, seed, kinds, stop_at, n_lost, edge, with_scene: bool = True):
     robot = ROBOTS[name]
     rng = np.random.default_rng(seed)
     lim = robot.safe_joint_limits
@@ -117,9 +117,10 @@ def _check_stream(name, seed, kinds, stop_at, n_lost, edge):
         joint, side = edge
         q0[joint] = robot.joint_limits.position_max[joint] - 0.005 if side > 0 else robot.joint_limits.position_min[joint] + 0.005
     q0[3] = min(q0[3], robot.q_elbow_flip - 0.1)
-    scene = Scene.default()
-    assume(robot.self_collision_distance(q0)[0] > robot.margins.self_collision)
-    assume(scene.smallest_distance(robot, q0)[0] > robot.margins.scene)
+    scene = Scene.default() if with_scene else Scene.empty()
+    if robot.self_collision_distance(q0)[0] <= robot.margins.self_collision or \
+            (with_scene and scene.smallest_distance(robot, q0)[0] <= robot.margins.scene):
+        assume(False)  # the arm cannot start inside itself or the table
     base = robot.fk(q0)
     cuts = np.sort(rng.choice(np.arange(1, TICKS), size=len(kinds) - 1, replace=False)) if len(kinds) > 1 else []
     bounds = [0, *cuts, TICKS]
