@@ -8,16 +8,16 @@ segment            time          target
 =================  ============  =======================================================
 figure-eight 1     0 – 0.35 D    first half of ``qpik.paths.figure_eight(c, width=0.2,
                                  height=0.15, duration=0.7 D, plane="yz")``
-jump               0.35 – 0.40   c moved by 0.3 m along +x, held
-out of reach       0.40 – 0.45   c moved by 1.0 m along +x (beyond the arm's reach), held
-into the base      0.45 – 0.52   c's orientation at (0, 0, 0.05): inside the arm's own base
-below the table    0.52 – 0.59   c's orientation at (0.15, 0, −0.1): under the mounting plane
-return             0.59 – 0.65   c, held (the controller comes back)
+jump               0.35 – 0.39   c moved by 0.3 m along +x, held
+out of reach       0.39 – 0.43   c moved by 1.0 m along +x (beyond the arm's reach), held
+into the base      0.43 – 0.48   c's orientation at (0, 0, 0.05): inside the arm's own base
+below the table    0.48 – 0.53   c's orientation at (0.15, 0, −0.1): under the mounting plane
+return             0.53 – 0.65   c, held (the controller comes back)
 figure-eight 2     0.65 – 1.0    second half of the figure-eight (it resumes at c)
 stop               after D       ``ik.stop()``; stepped until at rest, 3 identical commands
 =================  ============  =======================================================
 
-(D = 10 s gives a 7 s figure-eight, peak speed ≈ 0.33 m/s, and 0.6 s to come back.) The
+(D = 10 s gives a 7 s figure-eight, peak speed ≈ 0.33 m/s, and 1.2 s to come back.) The
 controller keeps self-collision and the mounting plane (``Scene.default()``): the two
 geometric targets are approached only as far as the distance rows allow; the validator
 checks both collision conditions, the simulator draws the capsules and the plane, and
@@ -178,11 +178,11 @@ def demo_segments(robot: Robot, duration: float) -> list[Segment]:
     half = 0.35 * duration
     eight = PathSampler(*figure_eight(centre, width=0.2, height=0.15, duration=2 * half, plane="yz"))
     spans = [("figure-eight 1", 0.0, 0.35, eight, True),
-             ("jump", 0.35, 0.40, _held(centre, [JUMP, 0, 0]), False),
-             ("out of reach", 0.40, 0.45, _held(centre, [OUT_OF_REACH, 0, 0]), False),
-             ("into the base", 0.45, 0.52, _at(centre, INTO_BASE), False),
-             ("below the table", 0.52, 0.59, _at(centre, BELOW_TABLE), False),
-             ("return", 0.59, 0.65, _held(centre, [0, 0, 0]), False),
+             ("jump", 0.35, 0.39, _held(centre, [JUMP, 0, 0]), False),
+             ("out of reach", 0.39, 0.43, _held(centre, [OUT_OF_REACH, 0, 0]), False),
+             ("into the base", 0.43, 0.48, _at(centre, INTO_BASE), False),
+             ("below the table", 0.48, 0.53, _at(centre, BELOW_TABLE), False),
+             ("return", 0.53, 0.65, _held(centre, [0, 0, 0]), False),
              ("figure-eight 2", 0.65, 1.0, lambda u: eight(u + half), True)]
     return [Segment(name, a * duration, b * duration, target, smooth) for name, a, b, target, smooth in spans]
 
