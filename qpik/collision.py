@@ -333,3 +333,21 @@ def capsules_world(robot, q) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     w0, w1 = np.empty((len(model.names), 3)), np.empty((len(model.names), 3))
     capsule_world(frames, model.frame, model.p0, model.p1, w0, w1)
     return w0, w1, model.radius.copy()
+
+
+def contact_message(report, sample_of_command=None) -> str:
+    """For an offline result: "" if the validator's collision conditions passed, else one line
+    naming the first command in contact, its path sample (``sample_of_command(k)``), the pair
+    and the smallest distance — a path that cannot be followed without contact is reported,
+    never returned as a success."""
+    parts = []
+    for name in ("self_collision", "scene_collision"):
+        if name not in [c.name for c in report.conditions]:
+            continue
+        c = report[name]
+        if c.passed:
+            continue
+        where = "" if sample_of_command is None else f", path sample {sample_of_command(c.first_tick)}"
+        parts.append(f"{name.replace('_', ' ')}: contact from command {c.first_tick} (t = {(c.first_tick + 1) * report.dt:.3f} s"
+                     f"{where}), {c.pair[0]}-{c.pair[1]}, smallest distance {c.distance * 1e3:.1f} mm")
+    return "; ".join(parts)

@@ -347,6 +347,11 @@ class _Problem:
                         f"near path sample {self.sample_of_knot[min(n + 1, self.K)]}); exact tracking is limited by: "
                         + "; ".join(active[:3]))
         if not report_ok:
+            from qpik.collision import contact_message
+
+            contact = contact_message(report, lambda k: self.sample_of_knot[min(int(self.block_of_tick([k])[0]) + 1,
+                                                                               self.K)])
+            msgs += [contact] if contact else []
             msgs.append(f"validator found violations: {report}")
         return OfflineResult(
             mode=self.mode, t=DT * np.arange(1, len(q) + 1), q=q, dq=dq, ddq=ddq, q_start=self.q_start,

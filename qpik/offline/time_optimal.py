@@ -562,6 +562,10 @@ def _result(robot: "Robot", path: JointPath, law: _TimingLaw, sol: dict[str, Any
                         f"at command {k} (path sample {int(path.sample_of(s_all[k:k + 1])[0])}): the joint path "
                         f"spline needs more samples")
     if not report.ok:
+        from qpik.collision import contact_message
+
+        contact = contact_message(report, lambda k: int(path.sample_of(s_all[k:k + 1])[0]))
+        messages += [contact] if contact else []
         messages.append(f"validator found violations: {report}")
     ok = bool(sol["success"] and report.ok and within)
     return OfflineResult(mode=MODE, t=DT * np.arange(1, len(q) + 1), q=q, dq=dq, ddq=ddq, q_start=q_start,
