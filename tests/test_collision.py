@@ -149,17 +149,9 @@ def _streamed_ordinary_motions(robot: Robot) -> np.ndarray:
     start = robot.fk(HOME)
     for times, poses in (figure_eight(start, duration=4.0), line(start, (0.0, 0.3, -0.2), duration=2.0),
                          line(start, (0.2, -0.2, 0.1), duration=2.0)):
-        ik = StreamingIK(robot, HOME, self_collision=False) if _has_flag() else StreamingIK(robot, HOME)
+        ik = StreamingIK(robot, HOME, self_collision=False)  # the controller as it moves without distance rows
         out += [ik.step(T).q for T in poses[::2]]
     return np.array(out)
-
-
-def _has_flag() -> bool:
-    import inspect
-
-    from qpik.stream import StreamingIK
-
-    return "self_collision" in inspect.signature(StreamingIK).parameters
 
 
 @pytest.mark.parametrize("name", ["fr3", "panda"])
