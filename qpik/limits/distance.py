@@ -257,7 +257,8 @@ def distance_rows(q, q0, v, dh, cap_frame, cap_geometry, pairs, pair_margin, kin
     intervals on Δ. The rows are made jointly feasible with them: a box corner Δ_w is picked
     (below) and a floor beyond what Δ_w delivers is lowered to 80 % of it (``out_values[:, 1]``
     = 1: clipped), so the QP with soft Cartesian rows always has a solution. ``out_pair``,
-    ``out_values[:, 0]`` (m, the distance at the current command): per written row."""
+    ``out_values[:, 0]`` / ``[:, 2]`` (m, the component at the current command / at q₀): per
+    written row."""
     dt, a_d, tau = settings[S_DT], settings[S_DECELERATION], settings[S_TAU]
     C = cap_frame.shape[0]
     cap_p0, cap_p1, cap_r, cap_half = cap_geometry[:, 0:3], cap_geometry[:, 3:6], cap_geometry[:, 6], cap_geometry[:, 7]
@@ -350,6 +351,7 @@ def distance_rows(q, q0, v, dh, cap_frame, cap_geometry, pairs, pair_margin, kin
             out_pair[written] = cand_index[k, 0]
             out_values[written, 0] = cand[k, C_CURRENT]
             out_values[written, 1] = 1.0 if clipped else 0.0
+            out_values[written, 2] = cand[k, C_PREDICTED]
             written += 1
         n_rows = written
     for r in range(n_rows, max_rows):
@@ -410,7 +412,7 @@ class DistanceRows:
         self.cand, self.cand_grad = np.empty((n, 4)), np.empty((n, 7))
         self.cand_index = np.empty((n, 2), dtype=np.int64)
         self.out_pair = np.zeros(max_rows, dtype=np.int64)
-        self.out_values = np.zeros((max_rows, 2))
+        self.out_values = np.zeros((max_rows, 3))  # distance at q, clipped, distance at q₀
         self.work = np.empty(68 + 4 * C)
         self.count = 0
 
