@@ -267,6 +267,8 @@ class StreamingIK:
         if sol.z is None:
             reasons.append(f"{self.solver.name} failed ({sol.status}); retried with {self.backup_solver.name}")
             sol = self.backup_solver.solve(self._problem)
+        if sol.z is None and self._extra_rows:
+            sol = self._solve_distance_relaxed(reasons)
         if sol.z is None:
             sol = self._solve_cartesian_relaxed(reasons)
         solve_time = time.perf_counter() - t0
@@ -298,6 +300,20 @@ class StreamingIK:
             slack = np.abs(sol.z[n:])
             reasons.append(f"solved with soft Cartesian rows (largest slack {slack.max():.3g} of one tick of the "
                            "jerk limit; the rows and the joint intervals may contradict each other)")
+            sol.z = sol.z[:n]
+        return sol
+
+    def _solve_distance_relaxed(self, reasons: list[str]):
+        """The same QP with the distance rows made soft (slack weight ``weights.cartesian_slack``):
+        when they contradict the Cartesian rows and the joint intervals, the FCI's limits win
+        and a distance may dip into its margin (the margin is there for this; contact is 0)."""
+        n = 2 * N
+        P, qv, A = self._distance_P, self._distance_q, self._distance_A
+        P[:n, :n], qv[:n], A[:, :n] = self._P, self._qv, self._A
+        sol = self._distance_solver.solve(TickProblem(P, qv, A, self._lo, self._hi))
+        if sol.z is not None:
+            reasons.append(f"distance rows softened (largest slack {np.abs(sol.z[n:]).max():.3g}; they contradicted "
+                           "the Cartesian rows and the joint intervals)")
             sol.z = sol.z[:n]
         return sol
 
@@ -386,6 +402,14 @@ class StreamingIK:
         self._relaxed_A = np.zeros((m, 2 * N + 6))
         self._relaxed_A[N:N + 6, 2 * N:] = np.eye(6)
         self._relaxed_solver = make_solver("daqp", 2 * N + 6, m, N)
+        R = self._extra_rows  # the fallback QP with soft distance rows: variables [x, t, s], s on the distance rows
+        if R:
+            self._distance_P = np.zeros((2 * N + R, 2 * N + R))
+            self._distance_P[2 * N:, 2 * N:] = np.eye(R) * self.weights.cartesian_slack
+            self._distance_q = np.zeros(2 * N + R)
+            self._distance_A = np.zeros((m, 2 * N + R))
+            self._distance_A[N + 6 + N:, 2 * N:] = np.eye(R)
+            self._distance_solver = make_solver("daqp", 2 * N + R, m, N)
         self._q0, self._v0 = np.zeros(N), np.zeros(N)
         self._lower, self._upper = np.zeros(N), np.zeros(N)
         self._restricted = np.zeros(N, dtype=np.bool_)
