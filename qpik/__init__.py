@@ -11,8 +11,8 @@ from qpik.robot import Robot  # noqa: E402
 from qpik.scene import Scene  # noqa: E402
 from qpik.stream import Command, Status, StreamingIK  # noqa: E402
 
-__all__ = ["Robot", "Scene", "StreamingIK", "Command", "Status", "check_trajectory", "Report", "optimize_path", "OfflineResult",
-           "validate_pose", "InvalidTarget", "ConfigError", "QpikError", "TrajectoryFileError"]
+__all__ = ["Robot", "Scene", "StreamingIK", "Command", "Status", "check_trajectory", "Report", "optimize_path",
+           "OfflineResult", "validate_pose", "InvalidTarget", "ConfigError", "QpikError", "TrajectoryFileError", "view"]
 __version__ = "0.1.0"
 
 
@@ -21,4 +21,8 @@ def __getattr__(name: str):
         import qpik.offline
 
         return getattr(qpik.offline, name)
+    if name == "view":  # the browser view (qpik.viewer), imported when used
+        from qpik.viewer import view
+
+        return view
     raise AttributeError(f"module 'qpik' has no attribute {name!r}")
