@@ -361,7 +361,7 @@ def write_outputs(result: DemoResult, out: Path) -> list[Path]:
             plot_position_velocity(robot, q_start, commands, out / "position_velocity.png", dt=dt),
             plot_cartesian(result, out / "cartesian.png"),
             plot_distances(robot, commands, out / "distances.png", dt=dt, scene=Scene.default()),
-            view(robot, commands, q_start, dt=dt, report=result.report, statuses=result.status_of_tick,
+            view(robot, commands, q_start, dt=dt, report=result.report, statuses=result.status_of_tick, scene=Scene.default(),
                  targets=result.target_positions, target_times=dt * np.arange(1, len(commands) + 1),
                  segments=[(s.name, s.start, s.end) for s in result.segments if not s.smooth],
                  title=f"qpik demo: {robot.name}").save(out / "view.html")]
