@@ -26,6 +26,7 @@ After ``stop()`` the joints brake to rest and then repeat the same command (``at
 from __future__ import annotations
 
 import math
+import threading
 import time
 from dataclasses import dataclass, field
 from enum import Enum
@@ -33,12 +34,14 @@ from enum import Enum
 import numpy as np
 
 from qpik import tick_kernel as tk
-from qpik.geometry import pose_problem
+from qpik.geometry import pose_problem, validate_pose
+from qpik.limits.cartesian import CARTESIAN_ROWS as C
 from qpik.limits.cartesian import CartesianHistory, CartesianRows
 from qpik.limits.joint import ELBOW_JOINT, ENVELOPE_GRID, JointMotionBounds, JointState
 from qpik.qp import INFINITY, TickProblem, make_solver
 from qpik.reference import CartesianReference, ReferenceLimits
 from qpik.robot import Robot
+from qpik.target_stream import SampleResult, StreamStatus, TargetStream
 
 N = 7
 TORQUE_SLACK_REPORTED = 1e-3  # torque-row slack (in units of the per-tick rate limit) worth reporting
@@ -46,6 +49,7 @@ RESEED_MEMORY_TICKS = 100  # an arm that fell behind the reference this recently
 ELBOW_REQUEST_WEIGHT = 100.0  # joint 3's posture weight relative to the others under an elbow request
 EXPLAINED = tk.INCONSISTENT | tk.RESTRICTED | tk.CARTESIAN_CONTRADICT  # status bits that add a reason
 NEW_TARGET_DISTANCE = 1e-3  # a target differing from the last by more (any entry) restarts the progress count
+RESERVE = 0.9  # the fallback's stopping envelope brakes at this share of the acceleration and jerk limits
 
 
 class Status(str, Enum):
@@ -79,6 +83,7 @@ class Command:
     tick: int
     qp_iterations: int = 0
     restricted_joints: tuple[int, ...] = field(default=())
+    stream: str = ""  # stamped targets only: the TargetStream's status (waiting/following/late/stale)
 
 
 @dataclass
@@ -150,17 +155,27 @@ class StreamingIK:
         self.enforce_torque = enforce_torque
         self._frame_id = self.kin.frame_id(self.frame)
         self.bounds = JointMotionBounds(robot, q_start, dt, elbow_flip_margin=elbow_flip_margin)
+        # the same intervals with the envelope's brake at RESERVE of the limits: used only when the
+        # envelope and the Cartesian rows contradict (see _solve_and_apply)
+        self.reserve_bounds = JointMotionBounds(robot, q_start, dt, elbow_flip_margin=elbow_flip_margin,
+                                                envelope_deceleration_fraction=RESERVE,
+                                                envelope_jerk_fraction=RESERVE)
         self.scale = self.bounds.jerk * dt**3  # rad per unit of x
-        self._distance = _distance_rows(robot, scene, self_collision, dt, N + 6 + N)
+        self._distance = _distance_rows(robot, scene, self_collision, dt, N + C + N)
         self._extra_rows = 0 if self._distance is None else self._distance.max_rows
-        self.solver = make_solver(solver, 2 * N, N + 6 + N + self._extra_rows, N)
-        self.backup_solver = make_solver("osqp" if solver == "daqp" else "daqp", 2 * N, N + 6 + N + self._extra_rows, N)
+        self.solver = make_solver(solver, 2 * N, N + C + N + self._extra_rows, N)
+        self.backup_solver = make_solver("osqp" if solver == "daqp" else "daqp", 2 * N, N + C + N + self._extra_rows, N)
         self.state = JointState(q_start.copy(), np.zeros(N), np.zeros(N))
         pose = self.kin.fk(q_start, self.frame)
         self.history = CartesianHistory(pose)
         self.torque_prev = np.zeros(N)
         self.reference = CartesianReference(pose, reference_limits or ReferenceLimits.for_robot(robot), dt)
         self._target = pose.copy()  # the last valid target (a copy: callers may reuse their array)
+        lim = self.reference.limits  # stamped targets (qpik.target_stream): stops within half the reference's bounds
+        self.stream = TargetStream(0.5 * lim.acceleration, 0.5 * lim.jerk)
+        self._set_target: tuple[np.ndarray, float | None] | None = None  # from set_target(), under _target_lock
+        self._target_lock = threading.Lock()
+        self._time = 0.0  # the controller's clock (s): the time of the last command
         self._stopping = False
         self._tick = 0
         self._best_error = np.inf  # closest approach to the current target (m, 0.1 m/rad)
@@ -183,6 +198,11 @@ class StreamingIK:
     def q(self) -> np.ndarray:
         return self.state.q.copy()
 
+    @property
+    def time(self) -> float:
+        """The controller's clock (s): the sum of the periods of the ``step`` calls so far."""
+        return self._time
+
     def stop(self) -> None:
         """Brake to rest within every limit on the following ``step`` calls."""
         self._stopping = True
@@ -197,8 +217,23 @@ class StreamingIK:
         """Null-space posture target (7, rad); a view: writing it changes the target."""
         return self._joint[tk.J_POSTURE]
 
-    def step(self, target=None, elbow=None, *, q_d=None, dq_d=None, ddq_d=None, period: float | None = None) -> Command:
+    def set_target(self, pose, stamp: float | None = None) -> None:
+        """Thread-safe: the target that ``step()`` called without one uses (4×4 pose, base frame;
+        ``stamp`` as in :meth:`step`). Raises :class:`qpik.InvalidTarget` for a bad pose."""
+        pose = validate_pose(pose).copy()
+        stamp = None if stamp is None else float(stamp)
+        with self._target_lock:
+            self._set_target = (pose, stamp)
+
+    def step(self, target=None, elbow=None, *, q_d=None, dq_d=None, ddq_d=None, period: float | None = None,
+             stamp: float | None = None) -> Command:
         """The next command for ``target`` (4×4 pose in the base frame). Never raises.
+
+        ``target`` None (and no stamp) uses the latest :meth:`set_target` pose, if any. With a
+        ``stamp`` (s, the caller's clock: when the pose was produced) the target is a sample of
+        a stream and the controller follows its smooth interpolation, one sample period late
+        (:mod:`qpik.target_stream`); ``Command.stream`` and the reason say when it is late or
+        stale.
 
         ``elbow``: optional libfranka-style ``(q3, flip)``: q3 becomes joint 3's posture
         target; flip must be the side the motion started on (±1). ``q_d, dq_d, ddq_d``: the
@@ -207,6 +242,13 @@ class StreamingIK:
         continues from what the robot reports."""
         t_start = time.perf_counter()
         reasons: list[str] = []
+        self._time += self.dt if period is None else period
+        if target is None and stamp is None and self._set_target is not None:
+            with self._target_lock:
+                target, stamp = self._set_target
+        stream = ""
+        if stamp is not None:
+            target, stream = self._stream_target(target, stamp, reasons)
         if q_d is not None:
             self._sync_to_robot(q_d, dq_d, ddq_d, period, reasons)
         target_ok = True
@@ -233,7 +275,25 @@ class StreamingIK:
         s = self.state
         restricted = tuple(int(j) + 1 for j in np.flatnonzero(self._restricted)) if flags & tk.RESTRICTED else ()
         return Command(s.q.copy(), s.v.copy(), s.a.copy(), status, "; ".join(reasons), pos_err, rot_err,
-                       solve_time, time.perf_counter() - t_start, self._tick, iterations, restricted)
+                       solve_time, time.perf_counter() - t_start, self._tick, iterations, restricted, stream)
+
+    def _stream_target(self, sample, stamp, reasons: list[str]):
+        """Feed a stamped sample to ``self.stream``; returns (the pose to aim at now, the stream
+        status). A rejected sample is dropped and the interpolation goes on; before the first
+        good one there is none, and the sample is passed on so that the status says
+        ``invalid_target``."""
+        result = self.stream.push(sample, stamp, self._time)
+        target = self.stream.target(self._time)
+        if target is None:
+            return sample, self.stream.status(self._time).value
+        if result == SampleResult.REJECTED:
+            reasons.append("stamped sample rejected (invalid pose or stamp); dropped")
+        elif result in (SampleResult.OUT_OF_ORDER, SampleResult.CONFLICT):
+            reasons.append(f"stamped sample dropped ({result.value}: stamp {float(stamp):.6f} s)")
+        status = self.stream.status(self._time)
+        if status != StreamStatus.FOLLOWING:
+            reasons.append(self.stream.reason(self._time))
+        return target, status.value
 
     # ------------------------------------------------------------------ one tick
     def _prepare(self, mode: int, reasons: list[str]) -> int:
@@ -263,30 +323,43 @@ class StreamingIK:
 
     def _solve_and_apply(self, reasons: list[str]) -> tuple[bool, float, int]:
         """Solve (backup solver if the first fails), then apply the solution clipped to the
-        exact joint intervals (solver tolerance never decides safety). If both fail — the
-        stopping envelope and the Cartesian rows contradict each other — the QP is solved
-        with soft Cartesian rows (slack s on each, weight ``weights.cartesian_slack`` ‖s‖²):
-        the joint intervals, envelope included, stay hard and are never empty, so this keeps
-        every joint limit and the stop after it, at the price of the smallest Cartesian
-        excess the joints allow (counted by benchmarks/fuzz.py; NOT a guarantee). Only if that
-        fails too, one tick of the joints' brake (clipped likewise) is applied. Returns
-        (solved, solve time (s), iterations)."""
+        exact joint intervals (solver tolerance never decides safety).
+
+        If both fail, the stopping envelope and the Cartesian rows contradict each other: the
+        envelope assumes a gentle brake (half the acceleration, a fifth of the jerk limit) so
+        that a braking joint leaves room for the Cartesian rows, and here that room is not
+        enough. The QP is then solved with the envelope's brake at RESERVE (90 %) of the
+        limits — wider intervals that still guarantee a stop within every joint limit — and
+        every Cartesian row hard. Only if that is infeasible too, the Cartesian rows are made
+        soft (slack weight ``weights.cartesian_slack``) inside those intervals: the smallest
+        Cartesian excess the joints allow, counted by benchmarks/fuzz.py (NOT a guarantee);
+        and if even that fails, one tick of the joints' brake. Returns (solved, solve time
+        (s), iterations)."""
         t0 = time.perf_counter()
         sol = self.solver.solve(self._problem)
         if sol.z is None:
             reasons.append(f"{self.solver.name} failed ({sol.status}); retried with {self.backup_solver.name}")
             sol = self.backup_solver.solve(self._problem)
+        lower, upper = self._lower, self._upper
         if sol.z is None and self._extra_rows:
             sol = self._solve_distance_relaxed(reasons)
         if sol.z is None:
-            sol = self._solve_cartesian_relaxed(reasons)
+            lower, upper, _, _ = self.reserve_bounds.box(self.state)
+            scale = self._joint[tk.J_SCALE]
+            self._lo[:N], self._hi[:N] = lower / scale, upper / scale
+            sol = self._reserve_solver.solve(self._problem)
+            if sol.z is not None:
+                reasons.append(f"stopping envelope and Cartesian rows contradict; the envelope brakes at "
+                               f"{RESERVE:.0%} of the limits this tick")
+            else:
+                sol = self._solve_cartesian_relaxed(reasons)
         solve_time = time.perf_counter() - t0
         solved = sol.z is not None
         if not solved:
             reasons.append(f"QP failed ({sol.status}); braking joint by joint")
         s = self.state
-        relaxed = tk.finish_tick(sol.z if solved else self._no_solution, solved, s.q, s.v, s.a, self._lower,
-                                 self._upper, self._joint, self._tuning, self.enforce_torque, self._relaxed)
+        relaxed = tk.finish_tick(sol.z if solved else self._no_solution, solved, s.q, s.v, s.a, lower,
+                                 upper, self._joint, self._tuning, self.enforce_torque, self._relaxed)
         if solved and self._distance is not None and self._distance.count:
             held = self._distance.active(self._A, self._lo, sol.z)
             if held:
@@ -301,14 +374,14 @@ class StreamingIK:
         weight ``weights.cartesian_slack`` ‖s‖². Only the joint intervals stay hard, and they
         are never empty, so this is feasible whenever the stopping envelope and the Cartesian
         rows contradict each other (e.g. a joint braking at its position limit)."""
-        n, m = 2 * N, N + 6 + N + self._extra_rows
+        n, m = 2 * N, N + C + N + self._extra_rows
         P, qv, A = self._relaxed_P, self._relaxed_q, self._relaxed_A
         P[:n, :n], qv[:n], A[:, :n] = self._P, self._qv, self._A
         sol = self._relaxed_solver.solve(TickProblem(P, qv, A, self._lo, self._hi))
         if sol.z is not None:
             slack = np.abs(sol.z[n:])
             reasons.append(f"solved with soft Cartesian rows (largest slack {slack.max():.3g} of one tick of the "
-                           "jerk limit; the rows and the joint intervals may contradict each other)")
+                           "jerk limit; the rows and the joint intervals contradict each other)")
             sol.z = sol.z[:n]
         return sol
 
@@ -398,30 +471,31 @@ class StreamingIK:
 
     def _allocate_problem(self) -> None:
         """The QP arrays and tick buffers, reused every tick; the constant blocks are filled once."""
-        m = N + 6 + N + self._extra_rows
+        m = N + C + N + self._extra_rows
         self._P = np.zeros((2 * N, 2 * N))
         self._P[N:, N:] = np.eye(N) * self.weights.torque_slack / 1e2
         self._qv = np.zeros(2 * N)
         self._A = np.zeros((m, 2 * N))
         self._A[:N, :N] = np.eye(N)
-        self._A[N + 6:N + 6 + N, N:] = -np.eye(N) if self.enforce_torque else np.eye(N)
+        self._A[N + C:N + C + N, N:] = -np.eye(N) if self.enforce_torque else np.eye(N)
         self._lo = np.full(m, -INFINITY)
         self._hi = np.full(m, INFINITY)
         self._problem = TickProblem(self._P, self._qv, self._A, self._lo, self._hi)
-        # the fallback QP with soft Cartesian rows: variables [x, t, s], s on rows N…N+5
-        self._relaxed_P = np.zeros((2 * N + 6, 2 * N + 6))
-        self._relaxed_P[2 * N:, 2 * N:] = np.eye(6) * self.weights.cartesian_slack
-        self._relaxed_q = np.zeros(2 * N + 6)
-        self._relaxed_A = np.zeros((m, 2 * N + 6))
-        self._relaxed_A[N:N + 6, 2 * N:] = np.eye(6)
-        self._relaxed_solver = make_solver("daqp", 2 * N + 6, m, N)
+        # the fallback QP with soft Cartesian rows: variables [x, t, s], s on rows N…N+C−1
+        self._relaxed_P = np.zeros((2 * N + C, 2 * N + C))
+        self._relaxed_P[2 * N:, 2 * N:] = np.eye(C) * self.weights.cartesian_slack
+        self._relaxed_q = np.zeros(2 * N + C)
+        self._relaxed_A = np.zeros((m, 2 * N + C))
+        self._relaxed_A[N:N + C, 2 * N:] = np.eye(C)
+        self._relaxed_solver = make_solver("daqp", 2 * N + C, m, N)
+        self._reserve_solver = make_solver("daqp", 2 * N, m, N)
         R = self._extra_rows  # the fallback QP with soft distance rows: variables [x, t, s], s on the distance rows
         if R:
             self._distance_P = np.zeros((2 * N + R, 2 * N + R))
             self._distance_P[2 * N:, 2 * N:] = np.eye(R) * self.weights.cartesian_slack
             self._distance_q = np.zeros(2 * N + R)
             self._distance_A = np.zeros((m, 2 * N + R))
-            self._distance_A[N + 6 + N:, 2 * N:] = np.eye(R)
+            self._distance_A[N + C + N:, 2 * N:] = np.eye(R)
             self._distance_solver = make_solver("daqp", 2 * N + R, m, N)
         self._q0, self._v0 = np.zeros(N), np.zeros(N)
         self._lower, self._upper = np.zeros(N), np.zeros(N)

@@ -125,20 +125,27 @@ def test_solver_is_built_once_and_reused(fr3):
 def test_too_fast_timing_stays_compliant_and_names_the_limit(fr3):
     t, poses = paths.line(paths.home_pose(fr3), displacement=(0.0, 0.3, 0.0), duration=0.3)
     q0 = paths.home_configuration(fr3)
-    res = optimize_path(fr3, poses[::5], q0, times=t[::5], verbose=False)
+    res = optimize_path(fr3, poses[::5], q0, times=t[::5], suggest=True, verbose=False)
     assert check_trajectory(fr3, res.q, q0).ok
     assert res.max_position_deviation > 1e-4 and not res.ok
     assert res.active_limits and "limited by" in res.message
     assert any(word in res.active_limits[0] for word in ("acceleration", "jerk", "velocity"))
+    # a uniformly slowed timing that was verified to be followed within the tolerance is suggested
+    suggested = res.suggested_times
+    assert suggested is not None and suggested[-1] > t[-1] and "suggested_times" in res.message
+    ratio = (suggested[1:] - suggested[0]) / (t[::5][1:] - t[0])
+    assert np.allclose(ratio, ratio[0])
+    again = optimize_path(fr3, poses[::5], q0, times=suggested, suggest=False, verbose=False)
+    assert again.ok and check_trajectory(fr3, again.q, q0).ok
 
 
 def test_figure_eight_at_a_quarter_of_its_duration_stays_compliant(fr3):
     # 2 s: the Cartesian rotation acceleration between knots needs re-solves beyond max_refinements
     t, poses = paths.figure_eight(paths.home_pose(fr3), duration=2.0)
     q0 = paths.home_configuration(fr3)
-    res = optimize_path(fr3, poses, q0, times=t, verbose=False)
+    res = optimize_path(fr3, poses, q0, times=t, suggest=False, verbose=False)
     assert check_trajectory(fr3, res.q, q0).ok and res.report.ok
-    assert not res.excess and not res.ok
+    assert not res.excess and not res.ok and res.suggested_times is None
     assert res.max_position_deviation > 1e-3 and "exact tracking is limited by: joint acceleration" in res.message
 
 
@@ -195,5 +202,22 @@ def test_cli_optimize_writes_an_accepted_trajectory(fr3, tmp_path, capsys):
     text = capsys.readouterr().out
     assert code == 0, text
     assert "validator: ok" in text and "deviation" in text
+    traj = load_joint_trajectory(out)
+    assert check_trajectory(fr3, traj.commands, traj.q_start).ok
+
+
+def test_cli_optimize_suggests_a_timing_it_can_follow(fr3, tmp_path, capsys):
+    from qpik.cli import main
+    from qpik.io import load_cartesian_path, load_joint_trajectory, save_cartesian_path
+
+    t, poses = paths.line(paths.home_pose(fr3), displacement=(0.0, 0.3, 0.0), duration=0.3)
+    src = save_cartesian_path(tmp_path / "fast.csv", t[::5], poses[::5])
+    suggested = tmp_path / "suggested.csv"
+    out = tmp_path / "traj.csv"
+    assert main(["optimize", str(src), "--out", str(out), "--quiet", "--suggest", str(suggested)]) == 1
+    assert "suggested timing" in capsys.readouterr().out and suggested.exists()
+    t_new, poses_new = load_cartesian_path(suggested)
+    assert t_new[-1] > t[-1] and np.allclose(poses_new[:, :3, 3], poses[::5][:, :3, 3], atol=1e-9)
+    assert main(["optimize", str(suggested), "--out", str(out), "--quiet"]) == 0
     traj = load_joint_trajectory(out)
     assert check_trajectory(fr3, traj.commands, traj.q_start).ok
