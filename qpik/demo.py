@@ -8,14 +8,20 @@ segment            time          target
 =================  ============  =======================================================
 figure-eight 1     0 – 0.35 D    first half of ``qpik.paths.figure_eight(c, width=0.2,
                                  height=0.15, duration=0.7 D, plane="yz")``
-jump               0.35 – 0.42   c moved by 0.3 m along +x, held
-out of reach       0.42 – 0.49   c moved by 1.0 m along +x (beyond the arm's reach), held
-return             0.49 – 0.65   c, held (the controller comes back)
+jump               0.35 – 0.39   c moved by 0.3 m along +x, held
+out of reach       0.39 – 0.43   c moved by 1.0 m along +x (beyond the arm's reach), held
+into the base      0.43 – 0.48   c's orientation at (0, 0, 0.05): inside the arm's own base
+below the table    0.48 – 0.53   c's orientation at (0.15, 0, −0.1): under the mounting plane
+return             0.53 – 0.65   c, held (the controller comes back)
 figure-eight 2     0.65 – 1.0    second half of the figure-eight (it resumes at c)
 stop               after D       ``ik.stop()``; stepped until at rest, 3 identical commands
 =================  ============  =======================================================
 
-(D = 10 s gives a 7 s figure-eight, peak speed ≈ 0.33 m/s, and 1.6 s to come back.)
+(D = 10 s gives a 7 s figure-eight, peak speed ≈ 0.33 m/s, and 1.2 s to come back.) The
+controller keeps self-collision and the mounting plane (``Scene.default()``): the two
+geometric targets are approached only as far as the distance rows allow; the validator
+checks both collision conditions, the simulator draws the capsules and the plane, and
+``distances.png`` plots the smallest distances over time.
 
 With ``targets`` (a Cartesian CSV, :func:`qpik.io.load_cartesian_path`) the file's path is
 streamed instead (one segment; D defaults to the file's last time), sampled by
@@ -46,6 +52,9 @@ from qpik.robot import Robot
 #: hostile segment: the size of the target jump (m, +x) and of the out-of-reach offset (m, +x)
 JUMP = 0.3
 OUT_OF_REACH = 1.0
+#: hostile targets the distance rows must refuse (m, base frame): inside the base, under the mounting plane
+INTO_BASE = (0.0, 0.0, 0.05)
+BELOW_TABLE = (0.15, 0.0, -0.1)
 #: longest time (s) the demo waits for the controller to come to rest after stop()
 MAX_STOP_TIME = 5.0
 
@@ -170,9 +179,11 @@ def demo_segments(robot: Robot, duration: float) -> list[Segment]:
     half = 0.35 * duration
     eight = PathSampler(*figure_eight(centre, width=0.2, height=0.15, duration=2 * half, plane="yz"))
     spans = [("figure-eight 1", 0.0, 0.35, eight, True),
-             ("jump", 0.35, 0.42, _held(centre, [JUMP, 0, 0]), False),
-             ("out of reach", 0.42, 0.49, _held(centre, [OUT_OF_REACH, 0, 0]), False),
-             ("return", 0.49, 0.65, _held(centre, [0, 0, 0]), False),
+             ("jump", 0.35, 0.39, _held(centre, [JUMP, 0, 0]), False),
+             ("out of reach", 0.39, 0.43, _held(centre, [OUT_OF_REACH, 0, 0]), False),
+             ("into the base", 0.43, 0.48, _at(centre, INTO_BASE), False),
+             ("below the table", 0.48, 0.53, _at(centre, BELOW_TABLE), False),
+             ("return", 0.53, 0.65, _held(centre, [0, 0, 0]), False),
              ("figure-eight 2", 0.65, 1.0, lambda u: eight(u + half), True)]
     return [Segment(name, a * duration, b * duration, target, smooth) for name, a, b, target, smooth in spans]
 
@@ -184,6 +195,13 @@ def file_segments(path: str | Path, duration: float | None) -> tuple[list[Segmen
     sampler = PathSampler(*load_cartesian_path(path))
     total = sampler.end if duration is None else duration
     return [Segment(Path(path).name, 0.0, total, sampler, True)], total
+
+
+def _at(pose: np.ndarray, position: tuple[float, float, float]) -> Callable[[float], np.ndarray]:
+    """A constant target: ``pose``'s orientation at ``position`` (m, base frame)."""
+    target = pose.copy()
+    target[:3, 3] = position
+    return lambda _t: target
 
 
 def _held(pose: np.ndarray, offset: list[float]) -> Callable[[float], np.ndarray]:
@@ -202,6 +220,7 @@ def run_demo(robot_name: str = "fr3", duration: float | None = 10.0, *, tool: st
     ``solver`` None keeps StreamingIK's default QP solver."""
     from qpik.check import check_trajectory
     from qpik.paths import home_configuration
+    from qpik.scene import Scene
     from qpik.sim import Simulator, ViewerUnavailable
     from qpik.stream import Status, StreamingIK
 
@@ -214,8 +233,9 @@ def run_demo(robot_name: str = "fr3", duration: float | None = 10.0, *, tool: st
     if not (np.isfinite(duration) and duration >= 10 * dt):
         raise ValueError(f"duration must be at least {10 * dt:g} s, got {duration!r}")
     q_start = home_configuration(robot)
-    ik = StreamingIK(robot, q_start, dt=dt, **({} if solver is None else {"solver": solver}))
-    sim = Simulator(robot, q_start, dt=dt)
+    scene = Scene.default()  # the mounting plane; self-collision rows are on by default
+    ik = StreamingIK(robot, q_start, dt=dt, scene=scene, **({} if solver is None else {"solver": solver}))
+    sim = Simulator(robot, q_start, dt=dt, scene=scene)
     if viewer:
         try:
             sim.open_viewer()
@@ -250,7 +270,7 @@ def run_demo(robot_name: str = "fr3", duration: float | None = 10.0, *, tool: st
     sim.close_viewer()
 
     commands, measured = np.array(log.q), sim.history().q
-    report = check_trajectory(robot, commands, q_start, dt=dt)
+    report = check_trajectory(robot, commands, q_start, dt=dt, scene=scene)
     seg_of_tick = np.array(log.segment)
     names = [s.name for s in segments] + ["stop"]
     statuses = {name: dict(Counter(s for s, k in zip(log.status, seg_of_tick) if k == i))
@@ -330,7 +350,8 @@ def write_outputs(result: DemoResult, out: Path) -> list[Path]:
     command trajectory (``commands.csv``, :func:`qpik.io.save_joint_trajectory`) and the
     browser view (``view.html``, :func:`qpik.viewer.view`, hostile segments marked) in ``out``."""
     from qpik.io import save_joint_trajectory
-    from qpik.plot import plot_joint_signals, plot_position_velocity
+    from qpik.plot import plot_distances, plot_joint_signals, plot_position_velocity
+    from qpik.scene import Scene
     from qpik.viewer import view
 
     out.mkdir(parents=True, exist_ok=True)
@@ -339,7 +360,8 @@ def write_outputs(result: DemoResult, out: Path) -> list[Path]:
             plot_joint_signals(robot, q_start, commands, out / "joints.png", dt=dt),
             plot_position_velocity(robot, q_start, commands, out / "position_velocity.png", dt=dt),
             plot_cartesian(result, out / "cartesian.png"),
-            view(robot, commands, q_start, dt=dt, report=result.report, statuses=result.status_of_tick,
+            plot_distances(robot, commands, out / "distances.png", dt=dt, scene=Scene.default()),
+            view(robot, commands, q_start, dt=dt, report=result.report, statuses=result.status_of_tick, scene=Scene.default(),
                  targets=result.target_positions, target_times=dt * np.arange(1, len(commands) + 1),
                  segments=[(s.name, s.start, s.end) for s in result.segments if not s.smooth],
                  title=f"qpik demo: {robot.name}").save(out / "view.html")]

@@ -220,18 +220,20 @@ def claim_violations(robot, commands, q_start, run=None, elbow_flip_margin: floa
 
 
 def assert_stream_ok(robot, run, q_start=None, commands=None, at_rest: bool = True,
-                     elbow_flip_margin: float = 0.05) -> None:
+                     elbow_flip_margin: float = 0.05, scene=None) -> None:
     """The check every streaming test makes: the robot accepts the commands the robot saw
     (validator, SPEC limits) AND StreamingIK kept the limits it claims (:func:`claim_violations`);
     with ``at_rest`` the motion ends at rest with three identical commands. ``run``: a
     qpik.playback.Playback (or ``commands`` and ``q_start`` given explicitly, ``run`` may then
-    hold the step() outputs for the exemptions, or be None)."""
+    hold the step() outputs for the exemptions, or be None). ``scene``: also judge the
+    distances to it (qpik.Scene; self-collision is always judged)."""
     from qpik.check import check_trajectory
 
     commands = np.asarray(run.commands if commands is None else commands, dtype=float)
     q_start = np.asarray(run.q_start if q_start is None else q_start, dtype=float)
-    report = check_trajectory(robot, commands, q_start)
-    ok = report.ok if at_rest else all(c.passed for c in report.conditions if c.kind in ("necessary", "start"))
+    report = check_trajectory(robot, commands, q_start, scene=scene)
+    ok = report.ok if at_rest else all(c.passed for c in report.conditions
+                                       if c.kind in ("necessary", "start", "scene"))
     assert ok, report.table()
     problems = claim_violations(robot, commands, q_start, run, elbow_flip_margin)
     assert not problems, "StreamingIK broke its own (safe) limits:\n" + "\n".join(problems)

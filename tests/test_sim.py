@@ -182,7 +182,8 @@ def test_demo_commands_are_accepted_and_end_at_rest(short_demo):
 
 def test_demo_hostile_segment_is_reported_as_such(short_demo):
     statuses = short_demo.statuses
-    assert set(statuses) == {"figure-eight 1", "jump", "out of reach", "return", "figure-eight 2", "stop"}
+    assert set(statuses) == {"figure-eight 1", "jump", "out of reach", "into the base", "below the table", "return",
+                             "figure-eight 2", "stop"}
     assert "tracking" not in statuses["out of reach"]  # 1 m beyond the reach: never plainly tracking
     assert statuses["stop"].get("at_rest", 0) >= 1
     # the reported tracking errors are fk(command) and fk(simulated arm) against the target of

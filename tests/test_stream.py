@@ -202,7 +202,7 @@ def test_fallback_tiers_alone_give_accepted_commands(fr3, monkeypatch, tier):
 
     q0 = home_configuration(fr3)
     _, poses = circle(home_pose(fr3), radius=0.05, period=2.0, duration=3.0, ramp=1.0)
-    ik = StreamingIK(fr3, q0)
+    ik = StreamingIK(fr3, q0, self_collision=False)  # no distance rows: their soft QP would come first
     failing = lambda prob: TickSolution(None, "forced failure", 0)  # noqa: E731
     monkeypatch.setattr(ik.solver, "solve", failing)
     monkeypatch.setattr(ik.backup_solver, "solve", failing)
@@ -231,7 +231,8 @@ def test_envelope_against_cartesian_rows_is_resolved_without_a_violation():
     Cartesian jerk limit there)."""
     from test_stream_hostile import _check_stream
 
-    _check_stream("fr3", 220783096, ["unreachable", "unreachable", "drift", "drift"], None, 2, (1, 1))
+    # its start is 0.28 m under the mounting plane (the wrist, joint 2 at its limit): run without the scene
+    _check_stream("fr3", 220783096, ["unreachable", "unreachable", "drift", "drift"], None, 2, (1, 1), with_scene=False)
 
 
 @pytest.mark.parametrize("name", ["fr3", "panda"])

@@ -4,8 +4,11 @@ Each example is a 2 000-tick stream built from segments — holds, jumps of up t
 out of reach, the singular stretched pose, 180° orientation flips, noisy teleoperation,
 smooth drifts, invalid targets (NaN, wrong shape, non-orthonormal) — with a stop() at a
 random moment and lost packets (2 ms periods), from a random start configuration (sometimes
-with one joint 5 mrad inside a spec limit, within the safety margin). The validator must
-find zero necessary-condition violations in the 1 kHz command sequence the robot saw,
+with one joint 5 mrad inside a spec limit, within the safety margin; start configurations in
+contact with the arm itself or the mounting plane are discarded: the robot cannot be there).
+The controller keeps self-collision and the default scene (the mounting plane). The
+validator, with that scene, must find zero violations of any necessary, collision or start
+condition in the 1 kHz command sequence the robot saw,
 StreamingIK must keep its own (safe) limits (conftest.assert_stream_ok), and the motion must
 end at rest after stop().
 
@@ -26,16 +29,18 @@ import os
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, seed, settings
+from hypothesis import HealthCheck, assume, given, seed, settings
 from hypothesis import strategies as st
 
 from conftest import assert_stream_ok, hypothesis_seed
 from qpik.paths import home_configuration
 from qpik.playback import playback
 from qpik.robot import Robot
+from qpik.scene import Scene
 from qpik.stream import StreamingIK
 
 TICKS = 2000
+SCENE = Scene.default()
 ROBOTS = {name: Robot.load(name) for name in ("fr3", "panda")}
 
 SEGMENTS = ["hold", "jump", "unreachable", "singular", "flip", "teleop", "drift", "invalid"]
@@ -209,30 +214,37 @@ def _check_fresh_stream(name, offsets, edge, parts, stop_at, lost, replay=""):
     for kind, length, params in parts:
         targets += _fresh_segment(kind, length, params, base)
     targets = (targets + [targets[-1]] * TICKS)[:TICKS]  # 2000 ticks: cut, or the last target held
-    run = playback(StreamingIK(robot, q0), targets, stop_at=stop_at, lost=lost)
+    run = playback(StreamingIK(robot, q0, scene=SCENE), targets, stop_at=stop_at, lost=lost)
     try:
-        assert_stream_ok(robot, run, q0)
+        assert_stream_ok(robot, run, q0, scene=SCENE)
     except AssertionError as exc:
         raise AssertionError(f"{name} {[p[:2] for p in parts]} stop_at={stop_at} lost={len(lost)} edge={edge} "
                              f"(replay: {replay})\n{exc}") from None
 
 
-def _start(robot: Robot, offsets: np.ndarray, edge) -> np.ndarray:
+def _start(robot: Robot, offsets: np.ndarray, edge, scene: Scene = SCENE) -> np.ndarray:
     """home + offsets inside the safe limits (5 cm), optionally one joint 5 mrad inside a spec
-    limit (inside the safety margin), joint 4 at least 0.1 rad below q_elbow_flip."""
+    limit (inside the safety margin), joint 4 at least 0.1 rad below q_elbow_flip; a start in
+    contact with the arm itself or ``scene`` is discarded (hypothesis ``assume``)."""
     lim = robot.safe_joint_limits
     q0 = np.clip(home_configuration(robot) + offsets, lim.position_min + 0.05, lim.position_max - 0.05)
     if edge is not None:
         joint, side = edge
         q0[joint] = robot.joint_limits.position_max[joint] - 0.005 if side > 0 else robot.joint_limits.position_min[joint] + 0.005
     q0[3] = min(q0[3], robot.q_elbow_flip - 0.1)
+    if robot.self_collision_distance(q0)[0] <= robot.margins.self_collision or \
+            scene.smallest_distance(robot, q0)[0] <= robot.margins.scene:
+        assume(False)  # the arm cannot start inside itself or the table
     return q0
 
 
-def _check_stream(name, seed, kinds, stop_at, n_lost, edge):
+def _check_stream(name, seed, kinds, stop_at, n_lost, edge, with_scene: bool = True):
+    """One fixed-corpus stream; ``with_scene=False``: no scene (and no check of the start
+    against it), for recorded streams that start below the mounting plane."""
     robot = ROBOTS[name]
     rng = np.random.default_rng(seed)
-    q0 = _start(robot, rng.uniform(-0.4, 0.4, 7), edge)
+    scene = SCENE if with_scene else Scene.empty()
+    q0 = _start(robot, rng.uniform(-0.4, 0.4, 7), edge, scene)
     base = robot.fk(q0)
     cuts = np.sort(rng.choice(np.arange(1, TICKS), size=len(kinds) - 1, replace=False)) if len(kinds) > 1 else []
     bounds = [0, *cuts, TICKS]
@@ -240,8 +252,8 @@ def _check_stream(name, seed, kinds, stop_at, n_lost, edge):
     for kind, a, b in zip(kinds, bounds[:-1], bounds[1:]):
         targets += _segment(kind, base, int(b - a), rng)
     lost = rng.choice(np.arange(2, TICKS), size=n_lost, replace=False)
-    run = playback(StreamingIK(robot, q0), targets, stop_at=stop_at, lost=lost)
+    run = playback(StreamingIK(robot, q0, scene=scene), targets, stop_at=stop_at, lost=lost)
     try:
-        assert_stream_ok(robot, run, q0)
+        assert_stream_ok(robot, run, q0, scene=scene)
     except AssertionError as exc:
         raise AssertionError(f"{name} seed={seed} {kinds} stop_at={stop_at} lost={len(lost)} edge={edge}\n{exc}") from None
