@@ -330,8 +330,9 @@ class StreamingIK:
         that a braking joint leaves room for the Cartesian rows, and here that room is not
         enough. The QP is then solved with the envelope's brake at RESERVE (90 %) of the
         limits — wider intervals that still guarantee a stop within every joint limit — and
-        every Cartesian row hard. Only if that is infeasible too, the Cartesian rows are made
-        soft (slack weight ``weights.cartesian_slack``) inside those intervals: the smallest
+        every Cartesian and distance row hard. If that is infeasible too, the distance rows are
+        made soft inside those intervals (a distance may dip into its margin; the FCI's limits
+        win), then the Cartesian rows (slack weight ``weights.cartesian_slack``): the smallest
         Cartesian excess the joints allow, counted by benchmarks/fuzz.py (NOT a guarantee);
         and if even that fails, one tick of the joints' brake. Returns (solved, solve time
         (s), iterations)."""
@@ -341,8 +342,6 @@ class StreamingIK:
             reasons.append(f"{self.solver.name} failed ({sol.status}); retried with {self.backup_solver.name}")
             sol = self.backup_solver.solve(self._problem)
         lower, upper = self._lower, self._upper
-        if sol.z is None and self._extra_rows:
-            sol = self._solve_distance_relaxed(reasons)
         if sol.z is None:
             lower, upper, _, _ = self.reserve_bounds.box(self.state)
             scale = self._joint[tk.J_SCALE]
@@ -351,8 +350,10 @@ class StreamingIK:
             if sol.z is not None:
                 reasons.append(f"stopping envelope and Cartesian rows contradict; the envelope brakes at "
                                f"{RESERVE:.0%} of the limits this tick")
-            else:
-                sol = self._solve_cartesian_relaxed(reasons)
+        if sol.z is None and self._extra_rows:
+            sol = self._solve_distance_relaxed(reasons)
+        if sol.z is None:
+            sol = self._solve_cartesian_relaxed(reasons)
         solve_time = time.perf_counter() - t0
         solved = sol.z is not None
         if not solved:

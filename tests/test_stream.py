@@ -202,7 +202,7 @@ def test_fallback_tiers_alone_give_accepted_commands(fr3, monkeypatch, tier):
 
     q0 = home_configuration(fr3)
     _, poses = circle(home_pose(fr3), radius=0.05, period=2.0, duration=3.0, ramp=1.0)
-    ik = StreamingIK(fr3, q0, self_collision=False)  # no distance rows: their soft QP would come first
+    ik = StreamingIK(fr3, q0, self_collision=False)  # no distance rows: their soft QP comes before the soft-Cartesian one
     failing = lambda prob: TickSolution(None, "forced failure", 0)  # noqa: E731
     monkeypatch.setattr(ik.solver, "solve", failing)
     monkeypatch.setattr(ik.backup_solver, "solve", failing)
