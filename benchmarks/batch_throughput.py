@@ -32,7 +32,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from benchmarks.common import machine_line, output_dir, print_machine, print_tables  # noqa: E402
+from benchmarks.common import machine_line, output_dir, print_machine, print_tables, write_markdown  # noqa: E402
 
 
 #: Dask's nanny starts every worker with these (distributed.nanny.pre-spawn-environ): one BLAS /
@@ -151,7 +151,7 @@ def main(argv: list[str] | None = None) -> int:
     joint = sorted(str(f) for f in (dataset / "joint").iterdir())
     cartesian = sorted(str(f) for f in (dataset / "cartesian").iterdir())[: args.optimize_count]
     jobs = [("check", joint)] + ([] if args.skip_optimize else [("optimize", cartesian)])
-    results = []
+    results, sections = [], []
     for kind, files in jobs:
         rows = []
         for method, runner in (("dask LocalCluster", run_dask), ("multiprocessing.Pool", run_pool)):
@@ -168,11 +168,12 @@ def main(argv: list[str] | None = None) -> int:
                              f"{r['task_p50']:.3f} / {r['task_p90']:.3f}",
                              f"{r['rss_mb_median']:.0f} / {r['rss_mb_max']:.0f}", f"{r['ok']} ok, {r['errors']} errors"])
                 print(f"{kind} {method} {n} workers: {r['files_per_s']:.2f} files/s", flush=True)
-        print_tables(f"qpik batch {kind}: throughput against workers", [
+        sections.append(print_tables(f"qpik batch {kind}: throughput against workers", [
             "method", "workers", "files", "wall s (median, range)", "files/s", "speed-up", "busy / wall",
             "task s p50 / p90", "RSS MB/worker med / max", "verdicts"], rows,
             caption=f"{machine_line(info)}, load average at start {info['load_average_1_5_15min'][0]:.2f}; "
-                    f"{args.repeats} repeat(s)")
+                    f"{args.repeats} repeat(s)"))
+    write_markdown("batch_throughput", sections, info)
     out = output_dir() / "batch_throughput.json"
     out.write_text(json.dumps({"machine": info, "results": results}, indent=2))
     print(f"\nwrote {out}")

@@ -1,7 +1,8 @@
 """Fuzzer: random hostile target streams through StreamingIK, every command through the validator.
 
 Each stream (its own seed, so it replays): a robot (FR3 or Panda), a tool (flange or hand),
-a random start anywhere in the joint range (a third of them with one joint within 5 mrad of a
+self-collision and the default scene (the mounting plane) kept by the controller and judged
+by the validator, a random start anywhere in the joint range clear of both (a third of them with one joint within 5 mrad of a
 spec limit, inside the safety margin), then 2–8 segments of random kinds — holds, jumps,
 targets anywhere in a 2 m cube with random orientation, fast smooth curves, spins about a
 random axis, drifts, noisy teleop, the singular stretched pose, 180° flips, invalid targets
@@ -31,8 +32,10 @@ from qpik.check import check_trajectory  # noqa: E402
 from qpik.geometry import so3_exp  # noqa: E402
 from qpik.playback import playback  # noqa: E402
 from qpik.robot import Robot  # noqa: E402
+from qpik.scene import Scene  # noqa: E402
 from qpik.stream import StreamingIK  # noqa: E402
 
+SCENE = Scene.default()  # the mounting plane: kept by the controller, judged by the validator
 KINDS = ("hold", "jump", "anywhere", "curve", "spin", "drift", "teleop", "singular", "flip", "invalid", "elbow")
 
 
@@ -46,15 +49,20 @@ def random_rotation(rng: np.random.Generator) -> np.ndarray:
 
 
 def random_start(robot: Robot, rng: np.random.Generator) -> np.ndarray:
+    """A random configuration the arm can be in: inside the joint range, on the usual elbow
+    side, clear of itself and of the mounting plane (by their margins); redrawn until so."""
     lim, safe = robot.joint_limits, robot.safe_joint_limits
-    q = rng.uniform(safe.position_min + 0.02, safe.position_max - 0.02)
-    q[3] = min(q[3], robot.q_elbow_flip - 0.1)
-    if rng.random() < 1 / 3:
-        j = rng.integers(7)
-        q[j] = lim.position_max[j] - 0.005 if rng.random() < 0.5 else lim.position_min[j] + 0.005
-        if j == 3:
-            q[3] = lim.position_min[3] + 0.005
-    return q
+    while True:
+        q = rng.uniform(safe.position_min + 0.02, safe.position_max - 0.02)
+        q[3] = min(q[3], robot.q_elbow_flip - 0.1)
+        if rng.random() < 1 / 3:
+            j = rng.integers(7)
+            q[j] = lim.position_max[j] - 0.005 if rng.random() < 0.5 else lim.position_min[j] + 0.005
+            if j == 3:
+                q[3] = lim.position_min[3] + 0.005
+        if robot.self_collision_distance(q)[0] > robot.margins.self_collision and \
+                SCENE.smallest_distance(robot, q)[0] > robot.margins.scene:
+            return q
 
 
 def segment(kind: str, base: np.ndarray, n: int, rng: np.random.Generator, robot: Robot):
@@ -149,7 +157,7 @@ def run_stream(stream: dict, robot: Robot) -> tuple[np.ndarray, collections.Coun
     """Play the stream tick by tick as the robot would (:func:`qpik.playback.playback`: lost
     packets extrapolated at constant acceleration and reported with a 2 ms period, the stop,
     braking to rest). Returns the 1 kHz commands the robot saw and the statuses."""
-    run = playback(StreamingIK(robot, stream["q_start"]), stream["targets"], stop_at=stream["stop_at"],
+    run = playback(StreamingIK(robot, stream["q_start"], scene=SCENE), stream["targets"], stop_at=stream["stop_at"],
                    lost=stream["lost"], elbows=stream["elbow"])
     return run.commands, run.statuses
 
@@ -176,7 +184,7 @@ def replay(seeds: list[int], robots: list[str]) -> int:
         stream = make_stream(seed, robots)
         robot = Robot.load(stream["robot"], tool=stream["tool"])
         commands, _ = run_stream(stream, robot)
-        report = check_trajectory(robot, commands, stream["q_start"])
+        report = check_trajectory(robot, commands, stream["q_start"], scene=SCENE)
         bad = [f"{c.name} ×{c.worst_ratio:.3f} at {c.first_tick}" for c in report.conditions
                if not c.passed and c.kind != "recommended"]
         failed += bool(bad)
@@ -222,7 +230,7 @@ def main(argv=None) -> int:
         statuses.update(st)
         streams[name] += 1
         ticks[name] += len(commands)
-        report = check_trajectory(robot, commands, stream["q_start"])
+        report = check_trajectory(robot, commands, stream["q_start"], scene=SCENE)
         bad = [c.name for c in report.conditions if not c.passed and c.kind != "recommended"]
         for c in bad:
             violations[(name, c)] += 1

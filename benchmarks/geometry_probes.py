@@ -31,7 +31,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from benchmarks.common import print_machine, print_tables  # noqa: E402
+from benchmarks.common import machine_info, print_machine, print_tables, write_markdown  # noqa: E402
 from qpik.check import check_trajectory  # noqa: E402
 from qpik.paths import HOME  # noqa: E402
 from qpik.robot import Robot  # noqa: E402
@@ -141,7 +141,7 @@ def main(argv=None) -> int:
     parser.add_argument("--hold", type=float, default=2.5, help="s each target is held")
     parser.add_argument("--no-mink", action="store_true")
     args = parser.parse_args(argv)
-    print_machine()
+    info = print_machine(machine_info())
     ticks = int(round(args.hold / DT))
     rows = []
     for name in args.robots:
@@ -158,11 +158,12 @@ def main(argv=None) -> int:
                                     *run_mink(robot, scene, target, ticks)))
                 print(".", end="", flush=True)
     print()
-    print_tables("Geometry probes: smallest distances (mm), FCI verdict with the scene, per-tick time (µs)",
+    md = print_tables("Geometry probes: smallest distances (mm), FCI verdict with the scene, per-tick time (µs)",
                  ["robot/tool", "probe", "method", "self min (pair)", "scene min", "verdict", "failing", "p50 µs",
                   "p99 µs"], rows,
                  caption="distances: qpik's exact capsule distances; margins 10 mm; contact at 0. Timing unpinned, "
                          "on the machine above.")
+    write_markdown("geometry_probes", [md], info)
     return 0
 
 

@@ -68,22 +68,33 @@ class QpikPeer(Peer):
     model_note = "qpik Pinocchio model (DH)"
     requires = ("qpik.stream",)
 
-    def __init__(self, robot: Robot, solver: str | None = None):
+    def __init__(self, robot: Robot, solver: str | None = None, geometry: str = "self"):
+        """``geometry``: "self" (the default: self-collision rows), "none" (no distance rows),
+        "scene" (self-collision plus three obstacles: the mounting plane, a box and a sphere
+        beside the workspace)."""
         super().__init__(robot)
         import inspect
 
+        from qpik.scene import Scene
         from qpik.stream import StreamingIK
 
         default = inspect.signature(StreamingIK).parameters["solver"].default
         self.solver = solver or default
-        self.name = f"qpik ({self.solver})"
+        self.geometry = geometry
+        self.scene = None
+        if geometry == "scene":
+            self.scene = Scene.default()
+            self.scene.add_box([0.5, 0.35, 0.075], [0.075, 0.075, 0.075])
+            self.scene.add_sphere([0.3, -0.45, 0.4], 0.08)
+        self.name = f"qpik ({self.solver})" + ("" if geometry == "self" else f" {geometry}")
         self.statuses: dict[str, int] = {}
         self.commands: list[Any] = []  # every Command of the current stream
 
     def reset(self, q_start: np.ndarray) -> None:
         from qpik.stream import StreamingIK
 
-        self.ik = StreamingIK(self.robot, q_start, dt=DT, solver=self.solver)
+        self.ik = StreamingIK(self.robot, q_start, dt=DT, solver=self.solver, scene=self.scene,
+                              self_collision=self.geometry != "none")
         self.statuses = {}
         self.commands = []
 

@@ -44,6 +44,10 @@ BENCHMARKS: list[tuple[str, list[str], list[str], str | None]] = [
     ("mink_qpik_limits.py", [], ["--quick"], "mink_qpik_limits.md"),
     ("tick_work.py", [], [], None),
     ("view_load.py", [], ["--quick"], "view_load.md"),
+    ("geometry_probes.py", [], ["--robots", "fr3", "--tools", "hand", "--no-mink"], "geometry_probes.md"),
+    ("stamped_streams.py", [], ["--quick"], "stamped_streams.md"),
+    ("batch_throughput.py", ["--count", "400", "--optimize-count", "12"],
+     ["--count", "40", "--optimize-count", "2", "--skip-pool"], "batch_throughput.md"),
 ]
 
 

@@ -68,7 +68,8 @@ def main(argv: list[str] | None = None) -> int:
     info = print_machine(machine_info())
     core = pin_core()
     print(f"pinned to core {core}; {repeats} repeat(s); target p99 ≤ {TARGET_P99_US:.0f} µs for qpik")
-    peers: list[tuple[type[Peer], dict[str, Any]]] = [(QpikPeer, {}), (QpikPeer, {"solver": "osqp"}),
+    peers: list[tuple[type[Peer], dict[str, Any]]] = [(QpikPeer, {}), (QpikPeer, {"geometry": "none"}),
+                                                      (QpikPeer, {"geometry": "scene"}), (QpikPeer, {"solver": "osqp"}),
                                                       (MinkPeer, {"solver": "daqp"}), (MinkPeer, {"solver": "osqp"})]
     results, skipped, raw = [], [], {}
     with pinned(core):
