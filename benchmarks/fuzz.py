@@ -173,7 +173,7 @@ def save_case(path: Path, stream: dict) -> None:
             pass
     elbow = np.array([(np.nan, np.nan) if e is None else e for e in stream["elbow"]], dtype=float)
     np.savez(path, q_start=stream["q_start"], targets=targets, elbow=elbow, robot=stream["robot"],
-             tool=stream["tool"], seed=stream["seed"], lost=np.array(sorted(stream["lost"]), dtype=int),
+             tool=stream["tool"], scene="default", seed=stream["seed"], lost=np.array(sorted(stream["lost"]), dtype=int),
              stop_at=-1 if stream["stop_at"] is None else stream["stop_at"])
 
 

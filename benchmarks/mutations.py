@@ -32,8 +32,8 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 
 VALIDATOR_TESTS = ("tests/test_check.py",)
-STREAM_TESTS = ("tests/test_stream.py", "tests/test_stream_hostile.py", "tests/test_franka.py::"
-                "test_bridge_with_lost_packets_is_accepted_and_finishes_at_rest")
+STREAM_TESTS = ("tests/test_stream.py", "tests/test_stream_hostile.py", "tests/test_recorded_cases.py",
+                "tests/test_franka.py::test_bridge_with_lost_packets_is_accepted_and_finishes_at_rest")
 JOINT_TESTS = STREAM_TESTS + ("tests/test_braking.py",)
 
 
@@ -127,9 +127,17 @@ MUTANTS = [
            "self.acceleration = np.repeat([c.translation_acceleration_max, c.rotation_acceleration_max], 3)",
            STREAM_TESTS, "per-axis acceleration bound = norm limit (not /√3)"),
     Mutant("stream: Cartesian jerk row dropped", "qpik/limits/cartesian.py",
-           "upper[i] = min(v_max[i] * dt, a_max[i] * dt * dt + base_a, j_max[i] * dt**3 + base_j) - free[i]",
-           "upper[i] = min(v_max[i] * dt, a_max[i] * dt * dt + base_a) - free[i]", STREAM_TESTS,
+           "upper[6 + i] = min(a_max[i] * dt * dt + base_a, j_max[i] * dt**3 + base_j) - base_free[i]",
+           "upper[6 + i] = a_max[i] * dt * dt + base_a - base_free[i]", STREAM_TESTS,
            "upper Cartesian jerk bound not in the rows"),
+    Mutant("stream: Cartesian velocity overshoot cut removed", "qpik/limits/cartesian.py",
+           "upper[i] = min(v_max[i] * dt, a_up * dt * dt + velocity * dt) - free",
+           "upper[i] = v_max[i] * dt - free", STREAM_TESTS,
+           "an axis may accelerate into its velocity bound faster than the jerk can stop it"),
+    Mutant("stream: no reserve-envelope tier", "qpik/stream.py",
+           "            sol = self._reserve_solver.solve(self._problem)\n",
+           "            sol = self._reserve_solver.solve(self._problem) if False else sol\n", STREAM_TESTS,
+           "where the envelope and the Cartesian rows contradict, straight to the soft rows"),
     Mutant("stream: no soft-Cartesian fallback", "qpik/stream.py",
            "        if sol.z is None:\n            sol = self._solve_cartesian_relaxed(reasons)\n", "", STREAM_TESTS,
            "both solvers failing go straight to the joints' brake"),

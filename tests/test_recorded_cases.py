@@ -2,8 +2,9 @@
 
 ``tests/cases/*.npz`` holds ``q_start`` (7,), ``targets`` (N, 4, 4; all-NaN rows stand for an
 invalid target and are passed as they are), ``elbow`` (N, 2; NaN rows = no request), and
-optionally ``robot``/``tool`` (default FR3, flange), ``lost`` (tick indices whose packet is
-lost) and ``stop_at`` (−1 = none). ``fr3_cartesian_acceleration_case.npz`` is
+optionally ``robot``/``tool`` (default FR3, flange), ``scene`` ("default": the mounting
+plane, kept by the controller and judged by the validator; absent: none), ``lost`` (tick
+indices whose packet is lost) and ``stop_at`` (−1 = none). ``fr3_cartesian_acceleration_case.npz`` is
 ``../shared/cases/``'s first recorded case (a QP infeasible while the envelope had two joints
 braking; the soft-Cartesian fallback then broke the Cartesian acceleration limit by 11.6 %);
 the others come from ``benchmarks/fuzz.py``. Replay: ``StreamingIK(robot, q_start)``, one
@@ -21,14 +22,20 @@ import pytest
 from qpik.check import check_trajectory
 from qpik.playback import playback
 from qpik.robot import Robot
+from qpik.scene import Scene
 from qpik.stream import StreamingIK
 
 CASES = sorted((Path(__file__).parent / "cases").glob("*.npz"))
 #: cases that still break a necessary condition (case stem → what breaks), run as strict
-#: xfail so that a fix shows up. Empty: fr3_seed20602 and panda_seed20707 (the envelope
-#: pinning several joints of a fast arm, the soft-Cartesian fallback 12 % / 6 % over a
-#: Cartesian limit) pass since the fallback's envelope brakes at RESERVE of the limits.
-OPEN: dict[str, str] = {}
+#: xfail so that a fix shows up: the open part of issue 10 (the envelope pins a braking joint
+#: of a fast arm, no tier with every Cartesian row hard is feasible, the soft-Cartesian tier
+#: exceeds a Cartesian limit). fr3_seed20602 and panda_seed20707 were such cases and pass
+#: since the reserve-envelope tier.
+OPEN: dict[str, str] = {
+    "fr3_seed211": "Cartesian translation acceleration ×1.004 at tick 2332 (soft-Cartesian tier; hand, default scene)",
+    "fr3_seed264": "Cartesian translation acceleration ×1.15 at tick 273 (soft-Cartesian tier after the reserve "
+                   "tier; hand, default scene)",
+}
 
 
 def load_case(path: Path) -> dict:
@@ -39,7 +46,8 @@ def load_case(path: Path) -> dict:
     return {"robot": str(data["robot"]) if "robot" in data else "fr3",
             "tool": str(data["tool"]) if "tool" in data else "flange",
             "q_start": data["q_start"], "targets": targets, "elbow": elbow,
-            "lost": data["lost"].tolist() if "lost" in data else [], "stop_at": None if stop_at < 0 else stop_at}
+            "lost": data["lost"].tolist() if "lost" in data else [], "stop_at": None if stop_at < 0 else stop_at,
+            "scene": Scene.default() if "scene" in data and str(data["scene"]) == "default" else None}
 
 
 def test_the_shared_recorded_case_is_among_the_cases():
@@ -51,9 +59,9 @@ def test_the_shared_recorded_case_is_among_the_cases():
 def test_recorded_case_is_accepted(path):
     case = load_case(path)
     robot = Robot.load(case["robot"], tool=case["tool"])
-    run = playback(StreamingIK(robot, case["q_start"]), case["targets"], stop_at=case["stop_at"], lost=case["lost"],
-                   elbows=case["elbow"])
-    report = check_trajectory(robot, run.commands, case["q_start"])
+    run = playback(StreamingIK(robot, case["q_start"], scene=case["scene"]), case["targets"], stop_at=case["stop_at"],
+                   lost=case["lost"], elbows=case["elbow"])
+    report = check_trajectory(robot, run.commands, case["q_start"], scene=case["scene"])
     if robot.self_collision_distance(case["q_start"])[0] <= 0:  # recorded before the collision model: the
         # start is inside the capsules (a state the robot cannot be in); every other condition must hold
         failed = [c.name for c in report.failed() if c.kind != "recommended" and c.name != "self_collision"]
