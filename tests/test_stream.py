@@ -257,3 +257,22 @@ def test_null_space_moves_joints_out_of_the_zone_next_to_their_limits(name, requ
         finals[zone] = robot.safe_joint_limits.position_max[6] - run.commands[-1][6]
     assert finals[0.3] >= 0.2
     assert abs(finals[0.0] - 0.1) < 1e-3
+
+
+@pytest.mark.parametrize("name", ["fr3", "panda"])
+def test_a_staircase_at_policy_rate_settles_on_its_last_target(name, request):
+    """A figure-eight sampled at 30 Hz and held between samples (no stamps: every sample is a
+    jump), then its last sample held for 1.5 s: the arm ends on that target (0.1 mm) and
+    settles — the last 500 commands within 10 µrad of each other, i.e. the flange slower than
+    ~0.02 mm/s (an earlier reference setting kept it drifting at ~3 cm/s here)."""
+    from qpik.paths import ramped_figure_eight_at
+
+    robot = request.getfixturevalue(name)
+    q0, centre = home_configuration(robot), home_pose(robot)
+    samples = ramped_figure_eight_at(centre, np.arange(0.0, 3.0 + 1e-9, 1 / 30), duration=3.0)
+    targets = [samples[min(int(k * 30e-3 + 1e-9), len(samples) - 1)] for k in range(4500)]
+    run = playback(StreamingIK(robot, q0), targets)
+    assert run.outputs[4499].position_error < 1e-4
+    held = run.commands[4000:4500]
+    assert np.max(np.abs(held - held[-1])) < 1e-5
+    assert_stream_ok(robot, run)
