@@ -123,7 +123,7 @@ MUTANTS = [
            "the solution is not clipped into the exact joint intervals"),
     # ------------------------------------------------------------------ Cartesian rows and the fallback
     Mutant("stream: Cartesian rows on the norm, not the cube", "qpik/limits/cartesian.py",
-           "self.acceleration = np.repeat([c.translation_acceleration_max, c.rotation_acceleration_max], 3) / SQRT3",
+           "self.acceleration = np.repeat([c.translation_acceleration_max, c.rotation_acceleration_max], 3) / SQRT3 * CUBE_SHARE",
            "self.acceleration = np.repeat([c.translation_acceleration_max, c.rotation_acceleration_max], 3)",
            STREAM_TESTS, "per-axis acceleration bound = norm limit (not /√3)"),
     Mutant("stream: Cartesian jerk row dropped", "qpik/limits/cartesian.py",
@@ -138,15 +138,18 @@ MUTANTS = [
            "            sol = self._reserve_solver.solve(self._problem)\n",
            "            sol = self._reserve_solver.solve(self._problem) if False else sol\n", STREAM_TESTS,
            "where the envelope and the Cartesian rows contradict, straight to the soft rows"),
-    Mutant("stream: no soft-Cartesian fallback", "qpik/stream.py",
-           "        if sol.z is None:\n            sol = self._solve_cartesian_relaxed(reasons)\n", "", STREAM_TESTS,
-           "both solvers failing go straight to the joints' brake"),
-    Mutant("stream: fallback brake at the full limits", "qpik/tick_kernel.py",
-           "delta = brake_jerk_scalar(v[i], a[i], joint[J_ENVELOPE_DECELERATION, i], joint[J_ENVELOPE_JERK, i],\n"
-           "                                      dt) * dt**3",
-           "delta = brake_jerk_scalar(v[i], a[i], 2 * joint[J_ACCELERATION, i], 2 * joint[J_JERK, i],\n"
-           "                                      dt) * dt**3", STREAM_TESTS,
-           "after a QP failure the brake asks twice the limits (the clip should hold it)"),
+    Mutant("stream: certified stop disabled", "qpik/stream.py",
+           "            code, tick = stop.check(s.q, s.v, s.a, q_prev, a_prev, self.history)\n",
+           "            code, tick = 0, 0\n", STREAM_TESTS,
+           "every QP command is emitted unverified (the fallback still follows the last plan)"),
+    Mutant("stream: certified stop follows full-limit caps", "qpik/limits/certified_stop.py",
+           "        brake_step(q, v, a, self.caps[0], self.caps[1], self.dt)",
+           "        brake_step(q, v, a, self.caps[0] * 0 + 1e3, self.caps[1] * 0 + 1e6, self.dt)", STREAM_TESTS,
+           "the fallback brakes with other caps than the ones it verified"),
+    Mutant("certified stop: no Cartesian check", "qpik/limits/certified_stop.py",
+           "        code = _cartesian_failure(pose, P, R, V, Acc, dt, cartesian, tmp)\n",
+           "        code = 0 * _cartesian_failure(pose, P, R, V, Acc, dt, cartesian, tmp)\n", STREAM_TESTS,
+           "the stop and the command are checked on the joints only"),
 ]
 
 

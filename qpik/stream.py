@@ -14,13 +14,17 @@ Per tick (dt = 1 ms), with the last command's state (q, v, a) as the robot diffe
    acceleration and jerk limits exists before any position or velocity bound — the Cartesian
    rows (:mod:`qpik.limits.cartesian`) and soft torque rows (:mod:`qpik.limits.torque`);
 4. the solution is clipped to the exact joint intervals, so the solver's tolerance never
-   decides whether a limit holds.
+   decides whether a limit holds;
+5. the certified stop (:mod:`qpik.limits.certified_stop`) simulates the stop after the new
+   command and checks both, tick by tick, against every necessary condition and the
+   distances: only a command with a verified stop after it is emitted. Otherwise — or if
+   no QP solution exists — the next command of the stop verified at the previous tick is
+   emitted instead (status ``fallback``): recursive feasibility by construction.
 
 Steps 2–4 run compiled (:mod:`qpik.tick_kernel`), around one Pinocchio pass at the
-prediction, the QP solver and one Pinocchio pass at the new command.
-
-If the QP fails, the joints brake instead (status ``fallback``); ``step`` never raises.
-After ``stop()`` the joints brake to rest and then repeat the same command (``at_rest``).
+prediction, the QP solver and one Pinocchio pass at the new command; step 5 is compiled too.
+``step`` never raises. After ``stop()`` the joints brake to rest and then repeat the same
+command (``at_rest``).
 """
 
 from __future__ import annotations
@@ -37,6 +41,7 @@ from qpik import tick_kernel as tk
 from qpik.geometry import pose_problem, validate_pose
 from qpik.limits.cartesian import CARTESIAN_ROWS as C
 from qpik.limits.cartesian import CartesianHistory, CartesianRows
+from qpik.limits.certified_stop import CertifiedStop
 from qpik.limits.joint import ELBOW_JOINT, ENVELOPE_GRID, JointMotionBounds, JointState
 from qpik.qp import INFINITY, TickProblem, make_solver
 from qpik.reference import CartesianReference, ReferenceLimits
@@ -59,7 +64,7 @@ class Status(str, Enum):
     INVALID_TARGET = "invalid_target"  # the target was rejected; holding the last good one
     STOPPING = "stopping"  # braking to rest after stop()
     AT_REST = "at_rest"  # stopped: the command repeats exactly
-    FALLBACK = "fallback"  # the QP failed; braking
+    FALLBACK = "fallback"  # no QP command with a verified stop: following the last verified stop
 
 
 @dataclass
@@ -90,7 +95,7 @@ class Command:
 class Weights:
     """QP weights: orientation error (m/rad, relative to position), posture (relative to the
     task, per rad²), the extra posture/damping weight at a singularity, slack of the torque
-    rows, slack of the Cartesian rows in the fallback QP, the posture loop's bandwidth
+    rows, slack of the distance rows in the fallback QP, the posture loop's bandwidth
     (rad/s) and the zone next to each position limit (rad) out of which the posture pushes
     the null space."""
 
@@ -99,7 +104,7 @@ class Weights:
     singular_damping: float = 1e-1
     singular_threshold: float = 0.05  # smallest singular value of J (m) where damping starts
     torque_slack: float = 1e5
-    cartesian_slack: float = 1e6  # only in the fallback QP, when the Cartesian rows are infeasible
+    distance_slack: float = 1e6  # only in the fallback QP with soft distance rows
     posture_bandwidth: float = 8.0
     limit_zone: float = 0.3  # rad: inside this distance from a position limit the posture pushes away
 
@@ -163,6 +168,8 @@ class StreamingIK:
         self.scale = self.bounds.jerk * dt**3  # rad per unit of x
         self._distance = _distance_rows(robot, scene, self_collision, dt, N + C + N)
         self._extra_rows = 0 if self._distance is None else self._distance.max_rows
+        self.certified = CertifiedStop(self.bounds, robot.safe_cartesian_limits, self.kin, self._frame_id, dt, RESERVE,
+                                       self._distance)
         self.solver = make_solver(solver, 2 * N, N + C + N + self._extra_rows, N)
         self.backup_solver = make_solver("osqp" if solver == "daqp" else "daqp", 2 * N, N + C + N + self._extra_rows, N)
         self.state = JointState(q_start.copy(), np.zeros(N), np.zeros(N))
@@ -322,20 +329,19 @@ class StreamingIK:
             reasons.append("Cartesian rows contradict each other; keeping their midpoint")
 
     def _solve_and_apply(self, reasons: list[str]) -> tuple[bool, float, int]:
-        """Solve (backup solver if the first fails), then apply the solution clipped to the
-        exact joint intervals (solver tolerance never decides safety).
+        """Solve (backup solver if the first fails), apply the solution clipped to the exact
+        joint intervals (solver tolerance never decides a limit), then let the certified stop
+        (:mod:`qpik.limits.certified_stop`) verify the command and the stop after it; a command
+        it refuses — or no solution at all — is replaced by the next command of the plan kept
+        at the previous tick, which is verified by construction.
 
-        If both fail, the stopping envelope and the Cartesian rows contradict each other: the
-        envelope assumes a gentle brake (half the acceleration, a fifth of the jerk limit) so
-        that a braking joint leaves room for the Cartesian rows, and here that room is not
-        enough. The QP is then solved with the envelope's brake at RESERVE (90 %) of the
-        limits — wider intervals that still guarantee a stop within every joint limit — and
-        every Cartesian and distance row hard. If that is infeasible too, the distance rows are
-        made soft inside those intervals (a distance may dip into its margin; the FCI's limits
-        win), then the Cartesian rows (slack weight ``weights.cartesian_slack``): the smallest
-        Cartesian excess the joints allow, counted by benchmarks/fuzz.py (NOT a guarantee);
-        and if even that fails, one tick of the joints' brake. Returns (solved, solve time
-        (s), iterations)."""
+        Before that: if both solvers fail, the stopping envelope and the Cartesian rows
+        contradict each other (the envelope assumes a gentle brake — half the acceleration, a
+        fifth of the jerk limit — so that a braking joint leaves room for the Cartesian rows,
+        and here that room is not enough); the QP is solved again with the envelope's brake at
+        RESERVE (90 %) of the limits and every row hard, and if that is infeasible too, with the
+        distance rows soft (a distance may dip into its margin; the FCI's limits win). Returns
+        (the command is the QP's, solve time (s), iterations)."""
         t0 = time.perf_counter()
         sol = self.solver.solve(self._problem)
         if sol.z is None:
@@ -352,42 +358,37 @@ class StreamingIK:
                                f"{RESERVE:.0%} of the limits this tick")
         if sol.z is None and self._extra_rows:
             sol = self._solve_distance_relaxed(reasons)
-        if sol.z is None:
-            sol = self._solve_cartesian_relaxed(reasons)
         solve_time = time.perf_counter() - t0
+        s, stop = self.state, self.certified
+        q_prev, v_prev, a_prev = s.q.copy(), s.v.copy(), s.a.copy()
         solved = sol.z is not None
+        relaxed = 0
+        if solved:
+            relaxed = tk.finish_tick(sol.z, s.q, s.v, s.a, lower, upper, self._joint, self._tuning,
+                                     self.enforce_torque, self._relaxed)
+            code, tick = stop.check(s.q, s.v, s.a, q_prev, a_prev, self.history)
+            if code:
+                solved = False
+                where = "the command itself" if tick == 0 else f"{tick} ms into the stop after it"
+                reasons.append(f"QP command refused ({stop.describe(code)} at {where}); following the certified stop")
+        else:
+            reasons.append(f"QP failed ({sol.status}); following the certified stop")
         if not solved:
-            reasons.append(f"QP failed ({sol.status}); braking joint by joint")
-        s = self.state
-        relaxed = tk.finish_tick(sol.z if solved else self._no_solution, solved, s.q, s.v, s.a, lower,
-                                 upper, self._joint, self._tuning, self.enforce_torque, self._relaxed)
-        if solved and self._distance is not None and self._distance.count:
+            s.q[:], s.v[:], s.a[:] = q_prev, v_prev, a_prev
+            stop.follow(s.q, s.v, s.a)
+            self._relaxed[:] = False
+            return False, solve_time, sol.iterations
+        if self._distance is not None and self._distance.count:
             held = self._distance.active(self._A, self._lo, sol.z)
             if held:
                 reasons.append(self._distance.describe(held))
         if relaxed:
             reasons.append("recommended torque / torque-rate limit relaxed on joint(s) "
                            f"{(np.flatnonzero(self._relaxed) + 1).tolist()}")
-        return solved, solve_time, sol.iterations
-
-    def _solve_cartesian_relaxed(self, reasons: list[str]):
-        """The same QP with the Cartesian rows made soft: slack s (scaled units) on each row,
-        weight ``weights.cartesian_slack`` ‖s‖². Only the joint intervals stay hard, and they
-        are never empty, so this is feasible whenever the stopping envelope and the Cartesian
-        rows contradict each other (e.g. a joint braking at its position limit)."""
-        n, m = 2 * N, N + C + N + self._extra_rows
-        P, qv, A = self._relaxed_P, self._relaxed_q, self._relaxed_A
-        P[:n, :n], qv[:n], A[:, :n] = self._P, self._qv, self._A
-        sol = self._relaxed_solver.solve(TickProblem(P, qv, A, self._lo, self._hi))
-        if sol.z is not None:
-            slack = np.abs(sol.z[n:])
-            reasons.append(f"solved with soft Cartesian rows (largest slack {slack.max():.3g} of one tick of the "
-                           "jerk limit; the rows and the joint intervals contradict each other)")
-            sol.z = sol.z[:n]
-        return sol
+        return True, solve_time, sol.iterations
 
     def _solve_distance_relaxed(self, reasons: list[str]):
-        """The same QP with the distance rows made soft (slack weight ``weights.cartesian_slack``):
+        """The same QP with the distance rows made soft (slack weight ``weights.distance_slack``):
         when they contradict the Cartesian rows and the joint intervals, the FCI's limits win
         and a distance may dip into its margin (the margin is there for this; contact is 0)."""
         n = 2 * N
@@ -482,18 +483,11 @@ class StreamingIK:
         self._lo = np.full(m, -INFINITY)
         self._hi = np.full(m, INFINITY)
         self._problem = TickProblem(self._P, self._qv, self._A, self._lo, self._hi)
-        # the fallback QP with soft Cartesian rows: variables [x, t, s], s on rows N…N+C−1
-        self._relaxed_P = np.zeros((2 * N + C, 2 * N + C))
-        self._relaxed_P[2 * N:, 2 * N:] = np.eye(C) * self.weights.cartesian_slack
-        self._relaxed_q = np.zeros(2 * N + C)
-        self._relaxed_A = np.zeros((m, 2 * N + C))
-        self._relaxed_A[N:N + C, 2 * N:] = np.eye(C)
-        self._relaxed_solver = make_solver("daqp", 2 * N + C, m, N)
         self._reserve_solver = make_solver("daqp", 2 * N, m, N)
         R = self._extra_rows  # the fallback QP with soft distance rows: variables [x, t, s], s on the distance rows
         if R:
             self._distance_P = np.zeros((2 * N + R, 2 * N + R))
-            self._distance_P[2 * N:, 2 * N:] = np.eye(R) * self.weights.cartesian_slack
+            self._distance_P[2 * N:, 2 * N:] = np.eye(R) * self.weights.distance_slack
             self._distance_q = np.zeros(2 * N + R)
             self._distance_A = np.zeros((m, 2 * N + R))
             self._distance_A[N + C + N:, 2 * N:] = np.eye(R)
@@ -610,8 +604,8 @@ def _warm_up_kernels(ik: "StreamingIK") -> None:
                         ik._cartesian, ik._row_frames.copy(), ik._task_weights, ik._tuning, ik.enforce_torque, *arrays, lower, upper,
                         restricted)
     tk.hold_target(ik._target.copy(), ik._target.copy(), NEW_TARGET_DISTANCE)
-    tk.finish_tick(ik._no_solution, True, s.q, s.v, s.a, lower, upper, ik._joint, ik._tuning, ik.enforce_torque,
-                   relaxed)
+    tk.finish_tick(ik._no_solution, s.q, s.v, s.a, lower, upper, ik._joint, ik._tuning, ik.enforce_torque, relaxed)
+    ik.certified.warm_up(s.q, s.v, s.a, *hist)
     pose, _ = ik.kin.command_terms(s.q, s.v, s.a, ik._frame_id)
     tk.record_tick(pose, *hist, ik.dt, ik._target.copy(), True)
     _KERNELS_WARM = True

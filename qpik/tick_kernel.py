@@ -196,25 +196,18 @@ def prepare_tick(mode, q, v, a, pose0, J, M, tau_free, torque_prev, target,
 
 
 @numba.njit(cache=True)
-def finish_tick(z, solved, q, v, a, lower, upper, joint, tuning, enforce_torque, relaxed):
+def finish_tick(z, q, v, a, lower, upper, joint, tuning, enforce_torque, relaxed):
     """Apply the tick: Δ = clip(z[:7] · S, lower, upper) (rad) — the QP solution scaled back
     and clipped to the exact joint intervals, so the solver's tolerance never decides a
-    limit — or, if the QP was not ``solved``, one tick of the brake clipped likewise. Then the
-    command state advances in place: a' = a + Δ/dt², v' = v + a' dt, q' = q + v' dt.
-    ``relaxed[i]``: the torque slack of joint i exceeded the reported threshold. Returns the
-    number of relaxed joints."""
+    limit. Then the command state advances in place: a' = a + Δ/dt², v' = v + a' dt,
+    q' = q + v' dt. ``relaxed[i]``: the torque slack of joint i exceeded the reported
+    threshold. Returns the number of relaxed joints."""
     n = q.shape[0]
     dt = tuning[T_DT]
     count = 0
     for i in range(n):
-        if solved:
-            delta = z[i] * joint[J_SCALE, i]
-            relaxed[i] = enforce_torque and abs(z[n + i]) > tuning[T_TORQUE_SLACK_REPORTED]
-        else:
-            delta = brake_jerk_scalar(v[i], a[i], joint[J_ENVELOPE_DECELERATION, i], joint[J_ENVELOPE_JERK, i],
-                                      dt) * dt**3
-            relaxed[i] = False
-        delta = min(max(delta, lower[i]), upper[i])
+        delta = min(max(z[i] * joint[J_SCALE, i], lower[i]), upper[i])
+        relaxed[i] = enforce_torque and abs(z[n + i]) > tuning[T_TORQUE_SLACK_REPORTED]
         count += relaxed[i]
         a[i] += delta / (dt * dt)
         v[i] += a[i] * dt

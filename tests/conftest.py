@@ -90,7 +90,11 @@ RELAXABLE_JOINT_CONDITIONS = ("joint_position", "joint_velocity", "joint_acceler
 STRICT_JOINT_CONDITIONS = ("joint_jerk", "elbow_jerk")
 # reasons with which StreamingIK declares that it did not keep a class of its own limits this tick
 JOINT_EXCEPTIONS = ("joint limits contradict",)
-CARTESIAN_EXCEPTIONS = ("Cartesian rows contradict", "soft Cartesian rows", "QP failed")
+CARTESIAN_EXCEPTIONS = ("Cartesian rows contradict", "following the certified stop")
+# the Cartesian norm conditions at the SAFE limits hold on every tick, exceptions or not: the
+# certified stop (qpik/limits/certified_stop.py) verifies each emitted command against them
+CARTESIAN_NORM_CONDITIONS = tuple(f"cartesian_{kind}_{signal}" for kind in ("translation", "rotation")
+                                  for signal in ("velocity", "acceleration", "jerk"))
 
 
 def extrapolation_ticks(run, n: int) -> np.ndarray:
@@ -175,7 +179,9 @@ def claim_violations(robot, commands, q_start, run=None, elbow_flip_margin: floa
     * joint 4 keeps ``elbow_flip_margin`` (rad) from q_elbow_flip on q_start's side (or stays
       no closer than q_start, if that started closer);
     * each Cartesian axis within the safe norm limit / √3 (the rows' linearisation tolerances
-      CARTESIAN_*_TOLERANCE; the norm limits follow).
+      CARTESIAN_*_TOLERANCE; the norm limits follow);
+    * the Cartesian norms within the safe limits on EVERY tick but the robot's extrapolations
+      (the certified stop's claim, exceptions included).
 
     Returns one line per broken claim (empty: every claim kept)."""
     from qpik.check import check_trajectory
@@ -216,6 +222,10 @@ def claim_violations(robot, commands, q_start, run=None, elbow_flip_margin: floa
         bad = np.flatnonzero((ratio > 1.0 + tolerance) & ~cart_exempt)
         if bad.size:
             problems.append(f"cube {name}: {bad.size} ticks, first {bad[0]}, worst ratio {ratio[bad].max():.12g}")
+    for name in CARTESIAN_NORM_CONDITIONS:
+        bad = np.flatnonzero(report.mask(name).any(axis=1) & ~lost)
+        if bad.size:
+            problems.append(f"safe {name}: {bad.size} ticks, first {bad[0]}, worst ratio {report[name].worst_ratio:.12g}")
     return problems
 
 

@@ -6,7 +6,7 @@ optionally ``robot``/``tool`` (default FR3, flange), ``scene`` ("default": the m
 plane, kept by the controller and judged by the validator; absent: none), ``lost`` (tick
 indices whose packet is lost) and ``stop_at`` (−1 = none). ``fr3_cartesian_acceleration_case.npz`` is
 ``../shared/cases/``'s first recorded case (a QP infeasible while the envelope had two joints
-braking; the soft-Cartesian fallback then broke the Cartesian acceleration limit by 11.6 %);
+braking; the soft-Cartesian fallback of that time broke the Cartesian acceleration limit by 11.6 %);
 the others come from ``benchmarks/fuzz.py``. Replay: ``StreamingIK(robot, q_start)``, one
 ``step`` per row, then ``stop()`` and step until at rest; every command must pass the
 validator and the stream must end at rest.
@@ -27,15 +27,11 @@ from qpik.stream import StreamingIK
 
 CASES = sorted((Path(__file__).parent / "cases").glob("*.npz"))
 #: cases that still break a necessary condition (case stem → what breaks), run as strict
-#: xfail so that a fix shows up: the open part of issue 10 (the envelope pins a braking joint
-#: of a fast arm, no tier with every Cartesian row hard is feasible, the soft-Cartesian tier
-#: exceeds a Cartesian limit). fr3_seed20602 and panda_seed20707 were such cases and pass
-#: since the reserve-envelope tier.
-OPEN: dict[str, str] = {
-    "fr3_seed211": "Cartesian translation acceleration ×1.004 at tick 2332 (soft-Cartesian tier; hand, default scene)",
-    "fr3_seed264": "Cartesian translation acceleration ×1.15 at tick 273 (soft-Cartesian tier after the reserve "
-                   "tier; hand, default scene)",
-}
+#: xfail so that a fix shows up. None since the certified stop (qpik.limits.certified_stop):
+#: fr3_seed211 and fr3_seed264 broke the Cartesian acceleration limit through the
+#: soft-Cartesian tier it replaced; fr3_seed20602 and panda_seed20707 passed since the
+#: reserve-envelope tier.
+OPEN: dict[str, str] = {}
 
 
 def load_case(path: Path) -> dict:

@@ -7,6 +7,7 @@ import pytest
 
 import qpik
 from conftest import assert_stream_ok
+from qpik.check import check_trajectory
 from qpik.geometry import pose_error
 from qpik.paths import circle, home_configuration, home_pose
 from qpik.playback import playback
@@ -193,25 +194,20 @@ def test_a_reused_target_buffer_filled_with_nan_does_not_reach_the_arm(fr3):
     assert_stream_ok(fr3, run)
 
 
-@pytest.mark.parametrize("tier", ["reserve", "soft"])
-def test_fallback_tiers_alone_give_accepted_commands(fr3, monkeypatch, tier):
-    """With both regular solvers failing every tick, the reserve-envelope QP (tier "reserve")
-    — and with that failing too, the soft-Cartesian QP (tier "soft") — carries a whole circle:
-    its commands are accepted and track like the regular QP's."""
+def test_reserve_tier_alone_gives_accepted_commands(fr3, monkeypatch):
+    """With both regular solvers failing every tick, the reserve-envelope QP carries a whole
+    circle: its commands are accepted and track like the regular QP's."""
     from qpik.qp import TickSolution
 
     q0 = home_configuration(fr3)
     _, poses = circle(home_pose(fr3), radius=0.05, period=2.0, duration=3.0, ramp=1.0)
-    ik = StreamingIK(fr3, q0, self_collision=False)  # no distance rows: their soft QP comes before the soft-Cartesian one
+    ik = StreamingIK(fr3, q0, self_collision=False)
     failing = lambda prob: TickSolution(None, "forced failure", 0)  # noqa: E731
     monkeypatch.setattr(ik.solver, "solve", failing)
     monkeypatch.setattr(ik.backup_solver, "solve", failing)
-    if tier == "soft":
-        monkeypatch.setattr(ik._reserve_solver, "solve", failing)
     run = playback(ik, list(poses))
     solved = [c for c in run.outputs if c.status != Status.AT_REST]
-    marker = "soft Cartesian rows" if tier == "soft" else "the envelope brakes at 90% of the limits"
-    assert len(solved) >= len(poses) and all(marker in c.reason for c in solved)
+    assert len(solved) >= len(poses) and all("the envelope brakes at 90% of the limits" in c.reason for c in solved)
     assert Status.FALLBACK not in run.statuses
     regular = playback(StreamingIK(fr3, q0), list(poses))
     n = len(poses)
@@ -221,6 +217,59 @@ def test_fallback_tiers_alone_give_accepted_commands(fr3, monkeypatch, tier):
     assert np.max(np.abs(run.commands[:n] - regular.commands[:n])) < 1e-9  # the same commands: rows inactive
     assert_stream_ok(fr3, regular)
     assert_stream_ok(fr3, run)
+
+
+@pytest.mark.parametrize("robot_name", ["fr3", "panda"])
+def test_every_qp_failing_mid_motion_ends_in_the_certified_stop(robot_name, monkeypatch):
+    """Every QP tier fails from tick 600 of a fast circle on: the arm follows the stop certified
+    at the last good tick to rest — accepted, every Cartesian norm within the safe limits, at
+    rest — and the status says so."""
+    from qpik.qp import TickSolution
+
+    robot = qpik.Robot.load(robot_name)
+    q0 = home_configuration(robot)
+    _, poses = circle(home_pose(robot), radius=0.1, period=1.0, duration=2.0, ramp=0.3)
+    ik = StreamingIK(robot, q0)
+    first = [ik.step(p) for p in poses[:600]]
+    assert np.linalg.norm(ik.history.velocity[:3]) > 0.3  # fast when the solvers go
+    failing = lambda prob: TickSolution(None, "forced failure", 0)  # noqa: E731
+    for solver in (ik.solver, ik.backup_solver, ik._reserve_solver, ik._distance_solver):
+        monkeypatch.setattr(solver, "solve", failing)
+    rest = [ik.step(p) for p in poses[600:1400]]
+    assert all(c.status == Status.FALLBACK and "following the certified stop" in c.reason for c in rest)
+    assert ik.at_rest or np.max(np.abs(ik.state.v)) < 1e-9
+    commands = np.array([c.q for c in first + rest] + [rest[-1].q] * 3)
+    assert_stream_ok(robot, None, q_start=q0, commands=commands)
+
+
+def test_a_solver_returning_garbage_never_reaches_the_robot(fr3, monkeypatch):
+    """A QP 'solution' drawn at random inside the joint box (so the clip keeps every joint limit,
+    but nothing else) is refused by the certified stop whenever it breaks a Cartesian limit or
+    leaves no verified stop: over a circle the commands stay accepted."""
+    from qpik.qp import TickSolution
+
+    q0 = home_configuration(fr3)
+    _, poses = circle(home_pose(fr3), radius=0.1, period=1.5, duration=2.0, ramp=0.5)
+    ik = StreamingIK(fr3, q0, self_collision=False)
+    rng = np.random.default_rng(7)
+    regular = ik.solver.solve
+
+    def garbage(problem):
+        sol = regular(problem)
+        if sol.z is not None and rng.random() < 0.3:
+            sol.z = sol.z.copy()
+            sol.z[:7] = rng.uniform(-1.0, 1.0, 7)  # scaled units: ±1 is ±one tick of the jerk limit
+        return sol
+
+    monkeypatch.setattr(ik.solver, "solve", garbage)
+    run = playback(ik, list(poses))
+    refused = [c for c in run.outputs if "QP command refused" in c.reason]
+    assert refused, "the random commands must trip the check at least once for this test to mean anything"
+    # the cube claims are the QP's own; the garbage that passed keeps what the check verifies:
+    # every necessary condition at the SAFE limits
+    report = check_trajectory(fr3, run.commands, q0, limits="safe")
+    assert all(c.passed for c in report.conditions if c.kind == "necessary"), report.table()
+    assert check_trajectory(fr3, run.commands, q0).ok
 
 
 def test_envelope_against_cartesian_rows_is_resolved_without_a_violation():

@@ -17,7 +17,7 @@ The norm limits ‖v‖ ≤ V, ‖a‖ ≤ A, ‖jerk‖ ≤ J (translation and 
 boxes inside their balls. Velocity: in a frame per group whose first axis is the direction
 of the last command's velocity (:func:`row_frames`; kept while the velocity is ~0), the box
 (0.95, 0.22, 0.22)·V (0.95² + 2·0.22² < 1): motion along its own direction may use 95 % of
-the speed limit. Acceleration and jerk: the inscribed cube (L/√3 per axis) in the base frame,
+the speed limit. Acceleration and jerk: the inscribed cube (L/√3 per axis, × CUBE_SHARE) in the base frame,
 intersected into one row per axis — kept in the base frame because a cube turned under an
 acceleration that sits in a corner of the old one would contradict the jerk rows. So 12
 rows (:data:`CARTESIAN_ROWS`): 6 velocity rows in the row frames, 6 acceleration/jerk rows. The velocity rows also carry an overshoot cut
@@ -36,6 +36,11 @@ from qpik.geometry import relative_rotation_log
 from qpik.robot import Robot
 
 SQRT3 = np.sqrt(3.0)
+#: the acceleration/jerk cube's share of the inscribed one: its corners touch the norm limit,
+#: and the rows' linearisation (up to ~0.13 % of the rotation jerk bound, see
+#: tests/conftest.py) would put a corner just outside, where the certified stop
+#: (qpik.limits.certified_stop), which checks the exact norms, refuses the command
+CUBE_SHARE = 0.995
 #: the velocity box's half-widths along and across the direction of motion (× the norm limit)
 VELOCITY_ALONG, VELOCITY_ACROSS = 0.95, 0.22
 MOVING = 1e-9  # m/s or rad/s: slower, the row frame of the previous tick is kept
@@ -73,8 +78,8 @@ class CartesianRows:
         self.dt = dt
         widths = np.array([VELOCITY_ALONG, VELOCITY_ACROSS, VELOCITY_ACROSS])
         self.velocity = np.concatenate([widths * c.translation_velocity_max, widths * c.rotation_velocity_max])
-        self.acceleration = np.repeat([c.translation_acceleration_max, c.rotation_acceleration_max], 3) / SQRT3
-        self.jerk = np.repeat([c.translation_jerk_max, c.rotation_jerk_max], 3) / SQRT3
+        self.acceleration = np.repeat([c.translation_acceleration_max, c.rotation_acceleration_max], 3) / SQRT3 * CUBE_SHARE
+        self.jerk = np.repeat([c.translation_jerk_max, c.rotation_jerk_max], 3) / SQRT3 * CUBE_SHARE
         self.frames = np.stack([np.eye(3), np.eye(3)])  # row frames (translation, rotation), columns = axes
 
     def bounds(self, history: CartesianHistory, pose0: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

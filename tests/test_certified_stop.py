@@ -1,0 +1,129 @@
+"""The certified stop's parts against independent references: the compiled chain against
+Pinocchio, the check against the validator, the distance bound against a tick-by-tick scan."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from qpik.check import check_trajectory
+from qpik.limits.certified_stop import brake_step
+from qpik.limits.chain import Chain, advance_trig, chain_pose_trig
+from qpik.limits.stop_distance import FLOOR_SHARE, StopDistances, distance_failure
+from qpik.paths import home_configuration
+from qpik.robot import Robot
+from qpik.scene import Scene
+from qpik.stream import StreamingIK
+
+
+@pytest.mark.parametrize("name, tool", [("fr3", None), ("fr3", "hand"), ("panda", None), ("panda", "hand")])
+def test_the_compiled_chain_is_pinocchios(name, tool):
+    robot = Robot.load(name, tool=tool) if tool else Robot.load(name)
+    kin = robot.kinematics
+    chain = Chain(kin, kin.frame_id(robot.ee_frame))
+    rng = np.random.default_rng(1)
+    lim = robot.joint_limits
+    for _ in range(50):
+        q = rng.uniform(lim.position_min, lim.position_max)
+        np.testing.assert_allclose(chain.pose(q), kin.fk(q, robot.ee_frame), atol=1e-14)
+    # the angle-addition update along 500 ticks of 2.5 rad/s stays on the direct evaluation
+    q = rng.uniform(lim.position_min, lim.position_max)
+    sin, cos, step, out = np.sin(q), np.cos(q), np.full(7, 2.5e-3), np.empty((4, 4))
+    for _ in range(500):
+        advance_trig(sin, cos, step)
+        q = q + step
+    chain_pose_trig(sin, cos, chain.placements, chain.axes, chain.frame, out)
+    np.testing.assert_allclose(out, kin.fk(q, robot.ee_frame), atol=1e-13)
+
+
+def _fast_controller(robot, ticks=400):
+    """A controller 0.4 s into a fast circle (its kept plan is a stop from speed)."""
+    from qpik.paths import circle, home_pose
+
+    q0 = home_configuration(robot)
+    _, poses = circle(home_pose(robot), radius=0.1, period=1.0, duration=1.0, ramp=0.2)
+    ik = StreamingIK(robot, q0)
+    commands = [ik.step(p).q for p in poses[:ticks]]
+    return ik, q0, commands
+
+
+@pytest.mark.parametrize("name", ["fr3", "panda"])
+def test_following_the_kept_plan_is_accepted_to_rest(name):
+    """The induction step, end to end: from a fast state, the kept plan alone (one brake_step
+    per tick) is a stop the validator accepts at the SAFE limits, ending at rest."""
+    robot = Robot.load(name)
+    ik, q0, commands = _fast_controller(robot)
+    s, caps = ik.state.copy(), ik.certified.caps.copy()
+    assert np.linalg.norm(ik.history.velocity[:3]) > 0.2
+    while np.max(np.abs(s.v)) > 1e-9 or np.max(np.abs(s.a)) > 1e-6:
+        brake_step(s.q, s.v, s.a, caps[0], caps[1], ik.dt)
+        commands.append(s.q.copy())
+        assert len(commands) < 3000
+    commands += [commands[-1]] * 3
+    report = check_trajectory(robot, np.array(commands), q0, limits="safe")
+    assert all(c.passed for c in report.conditions if c.kind == "necessary"), report.table()
+
+
+def test_the_check_refuses_at_its_limit_and_not_below():
+    """A real command of a fast circle, its flange acceleration differenced independently (Pinocchio
+    FK, the validator's formula): with the check's translation-acceleration limit set 0.1 % below
+    that value the command is refused for it, 0.1 % above it is not."""
+    import copy
+
+    from qpik.paths import circle, home_pose
+
+    robot = Robot.load("fr3")
+    q0 = home_configuration(robot)
+    _, poses = circle(home_pose(robot), radius=0.1, period=1.0, duration=1.0, ramp=0.2)
+    ik = StreamingIK(robot, q0, self_collision=False)
+    for p in poses[:300]:
+        ik.step(p)
+    before, history = ik.state.copy(), copy.deepcopy(ik.history)
+    ik.step(poses[300])
+    s, stop = ik.state, ik.certified
+    p_new = robot.kinematics.fk(s.q, robot.ee_frame)[:3, 3]
+    acc = np.linalg.norm(((p_new - history.position) / ik.dt - history.velocity[:3]) / ik.dt)
+    assert acc > 1.0  # a command that accelerates the flange
+    outcomes = {}
+    for share in (0.999, 1.001):
+        stop.cartesian[1] = acc * share
+        outcomes[share] = stop.check(s.q, s.v, s.a, before.q, before.a, copy.deepcopy(history))
+    assert stop.describe(outcomes[0.999][0]) == "Cartesian translation acceleration" and outcomes[0.999][1] == 0
+    assert outcomes[1.001][1] > 0 or outcomes[1.001][0] == 0  # passes the command itself
+
+
+def test_the_distance_bound_finds_what_a_tick_by_tick_scan_finds():
+    """Random stops of the FR3 with its hand near the mounting plane and its own links: the
+    chunked bound and an exhaustive scan (every pair at every tick, qpik.scene / qpik.collision's
+    own distances) agree on the first tick below the floor — and the cases include both."""
+    robot = Robot.load("fr3", tool="hand")
+    scene = Scene.default()
+    ik = StreamingIK(robot, home_configuration(robot), scene=scene)
+    d = StopDistances(ik._distance)
+    rng = np.random.default_rng(3)
+    found = {True: 0, False: 0}
+    margin = d.pair_margin
+    for trial in range(60):
+        q0 = home_configuration(robot) + rng.uniform(-1.0, 1.0, 7)
+        q0[1] = rng.uniform(0.6, 1.7)  # leaning towards the table
+        velocity = rng.uniform(-1.5, 1.5, 7)
+        n = int(rng.integers(20, 200))
+        t = np.arange(n)[:, None] * 1e-3
+        traj = np.ascontiguousarray(q0 + velocity * t * (1 - t / (2 * n * 1e-3)))
+        floor = np.minimum(FLOOR_SHARE * margin, _distances(robot, scene, traj[0]))
+        below = _distances(robot, scene, traj) < floor
+        expected = int(np.flatnonzero(below.any(axis=1))[0]) if below.any() else -1
+        at, pair = distance_failure(traj, n, traj[0], d.dh, d.cap_frame, d.cap_geometry, d.pairs, d.pair_joints,
+                                    d.pair_margin, d.kinds, d.params, d.reach, d.frames, d.w0, d.w1, d.work)
+        assert at == expected, (trial, at, expected)
+        if at >= 0:
+            assert below[at, pair]
+        found[at >= 0] += 1
+    assert found[True] >= 5 and found[False] >= 5, found
+
+
+def _distances(robot, scene, q):
+    """Every pair of the controller's distance rows, in their order: self pairs, then scene pairs."""
+    from qpik.collision import pair_distances
+
+    return np.concatenate([np.atleast_2d(pair_distances(robot, q)), np.atleast_2d(scene.distances(robot, q))], axis=1)
