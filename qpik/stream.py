@@ -29,6 +29,7 @@ command (``at_rest``).
 
 from __future__ import annotations
 
+import copy
 import math
 import threading
 import time
@@ -551,11 +552,17 @@ class StreamingIK:
             reasons.append("robot state ignored: not finite")
             return
         missed = 0 if period is None else max(0, int(round(period / self.dt)) - 1)
+        before, history_before = self.state, self.history
         for _ in range(min(missed, 100)):
+            before, history_before = self.state, copy.deepcopy(self.history)
             self.state = self.state.advanced(np.zeros(N), self.dt)
             self.history.push(self.kin.fk(self.state.q, self.frame), self.dt)
         if missed:
             reasons.append(f"{missed} tick(s) lost; continuing from the robot's extrapolation")
+            # the kept plan started from a state the robot has left: verify a stop from where it is
+            s = self.state
+            if self.certified.check(s.q, s.v, s.a, before.q, before.a, history_before)[0]:
+                reasons.append("no verified stop from the robot's extrapolation; the kept plan continues from it")
         if np.max(np.abs(self.state.q - q_d)) > 1e-9 or np.max(np.abs(self.state.v - dq_d)) > 1e-6:
             self.state = JointState(q_d.copy(), dq_d.copy(), ddq_d.copy())
             pose = self.kin.fk(q_d, self.frame)
