@@ -25,7 +25,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 OUTPUT_DIR = ROOT / "bench-output"
 PACKAGES = ("qpik", "numpy", "scipy", "pin", "mink", "mujoco", "qpsolvers", "osqp", "daqp", "casadi",
-            "pin-pink", "drake", "frankik", "toppra", "ruckig")
+            "pin-pink", "drake", "frankik", "toppra", "ruckig", "placo")
 
 
 # ---------------------------------------------------------------------------- machine

@@ -1,5 +1,5 @@
 """Geometry probes: targets into the arm's own body, below the mounting plane and behind a box,
-streamed through qpik (distance rows on / off) and mink with ``CollisionAvoidanceLimit``.
+streamed through qpik (distance rows on / off), mink with ``CollisionAvoidanceLimit`` and placo.
 
 Each probe: from the home pose, a target held for ``--hold`` s, then stop (qpik brakes to rest;
 mink's loop is held at its last command). Reported per method and probe: the smallest
@@ -14,16 +14,31 @@ model), FrameTask (position/orientation cost 1, lm_damping 1) + PostureTask (1e-
 ConfigurationLimit, VelocityLimit at qpik's safe velocities, and CollisionAvoidanceLimit on
 the checked self-collision pairs and every non-exempt capsule against every obstacle,
 minimum distance = qpik's margin (10 mm), detection distance 0.1 m; daqp; v integrated over
-1 ms. placo is not run (not installed here).
+1 ms; held at its last command after the hold, like mink.
+
+placo (``benchmarks/placo_loop.py``): its KinematicsSolver on a URDF written from qpik's DH
+table with each capsule as a cylinder + two end spheres (their union is the capsule) and the
+scene's obstacles as collision geometry on the base (placo has no plane constraint); frame
+task (position/orientation weight 1), joints task to home (1e-2), joint limits and velocity
+limits at qpik's safe values (no acceleration or jerk limit exists in placo's kinematics
+solver), the self-collision constraint on qpik's checked pairs and the scene pairs, margin
+10 mm, trigger 0.1 m; dt 1 ms. When placo does not import, its rows are skipped and the
+reason is printed.
+
+Also reported: the lowest point of the capsules that the mounting plane does not exempt,
+relative to z = 0 (mm; negative: below the table), and the failing condition with the
+earliest first tick.
 
 Usage: ``python benchmarks/geometry_probes.py [--robots fr3 panda] [--tools hand flange]
-[--hold 2.5] [--no-mink]``. Timing on a shared machine is noisy: the machine line shows the load.
+[--hold 2.5] [--no-mink] [--no-placo]``. Timing on a shared machine is noisy: the machine line
+shows the load.
 """
 
 from __future__ import annotations
 
 import argparse
 import sys
+import tempfile
 import time
 from pathlib import Path
 
@@ -32,6 +47,7 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from benchmarks.common import machine_info, print_machine, print_tables, write_markdown  # noqa: E402
+from benchmarks.placo_loop import PlacoLoop, placo_unavailable  # noqa: E402
 from qpik.check import check_trajectory  # noqa: E402
 from qpik.paths import HOME  # noqa: E402
 from qpik.robot import Robot  # noqa: E402
@@ -122,16 +138,32 @@ def run_mink(robot, scene, target, ticks):
     return np.array(q + [q[-1]] * 2), np.array(times)
 
 
+def run_placo(robot, scene, target, ticks):
+    with tempfile.TemporaryDirectory(prefix="qpik-placo-") as directory:
+        loop = PlacoLoop(robot, scene, HOME, Path(directory))
+    q, times = [], []
+    for _ in range(ticks):
+        t0 = time.perf_counter()
+        q.append(loop.step(target))
+        times.append(time.perf_counter() - t0)
+    return np.array(q + [q[-1]] * 2), np.array(times)
+
+
 def row(method, robot, probe, scene, q, times):
     d, pairs = robot.self_collision_distance(q)
     ds, spairs = scene.smallest_distance(robot, q)
+    lowest, _ = Scene.default().smallest_distance(robot, q)
     report = check_trajectory(robot, q, HOME, scene=scene)
-    failed = ", ".join(c.name for c in report.failed() if c.kind != "recommended") or "-"
+    failing = [c for c in report.failed() if c.kind != "recommended"]
+    failed = ", ".join(c.name for c in failing) or "-"
+    first = min(failing, key=lambda c: c.first_tick) if failing else None
     k, ks = int(np.argmin(d)), int(np.argmin(ds))
     us = times * 1e6
     return [f"{robot.name}/{robot.ee_frame}", probe, method, f"{d[k] * 1e3:.1f} ({pairs[k][0]}-{pairs[k][1]})",
-            f"{ds[ks] * 1e3:.1f} ({spairs[ks][1]})", "accepted" if report.ok else "REJECTED", failed,
-            f"{np.median(us):.0f}", f"{np.percentile(us, 99):.0f}"]
+            f"{ds[ks] * 1e3:.1f} ({spairs[ks][1]})", f"{np.min(lowest) * 1e3:.1f}",
+            "accepted" if report.ok else "REJECTED", failed,
+            f"{first.name} @ {first.first_tick}" if first else "-", f"{np.median(us):.0f}",
+            f"{np.percentile(us, 99):.0f}"]
 
 
 def main(argv=None) -> int:
@@ -140,8 +172,12 @@ def main(argv=None) -> int:
     parser.add_argument("--tools", nargs="+", default=["hand", "flange"])
     parser.add_argument("--hold", type=float, default=2.5, help="s each target is held")
     parser.add_argument("--no-mink", action="store_true")
+    parser.add_argument("--no-placo", action="store_true")
     args = parser.parse_args(argv)
     info = print_machine(machine_info())
+    placo_skipped = "--no-placo" if args.no_placo else placo_unavailable()
+    if placo_skipped:
+        print(f"placo skipped: {placo_skipped}")
     ticks = int(round(args.hold / DT))
     rows = []
     for name in args.robots:
@@ -156,13 +192,17 @@ def main(argv=None) -> int:
                 if not args.no_mink:
                     rows.append(row("mink + CollisionAvoidanceLimit", robot, probe, scene,
                                     *run_mink(robot, scene, target, ticks)))
+                if not placo_skipped:
+                    rows.append(row("placo + self-collision constraint", robot, probe, scene,
+                                    *run_placo(robot, scene, target, ticks)))
                 print(".", end="", flush=True)
     print()
     md = print_tables("Geometry probes: smallest distances (mm), FCI verdict with the scene, per-tick time (µs)",
-                 ["robot/tool", "probe", "method", "self min (pair)", "scene min", "verdict", "failing", "p50 µs",
-                  "p99 µs"], rows,
-                 caption="distances: qpik's exact capsule distances; margins 10 mm; contact at 0. Timing unpinned, "
-                         "on the machine above.")
+                 ["robot/tool", "probe", "method", "self min (pair)", "scene min", "lowest z", "verdict", "failing",
+                  "first failing @ tick", "p50 µs", "p99 µs"], rows,
+                 caption="distances: qpik's exact capsule distances; margins 10 mm; contact at 0; lowest z: the "
+                         "lowest point of the capsules the mounting plane does not exempt. Timing unpinned, on the "
+                         "machine above." + (f" placo skipped: {placo_skipped}." if placo_skipped else ""))
     write_markdown("geometry_probes", [md], info)
     return 0
 
