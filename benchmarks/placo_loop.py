@@ -188,7 +188,9 @@ class PlacoLoop:
 
     ``step(target)`` (4×4 pose of the tool frame in the base frame, m) returns the next
     command q (7,) (rad). ``failures`` counts ticks whose QP raised (the command is then
-    held)."""
+    held). With the hand, placo warns on stderr at load that the URDF's zero configuration is
+    in self-collision (q = 0 folds the hand onto link5's side capsule); the loop starts from
+    ``q_start``, never from zero."""
 
     def __init__(self, robot: Robot, scene: Scene, q_start: np.ndarray, directory: Path):
         import placo
@@ -227,6 +229,6 @@ class PlacoLoop:
         self.robot.update_kinematics()
         try:
             self.solver.solve(True)
-        except RuntimeError:  # placo raises QPError (a RuntimeError) when the QP is infeasible
+        except RuntimeError:  # placo raises RuntimeError("QPError: Problem: Infeasible QP ...")
             self.failures += 1
         return self.q
