@@ -2,7 +2,7 @@
 streamed through qpik (distance rows on / off), mink with ``CollisionAvoidanceLimit`` and placo.
 
 Each probe: from the home pose, a target held for ``--hold`` s, then stop (qpik brakes to rest;
-mink's loop is held at its last command). Reported per method and probe: the smallest
+mink's and placo's loops are held at their last command). Reported per method and probe: the smallest
 self-collision and scene distance over the commands (qpik's exact capsule distances, the
 same capsules for every method), the FCI verdict (``qpik.check.check_trajectory`` with the
 scene: every rate condition and both collision conditions) with the failing conditions, and
@@ -14,7 +14,7 @@ model), FrameTask (position/orientation cost 1, lm_damping 1) + PostureTask (1e-
 ConfigurationLimit, VelocityLimit at qpik's safe velocities, and CollisionAvoidanceLimit on
 the checked self-collision pairs and every non-exempt capsule against every obstacle,
 minimum distance = qpik's margin (10 mm), detection distance 0.1 m; daqp; v integrated over
-1 ms; held at its last command after the hold, like mink.
+1 ms.
 
 placo (``benchmarks/placo_loop.py``): its KinematicsSolver on a URDF written from qpik's DH
 table with each capsule as a cylinder + two end spheres (their union is the capsule) and the
