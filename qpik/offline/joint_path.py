@@ -126,6 +126,17 @@ class JointPath:
         self.q_samples = q
         self.spline = CubicSpline(self.s_samples, q)
 
+    @classmethod
+    def through(cls, robot: "Robot", curve: GeometricCurve, s: np.ndarray, q: np.ndarray) -> "JointPath":
+        """The joint path through given joint angles ``q`` ((n+1)×7, rad) at the increasing path
+        parameters ``s`` (0 … 1) of ``curve``, without IK (the caller has put them on the curve)."""
+        path = cls.__new__(cls)
+        path.robot, path.poses, path.curve = robot, curve.poses, curve
+        path.s_poses, path.s_samples = curve.s_poses, np.asarray(s, dtype=float)
+        path.q_samples = np.asarray(q, dtype=float)
+        path.spline = CubicSpline(path.s_samples, path.q_samples)
+        return path
+
     def __call__(self, s: np.ndarray, side: str = "right") -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(q, q′, q″, q‴) at the path parameters ``s`` (rad and rad per unit s, s², s³)."""
         return self.spline(np.clip(s, 0.0, 1.0), side)

@@ -85,7 +85,8 @@ def optimize_time_optimal(robot: "Robot", poses: np.ndarray, q_start: np.ndarray
                           samples: int = JOINT_PATH_SAMPLES, tolerance: float = 1e-4,
                           orientation_tolerance: float = math.radians(0.05), margin: float = 0.01,
                           max_refinements: int = 3, max_iterations: int = 300, q_init: Any = None,
-                          torque: bool = True, solver: str = "fatrop", verbose: bool = True) -> OfflineResult:
+                          torque: bool = True, solver: str = "fatrop", null_space: bool = True,
+                          verbose: bool = True) -> OfflineResult:
     """Shortest-duration 1 kHz commands along the geometric path ``poses`` (N×4×4, already
     validated, starting at ``fk(q_start)``) from rest at ``q_start`` to rest.
 
@@ -121,7 +122,29 @@ def optimize_time_optimal(robot: "Robot", poses: np.ndarray, q_start: np.ndarray
     problem = _path_problem(robot, path, elbow_below)
     if problem is not None:
         return _failed(robot, q_start, tolerance, orientation_tolerance, problem)
-    grid = timing_grid(robot, path, segments)
+    fixed, law, z = time_path(robot, path, q_start, segments, tolerance, orientation_tolerance, margin,
+                              max_refinements, max_iterations, torque, solver, verbose)
+    if not null_space or law is None or not fixed.ok:
+        return fixed
+    from qpik.offline.null_space import improve
+
+    return improve(robot, path, q_start, fixed, law, z, tolerance=tolerance,
+                   orientation_tolerance=orientation_tolerance, margin=margin, max_refinements=max_refinements,
+                   max_iterations=max_iterations, torque=torque, solver=solver, verbose=verbose)
+
+
+def time_path(robot: "Robot", path: JointPath, q_start: np.ndarray, segments: int, tolerance: float,
+              orientation_tolerance: float, margin: float, max_refinements: int, max_iterations: int, torque: bool,
+              solver: str, verbose: bool, grid: np.ndarray | None = None,
+              z0: tuple[float, np.ndarray] | None = None,
+              label: str = "timing") -> tuple[OfflineResult, "_TimingLaw | None", np.ndarray | None]:
+    """Steps 2–6 of the module docs on the joint path ``path``: the fastest timing, its 1 kHz
+    commands, checks and verdicts. ``grid``: the timing grid (default :func:`timing_grid`);
+    ``z0 = (T0, z)``: a starting point of the NLP scaled by the nominal duration T0 (default:
+    the grid law). Returns (result, the timing law and
+    the NLP solution it was sampled from; both None when no timing can follow the path)."""
+    elbow_below = bool(q_start[3] < robot.q_elbow_flip)
+    grid = timing_grid(robot, path, segments) if grid is None else grid
     law = _TimingLaw(robot, path, grid, torque)
     law.solver = solver
     stuck = np.flatnonzero(law.cap[1:-1] <= 0) + 1
@@ -129,14 +152,14 @@ def optimize_time_optimal(robot: "Robot", poses: np.ndarray, q_start: np.ndarray
         n = int(stuck[0])
         return _failed(robot, q_start, tolerance, orientation_tolerance,
                        f"no timing can follow this path: at path sample {int(path.sample_of(grid[n:n + 1])[0])} "
-                       f"(s = {grid[n]:.4f}) the {law.cap_name[n]} bound is zero in the direction of motion")
+                       f"(s = {grid[n]:.4f}) the {law.cap_name[n]} bound is zero in the direction of motion"), None, None
     bounds = law.initial_bounds(1.0 - margin)
-    z = law.initial_guess()
+    z = law.initial_guess() if z0 is None else law.rescaled(*z0)
     build, solve_time, iterations, solves = 0.0, 0.0, 0, 0
     best = None  # (solution, samples, commands, excess, report) of the last successful solve
     while True:
         for variant in range(len(SOLVER_VARIANTS[solver])):  # on failure, the next variant from the same start
-            nlp = timing_problem(segments, max_iterations, solver, variant)
+            nlp = timing_problem(law.N, max_iterations, solver, variant)
             build += nlp.build_time if nlp.first_use else 0.0
             sol = nlp.solve(z, *law.parameters(), *law.variable_bounds(bounds), *law.row_bounds(bounds),
                             verbose=verbose)
@@ -144,7 +167,7 @@ def optimize_time_optimal(robot: "Robot", poses: np.ndarray, q_start: np.ndarray
             iterations += sol["iterations"]
             solves += 1
             if verbose and nlp.progress is None:
-                sys.stderr.write(f"qpik optimize (time-optimal timing): {solver} solve {solves}: {sol['status']}, "
+                sys.stderr.write(f"qpik optimize (time-optimal {label}): {solver} solve {solves}: {sol['status']}, "
                                  f"{sol['iterations']} iterations, duration {law.node_times(sol['x'], 1.0)[-1]:.3f} s, "
                                  f"{sol['time']:.2f} s\n")
             if sol["success"]:
@@ -177,7 +200,7 @@ def optimize_time_optimal(robot: "Robot", poses: np.ndarray, q_start: np.ndarray
         q = _commands(path, s)
         excess, report = _verify(robot, q_start, q, elbow_below)
     return _result(robot, path, law, sol, z, s, q, q_start, excess, report, tolerance, orientation_tolerance,
-                   build, solve_time, iterations, solves, slowed)
+                   build, solve_time, iterations, solves, slowed), law, z
 
 
 # ---------------------------------------------------------------------------- joint path checks
@@ -357,6 +380,17 @@ class _TimingLaw:
         N = self.N
         return _Bounds(np.full(N + 1, fraction), np.full((N + 1, NODE_ROWS), fraction),
                        np.full((N, NODE_ROWS), fraction), np.full((N, 2, END_ROWS), fraction))
+
+    def rescaled(self, T0: float, z: np.ndarray) -> np.ndarray:
+        """An NLP point ``z`` scaled by another nominal duration ``T0`` in this law's scaling
+        (v ∝ T0, a ∝ T0², j ∝ T0³, H ∝ 1/T0)."""
+        c = self.T0 / T0
+        out = np.array(z, dtype=float)
+        out[0::4] *= c
+        out[1::4] *= c**2
+        out[2::4] *= c**3
+        out[3::4] /= c
+        return out
 
     def initial_guess(self) -> np.ndarray:
         """The grid law itself at duration T0 (scaled: H = 1, v = dτ-derivatives)."""
