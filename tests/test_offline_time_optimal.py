@@ -212,3 +212,56 @@ def test_cached_solver_result_does_not_depend_on_earlier_paths(fr3):
     optimize_path(fr3, other[::40], q0, mode="time_optimal", knots=30, verbose=False)
     again = optimize_path(fr3, line(fr3), q0, mode="time_optimal", knots=30, verbose=False)
     assert again.iterations == first.iterations and np.array_equal(again.q, first.q)
+
+
+# ---------------------------------------------------------------------------- the null-space stage
+@pytest.fixture(scope="module")
+def both_stages(robot):
+    """A 0.4 m line timed on the IK chain's fixed joint path and with the null-space stage."""
+    q0 = paths.home_configuration(robot)
+    poses = line(robot, 0.4)
+    fixed = optimize_time_optimal(robot, poses, q0, null_space=False, verbose=False)
+    free = optimize_time_optimal(robot, poses, q0, verbose=False)
+    return robot, q0, poses, fixed, free
+
+
+def test_null_space_stage_is_never_longer_than_the_fixed_path_stage(both_stages, monkeypatch):
+    robot, q0, poses, fixed, free = both_stages
+    assert fixed.ok and free.ok, (fixed.message, free.message)
+    assert free.duration <= fixed.duration
+    # when the null-space NLP fails, the fixed-path result comes back unchanged
+    from qpik.offline import null_space
+
+    monkeypatch.setitem(null_space.SOLVER_OPTIONS, "ipopt", ({"ipopt.max_iter": 1},))
+    monkeypatch.setattr(null_space, "_CACHE", {})
+    kept = optimize_time_optimal(robot, poses, q0, verbose=False)
+    assert "the fixed-path result is kept" in kept.message
+    assert kept.duration == fixed.duration and np.array_equal(kept.q, fixed.q)
+
+
+def test_null_space_result_is_accepted_and_on_the_curve(both_stages):
+    robot, q0, poses, _, free = both_stages
+    assert_accepted(robot, free, q0)
+    # independently of the optimiser's own measure: distance to a dense polyline of the C² curve
+    from scipy.spatial import cKDTree
+
+    from qpik.offline.curve import GeometricCurve
+
+    dense = GeometricCurve(poses)(np.linspace(0.0, 1.0, 200001))
+    pos, rot = robot.kinematics.fk_many(free.q, robot.ee_frame)
+    distance, nearest = cKDTree(dense[:, :3, 3]).query(pos)
+    assert distance.max() <= 1e-4
+    cos = (np.einsum("nij,nij->n", dense[nearest, :3, :3], rot) - 1) / 2
+    assert np.degrees(np.arccos(np.clip(cos, -1, 1))).max() <= 0.05 + 1e-3  # nearest sample's rotation
+
+
+def test_null_space_stage_moves_the_redundancy_and_gains_time(both_stages):
+    """On this line the joint path of the result leaves the IK chain's (same Cartesian path,
+    other configurations: the null space), and the motion is faster than the fastest timing of
+    the IK chain's path (the fixed-path stage) by more than 1 %."""
+    robot, q0, poses, fixed, free = both_stages
+    assert free.duration < 0.99 * fixed.duration
+    chain = JointPath(robot, poses, q0, samples=200)
+    along = chain(free.path_parameter)[0]
+    assert np.abs(free.q - along).max() > 0.01  # rad
+    assert "null-space stage: joint path optimised" in free.message

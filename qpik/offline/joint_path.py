@@ -71,6 +71,16 @@ class CubicSpline:
         self.b = slope - h[:, None] * (2 * M[:-1] + M[1:]) / 6
         self.d3 = np.diff(M, axis=0) / h[:, None]  # y‴ on each piece
 
+    @classmethod
+    def from_pieces(cls, x: np.ndarray, y: np.ndarray, dy: np.ndarray, ddy: np.ndarray, d3: np.ndarray) -> "CubicSpline":
+        """The piecewise cubic with values ``y``, first and second derivatives ``dy``, ``ddy`` at
+        the knots ``x`` ((n+1)×d each) and third derivative ``d3`` (n×d) on each piece, as given
+        (C² when ``ddy_{i+1} = ddy_i + h_i d3_i`` and likewise for y, y′; not checked)."""
+        spline = cls.__new__(cls)
+        spline.x, spline.y, spline.h = np.asarray(x, dtype=float), np.asarray(y, dtype=float), np.diff(x)
+        spline.M, spline.b, spline.d3 = np.asarray(ddy, dtype=float), np.asarray(dy, dtype=float)[:-1], np.asarray(d3, dtype=float)
+        return spline
+
     def piece(self, s: np.ndarray, side: str = "right") -> np.ndarray:
         """Index of the piece holding each ``s``; at a knot, ``side`` picks the piece after
         ("right") or before ("left") it (y‴ differs between them)."""
@@ -127,14 +137,13 @@ class JointPath:
         self.spline = CubicSpline(self.s_samples, q)
 
     @classmethod
-    def through(cls, robot: "Robot", curve: GeometricCurve, s: np.ndarray, q: np.ndarray) -> "JointPath":
-        """The joint path through given joint angles ``q`` ((n+1)×7, rad) at the increasing path
-        parameters ``s`` (0 … 1) of ``curve``, without IK (the caller has put them on the curve)."""
+    def through(cls, robot: "Robot", curve: GeometricCurve, spline: CubicSpline) -> "JointPath":
+        """The joint path ``spline`` (knots at path parameters 0 … 1 of ``curve``), without IK: the
+        caller has kept it near the curve."""
         path = cls.__new__(cls)
         path.robot, path.poses, path.curve = robot, curve.poses, curve
-        path.s_poses, path.s_samples = curve.s_poses, np.asarray(s, dtype=float)
-        path.q_samples = np.asarray(q, dtype=float)
-        path.spline = CubicSpline(path.s_samples, path.q_samples)
+        path.s_poses, path.s_samples, path.q_samples = curve.s_poses, spline.x, spline.y
+        path.spline = spline
         return path
 
     def __call__(self, s: np.ndarray, side: str = "right") -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:

@@ -50,7 +50,7 @@ import numpy as np
 from qpik.offline.compliance import joint_limit_table
 from qpik.offline.joint_path import CubicSpline, JointPath
 from qpik.offline.result import OfflineResult
-from qpik.offline.seed import ik, seed_bounds
+from qpik.offline.seed import seed_bounds
 from qpik.offline.symbolic import fk_expression, rotation_error
 from qpik.offline.timing import DYN_ROWS, NODE_ROWS, SEGMENT_ROWS, _end_rows, _node_rows
 
@@ -61,14 +61,14 @@ if TYPE_CHECKING:
 NQ = 7
 NX = 3 * NQ + 2  # q, q′/σ₁, q″/σ₂, v, a
 NU = NQ + 2  # q‴/σ₃, j, H
-POSE_ROWS = 6
+POSE_ROWS = 6  # (fk_p(q_n) − p(s_n))/tol, e_R(R(s_n), R(q_n))/rot_tol
 VEL_ROWS = 2 * NQ
 #: stage parameters: p(s_n) 3, R(s_n) 9, Δ, Δ·N, node 26, mid 26, start 39, end 39 (the first stage's
 #: Cartesian and torque coefficients), then tol, rot_tol, T0, σ₁, σ₂, σ₃, SMOOTHING weight, velocity ratio r
 NP = 3 + 9 + 2 + 26 + 26 + 39 + 39 + 8
 STAGE_ROWS = NX + 1 + POSE_ROWS + VEL_ROWS + 4 * NODE_ROWS  # dynamics, Δs, pose, velocity, node, mid, both ends
-KNOT_SHARE = 0.25  # share of the tolerances the knots may use (per component; the third stage puts them on the curve)
-SMOOTHING = 1e-4  # weight of Σ Δ |q‴/σ₃|² against the scaled duration (≈ 1)
+KNOT_SHARE = 0.01  # share of the tolerances the nodes may use, per component (see the module docs)
+SMOOTHING = 1e-2  # weight of Σ Δ |q‴/σ₃|² against the scaled duration (≈ 1); measured (FR3 line, figure-eight): 1e-3 left torque-rate excesses at 1 kHz between the nodes (final 0.761 s, 1.879 s), 1e-2 0.756 s, 1.887 s, 1e-1 0.753 s, 1.892 s and twice the iterations
 MIN_SEGMENT = 1e-4
 _CACHE: dict[tuple, "NullSpaceProblem"] = {}
 #: IPOPT warm-started at the first stage's solution (measured, FR3 figure-eight: converged in 2.2 s;
@@ -87,7 +87,7 @@ class NullSpaceProblem:
         caps = joint_limit_table(robot)
         A, J, V = (ca.DM(caps[k]) for k in ("acceleration", "jerk", "velocity"))
         x, u, p = ca.SX.sym("x", NX), ca.SX.sym("u", NU), ca.SX.sym("p", NP)
-        tol_p, tol_r, T0, s1, s2, s3, weight, r_vel = (p[NP - 8 + k] for k in range(8))
+        tol_p, tol_r, T0, s1, s2, s3, weight, r_vel = (p[144 + k] for k in range(8))
         q, dq, ddq, v, a = x[0:7], x[7:14] * s1, x[14:21] * s2, x[21], x[22]
         dddq, j, H = u[0:7] * s3, u[7], u[8]
         delta, ds = p[12], p[13]
@@ -109,7 +109,6 @@ class NullSpaceProblem:
         velocity = ca.vertcat(qdot - r_vel * upper, r_vel * lower - qdot)  # ≤ 0
         node_c, mid_c = p[14:40], p[40:66]
         start_c, end_c = p[66:105], p[105:144]
-        self.pose = ca.Function("pose", [x, p], [pose])
         self.velocity = ca.Function("velocity", [x, p], [velocity])
 
         def node_rows(vv: ca.SX, aa: ca.SX, d1: ca.SX, d2: ca.SX, c: ca.SX) -> ca.SX:
@@ -223,7 +222,7 @@ def improve(robot: "Robot", path: JointPath, q_start: np.ndarray, fixed: Offline
         if sol["success"]:
             break
     X, U = nlp.unpack(sol["x"])
-    T0, s1, s2, s3 = P[0, NP - 6:NP - 2]  # (after tol, rot_tol)
+    T0, s1, s2, s3 = P[0, 146:150]
     predicted = float(np.sum(U[:, 8]) * T0 / N)
     if verbose:
         import sys
@@ -242,7 +241,7 @@ def improve(robot: "Robot", path: JointPath, q_start: np.ndarray, fixed: Offline
     if not sol["success"]:
         return keep_fixed(f"no solution ({sol['status']} after {sol['iterations']} iterations)")
     knots = (X[:, 0:7], X[:, 7:14] * s1, X[:, 14:21] * s2, U[:, 0:7] * s3)
-    new_path, problem = _projected_path(robot, path, q_start, grid, knots, tolerance, orientation_tolerance)
+    new_path, problem = _stage_path(robot, path, q_start, grid, knots)
     if new_path is None:
         return keep_fixed(problem)
     z0 = np.zeros(4 * N + 2)
@@ -286,7 +285,7 @@ def _numbers(robot: "Robot", path: JointPath, q_start: np.ndarray, law: "_Timing
     P[:N, 12], P[:N, 13] = delta, delta * N
     P[:, 14:40] = node[:, 14:]
     P[:N, 40:66], P[:N, 66:105], P[:N, 105:144] = mid[:, 14:], start[:, 21:], end[:, 21:]
-    P[:, NP - 8:] = [tol, rot_tol, T0, s1, s2, s3, SMOOTHING, 1.0 - margin]
+    P[:, 144:152] = [tol, rot_tol, T0, s1, s2, s3, SMOOTHING, 1.0 - margin]
     # initial guess: the first stage's path and timing
     X = np.zeros((N + 1, NX))
     X[:, 0:7], X[:, 7:14], X[:, 14:21] = q, dq / s1, ddq / s2
@@ -326,35 +325,13 @@ def _numbers(robot: "Robot", path: JointPath, q_start: np.ndarray, law: "_Timing
     return P, w0, lbx, ubx, lbg, ubg
 
 
-def _projected_path(robot: "Robot", path: JointPath, q_start: np.ndarray, grid: np.ndarray,
-                    knots: tuple[np.ndarray, ...], tol: float, rot_tol: float,
-                    ik_tolerance: float = 1e-7) -> tuple[JointPath | None, str]:
-    """The stage-2 joint path (piecewise cubic ``knots`` = (q, q′, q″ at the nodes, q‴ per
-    segment) on ``grid``) at the first stage's joint-path samples, each put exactly on the
-    curve by IK from there, as a :class:`JointPath` (samples doubled, as in the first stage,
-    until its spline stays within ``SPLINE_SHARE`` of the tolerances); (None, why) when a
-    sample is not reached or the path breaks a position or elbow limit."""
-    from qpik.offline.time_optimal import (MAX_JOINT_PATH_SAMPLES, SPLINE_SHARE, _intervals_outside,
-                                           _path_problem)
+def _stage_path(robot: "Robot", path: JointPath, q_start: np.ndarray, grid: np.ndarray,
+                knots: tuple[np.ndarray, ...]) -> tuple[JointPath | None, str]:
+    """The stage-2 joint path, the piecewise cubic ``knots`` = (q, q′, q″ at the nodes, q‴ per
+    segment) on ``grid``, as a :class:`JointPath`; (None, why) when it breaks a position or
+    elbow limit between the nodes. Its distance from the curve is judged at every 1 kHz command."""
+    from qpik.offline.time_optimal import _path_problem
 
-    q, dq, ddq, dddq = knots
-    lower, upper = seed_bounds(robot, q_start)
-    count = len(path.s_samples) - 1
-    while True:
-        s = np.linspace(0.0, 1.0, count + 1)
-        n = np.clip(np.searchsorted(grid, s, side="right") - 1, 0, len(grid) - 2)
-        x = (s - grid[n])[:, None]
-        seeds = q[n] + x * (dq[n] + x * (ddq[n] / 2 + x * dddq[n] / 6))
-        targets = path.curve(s)
-        out = np.empty_like(seeds)
-        out[0] = q_start
-        for k in range(1, len(s)):
-            out[k], err = ik(robot, targets[k], seeds[k], lower, upper, tolerance=1e-10, iterations=20)
-            if err > ik_tolerance:
-                return None, f"its joint path leaves the curve at s = {s[k]:.4f} (IK error {err:.3g})"
-        new_path = JointPath.through(robot, path.curve, s, out)
-        if not len(_intervals_outside(new_path, SPLINE_SHARE * tol, SPLINE_SHARE * rot_tol)) or count >= MAX_JOINT_PATH_SAMPLES:
-            break
-        count *= 2
+    new_path = JointPath.through(robot, path.curve, CubicSpline.from_pieces(grid, *knots))
     problem = _path_problem(robot, new_path, bool(q_start[3] < robot.q_elbow_flip))
     return (None, problem) if problem else (new_path, "")
