@@ -11,7 +11,10 @@ Paths (:func:`make_paths`; each means the C² curve through its poses,
 * ``circle_xz (issue)``: issue 12's 0.1 m vertical circle from q = [0, −0.3, 0, −2.2, 0, 2, 0.785];
 * ``ellipse_yaw``: a 0.24 m × 0.12 m horizontal ellipse with a ±0.5 rad yaw, same start;
 * ``waypoints_12``: 12 unevenly spaced waypoints of a figure-eight with a ±0.3 rad yaw;
-* ``waypoints_40``: 40 unevenly spaced waypoints of the issue's circle.
+* ``waypoints_40``: 40 unevenly spaced waypoints of the issue's circle;
+* ``line_tilt``: a 0.3 m diagonal line (x, y, z) with a 0.4 rad roll about the line's x axis;
+* ``waypoints_25``: 25 unevenly spaced waypoints of a 0.12 m half circle in the xy plane with a
+  ±0.3 rad pitch and 0.05 m of lift.
 
 TOPP-RA and ruckig work in joint space, so the curve is first turned into a joint path by
 ``qpik.offline.seed.ik_chain`` (the IK chain that seeds qpik, with its null-space use) at
@@ -116,9 +119,18 @@ def make_paths(robot: Robot) -> dict[str, tuple[np.ndarray, np.ndarray]]:
     w = _uneven(40, seed=2)  # 40 uneven waypoints of the issue's vertical circle
     b = 2 * np.pi * w
     wp40 = _from(T0, np.column_stack([0.1 * np.sin(b), 0 * b, 0.1 * (1 - np.cos(b))]))
+    from scipy.spatial.transform import Rotation
+
+    tilt = _from(home, np.outer(u, [0.15, -0.2, -0.15]))  # 0.29 m diagonal with a 0.4 rad roll
+    tilt[:, :3, :3] = Rotation.from_euler("x", 0.4 * u[:, None]).as_matrix() @ home[:3, :3]
+    w = _uneven(25, seed=3)  # 25 uneven waypoints of a lifted half circle with a ±0.3 rad pitch
+    b = np.pi * w
+    wp25 = _from(home, np.column_stack([0.12 * (np.cos(b) - 1), 0.12 * np.sin(b), 0.05 * w]))
+    wp25[:, :3, :3] = Rotation.from_euler("y", 0.3 * np.sin(2 * b)[:, None]).as_matrix() @ home[:3, :3]
     return {"figure_eight": (home_q, eight), "line": (home_q, line), "arc": (home_q, arc),
             "circle_xz (issue)": (ISSUE_Q0, circle), "ellipse_yaw": (ISSUE_Q0, yaw),
-            "waypoints_12": (home_q, wp12), "waypoints_40": (ISSUE_Q0, wp40)}
+            "waypoints_12": (home_q, wp12), "waypoints_40": (ISSUE_Q0, wp40), "line_tilt": (home_q, tilt),
+            "waypoints_25": (home_q, wp25)}
 
 
 def joint_path(robot: Robot, poses: np.ndarray, q_start: np.ndarray, samples: int = JOINT_PATH_SAMPLES
@@ -307,14 +319,20 @@ def run_path(robot: Robot, path_name: str, q_start: np.ndarray, poses: np.ndarra
                         [r[1] for r in runs], {**common, "waypoints": len(waypoints)}))
 
     if with_qpik:
+        from qpik.offline.time_optimal import optimize_time_optimal
+
         commands, first, result = run_qpik(robot, poses, q_start)
         warm = [run_qpik(robot, poses, q_start)[1] for _ in range(repeats)]
+        fixed_path = optimize_time_optimal(robot, poses, q_start, margin=QPIK_TIMING_MARGIN, null_space=False,
+                                           verbose=False)
         # qpik's stream already ends with three identical commands (at rest): no padding
         out.append(evaluate(robot, "qpik offline (time-optimal)", commands, q_start, poses, warm,
                             {**common, "qpik_ok": bool(result.ok), "qpik_status": result.status,
                              "qpik_message": result.message, "qpik_build_time_s": result.build_time,
                              "qpik_first_call_s": first, "qpik_solve_time_s": result.solve_time,
-                             "qpik_iterations": result.iterations, "qpik_solves": result.solves},
+                             "qpik_iterations": result.iterations, "qpik_solves": result.solves,
+                             "qpik_fixed_path_duration_s": fixed_path.duration if fixed_path.ok else None,
+                             "qpik_null_space_used": "null-space stage: joint path optimised" in result.message},
                             rest_ticks=0))
     reference = out[0]["duration_s"]  # TOPP-RA's
     for r in out:
@@ -385,6 +403,24 @@ def tables(results: list[dict[str, Any]], info: dict[str, Any]) -> list[str]:
                               "first call (s)", "dev. median (mm)",
                               "dev. max (mm)", "rot. max (°)", "verdict", "TOPP-RA slowed to meet jerk"],
                              rows, caption)]
+    topt = []
+    by_path = {(r["robot"], r["path"]): r for r in results if r["method"] == "TOPP-RA (vel+acc)"}
+    for r in results:
+        if "qpik_fixed_path_duration_s" not in r:
+            continue
+        ref = by_path[(r["robot"], r["path"])]["duration_s"]
+        fixed = r["qpik_fixed_path_duration_s"]
+        topt.append([r["robot"], r["path"], ref, "–" if fixed is None else fixed,
+                     "–" if fixed is None else f"{fixed / ref:.3f}", r["duration_s"], f"{r['duration_s'] / ref:.3f}",
+                     "yes" if r["duration_s"] <= 0.95 * ref else "no", r["solve_time_s"]["median"],
+                     r["qpik_first_call_s"], r["deviation"]["position_max_mm"], r["deviation"]["orientation_max_deg"],
+                     _verdict_cell(r)])
+    if topt:
+        sections.append(print_tables(
+            "time-optimal against TOPP-RA (vel+acc) on the IK chain: fixed-path stage and with the null-space stage",
+            ["robot", "path", "TOPP-RA (s)", "qpik fixed path (s)", "ratio", "qpik null space (s)", "ratio",
+             "≤ 0.95×", "warm solve (s, median)", "first call (s)", "dev. max (mm)", "rot. max (°)", "validator"],
+            topt, caption))
     viol = [[r["robot"], r["path"], r["method"], *(condition_cell(r["verdict"]["conditions"], names)
                                                    for names in CONDITION_GROUPS.values())] for r in results]
     sections.append(print_tables("offline: violating ticks ×worst ratio per condition; * = recommended only",

@@ -18,8 +18,11 @@ smoothness term, ``w = SMOOTHING``). Rows, every one as a function of its stage 
 
 * the pose at each node within a box of ``KNOT_SHARE`` of the tolerances per component:
   ``|fk_p(q_n) − p(s_n)|_∞ ≤ KNOT_SHARE·tol``, ``|e_R(R(s_n), R(q_n))|_∞ ≤ KNOT_SHARE·rot_tol``
-  (:func:`qpik.offline.symbolic.rotation_error`); with 7 joints and a 6-D task this leaves the
-  null space (one dimension per node) free, plus the tube;
+  (:func:`qpik.offline.symbolic.rotation_error`): the nodes stay on the curve and the one
+  null-space dimension per node is free. (Measured with a box of a quarter of the tolerances:
+  the optimum zig-zags inside the tube from node to node, which the fixed Cartesian and torque
+  coefficients below do not see: torque-rate and Cartesian excesses at 1 kHz, or, put back on
+  the curve by IK, 2.5 % slower than predicted. The 0.1 mm tube itself is not worth more.)
 * joint position (safe limits, joint 4 on the start side of the elbow flip): variable bounds;
 * joint velocity ``lower(q_n) r ≤ q′_n ṡ_n ≤ upper(q_n) r`` with the robot's (on the FR3
   position-dependent) safe bounds at the *variable* ``q_n``, capped by the safe velocity
@@ -30,13 +33,15 @@ smoothness term, ``w = SMOOTHING``). Rows, every one as a function of its stage 
   coefficients (the Cartesian ones depend on the curve only, since fk(q_n) stays on it; the
   torque ones on q, taken at the first stage's path: the third stage below uses the exact ones).
 
-Warm start: the first stage's joint path at the nodes and its timing. Third stage: the
-joint path of the solution, evaluated at the first stage's joint-path samples and put
-exactly on the curve by IK from there (:func:`qpik.offline.seed.ik`, minimum-norm steps:
-the null-space choice is kept), is timed again by the first stage's machinery
-(:func:`qpik.offline.time_optimal.time_path`: every row with exact coefficients, the 1 kHz
-checks, the validator). The faster of the two accepted results is returned, so this stage
-never lengthens the motion.
+Warm start: the first stage's joint path at the nodes (the cubic spline with knots at the
+grid through it: consistent with the path dynamics) and its timing; IPOPT from there with a
+small barrier parameter. Third stage: the solution's joint path, that piecewise cubic exactly
+(:meth:`qpik.offline.joint_path.CubicSpline.from_pieces`), is timed again by the first
+stage's machinery (:func:`qpik.offline.time_optimal.time_path`: every row with its exact
+coefficients, the 1 kHz checks against the safe limits, the validator, the deviation of every
+command from the curve), warm-started from the stage-2 timing. The faster of the two accepted
+results is returned, so this stage never lengthens the motion; when it fails the first stage's
+result comes back with a message line saying why.
 """
 
 from __future__ import annotations
@@ -68,14 +73,16 @@ VEL_ROWS = 2 * NQ
 NP = 3 + 9 + 2 + 26 + 26 + 39 + 39 + 8
 STAGE_ROWS = NX + 1 + POSE_ROWS + VEL_ROWS + 4 * NODE_ROWS  # dynamics, Δs, pose, velocity, node, mid, both ends
 KNOT_SHARE = 0.01  # share of the tolerances the nodes may use, per component (see the module docs)
-SMOOTHING = 1e-2  # weight of Σ Δ |q‴/σ₃|² against the scaled duration (≈ 1); measured (FR3 line, figure-eight): 1e-3 left torque-rate excesses at 1 kHz between the nodes (final 0.761 s, 1.879 s), 1e-2 0.756 s, 1.887 s, 1e-1 0.753 s, 1.892 s and twice the iterations
-MIN_SEGMENT = 1e-4
+#: weight of Σ Δ |q‴/σ₃|² against the scaled duration (≈ 1). Measured (FR3 line, figure-eight):
+#: 1e-3 left torque-rate excesses at 1 kHz between the nodes (final 0.761 s, 1.879 s), 1e-2 gave
+#: 0.756 s, 1.887 s, 1e-1 0.753 s, 1.892 s with up to twice the iterations
+SMOOTHING = 1e-2
 _CACHE: dict[tuple, "NullSpaceProblem"] = {}
-#: IPOPT warm-started at the first stage's solution (measured, FR3 figure-eight: converged in 2.2 s;
-#: FATROP had not converged after 300 iterations, 10 s, nor IPOPT with the adaptive barrier)
+#: IPOPT from the first stage's solution with a small barrier parameter (measured, FR3 figure-eight:
+#: 31 iterations, 1.6 s; FATROP 235 iterations, 5.1 s; IPOPT's adaptive barrier ran off to
+#: durations of 50 s and more)
 SOLVER = "ipopt"
-SOLVER_OPTIONS: dict[str, tuple[dict[str, Any], ...]] = {
-    "fatrop": ({"fatrop.mu_init": 1e-3}, {"fatrop.mu_init": 1e-1}), "ipopt": ({},)}
+SOLVER_OPTIONS: dict[str, tuple[dict[str, Any], ...]] = {"fatrop": ({"fatrop.mu_init": 1e-3},), "ipopt": ({},)}
 
 
 class NullSpaceProblem:
@@ -266,7 +273,7 @@ def improve(robot: "Robot", path: JointPath, q_start: np.ndarray, fixed: Offline
 def _numbers(robot: "Robot", path: JointPath, q_start: np.ndarray, law: "_TimingLaw", z: np.ndarray, tol: float,
              rot_tol: float, margin: float) -> tuple[np.ndarray, ...]:
     """Parameters (N+1)×NP, initial guess and bounds of :class:`NullSpaceProblem` from the first stage."""
-    from qpik.offline.time_optimal import INACTIVE_BOUND
+    from qpik.offline.time_optimal import INACTIVE_BOUND, MIN_SEGMENT
 
     N, grid, T0 = law.N, law.grid, law.T0
     d = law.right

@@ -1,6 +1,6 @@
-"""Time-optimal mode: fix the joint path, then optimise only its timing (a 1-D problem).
+"""Time-optimal mode: fix the joint path, optimise its timing (a 1-D problem), then the path too.
 
-Pipeline of :func:`optimize_time_optimal`:
+Pipeline of :func:`optimize_time_optimal` (steps 2–6: :func:`time_path`):
 
 1. joint path ``q(s)``: the C² curve through the poses in its normalised length ``s``
    (:class:`qpik.offline.curve.GeometricCurve`), IK at samples equidistant in ``s``, cubic
@@ -31,7 +31,11 @@ Pipeline of :func:`optimize_time_optimal`:
    the excess would cost more than a 1 % slow-down); what remains is removed by a uniform
    slow-down (c from the worst excess: c, √c, ∛c for velocity, acceleration, jerk). The 1 kHz backward differences average the continuous derivatives
    over the last ticks, so a law within the limits everywhere stays within them at 1 kHz;
-6. the validator (:func:`qpik.check.check_trajectory`, spec limits) on the final commands.
+6. the validator (:func:`qpik.check.check_trajectory`, spec limits) on the final commands;
+7. (``null_space=True``, the default) the null-space stage (:mod:`qpik.offline.null_space`):
+   the joint path and its timing optimised together from this solution (the redundancy
+   of 7 joints for a 6-D task), then steps 2–6 on the new joint path; the faster accepted
+   result is returned.
 """
 
 from __future__ import annotations
@@ -96,7 +100,8 @@ def optimize_time_optimal(robot: "Robot", poses: np.ndarray, q_start: np.ndarray
     torque and torque-rate limits as constraints (else they are only reported by the
     validator). ``solver``: "fatrop" (default; stage-wise, measured 0.12 s and 31 iterations
     on the FR3 figure-eight) or "ipopt" (with the progress line; measured to need far more
-    iterations on the same problem). With ``verbose`` each solve reports one line on stderr
+    iterations on the same problem). ``null_space``: after the fixed-path result, run the
+    null-space stage (step 7; it never returns a longer motion). With ``verbose`` each solve reports one line on stderr
     (IPOPT: updated every iteration). Raises :class:`qpik.offline.PathUnreachable` when the
     IK chain fails."""
     if segments < 4:
