@@ -165,8 +165,11 @@ class NullSpaceProblem:
                        "fatrop.tol": 1e-8, "fatrop.max_iter": int(max_iterations),
                        "equality": np.concatenate([first, np.tile(stage, N - 1), tail]).tolist()}
         elif solver == "ipopt":
+            # a loose tolerance: the third stage re-times the path exactly (measured, FR3 figure-eight
+            # and waypoints_12: 23 and 49 iterations instead of 34 and 62, final durations within 0.4 %)
             options = {"print_time": False, "expand": True, "ipopt.print_level": 0, "ipopt.sb": "yes",
-                       "ipopt.tol": 1e-8, "ipopt.max_iter": int(max_iterations), "ipopt.mu_strategy": "monotone", "ipopt.mu_init": 1e-4,
+                       "ipopt.tol": 1e-5, "ipopt.acceptable_tol": 1e-3, "ipopt.acceptable_iter": 3,
+                       "ipopt.max_iter": int(max_iterations), "ipopt.mu_strategy": "monotone", "ipopt.mu_init": 1e-4,
                        "ipopt.warm_start_init_point": "yes", "ipopt.warm_start_bound_push": 1e-6,
                        "ipopt.warm_start_mult_bound_push": 1e-6}
         else:
