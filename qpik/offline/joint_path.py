@@ -71,6 +71,16 @@ class CubicSpline:
         self.b = slope - h[:, None] * (2 * M[:-1] + M[1:]) / 6
         self.d3 = np.diff(M, axis=0) / h[:, None]  # y‴ on each piece
 
+    @classmethod
+    def from_pieces(cls, x: np.ndarray, y: np.ndarray, dy: np.ndarray, ddy: np.ndarray, d3: np.ndarray) -> "CubicSpline":
+        """The piecewise cubic with values ``y``, first and second derivatives ``dy``, ``ddy`` at
+        the knots ``x`` ((n+1)×d each) and third derivative ``d3`` (n×d) on each piece, as given
+        (C² when ``ddy_{i+1} = ddy_i + h_i d3_i`` and likewise for y, y′; not checked)."""
+        spline = cls.__new__(cls)
+        spline.x, spline.y, spline.h = np.asarray(x, dtype=float), np.asarray(y, dtype=float), np.diff(x)
+        spline.M, spline.b, spline.d3 = np.asarray(ddy, dtype=float), np.asarray(dy, dtype=float)[:-1], np.asarray(d3, dtype=float)
+        return spline
+
     def piece(self, s: np.ndarray, side: str = "right") -> np.ndarray:
         """Index of the piece holding each ``s``; at a knot, ``side`` picks the piece after
         ("right") or before ("left") it (y‴ differs between them)."""
@@ -125,6 +135,16 @@ class JointPath:
         q[0] = q_start
         self.q_samples = q
         self.spline = CubicSpline(self.s_samples, q)
+
+    @classmethod
+    def through(cls, robot: "Robot", curve: GeometricCurve, spline: CubicSpline) -> "JointPath":
+        """The joint path ``spline`` (knots at path parameters 0 … 1 of ``curve``), without IK: the
+        caller has kept it near the curve."""
+        path = cls.__new__(cls)
+        path.robot, path.poses, path.curve = robot, curve.poses, curve
+        path.s_poses, path.s_samples, path.q_samples = curve.s_poses, spline.x, spline.y
+        path.spline = spline
+        return path
 
     def __call__(self, s: np.ndarray, side: str = "right") -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(q, q′, q″, q‴) at the path parameters ``s`` (rad and rad per unit s, s², s³)."""
