@@ -30,13 +30,13 @@ HERE = Path(__file__).resolve().parent
 RESULTS = HERE / "results"
 #: script, its arguments for the full run, for --quick, and the Markdown file it writes.
 #: offline_scaling.py (the offline optimiser's own scaling study) runs in full: both
-#: robots, 1–16 s figure-eights and the 4 s line, 3 repeats (~4 min).
+#: robots, 1–16 s figure-eights, the 4 s line and the 3 s line past a box, 3 repeats (~5 min).
 BENCHMARKS: list[tuple[str, list[str], list[str], str | None]] = [
     ("tick_latency.py", [], ["--quick"], "tick_latency.md"),
     ("peers.py", [], ["--quick"], "peers.md"),
     ("offline_peers.py", [], ["--quick"], "offline_peers.md"),
     ("offline_scaling.py", ["--robots", "fr3", "panda", "--durations", "1", "2", "4", "8", "16", "--lines", "4",
-                            "--repeats", "3"],
+                            "--scene", "3", "--repeats", "3"],
      ["--robots", "fr3", "--durations", "1", "--repeats", "1"], None),
     ("step_response.py", [], ["--quick"], "step_response.md"),
     ("stream_vs_offline.py", [], ["--robots", "fr3", "--no-offline"], "stream_vs_offline.md"),

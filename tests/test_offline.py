@@ -125,7 +125,7 @@ def test_solver_is_built_once_and_reused(fr3):
 def test_too_fast_timing_stays_compliant_and_names_the_limit(fr3):
     t, poses = paths.line(paths.home_pose(fr3), displacement=(0.0, 0.3, 0.0), duration=0.3)
     q0 = paths.home_configuration(fr3)
-    res = optimize_path(fr3, poses[::5], q0, times=t[::5], suggest=True, verbose=False)
+    res = optimize_path(fr3, poses[::5], q0, times=t[::5], verbose=False)  # suggest is on by default
     assert check_trajectory(fr3, res.q, q0).ok
     assert res.max_position_deviation > 1e-4 and not res.ok
     assert res.active_limits and "limited by" in res.message
@@ -147,6 +147,22 @@ def test_figure_eight_at_a_quarter_of_its_duration_stays_compliant(fr3):
     assert check_trajectory(fr3, res.q, q0).ok and res.report.ok
     assert not res.excess and not res.ok and res.suggested_times is None
     assert res.max_position_deviation > 1e-3 and "exact tracking is limited by: joint acceleration" in res.message
+
+
+@pytest.mark.parametrize("name, duration", [("fr3", 2.0), ("panda", 1.0)])
+def test_infeasible_timing_comes_back_compliant_with_a_timing_that_can_be_followed(name, duration):
+    robot = qpik.Robot.load(name)
+    t, poses = paths.figure_eight(paths.home_pose(robot), duration=duration)
+    t, poses = t[::4], poses[::4]
+    q0 = paths.home_configuration(robot)
+    res = optimize_path(robot, poses, q0, times=t, verbose=False)
+    assert not res.ok and res.report.ok and check_trajectory(robot, res.q, q0).ok and not res.excess
+    suggested = res.suggested_times
+    assert suggested is not None and suggested[-1] > t[-1] and "suggested_times" in res.message
+    assert np.allclose(np.diff(suggested) / np.diff(t), (suggested[-1] - suggested[0]) / (t[-1] - t[0]))
+    again = optimize_path(robot, poses, q0, times=suggested, verbose=False)
+    assert again.ok and check_trajectory(robot, again.q, q0).ok
+    assert again.max_position_deviation <= 1e-4 and again.suggested_times is None
 
 
 def test_bad_input_is_rejected_at_the_boundary(fr3):

@@ -9,7 +9,11 @@ built once per robot and size, cached), IPOPT warm-started at that guess → exa
 reconstruction (:func:`qpik.offline.integration.reconstruct`) → per-tick check against
 the safe limits and the tolerance; where the samples between knots touched a limit,
 tighten the knots around them and re-solve (from the previous solution and its
-multipliers) → validator → :class:`OfflineResult`.
+multipliers); self-collision and scene distances are rows at the knots for the pairs that
+come near along the seed, every command checked against the margins after the solve
+(:mod:`qpik.offline.distance_rows`) → validator (with the scene) → :class:`OfflineResult`;
+when it is not ok because the timing cannot be followed, a uniformly slowed timing derived
+from the seed's own rate excess and verified by one solve (:func:`suggested_timing`).
 
 Time-optimal (:mod:`qpik.offline.time_optimal`): the joint path is fixed first (IK chain at
 dense path samples, cubic spline q(s)); then only its timing is optimised, a 1-D
@@ -31,6 +35,7 @@ from qpik.offline.errors import InvalidTiming, PathUnreachable
 from qpik.offline.integration import advance, differences, fit_jerks, reconstruct
 from qpik.offline.result import OfflineResult
 from qpik.offline.curve import CartesianCurve
+from qpik.offline.distance_rows import NEAR, SLOTS, TIGHTEN_MIN, DistanceModel
 from qpik.offline.seed import ik_chain, seed_bounds, stream_commands
 from qpik.offline.time_optimal import optimize_time_optimal
 from qpik.offline.transcription import (N_VEL, NU, NX, P_DELTA, P_POSTURE, P_REF_POS, P_REF_ROT,
@@ -38,6 +43,7 @@ from qpik.offline.transcription import (N_VEL, NU, NX, P_DELTA, P_POSTURE, P_REF
 
 if TYPE_CHECKING:
     from qpik.robot import Robot
+    from qpik.scene import Scene
 
 DT = 1e-3
 FIXED, TIME_OPTIMAL = "fixed", "time_optimal"
@@ -46,27 +52,35 @@ RELAXED_TRACKING = (1e-2, 1e-2)  # tracking weight factors of the re-solves afte
 # re-solves beyond max_refinements while the 1 kHz samples still exceed a safe limit (FR3 2 s
 # figure-eight: compliant after 5 refinements, its Cartesian rotation acceleration 17-19 rad/s² before)
 COMPLIANCE_RESOLVES = 5
+CLOSE_MISS = 3.0  # a tracking miss below this many tolerances (with a limit active) is re-solved with raised weights
+CARTESIAN_REACH_HOPELESS, CARTESIAN_FACTOR_HOPELESS = 3, 0.8  # see _Problem.tighten
 # IPOPT from a guess that breaks the bounds (a timing the limits cannot follow): the adaptive
 # barrier from 0.1 instead of the monotone one from 1e-6 (measured, FR3 figure-eight: 2 s 2.2 s
 # instead of 11.5 s per call, 4 s 5.9 instead of 8.9; on a near-optimal guess it costs 19
 # iterations instead of 5, hence only for these)
 FAR_START_OPTIONS = {"ipopt.mu_strategy": "adaptive", "ipopt.mu_init": 0.1, "ipopt.warm_start_init_point": "no"}
-SUGGESTED_MARGIN = 1.15  # suggested_times: first slow-down factor over max(1, time-optimal / given duration)
-SUGGESTED_STEP = 1.3  # … multiplied by this while the fixed-mode check fails
+# suggested_times: the first slow-down factor is this times the seed's own (see _FixedProblem.seed_slowdown:
+# the factor at which the IK chain's joint path, fitted from rest to rest at the knots, meets every safe
+# rate limit) …
+SUGGESTED_MARGIN = 1.05
+SUGGESTED_STEP = 1.2  # … multiplied by this while the verifying fixed-mode solve fails
 SUGGESTED_TRIES = 3
+#: orders of the rate conditions: slowing a timing uniformly by c divides velocity by c, acceleration by c², jerk by c³
+RATE_ORDER = {"velocity": 1, "acceleration": 2, "jerk": 3}
 
 
 def transcription(robot: "Robot", n_blocks: int, solver: str = "ipopt", max_iterations: int = 300,
-                  scale_jerk: bool = False, far_start: bool = False) -> Transcription:
+                  scale_jerk: bool = False, far_start: bool = False, n_slots: int = 0) -> Transcription:
     """The cached NLP for ``robot`` with ``n_blocks`` blocks (built on first use).
     ``far_start`` (IPOPT): the variant for an initial guess that is not near the optimum
-    (:data:`FAR_START_OPTIONS`)."""
-    key = (robot.source, robot.ee_frame, n_blocks, solver, max_iterations, scale_jerk, far_start)
+    (:data:`FAR_START_OPTIONS`); ``n_slots``: distance pairs per knot with rows (0: none)."""
+    key = (robot.source, robot.ee_frame, n_blocks, solver, max_iterations, scale_jerk, far_start, n_slots)
     if key not in _CACHE:
         it = {"ipopt.max_iter": max_iterations} if solver == "ipopt" else {"fatrop.max_iter": max_iterations}
         if far_start and solver == "ipopt":
             it.update(FAR_START_OPTIONS)
-        _CACHE[key] = Transcription(robot, n_blocks, DT, solver=solver, solver_options=it, scale_jerk=scale_jerk)
+        _CACHE[key] = Transcription(robot, n_blocks, DT, solver=solver, solver_options=it, scale_jerk=scale_jerk,
+                                    n_slots=n_slots)
         _CACHE[key].first_use = True
     else:
         _CACHE[key].first_use = False
@@ -97,7 +111,8 @@ def optimize_path(robot: "Robot", poses: Any, q_start: Any, times: Any = None, m
                   tolerance: float = 1e-4, orientation_tolerance: float = math.radians(0.05),
                   ticks_per_block: int = 50, knots: int = 100, q_init: Any = None, solver: str = "ipopt",
                   weights: Weights = Weights(), max_iterations: int = 300, timing_margin: float = 0.01,
-                  max_refinements: int = 3, suggest: bool = False, verbose: bool = True) -> OfflineResult:
+                  max_refinements: int = 3, suggest: bool = True, scene: "Scene | None" = None,
+                  verbose: bool = True) -> OfflineResult:
     """Optimise the whole joint trajectory that follows ``poses`` (N×4×4, base frame, frame
     ``robot.ee_frame``) from rest at ``q_start`` (rad) to rest.
 
@@ -115,10 +130,15 @@ def optimize_path(robot: "Robot", poses: Any, q_start: Any, times: Any = None, m
     the built-in IK chain; ``q_init="stream"`` (fixed mode) seeds it from
     :class:`qpik.StreamingIK` run over the path at 1 kHz (its commands at the knots, each
     polished onto the path by IK). ``solver``: "ipopt" (default) or "fatrop". ``suggest``
-    (fixed mode, off by default: it costs a time-optimal and up to three fixed-mode solves):
-    when the result is not ok, look for a uniformly slowed timing that fixed mode follows
-    within the tolerance, put in ``result.suggested_times`` (:func:`suggested_timing`; None if
-    none found).
+    (fixed mode, on by default): when the result is not ok because the timing cannot be
+    followed (not because of contact), a uniformly slowed timing that fixed mode follows
+    within the tolerance is put in ``result.suggested_times`` (:func:`suggested_timing`: the
+    slow-down the seed needs to meet every rate limit, verified by one fixed-mode solve; None
+    if none found). ``scene`` (a :class:`qpik.Scene`, fixed mode): obstacles kept
+    ``robot.margins.scene`` away and judged by the validator; self-collision (robot with a
+    collision model) is kept ``robot.margins.self_collision`` apart in either case — rows of
+    the NLP at the knots for the pairs that come near along the seed, every 1 kHz command
+    checked after the solve (:mod:`qpik.offline.distance_rows`).
 
     Raises :class:`qpik.InvalidTarget` (a pose is not a proper transform),
     :class:`InvalidTiming` (times missing, not finite or not increasing),
@@ -131,15 +151,15 @@ def optimize_path(robot: "Robot", poses: Any, q_start: Any, times: Any = None, m
     if mode == FIXED:
         problem = _FixedProblem(robot, poses, times, q_start, ticks_per_block, solver, max_iterations)
         problem.seed(q_init, tolerance, orientation_tolerance)
+        problem.setup_distances(scene)
         problem.setup_bounds(elbow_below, tolerance, orientation_tolerance, weights)
         result = problem.run(tolerance, orientation_tolerance, elbow_below, max_refinements, verbose)
-        if not result.ok and not suggest:
-            result.message += "\n(suggest=True looks for a uniformly slowed timing that can be followed)"
-        if suggest and not result.ok and result.max_position_deviation + result.max_orientation_deviation > 0:
+        if suggest and not result.ok and _timing_limited(result):
             result.suggested_times, note = suggested_timing(
-                robot, poses, q_start, times, tolerance, orientation_tolerance, knots, timing_margin,
-                ticks_per_block=ticks_per_block, solver=solver, weights=weights, max_iterations=max_iterations,
-                max_refinements=max_refinements, q_init=None if q_init is None or isinstance(q_init, str) else q_init)
+                robot, poses, q_start, times, problem.seed_slowdown(elbow_below), tolerance=tolerance,
+                orientation_tolerance=orientation_tolerance, ticks_per_block=ticks_per_block, solver=solver,
+                weights=weights, max_iterations=max_iterations, max_refinements=max_refinements, scene=scene,
+                q_init=None if q_init is None or isinstance(q_init, str) else q_init)
             result.message = "\n".join(m for m in (result.message, note) if m)
         return result
     # time-optimal: the joint path is fixed first, then only its timing is optimised (a 1-D
@@ -150,36 +170,40 @@ def optimize_path(robot: "Robot", poses: Any, q_start: Any, times: Any = None, m
                                  verbose=verbose)
 
 
-def suggested_timing(robot: "Robot", poses: np.ndarray, q_start: np.ndarray, times: np.ndarray, tol: float,
-                     rot_tol: float, knots: int, margin: float, **fixed: Any) -> tuple[np.ndarray | None, str]:
+def suggested_timing(robot: "Robot", poses: np.ndarray, q_start: np.ndarray, times: np.ndarray, slowdown: float,
+                     **fixed: Any) -> tuple[np.ndarray | None, str]:
     """Time stamps for ``poses`` that fixed mode follows within the tolerance: the given
-    ``times`` slowed uniformly, ``t₀ + c (t − t₀)``. The first ``c`` is ``SUGGESTED_MARGIN``
-    times the larger of 1 and T*/T, with T* the time-optimal duration of the geometric path
-    (:func:`optimize_time_optimal`, a lower bound for any timing) and T the given duration;
-    each candidate is verified by a fixed-mode solve (``fixed``: its keyword arguments) and
-    ``c`` multiplied by ``SUGGESTED_STEP`` while it fails, at most ``SUGGESTED_TRIES``
-    candidates. (The time-optimal timing itself is not suggested: measured, fixed mode's
-    blocks of constant jerk could not follow its bang-bang starts within 0.1 mm even 20 %
-    slower.) Returns (times or None, a line for the result's message)."""
+    ``times`` slowed uniformly, ``t₀ + c (t − t₀)``. The first ``c`` is ``SUGGESTED_MARGIN ×
+    max(1, slowdown)``, ``slowdown`` the factor at which the seed's joint path meets every
+    safe rate limit (:meth:`_FixedProblem.seed_slowdown`: velocity ∝ 1/c, acceleration ∝ 1/c²,
+    jerk ∝ 1/c³); at that timing fixed mode starts next to its optimum, so the verifying
+    solve is cheap (a few iterations). Each candidate is verified by a fixed-mode solve
+    (``fixed``: its keyword arguments) and ``c`` multiplied by ``SUGGESTED_STEP`` while it
+    fails, at most ``SUGGESTED_TRIES`` candidates. Returns (times or None, a line for the
+    result's message)."""
     span = times[-1] - times[0]
-    try:
-        fastest = optimize_time_optimal(robot, poses, q_start, segments=knots, tolerance=tol,
-                                        orientation_tolerance=rot_tol, margin=margin, verbose=False)
-        floor = fastest.duration if fastest.ok else span
-    except PathUnreachable:
-        floor = span
-    c = SUGGESTED_MARGIN * max(1.0, floor / span)
+    c = SUGGESTED_MARGIN * max(1.0, slowdown)
     for _ in range(SUGGESTED_TRIES):
         candidate = times[0] + c * (times - times[0])
-        again = optimize_path(robot, poses, q_start, candidate, FIXED, tolerance=tol, orientation_tolerance=rot_tol,
-                              suggest=False, verbose=False, **fixed)
+        again = optimize_path(robot, poses, q_start, candidate, FIXED, suggest=False, verbose=False, **fixed)
         if again.ok:
             return candidate, (f"the given timing ({span:.3f} s) cannot be followed within the tolerance; "
                                f"result.suggested_times, the same timing {c:.3f}x slower ({c * span:.3f} s), can "
-                               f"(verified by a fixed-mode solve; time-optimal duration of the path {floor:.3f} s)")
+                               f"(verified by a fixed-mode solve; the seed's joint path needs {slowdown:.3f}x to "
+                               f"meet every rate limit)")
         c *= SUGGESTED_STEP
     return None, (f"no suggested timing: the given timing slowed up to {c / SUGGESTED_STEP:.3f}x was not followed "
                   f"within the tolerance either")
+
+
+def _timing_limited(result: OfflineResult) -> bool:
+    """False when a slower timing cannot help: the validator found self- or scene collision, or
+    the most binding constraint is a distance row (the path itself runs into the body or an
+    obstacle)."""
+    names = [c.name for c in result.report.conditions]
+    if any(not result.report[n].passed for n in ("self_collision", "scene_collision") if n in names):
+        return False
+    return not (result.active_limits and result.active_limits[0].startswith("distance"))
 
 
 # ---------------------------------------------------------------------------- input checks
@@ -235,8 +259,14 @@ class _Problem:
                  max_iterations: int):
         self.robot, self.poses, self.q_start = robot, poses, q_start
         self.tr = transcription(robot, n_blocks, solver, max_iterations, self.scale_jerk)
-        self.max_iterations, self.far_start = max_iterations, False
+        self.max_iterations, self.far_start, self.n_slots = max_iterations, False, 0
+        self.solver_name = solver
         self.K = n_blocks
+        self.distance: DistanceModel | None = None  # pairs kept apart (setup_distances)
+        self.scene: "Scene | None" = None
+        self.slot_pair = np.full((n_blocks + 1, 0), -1)  # pair index of each knot's slot (-1: inactive)
+        self.slot_params = np.zeros((n_blocks + 1, 0, 0))
+        self.distance_short: list[tuple[int, int, float]] = []  # (command, pair, distance) below the margin
         self.build_time = self.tr.build_time if self.tr.first_use else 0.0
         self.refs = np.empty((n_blocks + 1, 4, 4))  # reference pose at each knot
         self.sample_of_knot = np.zeros(n_blocks + 1, dtype=int)  # nearest path sample of each knot
@@ -264,6 +294,96 @@ class _Problem:
             self.q_seed = ik_chain(self.robot, self.refs, self.q_start, lower, upper, min(tol, rot_tol) * 1e-3)
         self.q_seed[0] = self.q_start
 
+    # -- distances
+    def retranscribe(self) -> None:
+        """Switch to the cached NLP variant for the current ``far_start`` and ``n_slots``."""
+        self.tr = transcription(self.robot, self.K, self.solver_name, self.max_iterations, self.scale_jerk,
+                                self.far_start and self.solver_name == "ipopt", self.n_slots)
+        self.build_time += self.tr.build_time if self.tr.first_use else 0.0
+
+    def setup_distances(self, scene: "Scene | None") -> None:
+        """The pairs to keep apart (:class:`DistanceModel`) and the slot table along the seed:
+        at each knot ``k ≥ 1`` the ``SLOTS`` nearest pairs whose seed distance at knots
+        ``k−1…k+1`` is below their margin + ``NEAR``. With any, the NLP variant with distance
+        rows is used."""
+        self.scene = scene
+        self.distance = DistanceModel.build(self.robot, scene)
+        if self.distance is None or not self.distance.pairs:
+            return
+        d = self.distance.distances(self.q_seed)  # (K+1, P)
+        near = np.minimum(d, np.minimum(np.vstack([d[1:], d[-1:]]), np.vstack([d[:1], d[:-1]])))
+        near = near - self.distance.margins()[None]
+        self.slot_pair = np.full((self.K + 1, SLOTS), -1)
+        for k in range(1, self.K + 1):
+            order = [int(i) for i in np.argsort(near[k]) if near[k, i] < NEAR][:SLOTS]
+            self.slot_pair[k, :len(order)] = order
+        self.slot_extra = np.zeros((self.K + 1, SLOTS))
+        if np.any(self.slot_pair >= 0):
+            self.enable_slots()
+
+    def enable_slots(self) -> None:
+        """Use the NLP variant with ``SLOTS`` distance pairs per knot."""
+        if self.n_slots:
+            return
+        if self.slot_pair.shape[1] == 0:
+            self.slot_pair = np.full((self.K + 1, SLOTS), -1)
+            self.slot_extra = np.zeros((self.K + 1, SLOTS))
+        self.n_slots = SLOTS
+        self.retranscribe()
+
+    def fill_slots(self, q_knots: np.ndarray) -> None:
+        """Slot parameters at every knot from the configurations ``q_knots`` ((K+1)×7): the
+        pair's normal at that configuration and its offset (margin + tightening)."""
+        if not self.n_slots:
+            return
+        C = self.distance.n_capsules
+        width = self.tr.n_params - NP
+        for k in range(self.K + 1):
+            for s_ in range(SLOTS):
+                i = int(self.slot_pair[k, s_])
+                block = slice(NP + s_ * (width // SLOTS), NP + (s_ + 1) * (width // SLOTS))
+                self.params[k, block] = (DistanceModel.inactive(C) if i < 0 else
+                                         self.distance.slot(i, q_knots[k], float(self.slot_extra[k, s_])))
+
+    def check_distances(self, q: np.ndarray) -> tuple[list[tuple[int, int, float]], np.ndarray]:
+        """Commands (N×7) closer than their margin: (command, pair, distance) — the worst per
+        pair and block — and the smallest distance per pair over the commands (P,)."""
+        if self.distance is None or not self.distance.pairs:
+            return [], np.zeros(0)
+        d = self.distance.distances(q)
+        short = d < self.distance.margins()[None] - 1e-9
+        found: dict[tuple[int, int], tuple[int, int, float]] = {}
+        for k, i in zip(*np.nonzero(short)):
+            key = (int(self.block_of_tick([k])[0]), int(i))
+            if key not in found or d[k, i] < found[key][2]:
+                found[key] = (int(k), int(i), float(d[k, i]))
+        return sorted(found.values()), d.min(axis=0)
+
+    def tighten_distances(self) -> bool:
+        """Give each pair found below its margin a slot at the knots around the command (the
+        farthest slot there is replaced when all are taken) and raise its offset by twice the
+        shortfall + ``TIGHTEN_MIN``. Returns True when the NLP variant changed (multipliers of
+        the previous solve do not fit it)."""
+        switched = not self.n_slots
+        self.enable_slots()
+        for tick, i, dist in self.distance_short:
+            n = int(self.block_of_tick([tick])[0])
+            for k in (n, n + 1):
+                if not 0 < k <= self.K:
+                    continue
+                row = self.slot_pair[k]
+                if i in row:
+                    s_ = int(np.flatnonzero(row == i)[0])
+                elif np.any(row < 0):
+                    s_ = int(np.flatnonzero(row < 0)[0])
+                    self.slot_extra[k, s_] = 0.0
+                else:
+                    s_ = SLOTS - 1  # the slots are filled nearest first: the last is the farthest
+                    self.slot_extra[k, s_] = 0.0
+                row[s_] = i
+                self.slot_extra[k, s_] += 2.0 * (self.distance.pairs[i].margin - dist) + TIGHTEN_MIN
+        return switched
+
     # -- bounds and parameters
     def setup_bounds(self, elbow_below: bool, tol: float, rot_tol: float, weights: Weights) -> None:
         robot, K = self.robot, self.K
@@ -282,13 +402,14 @@ class _Problem:
         self.X_lo[0] = self.X_hi[0] = np.concatenate([self.q_start, np.zeros(14)])
         self.U_lo = np.tile(np.concatenate([-caps["jerk"], [1.0]]), (K, 1))
         self.U_hi = np.tile(np.concatenate([caps["jerk"], [1.0]]), (K, 1))
-        self.params = np.zeros((K + 1, NP))
+        self.params = np.zeros((K + 1, self.tr.n_params))
         self.params[:, P_REF_POS] = self.refs[:, :3, 3]
         self.params[:, P_REF_ROT] = self.refs[:, :3, :3].transpose(0, 2, 1).reshape(K + 1, 9)  # column-major
         self.params[:, P_POSTURE] = self.q_seed
         self.G_lo = np.zeros((K, NX + self.tr.n_path))
         self.G_hi = np.zeros((K, NX + self.tr.n_path))
-        self.G_hi[:, NX:NX + N_VEL] = np.inf
+        self.G_hi[:, NX:] = np.inf  # velocity and distance rows: ≥ 0
+        self.fill_slots(self.q_seed)
         self.weights = np.array([weights.posture, weights.jerk])
 
     def initial_guess(self, block_ticks: np.ndarray) -> np.ndarray:
@@ -338,9 +459,13 @@ class _Problem:
         return np.minimum(np.searchsorted(ends, np.asarray(ticks) + 1, side="left"), self.K - 1)
 
     def tighten(self, excess: list[Excess], dev_p: np.ndarray, dev_r: np.ndarray, tol: float, rot_tol: float,
-                q: np.ndarray, dq: np.ndarray) -> bool:
+                q: np.ndarray, dq: np.ndarray, hopeless: bool = False) -> bool:
         """Tighten the knots next to every tick that exceeded a safe limit or the tolerance.
-        Returns False when nothing could be tightened."""
+        ``hopeless``: the path is missed by more than ``CLOSE_MISS`` tolerances anyway (a timing
+        the limits cannot follow), so a Cartesian excess tightens ``CARTESIAN_REACH_HOPELESS``
+        blocks either side, by ``CARTESIAN_FACTOR_HOPELESS`` instead of 0.9 (measured, Panda 2 s
+        figure-eight: compliant after 4 instead of 5 solves, 84 instead of 52 mm off). Returns
+        False when nothing could be tightened."""
         changed = False
         worst: dict[tuple, Excess] = {}  # one tightening per block, condition and joint: the worst tick
         for e in excess:
@@ -363,8 +488,9 @@ class _Problem:
                         self.X_lo[k, j] += amount
                 changed = True
             elif e.condition.startswith("Cartesian"):
-                factor = 0.9 * e.limit / e.value
-                blocks = [b for b in (n - 1, n, n + 1) if 0 <= b < self.K]
+                reach = CARTESIAN_REACH_HOPELESS if hopeless else 1
+                factor = (CARTESIAN_FACTOR_HOPELESS if hopeless else 0.9) * e.limit / e.value
+                blocks = [b for b in range(n - reach, n + reach + 1) if 0 <= b < self.K]
                 for b in blocks:
                     if "jerk" in e.condition:
                         self.U_lo[b, :7] *= factor
@@ -390,7 +516,8 @@ class _Problem:
         fk = self.robot.kinematics.fk_many(np.vstack([self.q_start[None], q]), self.robot.ee_frame)
         dev_p, dev_r = self.deviations(q, (fk[0][1:], fk[1][1:]))
         excess = check_safe(self.robot, self.q_start, q, DT, elbow_below, fk)
-        report = check_trajectory(self.robot, q, self.q_start)
+        self.distance_short, smallest = self.check_distances(q)
+        report = check_trajectory(self.robot, q, self.q_start, scene=self.scene)
         within = bool(dev_p.max() <= tol and dev_r.max() <= rot_tol)
         report_ok = bool(report.ok)
         ok = bool(sol["success"] and report_ok and within)
@@ -404,6 +531,11 @@ class _Problem:
             msgs.append(f"path deviation exceeds the tolerance (worst at command {k}, t = {(k + 1) * DT:.3f} s, "
                         f"near path sample {self.sample_of_knot[min(n + 1, self.K)]}); exact tracking is limited by: "
                         + "; ".join(active[:3]))
+        if self.distance_short:
+            tick, i, dist = min(self.distance_short, key=lambda x: x[2] - self.distance.pairs[x[1]].margin)
+            pair = self.distance.pairs[i]
+            msgs.append(f"distance margin not kept between knots: {pair.name[0]}-{pair.name[1]} {dist * 1e3:.2f} mm "
+                        f"(margin {pair.margin * 1e3:g} mm) at command {tick}")
         if not report_ok:
             from qpik.collision import contact_message
 
@@ -425,7 +557,7 @@ class _Problem:
         fixed = np.hstack([self.X_lo[:-1], self.U_lo]) == np.hstack([self.X_hi[:-1], self.U_hi])
         lam_x[fixed] = 0.0  # start state, rest tail and given block lengths are not limits
         stage_g = sol["lam_g"][: (NX + self.tr.n_path) * K].reshape(K, NX + self.tr.n_path)  # of the scaled rows
-        lam_v = np.abs(stage_g[:, NX:NX + N_VEL]).reshape(K, 4, 7).max(axis=1)
+        lam_v = np.abs(stage_g[:, NX:NX + N_VEL]).reshape(K, N_VEL // 7, 7).max(axis=1)
         groups = [("joint position", lam_x[:, 0:7]), ("joint velocity (elbow/joint cap)", lam_x[:, 7:14]),
                   ("joint acceleration", lam_x[:, 14:21]), ("joint jerk", lam_x[:, 21:28]),
                   ("joint velocity", lam_v)]
@@ -438,9 +570,21 @@ class _Problem:
                 n = int(np.argmax(lam[:, joint]))
                 if lam[n, joint] > 1e-6:
                     rows.append((float(lam[n, joint]), name, joint + 1, n))
-        rows.sort(reverse=True)
-        return [f"{name} joint {j} (multiplier {lam:.3g}) at knot {n}, "
-                f"t = {times[n]:.3f} s, path sample {self.sample_of_knot[n]}" for lam, name, j, n in rows[:count]]
+        out = [(lam, f"{name} joint {j} (multiplier {lam:.3g}) at knot {n}, t = {times[n]:.3f} s, "
+                     f"path sample {self.sample_of_knot[n]}") for lam, name, j, n in rows]
+        if self.n_slots:  # distance rows: one entry per pair, at its knot of largest multiplier
+            lam_d = np.abs(stage_g[:, NX + N_VEL:]).reshape(K, self.n_slots, -1).max(axis=2)
+            best: dict[int, tuple[float, int]] = {}
+            for n, s_ in zip(*np.nonzero(lam_d > 1e-6)):
+                i = int(self.slot_pair[n, s_])
+                if i >= 0 and (i not in best or lam_d[n, s_] > best[i][0]):
+                    best[i] = (float(lam_d[n, s_]), int(n))
+            for i, (lam, n) in best.items():
+                pair = self.distance.pairs[i]
+                out.append((lam, f"distance {pair.name[0]}-{pair.name[1]} (multiplier {lam:.3g}) at knot {n}, "
+                                 f"t = {times[n]:.3f} s, path sample {self.sample_of_knot[n]}"))
+        out.sort(key=lambda x: -x[0])
+        return [text for _, text in out[:count]]
 
 
 class _FixedProblem(_Problem):
@@ -486,8 +630,7 @@ class _FixedProblem(_Problem):
         if outside:
             if self.tr.solver_name == "ipopt" and not self.far_start:  # switch to the far-start variant
                 self.far_start = True
-                self.tr = transcription(self.robot, self.K, "ipopt", self.max_iterations, self.scale_jerk, True)
-                self.build_time += self.tr.build_time if self.tr.first_use else 0.0
+                self.retranscribe()
             return super().initial_guess(block_ticks)
         X = np.repeat(states[-1:], self.K + 1, axis=0)
         X[:a + 1] = states
@@ -495,6 +638,25 @@ class _FixedProblem(_Problem):
         U[:a, :7] = jerks
         U[:, 7] = block_ticks
         return self.tr.pack(X, U)
+
+    def seed_slowdown(self, elbow_below: bool) -> float:
+        """The uniform slow-down ``c ≥ 1`` at which the seed's joint path meets every safe rate
+        limit: the jerks that pass through the seed at the knots from rest to rest
+        (:func:`fit_jerks`), reconstructed at 1 kHz and checked tick by tick
+        (:func:`check_safe`); ``c = max(1, max over exceeded ticks of (value / limit)^(1/order))``
+        with order 1 for velocity, 2 acceleration, 3 jerk (joint and Cartesian): the same joint
+        path at ``q(t/c)`` has velocity / c, acceleration / c², jerk / c³, and the FR3's
+        position-dependent velocity bounds are the same along it. Position and elbow-side
+        excesses do not depend on the timing and are left out."""
+        a = self.active_blocks
+        jerks, _ = fit_jerks(self.q_start, self.q_seed[:a + 1], self.block_ticks[:a], DT)
+        q = reconstruct(self.q_start, jerks, self.block_ticks[:a], DT)
+        c = 1.0
+        for e in check_safe(self.robot, self.q_start, q, DT, elbow_below):
+            order = next((o for word, o in RATE_ORDER.items() if e.condition.endswith(word)), None)
+            if order is not None and e.limit > 0:
+                c = max(c, (e.value / e.limit) ** (1.0 / order))
+        return c
 
     def deviations(self, q: np.ndarray, fk: tuple[np.ndarray, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
         """Distance (m) and rotation angle (rad) of each command's pose ``fk = (positions,
@@ -540,14 +702,27 @@ class _FixedProblem(_Problem):
             if not sol["success"]:  # a refinement re-solve failed: keep the last solved result
                 return best if best is not None else result
             best = result
-            if solves > max_refinements + (COMPLIANCE_RESOLVES if result.excess else 0):
+            unsafe = bool(result.excess or self.distance_short)
+            if solves > max_refinements + (COMPLIANCE_RESOLVES if unsafe else 0):
                 return result
-            # only tracking misses that the limits allow are worth a re-solve: when a limit is
-            # active the miss is the honest best trade-off and the result says which limit
-            needs = bool(result.excess)
-            if not needs and result.max_position_deviation > tol and not result.active_limits:
-                needs = True
-            if not needs or not self.tighten(result.excess, result.position_deviation, result.orientation_deviation,
-                                             tol, rot_tol, result.q, result.dq):
+            # tracking misses are worth a re-solve (tracking weights raised where missed) when no
+            # limit is active or the miss is within CLOSE_MISS of the tolerance (FR3 4 s figure-eight:
+            # 0.114 mm after the first solve, 0.046 mm after the re-solves); a larger miss with an
+            # active limit is the honest best trade-off and the result says which limit
+            miss = max(result.max_position_deviation / tol, result.max_orientation_deviation / rot_tol)
+            needs = unsafe or (miss > 1 and (not result.active_limits or miss < CLOSE_MISS))
+            switched = bool(self.distance_short) and self.tighten_distances()
+            changed = self.tighten(result.excess, result.position_deviation, result.orientation_deviation, tol,
+                                   rot_tol, result.q, result.dq, hopeless=miss >= CLOSE_MISS)
+            changed = changed or bool(self.distance_short)
+            if not needs or not changed:
                 return result
-            w0, warm = sol["x"], sol
+            if self.n_slots:  # normals at the last solution: the projection bound is tightest there
+                X, _ = self.tr.unpack(sol["x"])
+                if switched:
+                    self.params = np.hstack([self.params, np.zeros((self.K + 1, self.tr.n_params - NP))])
+                    self.G_lo = np.zeros((self.K, NX + self.tr.n_path))
+                    self.G_hi = np.zeros((self.K, NX + self.tr.n_path))
+                    self.G_hi[:, NX:] = np.inf
+                self.fill_slots(X[:, :7])
+            w0, warm = sol["x"], (None if switched else sol)

@@ -20,6 +20,9 @@ derivative makes the Hessian two orders of magnitude larger): they are checked a
 tick after the solve and, if touched, the joint limits of the blocks concerned are
 tightened and the NLP re-solved.
 
+With ``n_slots > 0`` each stage also has ``4·n_slots`` distance rows on ``q`` (self-collision
+and scene, :mod:`qpik.offline.distance_rows`), their parameters after the ``NP`` above.
+
 Objective, per stage: ``w_track·(|e_p|²/tol_p² + |e_r|²/tol_r²) + w_posture·|q − q_seed|²
 + w_jerk·|jerk/jerk_max|²`` with the tracking error ``e = (p − p_ref,
 vee(R_ref Rᵀ − R R_refᵀ)/2)`` (m, rad) (weights are parameters, see :class:`Weights`).
@@ -34,6 +37,7 @@ from typing import TYPE_CHECKING, Any
 import casadi as ca
 import numpy as np
 
+from qpik.offline.distance_rows import ROWS_PER_SLOT, distance_rows_expression, slot_parameters
 from qpik.offline.integration import advance
 from qpik.offline.progress import Progress
 from qpik.offline.symbolic import fk_expression, rotation_error
@@ -66,16 +70,19 @@ class Transcription:
 
     def __init__(self, robot: "Robot", n_blocks: int, dt: float, solver: str = "ipopt",
                  scale: tuple[float, float] = (1e-4, 1e-3), solver_options: dict | None = None,
-                 scale_jerk: bool = False):
+                 scale_jerk: bool = False, n_slots: int = 0):
         t0 = time.perf_counter()
         self.robot, self.K, self.dt, self.solver_name = robot, n_blocks, dt, solver
-        self.n_path = N_VEL
+        # distance rows (qpik.offline.distance_rows): n_slots pairs per knot, their parameters after NP
+        self.n_slots = n_slots
+        self.n_params = NP + (n_slots * slot_parameters(len(robot.collision.names)) if n_slots else 0)
+        self.n_path = N_VEL + ROWS_PER_SLOT * n_slots
         self.tol_p, self.tol_r = scale
         jerk_scale = ca.DM(robot.safe_joint_limits.jerk_max)
 
         # scaling: with ``scale_jerk`` the solver's variable is jerk / jerk_max
         self.u_scale = np.concatenate([robot.safe_joint_limits.jerk_max, [1.0]]) if scale_jerk else np.ones(NU)
-        x, us, p = ca.SX.sym("x", NX), ca.SX.sym("u", NU), ca.SX.sym("p", NP)
+        x, us, p = ca.SX.sym("x", NX), ca.SX.sym("u", NU), ca.SX.sym("p", self.n_params)
         u = us * ca.DM(self.u_scale)
         q, dq, ddq, jerk, m = x[0:7], x[7:14], x[14:21], u[0:7], u[7]
         self.F = ca.Function("block", [x, us], [ca.vertcat(*advance(q, dq, ddq, jerk, dt, m))])
@@ -86,6 +93,8 @@ class Transcription:
         delta = p[P_DELTA]
         dq_mid = advance(q, dq, ddq, jerk, dt, m / 2)[1]  # guard row; every tick is checked after the solve
         rows = [dq - lower - delta, upper - dq - delta, dq_mid - lower - delta, upper - dq_mid - delta]
+        if n_slots:
+            rows += distance_rows_expression(robot, q, p[NP:], n_slots)
         self.G = ca.Function("path", [x, us, p], [ca.vertcat(*rows)])
         tracking = p[P_W_TRACK] * (ca.sumsqr(track[:3]) / self.tol_p**2 + ca.sumsqr(track[3:]) / self.tol_r**2)
         posture = ca.sumsqr(q - p[P_POSTURE])
@@ -96,7 +105,7 @@ class Transcription:
         K = n_blocks
         Wv = ca.MX.sym("w", NX + NU, K)
         xK = ca.MX.sym("xK", NX)
-        P = ca.MX.sym("P", NP, K + 1)
+        P = ca.MX.sym("P", self.n_params, K + 1)
         WTS = ca.MX.sym("WTS", 2)
         X, U = Wv[:NX, :], Wv[NX:, :]
         gap = ca.horzcat(X[:, 1:], xK) - self.F.map(K)(X, U)
@@ -109,7 +118,7 @@ class Transcription:
         options = self._options(solver, solver_options or {})
         self.progress = None
         if solver == "ipopt":
-            self.progress = Progress(self.n_w, self.n_g, NP * (K + 1) + 2)
+            self.progress = Progress(self.n_w, self.n_g, self.n_params * (K + 1) + 2)
             options["iteration_callback"] = self.progress
         else:  # FATROP's structure detection needs to know which rows are equalities (the gaps)
             stage = np.concatenate([np.ones(NX, bool), np.zeros(self.n_path, bool)])
@@ -156,7 +165,7 @@ class Transcription:
     def solve(self, w0: np.ndarray, params: np.ndarray, weights: np.ndarray, lbx: np.ndarray, ubx: np.ndarray,
               lbg: np.ndarray, ubg: np.ndarray, verbose: bool = False, label: str = "qpik optimize",
               lam_x0: np.ndarray | None = None, lam_g0: np.ndarray | None = None) -> dict[str, Any]:
-        """Run the solver; ``params`` is (K+1)×28 (see the stage layout), ``weights`` (posture, jerk).
+        """Run the solver; ``params`` is (K+1)×n_params (see the stage layout), ``weights`` (posture, jerk).
         ``lam_x0``/``lam_g0``: starting multipliers (a warm-started IPOPT uses them; default 0).
         With ``verbose`` (IPOPT only) one progress line on stderr is updated every iteration."""
         p = np.concatenate([np.asarray(params, dtype=float).ravel(), weights])
