@@ -52,7 +52,14 @@ RELAXED_TRACKING = (1e-2, 1e-2)  # tracking weight factors of the re-solves afte
 # re-solves beyond max_refinements while the 1 kHz samples still exceed a safe limit (FR3 2 s
 # figure-eight: compliant after 5 refinements, its Cartesian rotation acceleration 17-19 rad/s² before)
 COMPLIANCE_RESOLVES = 5
-CLOSE_MISS = 3.0  # a tracking miss below this many tolerances (with a limit active) is re-solved with raised weights
+# a seed that needs this slow-down (seed_slowdown) starts with the first RELAXED_TRACKING weight
+# (measured, Panda 2 s figure-eight, seed 1.96x: 115 iterations in 4 solves instead of 191)
+CLEARLY_INFEASIBLE = 1.5
+CLOSE_MISS = 3.0
+# m a command between knots may come closer than its distance margin without a re-solve (the rows hold
+# the margin at the knots; between them the distance dips by µm where a row is active: Panda line past a
+# box, 9.94–10.0 mm against 10 mm, 6 re-solves chasing them); contact (≤ 0) is the validator's
+DISTANCE_SLACK = 1e-4  # a tracking miss below this many tolerances (with a limit active) is re-solved with raised weights
 CARTESIAN_REACH_HOPELESS, CARTESIAN_FACTOR_HOPELESS = 3, 0.8  # see _Problem.tighten
 # IPOPT from a guess that breaks the bounds (a timing the limits cannot follow): the adaptive
 # barrier from 0.1 instead of the monotone one from 1e-6 (measured, FR3 figure-eight: 2 s 2.2 s
@@ -153,10 +160,18 @@ def optimize_path(robot: "Robot", poses: Any, q_start: Any, times: Any = None, m
         problem.seed(q_init, tolerance, orientation_tolerance)
         problem.setup_distances(scene)
         problem.setup_bounds(elbow_below, tolerance, orientation_tolerance, weights)
-        result = problem.run(tolerance, orientation_tolerance, elbow_below, max_refinements, verbose)
+        slowdown = problem.seed_slowdown(elbow_below)
+        note = ""
+        if slowdown >= CLEARLY_INFEASIBLE:
+            # the seed needs this much more time: the path will be missed by far, and the tracking
+            # term, weighted for misses of a tolerance, makes the NLP ill-conditioned; start lighter
+            problem.params[1:, P_W_TRACK] *= RELAXED_TRACKING[0]
+            note = (f"the seed's joint path needs {slowdown:.2f}x the given time to meet the rate limits: "
+                    f"tracking weight x{RELAXED_TRACKING[0]:g}")
+        result = problem.run(tolerance, orientation_tolerance, elbow_below, max_refinements, verbose, note)
         if suggest and not result.ok and _timing_limited(result):
             result.suggested_times, note = suggested_timing(
-                robot, poses, q_start, times, problem.seed_slowdown(elbow_below), tolerance=tolerance,
+                robot, poses, q_start, times, slowdown, tolerance=tolerance,
                 orientation_tolerance=orientation_tolerance, ticks_per_block=ticks_per_block, solver=solver,
                 weights=weights, max_iterations=max_iterations, max_refinements=max_refinements, scene=scene,
                 q_init=None if q_init is None or isinstance(q_init, str) else q_init)
@@ -346,12 +361,13 @@ class _Problem:
                                          self.distance.slot(i, q_knots[k], float(self.slot_extra[k, s_])))
 
     def check_distances(self, q: np.ndarray) -> tuple[list[tuple[int, int, float]], np.ndarray]:
-        """Commands (N×7) closer than their margin: (command, pair, distance) — the worst per
-        pair and block — and the smallest distance per pair over the commands (P,)."""
+        """Commands (N×7) closer than their margin by more than ``DISTANCE_SLACK``: (command,
+        pair, distance) — the worst per pair and block — and the smallest distance per pair
+        over the commands (P,)."""
         if self.distance is None or not self.distance.pairs:
             return [], np.zeros(0)
         d = self.distance.distances(q)
-        short = d < self.distance.margins()[None] - 1e-9
+        short = d < self.distance.margins()[None] - DISTANCE_SLACK
         found: dict[tuple[int, int], tuple[int, int, float]] = {}
         for k, i in zip(*np.nonzero(short)):
             key = (int(self.block_of_tick([k])[0]), int(i))

@@ -19,7 +19,7 @@ conservative, never optimistic, elsewhere.
 **Where it holds.** The rows are imposed at the knots (every ``M ≤ 50`` ticks). After
 each solve every 1 kHz command is checked against the margins with the exact distances
 (:mod:`qpik.collision`, :mod:`qpik.scene`); where a command between knots is closer than its
-margin, the rows of the pair at the knots around it are tightened by twice the shortfall
+margin by more than 0.1 mm (``DISTANCE_SLACK`` in :mod:`qpik.offline.api`), the rows of the pair at the knots around it are tightened by twice the shortfall
 and the NLP re-solved (like the velocity rows). The validator then judges contact
 (distance ≤ 0) at every command. So: ``≥ margin`` at the knots by the NLP, ``> 0`` at every
 command by the check — not a proof between knots.
