@@ -40,9 +40,10 @@ def test_distance_rows_are_lower_bounds_exact_where_their_normal_was_taken(tool)
              .add_sphere((0.3, -0.3, 0.5), 0.05).add_capsule((-0.3, 0.2, 0.1), (-0.2, 0.3, 0.6), 0.03))
     model = DistanceModel.build(robot, scene)
     C = model.n_capsules
+    capsules = tuple(range(C))
     q = ca.SX.sym("q", 7)
     p = ca.SX.sym("p", SLOTS * (5 + 2 * C))
-    rows = ca.Function("rows", [q, p], [ca.vertcat(*distance_rows_expression(robot, q, p, SLOTS))])
+    rows = ca.Function("rows", [q, p], [ca.vertcat(*distance_rows_expression(robot, q, p, SLOTS, capsules))])
     rng = np.random.default_rng(3)
     sl = robot.safe_joint_limits
     checked = 0
@@ -52,7 +53,7 @@ def test_distance_rows_are_lower_bounds_exact_where_their_normal_was_taken(tool)
         d0, d1 = model.distances(q0)[0], model.distances(q1)[0]
         for i in range(0, len(model.pairs), SLOTS):
             pairs = list(range(i, min(i + SLOTS, len(model.pairs))))
-            par = np.concatenate([model.slot(k, q0, 0.0) for k in pairs]
+            par = np.concatenate([model.slot(k, q0, 0.0, capsules) for k in pairs]
                                  + [DistanceModel.inactive(C)] * (SLOTS - len(pairs)))
             margins = np.array([model.pairs[k].margin for k in pairs])
             for qq, d in ((q0, d0), (q1, d1)):

@@ -77,17 +77,19 @@ RATE_ORDER = {"velocity": 1, "acceleration": 2, "jerk": 3}
 
 
 def transcription(robot: "Robot", n_blocks: int, solver: str = "ipopt", max_iterations: int = 300,
-                  scale_jerk: bool = False, far_start: bool = False, n_slots: int = 0) -> Transcription:
+                  scale_jerk: bool = False, far_start: bool = False, n_slots: int = 0,
+                  capsules: tuple[int, ...] = ()) -> Transcription:
     """The cached NLP for ``robot`` with ``n_blocks`` blocks (built on first use).
     ``far_start`` (IPOPT): the variant for an initial guess that is not near the optimum
-    (:data:`FAR_START_OPTIONS`); ``n_slots``: distance pairs per knot with rows (0: none)."""
-    key = (robot.source, robot.ee_frame, n_blocks, solver, max_iterations, scale_jerk, far_start, n_slots)
+    (:data:`FAR_START_OPTIONS`); ``n_slots``: distance pairs per knot with rows (0: none), built
+    with the robot ``capsules`` (indices) those pairs involve."""
+    key = (robot.source, robot.ee_frame, n_blocks, solver, max_iterations, scale_jerk, far_start, n_slots, capsules)
     if key not in _CACHE:
         it = {"ipopt.max_iter": max_iterations} if solver == "ipopt" else {"fatrop.max_iter": max_iterations}
         if far_start and solver == "ipopt":
             it.update(FAR_START_OPTIONS)
         _CACHE[key] = Transcription(robot, n_blocks, DT, solver=solver, solver_options=it, scale_jerk=scale_jerk,
-                                    n_slots=n_slots)
+                                    n_slots=n_slots, capsules=capsules)
         _CACHE[key].first_use = True
     else:
         _CACHE[key].first_use = False
@@ -275,6 +277,7 @@ class _Problem:
         self.robot, self.poses, self.q_start = robot, poses, q_start
         self.tr = transcription(robot, n_blocks, solver, max_iterations, self.scale_jerk)
         self.max_iterations, self.far_start, self.n_slots = max_iterations, False, 0
+        self.capsules: tuple[int, ...] = ()  # the robot capsules the distance rows are built with
         self.solver_name = solver
         self.K = n_blocks
         self.distance: DistanceModel | None = None  # pairs kept apart (setup_distances)
@@ -282,6 +285,7 @@ class _Problem:
         self.slot_pair = np.full((n_blocks + 1, 0), -1)  # pair index of each knot's slot (-1: inactive)
         self.slot_params = np.zeros((n_blocks + 1, 0, 0))
         self.distance_short: list[tuple[int, int, float]] = []  # (command, pair, distance) below the margin
+        self.seed_too_close = False
         self.build_time = self.tr.build_time if self.tr.first_use else 0.0
         self.refs = np.empty((n_blocks + 1, 4, 4))  # reference pose at each knot
         self.sample_of_knot = np.zeros(n_blocks + 1, dtype=int)  # nearest path sample of each knot
@@ -313,7 +317,8 @@ class _Problem:
     def retranscribe(self) -> None:
         """Switch to the cached NLP variant for the current ``far_start`` and ``n_slots``."""
         self.tr = transcription(self.robot, self.K, self.solver_name, self.max_iterations, self.scale_jerk,
-                                self.far_start and self.solver_name == "ipopt", self.n_slots)
+                                self.far_start and self.solver_name == "ipopt", self.n_slots,
+                                self.capsules if self.n_slots else ())
         self.build_time += self.tr.build_time if self.tr.first_use else 0.0
 
     def setup_distances(self, scene: "Scene | None") -> None:
@@ -333,32 +338,37 @@ class _Problem:
             order = [int(i) for i in np.argsort(near[k]) if near[k, i] < NEAR][:SLOTS]
             self.slot_pair[k, :len(order)] = order
         self.slot_extra = np.zeros((self.K + 1, SLOTS))
+        # a seed closer than a margin starts outside the distance rows: the far-start solver variant
+        self.seed_too_close = bool(np.any(d[1:] < self.distance.margins()[None]))
         if np.any(self.slot_pair >= 0):
             self.enable_slots()
 
-    def enable_slots(self) -> None:
-        """Use the NLP variant with ``SLOTS`` distance pairs per knot."""
-        if self.n_slots:
-            return
+    def enable_slots(self) -> bool:
+        """Use the NLP variant with ``SLOTS`` distance pairs per knot, built with the capsules of
+        the pairs in the slot table. Returns True when the variant changed."""
         if self.slot_pair.shape[1] == 0:
             self.slot_pair = np.full((self.K + 1, SLOTS), -1)
             self.slot_extra = np.zeros((self.K + 1, SLOTS))
-        self.n_slots = SLOTS
+        needed = self.distance.capsules(self.slot_pair)
+        if self.n_slots and set(needed) <= set(self.capsules):
+            return False
+        self.n_slots, self.capsules = SLOTS, tuple(sorted(set(needed) | set(self.capsules)))
         self.retranscribe()
+        return True
 
     def fill_slots(self, q_knots: np.ndarray) -> None:
         """Slot parameters at every knot from the configurations ``q_knots`` ((K+1)×7): the
         pair's normal at that configuration and its offset (margin + tightening)."""
         if not self.n_slots:
             return
-        C = self.distance.n_capsules
-        width = self.tr.n_params - NP
+        C = len(self.capsules)
+        width = (self.tr.n_params - NP) // SLOTS
         for k in range(self.K + 1):
             for s_ in range(SLOTS):
                 i = int(self.slot_pair[k, s_])
-                block = slice(NP + s_ * (width // SLOTS), NP + (s_ + 1) * (width // SLOTS))
-                self.params[k, block] = (DistanceModel.inactive(C) if i < 0 else
-                                         self.distance.slot(i, q_knots[k], float(self.slot_extra[k, s_])))
+                block = slice(NP + s_ * width, NP + (s_ + 1) * width)
+                self.params[k, block] = (DistanceModel.inactive(C) if i < 0 else self.distance.slot(
+                    i, q_knots[k], float(self.slot_extra[k, s_]), self.capsules))
 
     def check_distances(self, q: np.ndarray) -> tuple[list[tuple[int, int, float]], np.ndarray]:
         """Commands (N×7) closer than their margin by more than ``DISTANCE_SLACK``: (command,
@@ -380,8 +390,6 @@ class _Problem:
         farthest slot there is replaced when all are taken) and raise its offset by twice the
         shortfall + ``TIGHTEN_MIN``. Returns True when the NLP variant changed (multipliers of
         the previous solve do not fit it)."""
-        switched = not self.n_slots
-        self.enable_slots()
         for tick, i, dist in self.distance_short:
             n = int(self.block_of_tick([tick])[0])
             for k in (n, n + 1):
@@ -398,7 +406,7 @@ class _Problem:
                     self.slot_extra[k, s_] = 0.0
                 row[s_] = i
                 self.slot_extra[k, s_] += 2.0 * (self.distance.pairs[i].margin - dist) + TIGHTEN_MIN
-        return switched
+        return self.enable_slots()
 
     # -- bounds and parameters
     def setup_bounds(self, elbow_below: bool, tol: float, rot_tol: float, weights: Weights) -> None:
@@ -641,7 +649,7 @@ class _FixedProblem(_Problem):
         a = self.active_blocks
         jerks, states = fit_jerks(self.q_start, self.q_seed[:a + 1], block_ticks[:a], DT)
         rounding = 1e-9  # the fit's end state is at rest to rounding, its bounds exactly
-        outside = (np.any(jerks < self.U_lo[:a, :7]) or np.any(jerks > self.U_hi[:a, :7])
+        outside = (self.seed_too_close or np.any(jerks < self.U_lo[:a, :7]) or np.any(jerks > self.U_hi[:a, :7])
                    or np.any(states < self.X_lo[:a + 1] - rounding) or np.any(states > self.X_hi[:a + 1] + rounding))
         if outside:
             if self.tr.solver_name == "ipopt" and not self.far_start:  # switch to the far-start variant
@@ -736,7 +744,7 @@ class _FixedProblem(_Problem):
             if self.n_slots:  # normals at the last solution: the projection bound is tightest there
                 X, _ = self.tr.unpack(sol["x"])
                 if switched:
-                    self.params = np.hstack([self.params, np.zeros((self.K + 1, self.tr.n_params - NP))])
+                    self.params = np.hstack([self.params[:, :NP], np.zeros((self.K + 1, self.tr.n_params - NP))])
                     self.G_lo = np.zeros((self.K, NX + self.tr.n_path))
                     self.G_hi = np.zeros((self.K, NX + self.tr.n_path))
                     self.G_hi[:, NX:] = np.inf

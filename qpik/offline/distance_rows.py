@@ -34,7 +34,7 @@ slot where it was found. Knot 0 (``q_start``, fixed) has none.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import casadi as ca
 import numpy as np
@@ -59,9 +59,9 @@ def slot_parameters(n_capsules: int) -> int:
     return 5 + 2 * n_capsules
 
 
-def capsule_endpoints_expression(robot: "Robot", q: ca.SX) -> tuple[ca.SX, ca.SX]:
-    """World endpoints (3×C each, SX) of every capsule of ``robot.collision`` at the symbolic
-    joint angles ``q``: the frames link0…link8 of :func:`qpik.collision.link_frames`
+def capsule_endpoints_expression(robot: "Robot", q: ca.SX, capsules: tuple[int, ...]) -> tuple[ca.SX, ca.SX]:
+    """World endpoints (3×C each, SX) of the ``capsules`` (indices into ``robot.collision``) at
+    the symbolic joint angles ``q``: the frames link0…link8 of :func:`qpik.collision.link_frames`
     (modified DH, ``^{i-1}T_i = joint_placement(i)·RotZ(q_i)``, link8 = link7·TransZ(flange_d))."""
     from qpik.offline.symbolic import _rot_z
 
@@ -74,21 +74,24 @@ def capsule_endpoints_expression(robot: "Robot", q: ca.SX) -> tuple[ca.SX, ca.SX
     frames.append(ca.mtimes(frames[7], ca.DM(flange)))
     assert len(frames) == N_FRAMES
     e0, e1 = [], []
-    for k in range(len(model.names)):
+    for k in capsules:
         T = frames[int(model.frame[k])]
         e0.append(ca.mtimes(T[:3, :3], ca.DM(model.p0[k])) + T[:3, 3])
         e1.append(ca.mtimes(T[:3, :3], ca.DM(model.p1[k])) + T[:3, 3])
     return ca.horzcat(*e0), ca.horzcat(*e1)
 
 
-def distance_rows_expression(robot: "Robot", q: ca.SX, p: ca.SX, n_slots: int) -> list[ca.SX]:
+def distance_rows_expression(robot: "Robot", q: ca.SX, p: ca.SX, n_slots: int,
+                             capsules: tuple[int, ...]) -> list[ca.SX]:
     """The ``ROWS_PER_SLOT·n_slots`` rows (m, ≥ 0 when kept) of the slots whose parameters are
-    ``p`` (``n_slots·slot_parameters(C)``, per slot: n, β₀, β₁, w_a (C), w_b (C)):
+    ``p`` (``n_slots·slot_parameters(C)``, per slot: n, β₀, β₁, w_a (C), w_b (C), the weights
+    over the ``C`` capsules the rows are built with — those of the pairs the path needs: the
+    Hessian of every capsule's endpoints in every row made an iteration 4× dearer):
     ``n·(E w_a)_i − n·(E w_b)_j − β_j`` with ``E`` the capsule endpoints. An obstacle slot has
     ``w_b = 0`` and ``β₁ = −INACTIVE`` (its j = 1 rows would repeat the j = 0 ones: identical
     rows make the multipliers non-unique and IPOPT stall); an inactive slot ``n = 0`` and
     ``β₀ = β₁ = −INACTIVE``."""
-    e0, e1 = capsule_endpoints_expression(robot, q)
+    e0, e1 = capsule_endpoints_expression(robot, q, capsules)
     C = e0.shape[1]
     width = slot_parameters(C)
     rows = []
@@ -151,16 +154,26 @@ class DistanceModel:
     def margins(self) -> np.ndarray:
         return np.array([p.margin for p in self.pairs])
 
-    def slot(self, pair: int, q: np.ndarray, extra: float) -> np.ndarray:
-        """Slot parameters of ``pair`` at the configuration ``q``: the normal of its closest
-        points there and β = radii + margin + ``extra`` (+ the obstacle's support)."""
+    def capsules(self, pairs: Any) -> tuple[int, ...]:
+        """The robot capsules (sorted indices) that the ``pairs`` (indices, −1 ignored) involve."""
+        used: set[int] = set()
+        for i in np.unique(np.asarray(pairs)):
+            if i >= 0:
+                p = self.pairs[int(i)]
+                used |= {p.a} if p.obstacle else {p.a, p.b}
+        return tuple(sorted(used))
+
+    def slot(self, pair: int, q: np.ndarray, extra: float, capsules: tuple[int, ...]) -> np.ndarray:
+        """Slot parameters of ``pair`` at the configuration ``q`` for rows built with
+        ``capsules``: the normal of its closest points there and β = radii + margin +
+        ``extra`` (+ the obstacle's support)."""
         from qpik.collision import capsules_world
 
         p = self.pairs[pair]
         w0, w1, r = capsules_world(self.robot, q)
-        C = self.n_capsules
+        C = len(capsules)
         out = np.zeros(slot_parameters(C))
-        out[5 + p.a] = 1.0
+        out[5 + capsules.index(p.a)] = 1.0
         if p.obstacle:
             kinds, params, _, _ = self.scene.arrays(self.robot.collision)
             kind, par = int(kinds[p.b]), params[p.b]
@@ -180,7 +193,7 @@ class DistanceModel:
             beta = support + r[p.a]
             out[4] = -INACTIVE  # the j = 1 rows repeat the j = 0 rows for an obstacle
         else:
-            out[5 + C + p.b] = 1.0
+            out[5 + C + capsules.index(p.b)] = 1.0
             s, t, dist = segment_segment(w0[p.a], w1[p.a], w0[p.b], w1[p.b])
             ca_, cb = w0[p.a] + s * (w1[p.a] - w0[p.a]), w0[p.b] + t * (w1[p.b] - w0[p.b])
             n = ca_ - cb

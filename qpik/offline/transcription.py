@@ -70,12 +70,12 @@ class Transcription:
 
     def __init__(self, robot: "Robot", n_blocks: int, dt: float, solver: str = "ipopt",
                  scale: tuple[float, float] = (1e-4, 1e-3), solver_options: dict | None = None,
-                 scale_jerk: bool = False, n_slots: int = 0):
+                 scale_jerk: bool = False, n_slots: int = 0, capsules: tuple[int, ...] = ()):
         t0 = time.perf_counter()
         self.robot, self.K, self.dt, self.solver_name = robot, n_blocks, dt, solver
         # distance rows (qpik.offline.distance_rows): n_slots pairs per knot, their parameters after NP
-        self.n_slots = n_slots
-        self.n_params = NP + (n_slots * slot_parameters(len(robot.collision.names)) if n_slots else 0)
+        self.n_slots, self.capsules = n_slots, capsules
+        self.n_params = NP + n_slots * slot_parameters(len(capsules))
         self.n_path = N_VEL + ROWS_PER_SLOT * n_slots
         self.tol_p, self.tol_r = scale
         jerk_scale = ca.DM(robot.safe_joint_limits.jerk_max)
@@ -94,7 +94,7 @@ class Transcription:
         dq_mid = advance(q, dq, ddq, jerk, dt, m / 2)[1]  # guard row; every tick is checked after the solve
         rows = [dq - lower - delta, upper - dq - delta, dq_mid - lower - delta, upper - dq_mid - delta]
         if n_slots:
-            rows += distance_rows_expression(robot, q, p[NP:], n_slots)
+            rows += distance_rows_expression(robot, q, p[NP:], n_slots, capsules)
         self.G = ca.Function("path", [x, us, p], [ca.vertcat(*rows)])
         tracking = p[P_W_TRACK] * (ca.sumsqr(track[:3]) / self.tol_p**2 + ca.sumsqr(track[3:]) / self.tol_r**2)
         posture = ca.sumsqr(q - p[P_POSTURE])
