@@ -67,7 +67,7 @@ def test_distance_rows_are_lower_bounds_exact_where_their_normal_was_taken(tool)
     assert checked > 100
 
 
-def test_a_box_in_the_seeds_way_is_avoided_or_refused_with_the_pair():
+def test_a_box_in_the_seeds_way_is_avoided_through_the_null_space():
     robot = Robot.load("fr3")
     t, poses = paths.line(paths.home_pose(robot), displacement=(-0.15, 0.0, 0.0), duration=3.0)
     t, poses = t[::10], poses[::10]
@@ -79,8 +79,8 @@ def test_a_box_in_the_seeds_way_is_avoided_or_refused_with_the_pair():
     res = qpik.optimize_path(robot, poses, q0, times=t, scene=scene, verbose=False)
     assert res.report.ok and qpik.check_trajectory(robot, res.q, q0, scene=scene).ok
     assert scene.smallest_distance(robot, res.q)[0].min() >= robot.margins.scene - 1e-4
-    assert res.ok or "distance link4-post" in res.message
-    assert res.max_position_deviation < 1e-3  # around it through the null space, not away from the path
+    assert res.ok and res.max_position_deviation <= 1e-4  # around it through the null space, on the path
+    assert "distance link4-post" not in res.message
 
 
 def _rot_z(a: float) -> np.ndarray:
