@@ -55,11 +55,11 @@ COMPLIANCE_RESOLVES = 5
 # a seed that needs this slow-down (seed_slowdown) starts with the first RELAXED_TRACKING weight
 # (measured, Panda 2 s figure-eight, seed 1.96x: 115 iterations in 4 solves instead of 191)
 CLEARLY_INFEASIBLE = 1.5
-CLOSE_MISS = 3.0
+CLOSE_MISS = 3.0  # a tracking miss below this many tolerances (with a limit active) is re-solved with raised weights
 # m a command between knots may come closer than its distance margin without a re-solve (the rows hold
 # the margin at the knots; between them the distance dips by µm where a row is active: Panda line past a
 # box, 9.94–10.0 mm against 10 mm, 6 re-solves chasing them); contact (≤ 0) is the validator's
-DISTANCE_SLACK = 1e-4  # a tracking miss below this many tolerances (with a limit active) is re-solved with raised weights
+DISTANCE_SLACK = 1e-4
 CARTESIAN_REACH_HOPELESS, CARTESIAN_FACTOR_HOPELESS = 3, 0.8  # see _Problem.tighten
 # IPOPT from a guess that breaks the bounds (a timing the limits cannot follow): the adaptive
 # barrier from 0.1 instead of the monotone one from 1e-6 (measured, FR3 figure-eight: 2 s 2.2 s
@@ -179,6 +179,9 @@ def optimize_path(robot: "Robot", poses: Any, q_start: Any, times: Any = None, m
                 q_init=None if q_init is None or isinstance(q_init, str) else q_init)
             result.message = "\n".join(m for m in (result.message, note) if m)
         return result
+    if scene is not None:
+        raise ValueError("scene= applies to fixed mode: time-optimal mode has no distance rows (its validator "
+                         "check still judges self-collision)")
     # time-optimal: the joint path is fixed first, then only its timing is optimised (a 1-D
     # NLP, solved with FATROP: ``solver`` applies to fixed mode), see qpik.offline.time_optimal
     return optimize_time_optimal(robot, poses, q_start, segments=knots, tolerance=tolerance,
@@ -283,7 +286,6 @@ class _Problem:
         self.distance: DistanceModel | None = None  # pairs kept apart (setup_distances)
         self.scene: "Scene | None" = None
         self.slot_pair = np.full((n_blocks + 1, 0), -1)  # pair index of each knot's slot (-1: inactive)
-        self.slot_params = np.zeros((n_blocks + 1, 0, 0))
         self.distance_short: list[tuple[int, int, float]] = []  # (command, pair, distance) below the margin
         self.seed_too_close = False
         self.build_time = self.tr.build_time if self.tr.first_use else 0.0
@@ -370,12 +372,11 @@ class _Problem:
                 self.params[k, block] = (DistanceModel.inactive(C) if i < 0 else self.distance.slot(
                     i, q_knots[k], float(self.slot_extra[k, s_]), self.capsules))
 
-    def check_distances(self, q: np.ndarray) -> tuple[list[tuple[int, int, float]], np.ndarray]:
+    def check_distances(self, q: np.ndarray) -> list[tuple[int, int, float]]:
         """Commands (N×7) closer than their margin by more than ``DISTANCE_SLACK``: (command,
-        pair, distance) — the worst per pair and block — and the smallest distance per pair
-        over the commands (P,)."""
+        pair, distance (m)), the worst per pair and block."""
         if self.distance is None or not self.distance.pairs:
-            return [], np.zeros(0)
+            return []
         d = self.distance.distances(q)
         short = d < self.distance.margins()[None] - DISTANCE_SLACK
         found: dict[tuple[int, int], tuple[int, int, float]] = {}
@@ -383,7 +384,7 @@ class _Problem:
             key = (int(self.block_of_tick([k])[0]), int(i))
             if key not in found or d[k, i] < found[key][2]:
                 found[key] = (int(k), int(i), float(d[k, i]))
-        return sorted(found.values()), d.min(axis=0)
+        return sorted(found.values())
 
     def tighten_distances(self) -> bool:
         """Give each pair found below its margin a slot at the knots around the command (the
@@ -540,7 +541,7 @@ class _Problem:
         fk = self.robot.kinematics.fk_many(np.vstack([self.q_start[None], q]), self.robot.ee_frame)
         dev_p, dev_r = self.deviations(q, (fk[0][1:], fk[1][1:]))
         excess = check_safe(self.robot, self.q_start, q, DT, elbow_below, fk)
-        self.distance_short, smallest = self.check_distances(q)
+        self.distance_short = self.check_distances(q)
         report = check_trajectory(self.robot, q, self.q_start, scene=self.scene)
         within = bool(dev_p.max() <= tol and dev_r.max() <= rot_tol)
         report_ok = bool(report.ok)
