@@ -18,7 +18,9 @@ from the seed's own rate excess and verified by one solve (:func:`suggested_timi
 Time-optimal (:mod:`qpik.offline.time_optimal`): the joint path is fixed first (IK chain at
 dense path samples, cubic spline q(s)); then only its timing is optimised, a 1-D
 jerk-limited NLP on a grid in s solved with FATROP, sampled exactly at 1 kHz and verified
-tick by tick and by the validator.
+tick by tick, by the validator (with the scene) and, at every command, against the distance
+margins (the joint path's geometry does not depend on the timing); then the null-space stage
+frees the joint path (with distance rows at its nodes for the pairs that come near).
 """
 
 from __future__ import annotations
@@ -35,7 +37,7 @@ from qpik.offline.errors import InvalidTiming, PathUnreachable
 from qpik.offline.integration import advance, differences, fit_jerks, reconstruct
 from qpik.offline.result import OfflineResult
 from qpik.offline.curve import CartesianCurve
-from qpik.offline.distance_rows import NEAR, SLOTS, TIGHTEN_MIN, DistanceModel
+from qpik.offline.distance_rows import DISTANCE_SLACK, NEAR, SLOTS, TIGHTEN_MIN, DistanceModel
 from qpik.offline.seed import ik_chain, seed_bounds, stream_commands
 from qpik.offline.time_optimal import optimize_time_optimal
 from qpik.offline.transcription import (N_VEL, NU, NX, P_DELTA, P_POSTURE, P_REF_POS, P_REF_ROT,
@@ -56,10 +58,6 @@ COMPLIANCE_RESOLVES = 5
 # (measured, Panda 2 s figure-eight, seed 1.96x: 115 iterations in 4 solves instead of 191)
 CLEARLY_INFEASIBLE = 1.5
 CLOSE_MISS = 3.0  # a tracking miss below this many tolerances (with a limit active) is re-solved with raised weights
-# m a command between knots may come closer than its distance margin without a re-solve (the rows hold
-# the margin at the knots; between them the distance dips by µm where a row is active: Panda line past a
-# box, 9.94–10.0 mm against 10 mm, 6 re-solves chasing them); contact (≤ 0) is the validator's
-DISTANCE_SLACK = 1e-4
 CARTESIAN_REACH_HOPELESS, CARTESIAN_FACTOR_HOPELESS = 3, 0.8  # see _Problem.tighten
 # IPOPT from a guess that breaks the bounds (a timing the limits cannot follow): the adaptive
 # barrier from 0.1 instead of the monotone one from 1e-6 (measured, FR3 figure-eight: 2 s 2.2 s
@@ -143,11 +141,13 @@ def optimize_path(robot: "Robot", poses: Any, q_start: Any, times: Any = None, m
     followed (not because of contact), a uniformly slowed timing that fixed mode follows
     within the tolerance is put in ``result.suggested_times`` (:func:`suggested_timing`: the
     slow-down the seed needs to meet every rate limit, verified by one fixed-mode solve; None
-    if none found). ``scene`` (a :class:`qpik.Scene`, fixed mode): obstacles kept
+    if none found). ``scene`` (a :class:`qpik.Scene`, both modes): obstacles kept
     ``robot.margins.scene`` away and judged by the validator; self-collision (robot with a
-    collision model) is kept ``robot.margins.self_collision`` apart in either case — rows of
-    the NLP at the knots for the pairs that come near along the seed, every 1 kHz command
-    checked after the solve (:mod:`qpik.offline.distance_rows`).
+    collision model) is kept ``robot.margins.self_collision`` apart in either case — fixed
+    mode: rows of the NLP at the knots for the pairs that come near along the seed, every
+    1 kHz command checked after the solve (:mod:`qpik.offline.distance_rows`); time-optimal:
+    every 1 kHz command of the joint path checked (a pair closer than its margin: ``ok=False``
+    naming the command, path sample and pair), rows at the nodes of the null-space stage.
 
     Raises :class:`qpik.InvalidTarget` (a pose is not a proper transform),
     :class:`InvalidTiming` (times missing, not finite or not increasing),
@@ -179,15 +179,12 @@ def optimize_path(robot: "Robot", poses: Any, q_start: Any, times: Any = None, m
                 q_init=None if q_init is None or isinstance(q_init, str) else q_init)
             result.message = "\n".join(m for m in (result.message, note) if m)
         return result
-    if scene is not None:
-        raise ValueError("scene= applies to fixed mode: time-optimal mode has no distance rows (its validator "
-                         "check still judges self-collision)")
     # time-optimal: the joint path is fixed first, then only its timing is optimised (a 1-D
     # NLP, solved with FATROP: ``solver`` applies to fixed mode), see qpik.offline.time_optimal
     return optimize_time_optimal(robot, poses, q_start, segments=knots, tolerance=tolerance,
                                  orientation_tolerance=orientation_tolerance, margin=timing_margin,
                                  max_refinements=max_refinements, max_iterations=max_iterations, q_init=q_init,
-                                 verbose=verbose)
+                                 scene=scene, verbose=verbose)
 
 
 def suggested_timing(robot: "Robot", poses: np.ndarray, q_start: np.ndarray, times: np.ndarray, slowdown: float,
@@ -559,8 +556,8 @@ class _Problem:
         if self.distance_short:
             tick, i, dist = min(self.distance_short, key=lambda x: x[2] - self.distance.pairs[x[1]].margin)
             pair = self.distance.pairs[i]
-            msgs.append(f"distance margin not kept between knots: {pair.name[0]}-{pair.name[1]} {dist * 1e3:.2f} mm "
-                        f"(margin {pair.margin * 1e3:g} mm) at command {tick}")
+            sample = self.sample_of_knot[min(int(self.block_of_tick([tick])[0]) + 1, self.K)]
+            msgs.append("distance margin not kept between knots: " + self.distance.shortfall_text(tick, i, dist, sample))
         if not report_ok:
             from qpik.collision import contact_message
 

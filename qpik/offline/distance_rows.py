@@ -19,7 +19,7 @@ conservative, never optimistic, elsewhere.
 **Where it holds.** The rows are imposed at the knots (every ``M ≤ 50`` ticks). After
 each solve every 1 kHz command is checked against the margins with the exact distances
 (:mod:`qpik.collision`, :mod:`qpik.scene`); where a command between knots is closer than its
-margin by more than 0.1 mm (``DISTANCE_SLACK`` in :mod:`qpik.offline.api`), the rows of the pair at the knots around it are tightened by twice the shortfall
+margin by more than 0.1 mm (``DISTANCE_SLACK``), the rows of the pair at the knots around it are tightened by twice the shortfall
 and the NLP re-solved (like the velocity rows). The validator then judges contact
 (distance ≤ 0) at every command. So: ``≥ margin`` at the knots by the NLP, ``> 0`` at every
 command by the check — not a proof between knots.
@@ -51,6 +51,10 @@ ROWS_PER_SLOT = 4  # the endpoint combinations (i, j) of the projection bound
 NEAR = 0.05  # m: a pair within margin + NEAR of contact along the seed gets rows
 TIGHTEN_MIN = 1e-4  # m added to a tightening besides twice the shortfall
 INACTIVE = 1.0  # m: offset that makes a row always hold (−β with n = 0 or a duplicate row)
+# m a command may come closer than its distance margin and still count as keeping it (fixed mode: the
+# rows hold the margin at the knots; between them the distance dips by µm where a row is active: Panda
+# line past a box, 9.94–10.0 mm against 10 mm, 6 re-solves chasing them); contact (≤ 0) is the validator's
+DISTANCE_SLACK = 1e-4
 
 
 def slot_parameters(n_capsules: int) -> int:
@@ -153,6 +157,23 @@ class DistanceModel:
 
     def margins(self) -> np.ndarray:
         return np.array([p.margin for p in self.pairs])
+
+    def shortfalls(self, Q: np.ndarray, slack: float = DISTANCE_SLACK) -> list[tuple[int, int, float]]:
+        """Pairs closer than their margin by more than ``slack`` (m) at some row of Q (N, 7):
+        ``(row, pair, distance (m))`` at the pair's closest row, closest (relative to its margin) first."""
+        if not self.pairs or not len(Q):
+            return []
+        below = self.distances(Q) - self.margins()[None]
+        rows = np.argmin(below, axis=0)
+        worst = below[rows, np.arange(len(self.pairs))]
+        order = [int(i) for i in np.argsort(worst) if worst[i] < -slack]
+        return [(int(rows[i]), i, float(worst[i] + self.pairs[i].margin)) for i in order]
+
+    def shortfall_text(self, command: int, pair: int, distance: float, sample: int | None = None) -> str:
+        """``"link2-hand 7.12 mm (margin 10 mm) at command 812, path sample 41"`` (sample optional)."""
+        p = self.pairs[pair]
+        where = "" if sample is None else f", path sample {sample}"
+        return f"{p.name[0]}-{p.name[1]} {distance * 1e3:.2f} mm (margin {p.margin * 1e3:g} mm) at command {command}{where}"
 
     def capsules(self, pairs: Any) -> tuple[int, ...]:
         """The robot capsules (sorted indices) that the ``pairs`` (indices, −1 ignored) involve."""

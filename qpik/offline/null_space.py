@@ -31,7 +31,18 @@ smoothness term, ``w = SMOOTHING``). Rows, every one as a function of its stage 
   ``q′ s⃛ + 3 q″ ṡ s̈ + q‴ ṡ³`` at both ends of each segment, with the variable q′, q″, q‴;
 * Cartesian acceleration and jerk, torque and torque rate: the first stage's rows with its
   coefficients (the Cartesian ones depend on the curve only, since fk(q_n) stays on it; the
-  torque ones on q, taken at the first stage's path: the third stage below uses the exact ones).
+  torque ones on q, taken at the first stage's path: the third stage below uses the exact ones);
+* distances (:mod:`qpik.offline.distance_rows`, the rows of fixed mode: the projection bound
+  ``n·(a_i(q_n) − b_j(q_n)) ≥ r_a + r_b + margin + extra``, a lower bound on the capsule
+  distance for any unit ``n``) at the nodes, ``SLOTS`` pairs per node: those within
+  ``margin + NEAR`` of contact along the first stage's path on the segments either side of the
+  node (evaluated at ``DENSE`` points per segment); ``n`` the normal of the pair's closest
+  points at the start path, then at the last solution. After each solve the new joint path is
+  evaluated at ``DENSE`` points per segment; where a pair is closer than its margin by more
+  than ``DISTANCE_SLACK``, its rows at the nodes either side get a slot (if they had none) and
+  ``extra`` grows by twice the shortfall, and the NLP is re-solved from the solution (at most
+  ``max_refinements`` times). The third stage judges every 1 kHz command (the geometry of a
+  joint path does not depend on its timing).
 
 Warm start: the first stage's joint path at the nodes (the cubic spline with knots at the
 grid through it: consistent with the path dynamics) and its timing; IPOPT from there with a
@@ -53,6 +64,8 @@ import casadi as ca
 import numpy as np
 
 from qpik.offline.compliance import joint_limit_table
+from qpik.offline.distance_rows import (DISTANCE_SLACK, NEAR, ROWS_PER_SLOT, SLOTS, TIGHTEN_MIN, DistanceModel,
+                                        distance_rows_expression, slot_parameters)
 from qpik.offline.joint_path import CubicSpline, JointPath
 from qpik.offline.result import OfflineResult
 from qpik.offline.seed import seed_bounds
@@ -83,17 +96,23 @@ _CACHE: dict[tuple, "NullSpaceProblem"] = {}
 #: durations of 50 s and more)
 SOLVER = "ipopt"
 SOLVER_OPTIONS: dict[str, tuple[dict[str, Any], ...]] = {"fatrop": ({"fatrop.mu_init": 1e-3},), "ipopt": ({},)}
+DENSE = 10  # points per grid segment at which the distances along a joint path are evaluated
 
 
 class NullSpaceProblem:
-    """The joint-path-and-timing NLP of one robot on ``N`` segments (built once, cached)."""
+    """The joint-path-and-timing NLP of one robot on ``N`` segments (built once, cached);
+    ``n_slots`` distance pairs per node with rows built with the robot ``capsules`` (indices
+    into ``robot.collision``), their slot parameters after the ``NP`` stage parameters."""
 
-    def __init__(self, robot: "Robot", n_segments: int, max_iterations: int, solver: str, variant: int):
+    def __init__(self, robot: "Robot", n_segments: int, max_iterations: int, solver: str, variant: int,
+                 n_slots: int = 0, capsules: tuple[int, ...] = ()):
         t0 = time.perf_counter()
         N = self.N = int(n_segments)
         caps = joint_limit_table(robot)
         A, J, V = (ca.DM(caps[k]) for k in ("acceleration", "jerk", "velocity"))
-        x, u, p = ca.SX.sym("x", NX), ca.SX.sym("u", NU), ca.SX.sym("p", NP)
+        self.n_params = NP + n_slots * slot_parameters(len(capsules)) if n_slots else NP
+        self.n_distance = ROWS_PER_SLOT * n_slots
+        x, u, p = ca.SX.sym("x", NX), ca.SX.sym("u", NU), ca.SX.sym("p", self.n_params)
         tol_p, tol_r, T0, s1, s2, s3, weight, r_vel = (p[144 + k] for k in range(8))
         q, dq, ddq, v, a = x[0:7], x[7:14] * s1, x[14:21] * s2, x[21], x[22]
         dddq, j, H = u[0:7] * s3, u[7], u[8]
@@ -124,6 +143,8 @@ class NullSpaceProblem:
         def end_rows(vv: ca.SX, aa: ca.SX, jj: ca.SX, d1: ca.SX, d2: ca.SX, d3: ca.SX, c: ca.SX) -> ca.SX:
             return _end_rows(vv, aa, jj, ca.vertcat(d1 / J / T0**3, d2 / J / T0**3, d3 / J / T0**3, c))
 
+        distance = (ca.vertcat(*distance_rows_expression(robot, q, p[NP:], n_slots, capsules)) if n_slots
+                    else ca.SX(0, 1))
         half = delta / 2
         dq_mid = dq + half * ddq + half**2 * dddq / 2
         ddq_mid = ddq + half * dddq
@@ -132,15 +153,16 @@ class NullSpaceProblem:
         path_rows = ca.vertcat(N * (h * v + h**2 * a / 2 + h**3 * j / 6) - ds, pose, velocity,
                                node_rows(v, a, dq, ddq, node_c), node_rows(v_mid, a_mid, dq_mid, ddq_mid, mid_c),
                                end_rows(v, a, j, dq, ddq, dddq, start_c),
-                               end_rows(v_end, a_end, j, dq_end, ddq_end, dddq, end_c))
+                               end_rows(v_end, a_end, j, dq_end, ddq_end, dddq, end_c), distance)
         self.rows = ca.Function("rows", [x, u, p], [path_rows])
-        self.final = ca.Function("final", [x, p], [ca.vertcat(pose, velocity, node_rows(v, a, dq, ddq, node_c))])
+        self.final = ca.Function("final", [x, p], [ca.vertcat(pose, velocity, node_rows(v, a, dq, ddq, node_c),
+                                                             distance)])
         cost = H / N + weight * delta * ca.sumsqr(u[0:7])
         self.cost = ca.Function("cost", [x, u, p], [cost])
         # the NLP (MX of the stage functions, expanded to SX by the solver)
         X = [ca.MX.sym(f"x{n}", NX) for n in range(N + 1)]
         U = [ca.MX.sym(f"u{n}", NU) for n in range(N)]
-        P = ca.MX.sym("P", NP, N + 1)
+        P = ca.MX.sym("P", self.n_params, N + 1)
         Q0 = ca.MX.sym("q0", NQ)
         g, f, w = [], 0, []
         for n in range(N):
@@ -157,10 +179,10 @@ class NullSpaceProblem:
         self.n_g = nlp["g"].numel()
         self.solver_name = solver
         if solver == "fatrop":
-            stage = np.zeros(STAGE_ROWS, bool)
+            stage = np.zeros(STAGE_ROWS + self.n_distance, bool)
             stage[:NX + 1] = True
             first = np.concatenate([stage[:NX], np.ones(self.n_start, bool), stage[NX:]])
-            tail = np.concatenate([np.zeros(POSE_ROWS + VEL_ROWS + NODE_ROWS, bool), np.ones(2, bool)])
+            tail = np.concatenate([np.zeros(POSE_ROWS + VEL_ROWS + NODE_ROWS + self.n_distance, bool), np.ones(2, bool)])
             options = {"print_time": False, "structure_detection": "auto", "fatrop.print_level": 0, "expand": True,
                        "fatrop.tol": 1e-8, "fatrop.max_iter": int(max_iterations),
                        "equality": np.concatenate([first, np.tile(stage, N - 1), tail]).tolist()}
@@ -200,46 +222,72 @@ class NullSpaceProblem:
 
 
 def null_space_problem(robot: "Robot", n_segments: int, max_iterations: int, solver: str,
-                       variant: int) -> NullSpaceProblem:
-    """The cached :class:`NullSpaceProblem` (built on the first use per robot, frame and size)."""
-    key = (robot.source, robot.ee_frame, int(n_segments), int(max_iterations), solver, int(variant))
+                       variant: int, n_slots: int = 0, capsules: tuple[int, ...] = ()) -> NullSpaceProblem:
+    """The cached :class:`NullSpaceProblem` (built on the first use per robot, frame, size and
+    distance-row layout)."""
+    capsules = tuple(capsules) if n_slots else ()
+    key = (robot.source, robot.ee_frame, int(n_segments), int(max_iterations), solver, int(variant), int(n_slots),
+           capsules)
     if key in _CACHE:
         _CACHE[key].first_use = False
     else:
-        _CACHE[key] = NullSpaceProblem(robot, n_segments, max_iterations, solver, variant)
+        _CACHE[key] = NullSpaceProblem(robot, n_segments, max_iterations, solver, variant, n_slots, capsules)
     return _CACHE[key]
 
 
 def improve(robot: "Robot", path: JointPath, q_start: np.ndarray, fixed: OfflineResult, law: "_TimingLaw",
             z: np.ndarray, *, tolerance: float, orientation_tolerance: float, margin: float, max_refinements: int,
-            max_iterations: int, torque: bool, solver: str, verbose: bool) -> OfflineResult:
+            max_iterations: int, torque: bool, solver: str, verbose: bool,
+            distance: DistanceModel | None = None) -> OfflineResult:
     """Stages 2 and 3 (module docs) after the fixed-path result ``fixed`` (its timing law ``law``
-    and NLP solution ``z``): the faster accepted result of the two, with a message line on
-    what the null-space stage did."""
+    and NLP solution ``z``): the faster accepted result of the two (``fixed`` not accepted: the
+    new one if accepted), with a message line on what the null-space stage did. ``distance``:
+    the pairs kept apart (rows at the nodes, module docs), None: none."""
     from qpik.offline.time_optimal import time_path
 
     t_start = time.perf_counter()
     N, grid = law.N, law.grid
-    P, w0, lbx, ubx, lbg, ubg = _numbers(robot, path, q_start, law, z, tolerance, orientation_tolerance, margin)
-    build, solve_time, iterations = 0.0, 0.0, 0
-    sol = None
-    for variant in range(len(SOLVER_OPTIONS[SOLVER])):
-        nlp = null_space_problem(robot, N, max_iterations, SOLVER, variant)
-        build += nlp.build_time if nlp.first_use else 0.0
-        sol = nlp.solve(w0, P, q_start, lbx, ubx, lbg, ubg)
-        solve_time += sol["time"]
-        iterations += sol["iterations"]
-        if sol["success"]:
-            break
-    X, U = nlp.unpack(sol["x"])
-    T0, s1, s2, s3 = P[0, 146:150]
-    predicted = float(np.sum(U[:, 8]) * T0 / N)
-    if verbose:
-        import sys
+    slots = _Slots(distance, path, grid) if distance is not None and distance.pairs else None
+    q_nodes = path(grid)[0]  # where the slot normals are taken: the first stage's path, then each solution
+    build, solve_time, iterations, rounds = 0.0, 0.0, 0, 0
+    w0 = None
+    new_path, problem = None, ""
+    while True:
+        n_slots, capsules = slots.layout() if slots is not None else (0, ())
+        P, start, lbx, ubx, lbg, ubg = _numbers(robot, path, q_start, law, z, tolerance, orientation_tolerance, margin,
+                                                ROWS_PER_SLOT * n_slots)
+        if n_slots:
+            P = np.hstack([P, slots.parameters(q_nodes, capsules)])
+        w0 = start if w0 is None else w0
+        for variant in range(len(SOLVER_OPTIONS[SOLVER])):
+            nlp = null_space_problem(robot, N, max_iterations, SOLVER, variant, n_slots, capsules)
+            build += nlp.build_time if nlp.first_use else 0.0
+            sol = nlp.solve(w0, P, q_start, lbx, ubx, lbg, ubg)
+            solve_time += sol["time"]
+            iterations += sol["iterations"]
+            if sol["success"]:
+                break
+        rounds += 1
+        X, U = nlp.unpack(sol["x"])
+        T0, s1, s2, s3 = P[0, 146:150]
+        predicted = float(np.sum(U[:, 8]) * T0 / N)
+        if verbose:
+            import sys
 
-        sys.stderr.write(f"qpik optimize (time-optimal null space): {SOLVER}: {sol['status']}, {sol['iterations']} "
-                         f"iterations, duration {predicted:.3f} s (fixed path {fixed.duration:.3f} s), "
-                         f"{solve_time:.2f} s\n")
+            sys.stderr.write(f"qpik optimize (time-optimal null space): {SOLVER}: {sol['status']}, {sol['iterations']} "
+                             f"iterations, duration {predicted:.3f} s (fixed path {fixed.duration:.3f} s), "
+                             f"{n_slots} distance slots per node, {sol['time']:.2f} s\n")
+        if not sol["success"]:
+            break
+        knots = (X[:, 0:7], X[:, 7:14] * s1, X[:, 14:21] * s2, U[:, 0:7] * s3)
+        new_path, problem = _stage_path(robot, path, q_start, grid, knots)
+        if new_path is None or slots is None:
+            break
+        short = slots.short_along(new_path)
+        if not short or rounds > max_refinements:
+            break
+        slots.tighten(short)  # the pairs closer than their margins between the nodes: rows there, tightened
+        q_nodes, w0 = X[:, 0:7], sol["x"]
 
     def keep_fixed(why: str) -> OfflineResult:
         fixed.message += f"\nnull-space stage: {why}; the fixed-path result is kept"
@@ -250,32 +298,110 @@ def improve(robot: "Robot", path: JointPath, q_start: np.ndarray, fixed: Offline
 
     if not sol["success"]:
         return keep_fixed(f"no solution ({sol['status']} after {sol['iterations']} iterations)")
-    knots = (X[:, 0:7], X[:, 7:14] * s1, X[:, 14:21] * s2, U[:, 0:7] * s3)
-    new_path, problem = _stage_path(robot, path, q_start, grid, knots)
     if new_path is None:
         return keep_fixed(problem)
     z0 = np.zeros(4 * N + 2)
     z0[0::4], z0[1::4], z0[2::4], z0[3::4] = X[:, 21], X[:, 22], U[:, 7], U[:, 8]
     result, _, _ = time_path(robot, new_path, q_start, N, tolerance, orientation_tolerance, margin, max_refinements,
-                             max_iterations, torque, solver, verbose, grid=grid, z0=(T0, z0), label="timing of the new path")
-    if not result.ok or result.duration > fixed.duration:
+                             max_iterations, torque, solver, verbose, grid=grid, z0=(T0, z0),
+                             label="timing of the new path", distance=distance)
+    if not result.ok or (fixed.ok and result.duration > fixed.duration):
         why = ("its joint path was timed at " + f"{result.duration:.3f} s" if result.ok
                else "the timing of its joint path was not accepted: " + result.message.splitlines()[-1])
         return keep_fixed(why)
     total = time.perf_counter() - t_start
+    rows = (f"; distance rows for {len(set(slots.pair[slots.pair >= 0].tolist()))} pair(s) at "
+            f"{int(np.any(slots.pair >= 0, axis=1).sum())} nodes, {rounds} solve(s)" if slots is not None and n_slots
+            else "")
     result.message = (f"null-space stage: joint path optimised with its timing ({SOLVER}, {iterations} iterations, "
-                      f"predicted {predicted:.3f} s), re-timed at {result.duration:.3f} s; the fixed IK-chain path took "
-                      f"{fixed.duration:.3f} s; stages 2-3 {total:.2f} s\n" + result.message)
+                      f"predicted {predicted:.3f} s{rows}), re-timed at {result.duration:.3f} s; the fixed IK-chain "
+                      f"path took {fixed.duration:.3f} s" + ("" if fixed.ok else " and was not accepted")
+                      + f"; stages 2-3 {total:.2f} s\n" + result.message)
     result.build_time += fixed.build_time + build
     result.solve_time += fixed.solve_time + solve_time
     result.iterations += fixed.iterations + iterations
-    result.solves += fixed.solves + 1
+    result.solves += fixed.solves + rounds
     return result
 
 
+class _Slots:
+    """Which pairs have distance rows at which node of the null-space NLP (``SLOTS`` per node,
+    −1: inactive; node 0, ``q_start``, has none) and by how much each is tightened (m)."""
+
+    def __init__(self, distance: DistanceModel, path: JointPath, grid: np.ndarray):
+        self.distance, self.grid = distance, grid
+        N = len(grid) - 1
+        self.pair = np.full((N + 1, SLOTS), -1)
+        self.extra = np.zeros((N + 1, SLOTS))
+        self.capsules: tuple[int, ...] = ()
+        s, segment = self.dense()
+        below = distance.distances(path(s)[0]) - distance.margins()[None]  # along the first stage's path
+        per_segment = np.minimum.reduceat(below, np.searchsorted(segment, np.arange(N)), axis=0)  # (N, P)
+        near = np.minimum(np.vstack([per_segment[:1], per_segment]), np.vstack([per_segment, per_segment[-1:]]))
+        near[N] = np.minimum(near[N], below[-1])
+        for n in range(1, N + 1):  # the nodes either side of each segment see the pairs near on it
+            order = [int(i) for i in np.argsort(near[n]) if near[n, i] < NEAR][:SLOTS]
+            self.pair[n, :len(order)] = order
+
+    def dense(self) -> tuple[np.ndarray, np.ndarray]:
+        """``DENSE`` path parameters per grid segment (from its start node) and s = 1, with the
+        segment index of each."""
+        N = len(self.grid) - 1
+        frac = np.arange(DENSE) / DENSE
+        s = (self.grid[:-1, None] + np.diff(self.grid)[:, None] * frac[None]).ravel()
+        return np.append(s, 1.0), np.append(np.repeat(np.arange(N), DENSE), N - 1)
+
+    def layout(self) -> tuple[int, tuple[int, ...]]:
+        """(slots per node, capsules the rows are built with): (0, ()) while no node has a pair;
+        the capsules only grow (a cached NLP per set)."""
+        if not np.any(self.pair >= 0):
+            return 0, ()
+        self.capsules = tuple(sorted(set(self.capsules) | set(self.distance.capsules(self.pair))))
+        return SLOTS, self.capsules
+
+    def parameters(self, q_nodes: np.ndarray, capsules: tuple[int, ...]) -> np.ndarray:
+        """Slot parameters (N+1, SLOTS·width) at the node configurations ``q_nodes``."""
+        C = len(capsules)
+        out = []
+        for n, q in enumerate(q_nodes):
+            out.append(np.concatenate([DistanceModel.inactive(C) if i < 0 else
+                                       self.distance.slot(int(i), q, float(e), capsules)
+                                       for i, e in zip(self.pair[n], self.extra[n])]))
+        return np.array(out)
+
+    def short_along(self, path: JointPath) -> list[tuple[int, int, float]]:
+        """(segment, pair, distance (m)) where ``path`` at ``DENSE`` points per segment is closer
+        than a margin by more than ``DISTANCE_SLACK``: the worst per segment and pair."""
+        s, segment = self.dense()
+        d = self.distance.distances(path(s)[0])
+        found: dict[tuple[int, int], float] = {}
+        for k, i in zip(*np.nonzero(d < self.distance.margins()[None] - DISTANCE_SLACK)):
+            key = (int(segment[k]), int(i))
+            found[key] = min(found.get(key, np.inf), float(d[k, i]))
+        return [(n, i, dist) for (n, i), dist in sorted(found.items())]
+
+    def tighten(self, short: list[tuple[int, int, float]]) -> None:
+        """Rows for each short pair at the nodes either side of its segment (the farthest slot
+        there replaced when all are taken), their offset raised by twice the shortfall +
+        ``TIGHTEN_MIN`` (as fixed mode)."""
+        for n, i, dist in short:
+            for k in (n, n + 1):
+                if k == 0:
+                    continue
+                row = self.pair[k]
+                if i in row:
+                    slot = int(np.flatnonzero(row == i)[0])
+                else:
+                    slot = int(np.flatnonzero(row < 0)[0]) if np.any(row < 0) else SLOTS - 1
+                    self.extra[k, slot] = 0.0
+                row[slot] = i
+                self.extra[k, slot] += 2.0 * (self.distance.pairs[i].margin - dist) + TIGHTEN_MIN
+
+
 def _numbers(robot: "Robot", path: JointPath, q_start: np.ndarray, law: "_TimingLaw", z: np.ndarray, tol: float,
-             rot_tol: float, margin: float) -> tuple[np.ndarray, ...]:
-    """Parameters (N+1)×NP, initial guess and bounds of :class:`NullSpaceProblem` from the first stage."""
+             rot_tol: float, margin: float, n_distance: int = 0) -> tuple[np.ndarray, ...]:
+    """Parameters (N+1)×NP, initial guess and bounds of :class:`NullSpaceProblem` from the first
+    stage; ``n_distance`` distance rows per node (≥ 0; their slot parameters are the caller's)."""
     from qpik.offline.time_optimal import INACTIVE_BOUND, MIN_SEGMENT
 
     N, grid, T0 = law.N, law.grid, law.T0
@@ -325,13 +451,16 @@ def _numbers(robot: "Robot", path: JointPath, q_start: np.ndarray, law: "_Timing
     box = np.full(POSE_ROWS, KNOT_SHARE)
     vel_lo, vel_hi = np.full(VEL_ROWS, -INACTIVE_BOUND), np.zeros(VEL_ROWS)
     gap = np.zeros(NX + 1)
-    stage_lo = np.hstack([np.tile(gap, (N, 1)), np.tile(-box, (N, 1)), np.tile(vel_lo, (N, 1)), seg_lo])
-    stage_hi = np.hstack([np.tile(gap, (N, 1)), np.tile(box, (N, 1)), np.tile(vel_hi, (N, 1)), seg_hi])
+    dist_lo, dist_hi = np.zeros(n_distance), np.full(n_distance, np.inf)
+    stage_lo = np.hstack([np.tile(gap, (N, 1)), np.tile(-box, (N, 1)), np.tile(vel_lo, (N, 1)), seg_lo,
+                          np.tile(dist_lo, (N, 1))])
+    stage_hi = np.hstack([np.tile(gap, (N, 1)), np.tile(box, (N, 1)), np.tile(vel_hi, (N, 1)), seg_hi,
+                          np.tile(dist_hi, (N, 1))])
     start_rows = np.zeros(NQ + 2)
     lbg = np.concatenate([stage_lo[0, :NX], start_rows, stage_lo[0, NX:], stage_lo[1:].ravel(), -box, vel_lo, last_lo,
-                          np.zeros(2)])
+                          dist_lo, np.zeros(2)])
     ubg = np.concatenate([stage_hi[0, :NX], start_rows, stage_hi[0, NX:], stage_hi[1:].ravel(), box, vel_hi, last_hi,
-                          np.zeros(2)])
+                          dist_hi, np.zeros(2)])
     return P, w0, lbx, ubx, lbg, ubg
 
 

@@ -31,11 +31,20 @@ Pipeline of :func:`optimize_time_optimal` (steps 2–6: :func:`time_path`):
    the excess would cost more than a 1 % slow-down); what remains is removed by a uniform
    slow-down (c from the worst excess: c, √c, ∛c for velocity, acceleration, jerk). The 1 kHz backward differences average the continuous derivatives
    over the last ticks, so a law within the limits everywhere stays within them at 1 kHz;
-6. the validator (:func:`qpik.check.check_trajectory`, spec limits) on the final commands;
+6. the validator (:func:`qpik.check.check_trajectory`, spec limits, with the ``scene``) on
+   the final commands, and the distances: every self-collision pair (robot with a collision
+   model) and every pair of a robot capsule and a ``scene`` obstacle at every 1 kHz command
+   against its margin (``robot.margins``; :class:`qpik.offline.distance_rows.DistanceModel`,
+   exact distances). The joint path's geometry does not depend on the timing, so the commands
+   sample it densely (Δs per tick ≤ ṡ_max dt); a pair closer than its margin by more than
+   ``DISTANCE_SLACK`` makes the result ``ok=False``, naming the command, its path sample and
+   the pair;
 7. (``null_space=True``, the default) the null-space stage (:mod:`qpik.offline.null_space`):
    the joint path and its timing optimised together from this solution (the redundancy
-   of 7 joints for a 6-D task), then steps 2–6 on the new joint path; the faster accepted
-   result is returned.
+   of 7 joints for a 6-D task; with distance rows at the nodes for the pairs that come near
+   along the path), then steps 2–6 on the new joint path; the faster accepted result is
+   returned. It also runs when the fixed-path result failed only by its distances (a seed
+   in contact that the redundancy may move away).
 """
 
 from __future__ import annotations
@@ -49,6 +58,7 @@ import numpy as np
 
 from qpik.offline.compliance import Excess, check_safe, joint_limit_table
 from qpik.offline.curve import GeometricCurve
+from qpik.offline.distance_rows import DistanceModel
 from qpik.offline.integration import differences
 from qpik.offline.joint_path import JointPath
 from qpik.offline.path_derivatives import PathDerivatives, path_derivatives, third_derivatives
@@ -58,6 +68,7 @@ from qpik.offline.timing import (DYN_ROWS, END_ROWS, NODE_ROWS, NORM_ROWS, REST_
 
 if TYPE_CHECKING:
     from qpik.robot import Robot
+    from qpik.scene import Scene
 
 DT = 1e-3
 MODE = "time_optimal"
@@ -90,7 +101,7 @@ def optimize_time_optimal(robot: "Robot", poses: np.ndarray, q_start: np.ndarray
                           orientation_tolerance: float = math.radians(0.05), margin: float = 0.01,
                           max_refinements: int = 3, max_iterations: int = 300, q_init: Any = None,
                           torque: bool = True, solver: str = "fatrop", null_space: bool = True,
-                          verbose: bool = True) -> OfflineResult:
+                          scene: "Scene | None" = None, verbose: bool = True) -> OfflineResult:
     """Shortest-duration 1 kHz commands along the geometric path ``poses`` (N×4×4, already
     validated, starting at ``fk(q_start)``) from rest at ``q_start`` to rest.
 
@@ -101,7 +112,9 @@ def optimize_time_optimal(robot: "Robot", poses: np.ndarray, q_start: np.ndarray
     validator). ``solver``: "fatrop" (default; stage-wise, measured 0.12 s and 31 iterations
     on the FR3 figure-eight) or "ipopt" (with the progress line; measured to need far more
     iterations on the same problem). ``null_space``: after the fixed-path result, run the
-    null-space stage (step 7; it never returns a longer motion). With ``verbose`` each solve reports one line on stderr
+    null-space stage (step 7; it never returns a longer motion). ``scene`` (a :class:`qpik.Scene`):
+    obstacles kept ``robot.margins.scene`` away (step 6, and rows of the null-space stage);
+    self-collision is kept ``robot.margins.self_collision`` apart in either case. With ``verbose`` each solve reports one line on stderr
     (IPOPT: updated every iteration). Raises :class:`qpik.offline.PathUnreachable` when the
     IK chain fails."""
     if segments < 4:
@@ -127,28 +140,46 @@ def optimize_time_optimal(robot: "Robot", poses: np.ndarray, q_start: np.ndarray
     problem = _path_problem(robot, path, elbow_below)
     if problem is not None:
         return _failed(robot, q_start, tolerance, orientation_tolerance, problem)
+    distance = DistanceModel.build(robot, scene)
     fixed, law, z = time_path(robot, path, q_start, segments, tolerance, orientation_tolerance, margin,
-                              max_refinements, max_iterations, torque, solver, verbose)
-    if not null_space or law is None or not fixed.ok:
+                              max_refinements, max_iterations, torque, solver, verbose, distance=distance)
+    if not null_space or law is None or not (fixed.ok or failed_by_distances_only(fixed)):
         return fixed
     from qpik.offline.null_space import improve
 
     return improve(robot, path, q_start, fixed, law, z, tolerance=tolerance,
                    orientation_tolerance=orientation_tolerance, margin=margin, max_refinements=max_refinements,
-                   max_iterations=max_iterations, torque=torque, solver=solver, verbose=verbose)
+                   max_iterations=max_iterations, torque=torque, solver=solver, verbose=verbose, distance=distance)
+
+
+COLLISION_CONDITIONS = ("self_collision", "scene_collision")
+
+
+def failed_by_distances_only(result: OfflineResult) -> bool:
+    """The timing was found and its commands are within the tolerances and pass every validator
+    condition apart from the collision ones: only the joint path's distances failed (which the
+    null-space stage may mend; no timing can)."""
+    if result.report is None or not result.success:
+        return False
+    tol, rot_tol = result.tolerance
+    within = result.max_position_deviation <= tol and result.max_orientation_deviation <= rot_tol
+    return bool(within and all(c.passed for c in result.report.conditions
+                               if c.kind != "recommended" and c.name not in COLLISION_CONDITIONS))
 
 
 def time_path(robot: "Robot", path: JointPath, q_start: np.ndarray, segments: int, tolerance: float,
               orientation_tolerance: float, margin: float, max_refinements: int, max_iterations: int, torque: bool,
               solver: str, verbose: bool, grid: np.ndarray | None = None,
-              z0: tuple[float, np.ndarray] | None = None,
-              label: str = "timing") -> tuple[OfflineResult, "_TimingLaw | None", np.ndarray | None]:
+              z0: tuple[float, np.ndarray] | None = None, label: str = "timing",
+              distance: DistanceModel | None = None) -> tuple[OfflineResult, "_TimingLaw | None", np.ndarray | None]:
     """Steps 2–6 of the module docs on the joint path ``path``: the fastest timing, its 1 kHz
-    commands, checks and verdicts. ``grid``: the timing grid (default :func:`timing_grid`);
+    commands, checks and verdicts (``distance``: the pairs kept apart and the scene the
+    validator is given, None: neither). ``grid``: the timing grid (default :func:`timing_grid`);
     ``z0 = (T0, z)``: a starting point of the NLP scaled by the nominal duration T0 (default:
     the grid law). Returns (result, the timing law and
     the NLP solution it was sampled from; both None when no timing can follow the path)."""
     elbow_below = bool(q_start[3] < robot.q_elbow_flip)
+    scene = None if distance is None else distance.scene
     grid = timing_grid(robot, path, segments) if grid is None else grid
     law = _TimingLaw(robot, path, grid, torque)
     law.solver = solver
@@ -187,7 +218,7 @@ def time_path(robot: "Robot", path: JointPath, q_start: np.ndarray, segments: in
         z = sol["x"]
         s = law.sample(z)
         q = _commands(path, s)
-        excess, report = _verify(robot, q_start, q, elbow_below)
+        excess, report = _verify(robot, q_start, q, elbow_below, scene)
         if sol["success"]:
             best = (sol, s, q, excess, report)
         if (not sol["success"] or not excess or solves > max_refinements
@@ -203,9 +234,9 @@ def time_path(robot: "Robot", path: JointPath, q_start: np.ndarray, segments: in
         slowed *= _slow_down_factor(excess)
         s = law.sample(z, slowed)
         q = _commands(path, s)
-        excess, report = _verify(robot, q_start, q, elbow_below)
+        excess, report = _verify(robot, q_start, q, elbow_below, scene)
     return _result(robot, path, law, sol, z, s, q, q_start, excess, report, tolerance, orientation_tolerance,
-                   build, solve_time, iterations, solves, slowed), law, z
+                   build, solve_time, iterations, solves, slowed, distance), law, z
 
 
 # ---------------------------------------------------------------------------- joint path checks
@@ -532,13 +563,14 @@ def _commands(path: JointPath, s: np.ndarray) -> np.ndarray:
     return np.vstack([q, q[-1:], q[-1:]])
 
 
-def _verify(robot: "Robot", q_start: np.ndarray, q: np.ndarray, elbow_below: bool) -> tuple[list[Excess], Any]:
+def _verify(robot: "Robot", q_start: np.ndarray, q: np.ndarray, elbow_below: bool,
+            scene: "Scene | None" = None) -> tuple[list[Excess], Any]:
     """Excesses of the safe limits at 1 kHz (joint, Cartesian, elbow; torque and torque rate
-    from the validator's recomputed signals) and the validator's report."""
+    from the validator's recomputed signals) and the validator's report (with ``scene``)."""
     from qpik.check import check_trajectory
 
     excess = check_safe(robot, q_start, q, DT, elbow_below)
-    report = check_trajectory(robot, q, q_start)
+    report = check_trajectory(robot, q, q_start, scene=scene)
     sl = robot.safe_joint_limits
     for name, signal, limit in (("torque", report.tau, sl.torque_max), ("torque rate", report.tau_rate, sl.torque_rate_max)):
         for k, j in np.argwhere(np.abs(signal) > limit):
@@ -579,8 +611,10 @@ def _active_limits(law: _TimingLaw, sol: dict[str, Any], z: np.ndarray, slowed: 
 
 def _result(robot: "Robot", path: JointPath, law: _TimingLaw, sol: dict[str, Any], z: np.ndarray, s: np.ndarray,
             q: np.ndarray, q_start: np.ndarray, excess: list[Excess], report: Any, tol: float, rot_tol: float,
-            build: float, solve_time: float, iterations: int, solves: int, slowed: float) -> OfflineResult:
-    """The :class:`OfflineResult` of the final law: deviations at every command, verdicts, messages."""
+            build: float, solve_time: float, iterations: int, solves: int, slowed: float,
+            distance: DistanceModel | None = None) -> OfflineResult:
+    """The :class:`OfflineResult` of the final law: deviations at every command, distances of
+    the ``distance`` pairs at every command against their margins, verdicts, messages."""
     dq, ddq, _ = differences(q_start, q, DT)
     s_all = np.concatenate([s, [1.0, 1.0]])
     dev_p, dev_r = path.path_deviation(s_all, q)
@@ -605,13 +639,19 @@ def _result(robot: "Robot", path: JointPath, law: _TimingLaw, sol: dict[str, Any
         messages.append(f"path deviation {dev_p[k] * 1e3:.4f} mm / {np.degrees(dev_r[k]):.4f} deg exceeds the tolerance "
                         f"at command {k} (path sample {int(path.sample_of(s_all[k:k + 1])[0])}): the joint path "
                         f"spline needs more samples")
+    short = distance.shortfalls(q) if distance is not None else []
+    if short:
+        k, i, dist = short[0]
+        more = f"; {len(short) - 1} more pair(s) below their margins" if len(short) > 1 else ""
+        messages.append("distance margin not kept by the joint path (no timing changes its geometry): "
+                        + distance.shortfall_text(k, i, dist, int(path.sample_of(s_all[k:k + 1])[0])) + more)
     if not report.ok:
         from qpik.collision import contact_message
 
         contact = contact_message(report, lambda k: int(path.sample_of(s_all[k:k + 1])[0]))
         messages += [contact] if contact else []
         messages.append(f"validator found violations: {report}")
-    ok = bool(sol["success"] and report.ok and within)
+    ok = bool(sol["success"] and report.ok and within and not short)
     return OfflineResult(mode=MODE, t=DT * np.arange(1, len(q) + 1), q=q, dq=dq, ddq=ddq, q_start=q_start,
                          duration=len(q) * DT, position_deviation=dev_p, orientation_deviation=dev_r,
                          tolerance=(tol, rot_tol), solver=law.solver, status=sol["status"], success=sol["success"],
