@@ -1,7 +1,9 @@
 """Fixed mode keeps self-collision and scene distances (rows of its NLP at the knots, every
 1 kHz command checked after the solve); a path that cannot be followed without contact is
-refused with ok=False naming the pair and the path sample. Time-optimal mode has no distance
-rows: its final validator check names the contact."""
+refused with ok=False naming the pair and the path sample. Time-optimal mode checks its joint
+path's distances at every 1 kHz command (ok=False naming the pair and the sample) and moves a
+path in contact away through the null space (qpik.offline.clearance, distance rows in the
+null-space stage)."""
 
 from __future__ import annotations
 
@@ -29,8 +31,24 @@ def test_a_path_into_the_base_is_refused_with_the_pair_and_sample():
     assert robot.self_collision_distance(result.q)[0].min() >= robot.margins.self_collision - 1e-4
     assert "exact tracking is limited by: distance link2-hand" in result.message and "path sample" in result.message
     assert result.suggested_times is None  # a slower timing does not help a path into the body
-    timed = qpik.optimize_path(robot, poses, HOME, mode="time_optimal")
+    timed = qpik.optimize_path(robot, poses, HOME, mode="time_optimal", scene=qpik.Scene.default(), verbose=False)
     assert not timed.ok and "self collision: contact from command" in timed.message and "link2-hand" in timed.message
+    assert "distance margin not kept by the joint path" in timed.message and "path sample" in timed.message
+    # the 1 kHz output is compliant apart from the contact: every other necessary condition passes
+    others = [c for c in timed.report.conditions if c.kind != "recommended" and c.name != "self_collision"]
+    assert "scene_collision" in [c.name for c in others] and all(c.passed for c in others)
+    assert not timed.report["self_collision"].passed
+
+
+def test_time_optimal_keeps_the_default_scene_on_an_ordinary_path():
+    robot = Robot.load("fr3", tool="hand")
+    _, poses = paths.line(paths.home_pose(robot), displacement=(0.1, 0.1, -0.1), duration=2.0)
+    q0 = paths.home_configuration(robot)
+    scene = qpik.Scene.default()
+    res = qpik.optimize_path(robot, poses[::10], q0, mode="time_optimal", scene=scene, verbose=False)
+    assert res.ok and qpik.check_trajectory(robot, res.q, q0, scene=scene).ok
+    assert robot.self_collision_distance(res.q)[0].min() >= robot.margins.self_collision
+    assert scene.smallest_distance(robot, res.q)[0].min() >= robot.margins.scene
 
 
 @pytest.mark.parametrize("tool", ["flange", "hand"])
@@ -81,6 +99,13 @@ def test_a_box_in_the_seeds_way_is_avoided_through_the_null_space():
     assert scene.smallest_distance(robot, res.q)[0].min() >= robot.margins.scene - 1e-4
     assert res.ok and res.max_position_deviation <= 1e-4  # around it through the null space, on the path
     assert "distance link4-post" not in res.message
+    # time-optimal: the IK chain's joint path runs into the post; it is moved away through the null space
+    timed = qpik.optimize_path(robot, poses, q0, mode="time_optimal", scene=scene, verbose=False)
+    assert timed.ok and "clearance: the joint path moved" in timed.message
+    assert qpik.check_trajectory(robot, timed.q, q0, scene=scene).ok
+    assert scene.smallest_distance(robot, timed.q)[0].min() >= robot.margins.scene - 1e-4
+    assert robot.self_collision_distance(timed.q)[0].min() >= robot.margins.self_collision - 1e-4
+    assert timed.max_position_deviation <= 1e-4
 
 
 def _rot_z(a: float) -> np.ndarray:

@@ -314,8 +314,8 @@ def improve(robot: "Robot", path: JointPath, q_start: np.ndarray, fixed: Offline
             f"{int(np.any(slots.pair >= 0, axis=1).sum())} nodes, {rounds} solve(s)" if slots is not None and n_slots
             else "")
     result.message = (f"null-space stage: joint path optimised with its timing ({SOLVER}, {iterations} iterations, "
-                      f"predicted {predicted:.3f} s{rows}), re-timed at {result.duration:.3f} s; the fixed IK-chain "
-                      f"path took {fixed.duration:.3f} s" + ("" if fixed.ok else " and was not accepted")
+                      f"predicted {predicted:.3f} s{rows}), re-timed at {result.duration:.3f} s; the joint path it "
+                      f"started from took {fixed.duration:.3f} s" + ("" if fixed.ok else " and was not accepted")
                       + f"; stages 2-3 {total:.2f} s\n" + result.message)
     result.build_time += fixed.build_time + build
     result.solve_time += fixed.solve_time + solve_time

@@ -147,9 +147,28 @@ def optimize_time_optimal(robot: "Robot", poses: np.ndarray, q_start: np.ndarray
         return fixed
     from qpik.offline.null_space import improve
 
-    return improve(robot, path, q_start, fixed, law, z, tolerance=tolerance,
-                   orientation_tolerance=orientation_tolerance, margin=margin, max_refinements=max_refinements,
-                   max_iterations=max_iterations, torque=torque, solver=solver, verbose=verbose, distance=distance)
+    stage = dict(tolerance=tolerance, orientation_tolerance=orientation_tolerance, margin=margin,
+                 max_refinements=max_refinements, max_iterations=max_iterations, torque=torque, solver=solver,
+                 verbose=verbose, distance=distance)
+    if fixed.ok:
+        return improve(robot, path, q_start, fixed, law, z, **stage)
+    # only the distances failed: mend the geometry first (qpik.offline.clearance), time it, then the null space
+    from qpik.offline.clearance import clear_path
+
+    cleared, note = clear_path(robot, path, q_start, law.grid, distance, tolerance, orientation_tolerance,
+                               max_iterations)
+    if cleared is None:
+        fixed.message += f"\n{note}"
+        return fixed
+    timed, law2, z2 = time_path(robot, cleared, q_start, segments, tolerance, orientation_tolerance, margin,
+                                max_refinements, max_iterations, torque, solver, verbose,
+                                label="timing of the cleared path", distance=distance)
+    result = timed if law2 is None else improve(robot, cleared, q_start, timed, law2, z2, **stage)
+    if not result.ok:
+        fixed.message += f"\n{note}; its result was not accepted: " + result.message.splitlines()[-1]
+        return fixed
+    result.message = f"{note}; the IK chain's joint path did not keep them\n" + result.message
+    return result
 
 
 COLLISION_CONDITIONS = ("self_collision", "scene_collision")
