@@ -12,13 +12,17 @@ So the geometry is mended first, without the timing: on the timing grid nodes
     subject to |fk_p(q_n) − p(s_n)|_∞ ≤ KNOT_SHARE·tol,  |e_R(R(s_n), R(q_n))|_∞ ≤ KNOT_SHARE·rot_tol
                (on the curve, as the null-space stage), the distance rows of fixed mode at each
                node (:mod:`qpik.offline.distance_rows`, slots chosen along the first path,
-               :class:`qpik.offline.null_space._Slots`), the IK chain's joint range
+               :class:`qpik.offline.null_space.NodeSlots`), the IK chain's joint range
                (:func:`qpik.offline.seed.seed_bounds`),
 
-with IPOPT from the first path. The cubic spline through the solution at the nodes is
-evaluated at ``DENSE`` points per segment; where a pair is closer than its margin by more
-than ``DISTANCE_SLACK`` its rows are tightened there and the problem re-solved (at most
-``max_refinements`` times). The spline is then timed like any joint path and handed to the
+with IPOPT from the first path. Each slot's four rows share a slack ``σ ≥ 0`` (m) with the
+exact L1 penalty ``SLACK_WEIGHT·Σσ``: rows that cannot hold with the normals of a path deep
+in contact (the normal of the nearest face is not a direction the null space can move in)
+do not make the problem infeasible; while a slack remains the normals are re-taken at the
+solution and the problem re-solved (at most ``ROUNDS`` solves). The cubic spline through the
+solution at the nodes is evaluated at ``DENSE`` points per segment; where a pair is closer
+than its margin by more than ``DISTANCE_SLACK`` its rows are tightened there and the problem
+re-solved. The spline is then timed like any joint path and handed to the
 null-space stage; the 1 kHz commands are judged as always (distances, deviation, validator).
 """
 
@@ -32,6 +36,7 @@ import numpy as np
 
 from qpik.offline.distance_rows import ROWS_PER_SLOT, distance_rows_expression, slot_parameters
 from qpik.offline.joint_path import CubicSpline, JointPath
+from qpik.offline.null_space import KNOT_SHARE, NodeSlots
 from qpik.offline.seed import seed_bounds
 from qpik.offline.symbolic import fk_expression, rotation_error
 
@@ -40,9 +45,12 @@ if TYPE_CHECKING:
     from qpik.robot import Robot
 
 POSE_PARAMETERS = 3 + 9 + 2  # p(s_n), R(s_n) (column-major), tol, rot_tol
-SLACK_WEIGHT = 1e4  # per m of slack of a slot's rows (an exact L1 penalty: the rows hold when they can)
+SLACK_WEIGHT = 1e4  # per m of slack of a slot's rows (an exact L1 penalty: the rows hold when they can; one value tried)
 SLACK_KEPT = 1e-6  # m: a largest slack below this counts as every row kept
-ROUNDS = 8  # solves at most: normals re-taken at each solution while a slack or a shortfall remains
+# solves at most: normals re-taken at each solution while a slack or a shortfall remains (measured: FR3
+# line past a box behind the elbow, 64 mm into it, 1 solve; the hand driven into link 2, no contact-free
+# path, 8 solves ending 8.4 mm apart against the 10 mm margin)
+ROUNDS = 8
 _CACHE: dict[tuple, "ClearanceProblem"] = {}
 
 
@@ -50,8 +58,6 @@ class ClearanceProblem:
     """The geometric NLP of the module docs for ``N`` segments and one slot layout (cached)."""
 
     def __init__(self, robot: "Robot", n_segments: int, n_slots: int, capsules: tuple[int, ...], max_iterations: int):
-        from qpik.offline.null_space import KNOT_SHARE
-
         t0 = time.perf_counter()
         N = self.N = int(n_segments)
         self.n_params = POSE_PARAMETERS + n_slots * slot_parameters(len(capsules))
@@ -78,6 +84,7 @@ class ClearanceProblem:
             "print_time": False, "ipopt.print_level": 0, "ipopt.sb": "yes", "ipopt.max_iter": int(max_iterations),
             "ipopt.tol": 1e-6})
         self.build_time = time.perf_counter() - t0
+        self.first_use = True
 
     def solve(self, Q0: np.ndarray, P: np.ndarray, q_start: np.ndarray, grid: np.ndarray, lower: np.ndarray,
               upper: np.ndarray) -> tuple[np.ndarray, float, dict]:
@@ -95,10 +102,10 @@ class ClearanceProblem:
 
 def clearance_problem(robot: "Robot", n_segments: int, n_slots: int, capsules: tuple[int, ...],
                       max_iterations: int) -> ClearanceProblem:
+    """The cached :class:`ClearanceProblem` (built on first use per robot, frame, size and slot layout)."""
     key = (robot.source, robot.ee_frame, int(n_segments), int(n_slots), tuple(capsules), int(max_iterations))
     if key not in _CACHE:
         _CACHE[key] = ClearanceProblem(robot, n_segments, n_slots, capsules, max_iterations)
-        _CACHE[key].first_use = True
     else:
         _CACHE[key].first_use = False
     return _CACHE[key]
@@ -106,12 +113,12 @@ def clearance_problem(robot: "Robot", n_segments: int, n_slots: int, capsules: t
 
 def clear_path(robot: "Robot", path: JointPath, q_start: np.ndarray, grid: np.ndarray, distance: "DistanceModel",
                tolerance: float, orientation_tolerance: float, max_iterations: int) -> tuple[JointPath | None, str]:
-    """The joint path of the module docs, or (None, why). The message says what was done."""
-    from qpik.offline.null_space import _Slots
-
+    """The cubic spline through the solution of the module docs' NLP on ``grid`` (the first
+    stage's timing grid) as a :class:`JointPath` keeping every ``distance`` pair's margin at
+    ``DENSE`` points per segment, with a message line on what was done; or (None, why)."""
     t0 = time.perf_counter()
     N = len(grid) - 1
-    slots = _Slots(distance, path, grid)
+    slots = NodeSlots(distance, path, grid)
     ref = path.curve(grid[1:])
     pose = np.hstack([ref[:, :3, 3], np.transpose(ref[:, :3, :3], (0, 2, 1)).reshape(N, 9),
                       np.tile([tolerance, orientation_tolerance], (N, 1))])

@@ -247,7 +247,7 @@ def improve(robot: "Robot", path: JointPath, q_start: np.ndarray, fixed: Offline
 
     t_start = time.perf_counter()
     N, grid = law.N, law.grid
-    slots = _Slots(distance, path, grid) if distance is not None and distance.pairs else None
+    slots = NodeSlots(distance, path, grid) if distance is not None and distance.pairs else None
     q_nodes = path(grid)[0]  # where the slot normals are taken: the first stage's path, then each solution
     build, solve_time, iterations, rounds = 0.0, 0.0, 0, 0
     w0 = None
@@ -324,7 +324,7 @@ def improve(robot: "Robot", path: JointPath, q_start: np.ndarray, fixed: Offline
     return result
 
 
-class _Slots:
+class NodeSlots:
     """Which pairs have distance rows at which node of the null-space NLP (``SLOTS`` per node,
     −1: inactive; node 0, ``q_start``, has none) and by how much each is tightened (m)."""
 
