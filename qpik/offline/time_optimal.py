@@ -43,8 +43,10 @@ Pipeline of :func:`optimize_time_optimal` (steps 2–6: :func:`time_path`):
    the joint path and its timing optimised together from this solution (the redundancy
    of 7 joints for a 6-D task; with distance rows at the nodes for the pairs that come near
    along the path), then steps 2–6 on the new joint path; the faster accepted result is
-   returned. It also runs when the fixed-path result failed only by its distances (a seed
-   in contact that the redundancy may move away).
+   returned. When the fixed-path result failed only by its distances (the IK chain too close;
+   no timing changes that), the joint path is first moved away through the redundancy
+   (:mod:`qpik.offline.clearance`, geometry only), timed by steps 2–6, and this stage started
+   from there; if that fails too, the fixed-path result comes back with a line saying why.
 """
 
 from __future__ import annotations
