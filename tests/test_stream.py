@@ -161,6 +161,21 @@ def test_stream_cli_runs_a_path_file_and_writes_an_accepted_trajectory(tmp_path,
     assert main(["check", str(out), "--robot", "fr3"]) == 0
 
 
+def test_stream_and_optimize_cli_keep_a_scene(tmp_path, capsys):
+    """--scene: the stream is run with the scene's rows and judged with it (the report has a
+    scene_collision row); 'none' drops it."""
+    from pathlib import Path
+
+    from qpik.cli import main
+
+    root = Path(__file__).resolve().parent.parent
+    path, table = root / "examples" / "fr3_step.csv", root / "configs" / "scenes" / "table.toml"
+    assert main(["stream", "--targets", str(path), "--scene", str(table), "--out", str(tmp_path / "a.csv")]) == 0
+    assert "scene_collision" in capsys.readouterr().out
+    assert main(["stream", "--targets", str(path), "--scene", "none", "--out", str(tmp_path / "b.csv")]) == 0
+    assert "scene_collision" not in capsys.readouterr().out
+
+
 def test_resampled_path_passes_through_its_samples(fr3):
     from qpik.paths import resample
 

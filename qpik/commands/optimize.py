@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import sys
 
+from qpik.commands import add_scene_argument, load_scene
+
 NAME = "optimize"
 HELP = "optimise a Cartesian path (CSV t,x,y,z,qx,qy,qz,qw) into a 1 kHz joint trajectory the robot accepts"
 
@@ -27,6 +29,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quiet", action="store_true", help="no solver progress line")
     p.add_argument("--suggest", metavar="CSV", help="fixed mode: if the path's timing cannot be followed, look for a "
                    "uniformly slowed one that can and write the path with it to this CSV")
+    add_scene_argument(p)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -57,7 +60,7 @@ def run(args: argparse.Namespace) -> int:
                                mode="time_optimal" if args.time_optimal else "fixed", tolerance=args.tolerance,
                                orientation_tolerance=math.radians(args.orientation_tolerance), knots=args.knots,
                                solver=args.solver, suggest=bool(args.suggest) and not args.time_optimal,
-                               verbose=not args.quiet)
+                               verbose=not args.quiet, scene=load_scene(args.scene))
     except ValueError as exc:  # bad q_start, tolerances, … (qpik's own errors are reported by qpik.cli)
         if isinstance(exc, QpikError):
             raise

@@ -6,6 +6,8 @@ import argparse
 
 import numpy as np
 
+from qpik.commands import add_scene_argument, load_scene
+
 NAME = "stream"
 HELP = "run a Cartesian path (CSV t,x,y,z,qx,qy,qz,qw) through the streaming controller and validate the commands"
 
@@ -21,6 +23,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--solver", default="daqp", help="QP solver: daqp (default), osqp, or any qpsolvers backend")
     p.add_argument("--plot", default=None, help="also write joint-signal and position-velocity plots (PNG)")
     p.add_argument("--json", action="store_true", help="print the validator report as JSON")
+    add_scene_argument(p)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -44,9 +47,10 @@ def run(args: argparse.Namespace) -> int:
         q_start, err = ik(robot, targets[0], home_configuration(robot), lim.position_min, lim.position_max)
         if err > 1e-6:
             print(f"warning: the first target is {err:.2e} from the closest start configuration found")
-    ik_controller = StreamingIK(robot, q_start, solver=args.solver)
+    scene = load_scene(args.scene)
+    ik_controller = StreamingIK(robot, q_start, solver=args.solver, scene=scene)
     run_ = playback(ik_controller, targets)
-    report = check_trajectory(robot, run_.commands, q_start)
+    report = check_trajectory(robot, run_.commands, q_start, scene=scene)
     outs = run_.outputs[: len(targets)]
     pos = np.array([c.position_error for c in outs])
     rot = np.array([c.orientation_error for c in outs])
