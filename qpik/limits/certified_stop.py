@@ -245,7 +245,7 @@ def _cartesian_failure(pose, position, rotation, velocity, acceleration, dt, lim
     for r in range(3):
         v[r] = pose[r, 3] - position[r]
     _rotation_step(pose, rotation, v)
-    slack = 1.0 + ROUNDING
+    slack = (1.0 + ROUNDING) ** 2  # squared norms against squared limits: no square roots
     for g in range(2):
         sv = sa = sj = 0.0
         for r in range(3 * g, 3 * g + 3):
@@ -257,11 +257,11 @@ def _cartesian_failure(pose, position, rotation, velocity, acceleration, dt, lim
             sj += jerk * jerk
             acceleration[r] = acc
             velocity[r] = vel
-        if math.sqrt(sv) > limits[3 * g] * slack:
+        if sv > limits[3 * g] ** 2 * slack:
             return 5 + 3 * g
-        if math.sqrt(sa) > limits[3 * g + 1] * slack:
+        if sa > limits[3 * g + 1] ** 2 * slack:
             return 6 + 3 * g
-        if math.sqrt(sj) > limits[3 * g + 2] * slack:
+        if sj > limits[3 * g + 2] ** 2 * slack:
             return 7 + 3 * g
     for r in range(3):
         position[r] = pose[r, 3]

@@ -95,8 +95,14 @@ def chain_pose_trig(sin, cos, placements, axes, frame, out):
         m00, m01, m02 = r00 * a00 + r01 * a10 + r02 * a20, r00 * a01 + r01 * a11 + r02 * a21, r00 * a02 + r01 * a12 + r02 * a22
         m10, m11, m12 = r10 * a00 + r11 * a10 + r12 * a20, r10 * a01 + r11 * a11 + r12 * a21, r10 * a02 + r11 * a12 + r12 * a22
         m20, m21, m22 = r20 * a00 + r21 * a10 + r22 * a20, r20 * a01 + r21 * a11 + r22 * a21, r20 * a02 + r21 * a12 + r22 * a22
-        # R ← M · Rot(u, q_i), Rodrigues
         ux, uy, uz = axes[i, 0], axes[i, 1], axes[i, 2]
+        if ux == 0.0 and uy == 0.0 and uz == 1.0:  # R ← M · Rz(q_i): only columns 0 and 1 mix
+            s, c = sin[i], cos[i]
+            r00, r01, r02 = m00 * c + m01 * s, m01 * c - m00 * s, m02
+            r10, r11, r12 = m10 * c + m11 * s, m11 * c - m10 * s, m12
+            r20, r21, r22 = m20 * c + m21 * s, m21 * c - m20 * s, m22
+            continue
+        # R ← M · Rot(u, q_i), Rodrigues
         s, c1 = sin[i], 1.0 - cos[i]
         k00, k01, k02 = 1.0 - c1 * (uy * uy + uz * uz), c1 * ux * uy - s * uz, c1 * ux * uz + s * uy
         k10, k11, k12 = c1 * ux * uy + s * uz, 1.0 - c1 * (ux * ux + uz * uz), c1 * uy * uz - s * ux
