@@ -16,8 +16,9 @@ Per tick (dt = 1 ms), with the last command's state (q, v, a) as the robot diffe
 4. the solution is clipped to the exact joint intervals, so the solver's tolerance never
    decides whether a limit holds;
 5. the certified stop (:mod:`qpik.limits.certified_stop`) simulates the stop after the new
-   command and checks both, tick by tick, against every necessary condition and the
-   distances: only a command with a verified stop after it is emitted. Otherwise — or if
+   command and checks both, tick by tick, against every necessary condition (and, with
+   ``certify_distances``, the distances): only a command with a verified stop after it is
+   emitted. Otherwise — or if
    no QP solution exists — the next command of the stop verified at the previous tick is
    emitted instead (status ``fallback``): recursive feasibility by construction.
 
@@ -135,7 +136,12 @@ class StreamingIK:
     ``self_collision`` (default on when the robot has a collision model): distance rows keep
     the checked capsule pairs ``margins.self_collision`` apart; ``scene`` (a :class:`qpik.Scene`,
     e.g. ``Scene.default()``, the mounting plane): rows keep every capsule ``margins.scene``
-    from its obstacles (:mod:`qpik.limits.distance`).
+    from its obstacles (:mod:`qpik.limits.distance`). ``certify_distances``: the certified stop
+    also checks every pair along the stop after each command (at least half its margin,
+    :mod:`qpik.limits.stop_distance`) — off by default: held against the body or a box it
+    costs several hundred µs per tick (measured in benchmarks/geometry_probes.py); without it
+    the rows keep the distances and the stop that the fallback follows is checked against the
+    FCI conditions only.
     ``weights`` and ``tolerances`` are copied into the compiled tick's parameter tables at
     construction: build a new controller to change them.
     """
@@ -143,7 +149,7 @@ class StreamingIK:
     def __init__(self, robot: Robot, q_start, dt: float = 1e-3, frame: str | None = None, solver: str = "daqp",
                  posture=None, reference_limits: ReferenceLimits | None = None, enforce_torque: bool = True,
                  elbow_flip_margin: float = 0.05, weights: Weights | None = None, tolerances: Tolerances | None = None,
-                 scene=None, self_collision: bool = True):
+                 scene=None, self_collision: bool = True, certify_distances: bool = False):
         q_start = np.asarray(q_start, dtype=float)
         if q_start.shape != (N,) or not np.all(np.isfinite(q_start)):
             raise ValueError(f"q_start must be 7 finite joint angles (rad), got {q_start!r}")
@@ -170,7 +176,7 @@ class StreamingIK:
         self._distance = _distance_rows(robot, scene, self_collision, dt, N + C + N)
         self._extra_rows = 0 if self._distance is None else self._distance.max_rows
         self.certified = CertifiedStop(self.bounds, robot.safe_cartesian_limits, self.kin, self._frame_id, dt, RESERVE,
-                                       self._distance)
+                                       self._distance if certify_distances else None)
         self.solver = make_solver(solver, 2 * N, N + C + N + self._extra_rows, N)
         self.backup_solver = make_solver("osqp" if solver == "daqp" else "daqp", 2 * N, N + C + N + self._extra_rows, N)
         self.state = JointState(q_start.copy(), np.zeros(N), np.zeros(N))

@@ -101,7 +101,7 @@ def test_the_distance_bound_finds_what_a_tick_by_tick_scan_finds():
     ik = StreamingIK(robot, home_configuration(robot), scene=scene)
     d = StopDistances(ik._distance)
     rng = np.random.default_rng(3)
-    found = {True: 0, False: 0}
+    found = {True: 0, False: 0, "budget": 0}
     margin = d.pair_margin
     for trial in range(60):
         q0 = home_configuration(robot) + rng.uniform(-1.0, 1.0, 7)
@@ -113,13 +113,17 @@ def test_the_distance_bound_finds_what_a_tick_by_tick_scan_finds():
         floor = np.minimum(FLOOR_SHARE * margin, _distances(robot, scene, traj[0]))
         below = _distances(robot, scene, traj) < floor
         expected = int(np.flatnonzero(below.any(axis=1))[0]) if below.any() else -1
+        d.work[:] = np.nan  # no cached distances: each trial stands alone
         at, pair = distance_failure(traj, n, traj[0], d.dh, d.cap_frame, d.cap_geometry, d.pairs, d.pair_joints,
                                     d.pair_margin, d.kinds, d.params, d.reach, d.frames, d.w0, d.w1, d.work)
+        if at == -2:  # past the evaluation budget: the caller refuses the command (conservative)
+            found["budget"] += 1
+            continue
         assert at == expected, (trial, at, expected)
         if at >= 0:
             assert below[at, pair]
         found[at >= 0] += 1
-    assert found[True] >= 5 and found[False] >= 5, found
+    assert found[True] >= 5 and found[False] >= 5 and found["budget"] <= 20, found
 
 
 def _distances(robot, scene, q):

@@ -97,3 +97,30 @@ def test_self_collision_rows_can_be_switched_off_and_follow_the_tool():
     assert StreamingIK(robot, HOME)._distance is not None  # on by default: it is what the robot checks
     assert StreamingIK(robot, HOME, self_collision=False)._distance is None
     assert len(StreamingIK(robot, HOME, self_collision=False, scene=Scene.default())._distance) == 10
+
+
+@pytest.mark.parametrize("probe", ["base", "below_table"])
+def test_certified_distances_keep_the_probes_too(probe):
+    """With ``certify_distances`` the stop after every command is also checked against every
+    pair (half its margin): the probes stay accepted, their distances kept, and the command
+    stream is the controller's, not a frozen arm (it still gets within 2 cm of the margin)."""
+    robot = Robot.load("fr3", tool="hand")
+    scene = Scene.default()
+    target = robot.fk(HOME).copy()
+    target[:3, 3] = PROBES[probe]
+    ik = StreamingIK(robot, HOME, scene=scene, certify_distances=True)
+    assert ik.certified.distances is not None
+    commands, reasons = [], []
+    for _ in range(2000):
+        c = ik.step(target)
+        commands.append(c.q)
+        reasons.append(c.reason)
+    ik.stop()
+    while not ik.at_rest:
+        commands.append(ik.step(None).q)
+    q = np.array(commands + [commands[-1]] * 2)
+    report = check_trajectory(robot, q, HOME, scene=scene)
+    assert report.ok, report.table()
+    _check_distances(robot, scene, q)
+    d = min(robot.self_collision_distance(q)[0].min(), scene.smallest_distance(robot, q)[0].min())
+    assert d < robot.margins.self_collision + 0.02

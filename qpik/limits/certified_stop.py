@@ -31,6 +31,10 @@ translation / rotation acceleration limits; clipped to 10 ms … 1 s), then mult
 (:data:`LADDER`, starting from the one that verified last): shorter brakes harder (it keeps
 position limits), longer gentler (it keeps Cartesian ones); the first that verifies is kept.
 The check costs one compiled FK per tick of the stop: ~T* long, so proportional to speed.
+Its work per tick is capped (:data:`WORK_BUDGET` simulated ticks over all entries, and
+:data:`qpik.limits.stop_distance.EVALUATION_BUDGET` exact distance evaluations per stop):
+past the cap the command is refused and the kept plan followed — never unverified, only
+more cautious — so a tick's time stays bounded near obstacles and at high joint speeds.
 """
 
 from __future__ import annotations
@@ -59,8 +63,12 @@ ROUNDING = 1e-9  # relative allowance on each bound for the last digits of the a
 FAILURES = ("", "joint position", "joint velocity", "joint acceleration", "joint jerk",
             "Cartesian translation velocity", "Cartesian translation acceleration", "Cartesian translation jerk",
             "Cartesian rotation velocity", "Cartesian rotation acceleration", "Cartesian rotation jerk",
-            "not at rest within the horizon", "distance")
-DISTANCE = 12  # the failure code of a pair below its floor (qpik.limits.stop_distance)
+            "not at rest within the horizon", "distance", "over the per-tick work budget")
+DISTANCE, BUDGET = 12, 13  # failure codes: a pair below its floor (qpik.limits.stop_distance); too much work
+#: simulated stop ticks per call, all ladder entries together (~0.4 µs each): past it the
+#: command is refused — the kept plan is followed instead, which is safe, just cautious
+WORK_BUDGET = 700
+HARDEST = 3  # the ladder entry tried after a distance failure (the shortest stop drifts least)
 
 
 class CertifiedStop:
@@ -100,7 +108,7 @@ class CertifiedStop:
                                         np.zeros((0, 3), dtype=np.int64), np.zeros((1, 2), dtype=np.int64),
                                         np.zeros(0), np.zeros(1, dtype=np.int64),
                                         np.zeros((1, 16)), 0.0, np.empty((9, 4, 4)), np.empty((1, 3)),
-                                        np.empty((1, 3)), np.empty((3, 1)))
+                                        np.empty((1, 3)), np.empty((5, 7)))
         else:
             self._distance_arguments = (True, d.dh, d.cap_frame, d.cap_geometry, d.pairs, d.pair_joints, d.pair_margin,
                                         d.kinds,
@@ -272,10 +280,11 @@ def _cartesian_failure(pose, position, rotation, velocity, acceleration, dt, lim
 
 @numba.njit(cache=True)
 def _stop_failure(q, v, a, q_prev, a_prev, position, rotation, velocity, acceleration, caps, dt, joint, sides,
-                  has_curve, cartesian, placements, axes, frame, scratch, pose, cart, trajectory):
+                  has_curve, cartesian, placements, axes, frame, scratch, pose, cart, trajectory, limit):
     """Check the command (q, v, a) and the brake with ``caps`` after it, on copies (scratch
     (10, 7); pose (4, 4); cart (4, 6): the Cartesian history's copy and scratch); the joint
-    positions go to ``trajectory`` (row k: tick k). Returns (failure code, tick)."""
+    positions go to ``trajectory`` (row k: tick k); at most ``limit`` ticks are simulated.
+    Returns (failure code, tick)."""
     qk, vk, ak, qp, ap, sin, cos, step, lo, hi = (scratch[0], scratch[1], scratch[2], scratch[3], scratch[4],
                                                   scratch[5], scratch[6], scratch[7], scratch[8], scratch[9])
     n = q.shape[0]
@@ -293,6 +302,8 @@ def _stop_failure(q, v, a, q_prev, a_prev, position, rotation, velocity, acceler
     R = pose[:3, :3].copy()
     R[:, :] = rotation
     for tick in range(MAX_TICKS + 1):
+        if tick > limit:
+            return BUDGET, tick
         trajectory[tick] = qk
         code = _joint_failure(qk, vk, ak, qp, ap, dt, joint, side_offset, side_gain, side_reference, has_curve, lo, hi)
         if code:
@@ -321,7 +332,7 @@ def _stop_failure(q, v, a, q_prev, a_prev, position, rotation, velocity, acceler
 def certify(q, v, a, q_prev, a_prev, position, rotation, velocity, acceleration, dt, joint, sides, has_curve,
             escalation, cartesian, placements, axes, frame, ladder, first, caps_out, scratch, trajectory,
             has_distances, dh, cap_frame, cap_geometry, pairs, pair_joints, pair_margin, kinds, params, reach, frames,
-            w0, w1, work):
+            w0, w1, work_d):
     """Try the durations T* · ladder[k] from k = ``first`` on (module doc); the caps of the first
     stop that verifies go to ``caps_out``. Returns (failure code, tick, entry, pair): code 0 on
     success; pair ≥ 0 names the pair of a distance failure."""
@@ -331,19 +342,40 @@ def certify(q, v, a, q_prev, a_prev, position, rotation, velocity, acceleration,
     spin = math.sqrt(velocity[3] ** 2 + velocity[4] ** 2 + velocity[5] ** 2)
     T_star = max(speed / (CARTESIAN_SHARE * cartesian[1]), spin / (CARTESIAN_SHARE * cartesian[4]))
     T_star = min(max(T_star, DURATION_MIN), DURATION_MAX)
+    work = 0
+    entry = first
     for k in range(ladder.shape[0]):
-        entry = (first + k) % ladder.shape[0]
+        if k > 0:
+            entry = (first + k) % ladder.shape[0]
         stop_caps(q, v, a, T_star * ladder[entry], joint[3], joint[4], joint[2], sides, has_curve, escalation, caps_out)
         code, tick = _stop_failure(q, v, a, q_prev, a_prev, position, rotation, velocity, acceleration, caps_out, dt,
                                    joint, sides, has_curve, cartesian, placements, axes, frame, scratch, pose, cart,
-                                   trajectory)
+                                   trajectory, WORK_BUDGET - work)
+        work += tick + 1
         if code == 0 and has_distances:
             at, pair = distance_failure(trajectory, tick + 1, q_prev, dh, cap_frame, cap_geometry, pairs, pair_joints,
-                                        pair_margin, kinds, params, reach, frames, w0, w1, work)
-            if at >= 0:
+                                        pair_margin, kinds, params, reach, frames, w0, w1, work_d)
+            if at == -2:
+                code, tick = BUDGET, 0
+            elif at >= 0:
                 code, tick = DISTANCE, at
         if code == 0:
             return 0, tick, entry, -1
-        if tick == 0:  # the command itself fails: no stop after it can help
+        if tick == 0 or code == BUDGET or work >= WORK_BUDGET:  # the command itself fails, or out of budget
+            return code, tick, entry, pair
+        if code == DISTANCE:  # only a harder stop can drift less: try the hardest once, then give up
+            if entry == HARDEST:
+                return code, tick, entry, pair
+            stop_caps(q, v, a, T_star * ladder[HARDEST], joint[3], joint[4], joint[2], sides, has_curve, escalation,
+                      caps_out)
+            code, tick = _stop_failure(q, v, a, q_prev, a_prev, position, rotation, velocity, acceleration, caps_out,
+                                       dt, joint, sides, has_curve, cartesian, placements, axes, frame, scratch, pose,
+                                       cart, trajectory, WORK_BUDGET - work)
+            if code == 0:
+                at, pair = distance_failure(trajectory, tick + 1, q_prev, dh, cap_frame, cap_geometry, pairs,
+                                            pair_joints, pair_margin, kinds, params, reach, frames, w0, w1, work_d)
+                if at == -1:
+                    return 0, tick, HARDEST, -1
+                code, tick = (BUDGET, 0) if at == -2 else (DISTANCE, at)
             return code, tick, entry, pair
     return code, tick, first, pair

@@ -22,8 +22,9 @@ two links F_a < F_b does not change under the joints both share, so it changes b
 δ_p = R · Σ_{F_a < i ≤ F_b} s_i (against an obstacle: R · Σ_{i ≤ F} s_i). A pair with
 d_p − δ_p ≥ floor_p (d_p at the stretch's first tick) cannot reach its floor in it. The
 bound is applied to the whole stop first (one exact evaluation of every pair: the usual
-case, far from everything), then, for the pairs it cannot clear, to chunks of CHUNK ticks,
-and a pair the chunk's bound cannot clear is evaluated at each of the chunk's ticks.
+case, far from everything); the pairs it cannot clear are evaluated exactly at a tick, and
+next at the first tick where the bound from there reaches their slack d_p − floor_p — every
+tick when close and fast, seldom when far or slow.
 """
 
 from __future__ import annotations
@@ -36,8 +37,8 @@ import numpy as np
 from qpik.collision import capsule_world, link_frames, segment_segment
 from qpik.scene import capsule_obstacle
 
+EVALUATION_BUDGET = 40  # exact evaluations of the suspect pairs per stop; past it: (−2, −1), "too much work"
 FLOOR_SHARE = 0.5  # the share of a pair's margin the stop after a command always keeps (module doc)
-CHUNK = 16  # ticks per chunk of the bound (module doc)
 
 
 class StopDistances:
@@ -62,7 +63,8 @@ class StopDistances:
             self.pair_joints[p] = (fa if not obstacle else 0, min(fb, 7))
         self.frames = np.empty((9, 4, 4))
         self.w0, self.w1 = np.empty((C, 3)), np.empty((C, 3))
-        self.work = np.empty((3, max(K, 1)))  # floor, distance at the chunk start, flagged
+        # floor, last exact distance, suspect, distances at the last command checked, that command
+        self.work = np.full((5, max(K, 7)), np.nan)
 
 
 @numba.njit(cache=True)
@@ -98,51 +100,68 @@ def _spread(traj, first, last, out):
 def distance_failure(traj, n, q_prev, dh, cap_frame, cap_geometry, pairs, pair_joints, pair_margin, kinds, params,
                      reach, frames, w0, w1, work):
     """Check the stop's joint trajectory ``traj[:n]`` (module doc); returns (tick, pair) of the
-    first pair below its floor, (−1, −1) if none. The bound is tried over the whole stop first:
-    only the pairs it cannot clear go through the chunks."""
+    first pair below its floor, (−1, −1) if none, (−2, −1) past EVALUATION_BUDGET exact
+    evaluations (the caller refuses the command: unverified is not safe). The bound is tried over the whole stop
+    first; the pairs it cannot clear are evaluated exactly at a tick k, and again at the first
+    later tick whose bound from k reaches the smallest slack d_p(q_k) − floor_p among them
+    (so near contact and fast, every tick; far or slow, seldom)."""
     K = pairs.shape[0]
-    floor, start_d, flagged = work[0], work[1], work[2]
-    _all_distances(q_prev, dh, cap_frame, cap_geometry, pairs, kinds, params, frames, w0, w1, floor)
+    floor, dist, suspect, cached = work[0], work[1], work[2], work[3]
+    same = True  # work[3] holds the distances at work[4][:7], the last command checked
+    for i in range(7):
+        same = same and work[4, i] == q_prev[i]
+    if not same:
+        _all_distances(q_prev, dh, cap_frame, cap_geometry, pairs, kinds, params, frames, w0, w1, cached)
     for p in range(K):
-        floor[p] = min(FLOOR_SHARE * pair_margin[p], floor[p])
+        floor[p] = min(FLOOR_SHARE * pair_margin[p], cached[p])
     spread = np.empty(8)
-    _all_distances(traj[0], dh, cap_frame, cap_geometry, pairs, kinds, params, frames, w0, w1, start_d)
+    _all_distances(traj[0], dh, cap_frame, cap_geometry, pairs, kinds, params, frames, w0, w1, dist)
+    for p in range(K):  # the command checked now is the next call's previous one, if emitted
+        cached[p] = dist[p]
+    for i in range(7):
+        work[4, i] = traj[0, i]
     _spread(traj, 0, n, spread)
-    suspects = np.zeros(K, dtype=np.bool_)
     any_suspect = False
     for p in range(K):
-        if start_d[p] < floor[p]:
+        if dist[p] < floor[p]:
             return 0, p
-        suspects[p] = start_d[p] - reach * (spread[pair_joints[p, 1]] - spread[pair_joints[p, 0]]) < floor[p]
-        any_suspect = any_suspect or suspects[p]
+        suspect[p] = 1.0 if dist[p] - reach * (spread[pair_joints[p, 1]] - spread[pair_joints[p, 0]]) < floor[p] else 0.0
+        any_suspect = any_suspect or suspect[p] > 0.0
     if not any_suspect:
         return -1, -1
     witness, normal = np.empty(3), np.empty(3)
-    for first in range(0, n, CHUNK):
-        last = min(first + CHUNK, n)
-        if first > 0:
-            link_frames(traj[first], dh[0], dh[1], dh[2], dh[3, 0], frames)
-            capsule_world(frames, cap_frame, cap_geometry[:, 0:3], cap_geometry[:, 3:6], w0, w1)
-        _spread(traj, first, last, spread)
-        any_flagged = False
-        for p in range(K):
-            flagged[p] = 0.0
-            if not suspects[p]:
-                continue
-            d = start_d[p] if first == 0 else _pair_distance(p, w0, w1, cap_geometry, pairs, kinds, params, witness,
-                                                             normal)
-            if d < floor[p]:
-                return first, p
-            if d - reach * (spread[pair_joints[p, 1]] - spread[pair_joints[p, 0]]) < floor[p]:
-                flagged[p] = 1.0
-                any_flagged = True
-        if not any_flagged:
-            continue
-        for k in range(first + 1, last):
-            link_frames(traj[k], dh[0], dh[1], dh[2], dh[3, 0], frames)
-            capsule_world(frames, cap_frame, cap_geometry[:, 0:3], cap_geometry[:, 3:6], w0, w1)
+    span = np.empty(7)
+    k = 0
+    evaluations = 0
+    while True:
+        # the next tick at which some suspect pair's bound from tick k reaches its slack
+        for i in range(7):
+            span[i] = 0.0
+        nxt = n
+        for t in range(k + 1, n):
+            spread[0] = 0.0
+            for i in range(7):
+                span[i] = max(span[i], abs(traj[t, i] - traj[k, i]))
+                spread[i + 1] = spread[i] + span[i]
+            reached = False
             for p in range(K):
-                if flagged[p] > 0.0 and _pair_distance(p, w0, w1, cap_geometry, pairs, kinds, params, witness,
-                                                       normal) < floor[p]:
+                if suspect[p] > 0.0 and reach * (spread[pair_joints[p, 1]] - spread[pair_joints[p, 0]]) >= \
+                        dist[p] - floor[p]:
+                    reached = True
+                    break
+            if reached:
+                nxt = t
+                break
+        if nxt >= n:
+            return -1, -1
+        k = nxt
+        evaluations += 1
+        if evaluations > EVALUATION_BUDGET:
+            return -2, -1
+        link_frames(traj[k], dh[0], dh[1], dh[2], dh[3, 0], frames)
+        capsule_world(frames, cap_frame, cap_geometry[:, 0:3], cap_geometry[:, 3:6], w0, w1)
+        for p in range(K):
+            if suspect[p] > 0.0:
+                dist[p] = _pair_distance(p, w0, w1, cap_geometry, pairs, kinds, params, witness, normal)
+                if dist[p] < floor[p]:
                     return k, p
-    return -1, -1
