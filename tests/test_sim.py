@@ -173,7 +173,14 @@ def short_demo():
 def test_demo_commands_are_accepted_and_end_at_rest(short_demo):
     result = short_demo
     assert result.report.ok, result.report.table()
-    assert_stream_ok(result.robot, None, result.q_start, result.commands)
+    # the demo logs statuses, not reasons: a `fallback` tick follows the certified stop, whose
+    # commands keep the Cartesian norms (judged on every tick) but not the QP's per-axis cube
+    from types import SimpleNamespace
+
+    assert len(result.status_of_tick) == len(result.commands)
+    outputs = [SimpleNamespace(reason="following the certified stop" if s == "fallback" else "")
+               for s in result.status_of_tick]
+    assert_stream_ok(result.robot, SimpleNamespace(outputs=outputs), result.q_start, result.commands)
     assert result.at_rest and result.ok
     assert result.stream_ticks == 2000 and len(result.commands) == 2000 + result.stop_ticks
     np.testing.assert_array_equal(result.commands[-1], result.commands[-3])
