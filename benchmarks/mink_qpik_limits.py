@@ -5,8 +5,8 @@ through ``mink.solve_ik``) or on its own QP? Same robot, same streams (smooth ci
 step), pinned to one core: per-tick latency, tracking error and the validator's verdict.
 mink's FrameTask has no target shaping, so it runs with a gentle gain (greedy gain 1 drives
 the unshaped QP into states where the Cartesian rows and the joint box have no common
-point); when mink finds no solution the tick brakes joint by joint inside qpik's box, as
-StreamingIK's own fallback does (counted).
+point); when mink finds no solution the tick brakes joint by joint inside qpik's box
+(counted; StreamingIK itself follows its certified stop instead).
 
     python benchmarks/mink_qpik_limits.py [--quick]
 """
@@ -54,7 +54,7 @@ def run_mink(robot: Robot, targets: np.ndarray, gain: float) -> tuple[np.ndarray
             v = mink.solve_ik(configuration, [task, posture], DT, "daqp", limits=limits)
             configuration.integrate_inplace(v, DT)
         except mink.NoSolutionFound:
-            failures += 1  # brake joint by joint inside qpik's box, as StreamingIK's fallback does
+            failures += 1  # brake joint by joint inside qpik's box (counted)
             lower, upper, _, _ = history.bounds.box(history.state)
             brake = np.clip(history.bounds.brake_delta(history.state), lower, upper)
             configuration.update(history.state.q + history.free_displacement + brake)
