@@ -136,12 +136,12 @@ class StreamingIK:
     ``self_collision`` (default on when the robot has a collision model): distance rows keep
     the checked capsule pairs ``margins.self_collision`` apart; ``scene`` (a :class:`qpik.Scene`,
     e.g. ``Scene.default()``, the mounting plane): rows keep every capsule ``margins.scene``
-    from its obstacles (:mod:`qpik.limits.distance`). ``certify_distances``: the certified stop
-    also checks every pair along the stop after each command (at least half its margin,
-    :mod:`qpik.limits.stop_distance`) — off by default: held against the body or a box it
-    costs several hundred µs per tick (measured in benchmarks/geometry_probes.py); without it
-    the rows keep the distances and the stop that the fallback follows is checked against the
-    FCI conditions only.
+    from its obstacles (:mod:`qpik.limits.distance`). ``certify_distances`` (default on): the
+    certified stop also checks every pair along the stop after each command (at least half
+    its margin, :mod:`qpik.limits.stop_distance`). Off, the stop the fallback follows is
+    checked against the FCI conditions only and can run into an obstacle (the fuzzer found one:
+    tests/cases/fr3_seed5042.npz, 7.9 mm below the mounting plane); on, a tick held against
+    the body or a box costs more (benchmarks/geometry_probes.py).
     ``weights`` and ``tolerances`` are copied into the compiled tick's parameter tables at
     construction: build a new controller to change them.
     """
@@ -149,7 +149,7 @@ class StreamingIK:
     def __init__(self, robot: Robot, q_start, dt: float = 1e-3, frame: str | None = None, solver: str = "daqp",
                  posture=None, reference_limits: ReferenceLimits | None = None, enforce_torque: bool = True,
                  elbow_flip_margin: float = 0.05, weights: Weights | None = None, tolerances: Tolerances | None = None,
-                 scene=None, self_collision: bool = True, certify_distances: bool = False):
+                 scene=None, self_collision: bool = True, certify_distances: bool = True):
         q_start = np.asarray(q_start, dtype=float)
         if q_start.shape != (N,) or not np.all(np.isfinite(q_start)):
             raise ValueError(f"q_start must be 7 finite joint angles (rad), got {q_start!r}")

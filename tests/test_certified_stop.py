@@ -9,7 +9,7 @@ import pytest
 from qpik.check import check_trajectory
 from qpik.limits.certified_stop import brake_step
 from qpik.limits.chain import Chain, advance_trig, chain_pose_trig
-from qpik.limits.stop_distance import FLOOR_SHARE, StopDistances, distance_failure
+from qpik.limits.stop_distance import EVALUATION_BUDGET, FLOOR_SHARE, StopDistances, distance_failure
 from qpik.paths import home_configuration
 from qpik.robot import Robot
 from qpik.scene import Scene
@@ -114,8 +114,9 @@ def test_the_distance_bound_finds_what_a_tick_by_tick_scan_finds():
         below = _distances(robot, scene, traj) < floor
         expected = int(np.flatnonzero(below.any(axis=1))[0]) if below.any() else -1
         d.work[:] = np.nan  # no cached distances: each trial stands alone
-        at, pair = distance_failure(traj, n, traj[0], d.dh, d.cap_frame, d.cap_geometry, d.pairs, d.pair_joints,
-                                    d.pair_margin, d.kinds, d.params, d.reach, d.frames, d.w0, d.w1, d.work)
+        at, pair, _ = distance_failure(traj, n, traj[0], d.dh, d.cap_frame, d.cap_geometry, d.pairs, d.pair_joints,
+                                       d.pair_margin, d.kinds, d.params, d.reach, d.frames, d.w0, d.w1, d.work,
+                                       EVALUATION_BUDGET)
         if at == -2:  # past the evaluation budget: the caller refuses the command (conservative)
             found["budget"] += 1
             continue

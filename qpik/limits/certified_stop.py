@@ -32,7 +32,8 @@ translation / rotation acceleration limits; clipped to 10 ms … 1 s), then mult
 position limits), longer gentler (it keeps Cartesian ones); the first that verifies is kept.
 The check costs one compiled FK per tick of the stop: ~T* long, so proportional to speed.
 Its work per tick is capped (:data:`WORK_BUDGET` simulated ticks over all entries, and
-:data:`qpik.limits.stop_distance.EVALUATION_BUDGET` exact distance evaluations per stop):
+:data:`qpik.limits.stop_distance.EVALUATION_BUDGET` exact distance evaluations, all stops
+tried together):
 past the cap the command is refused and the kept plan followed — never unverified, only
 more cautious — so a tick's time stays bounded near obstacles and at high joint speeds.
 """
@@ -47,7 +48,7 @@ import numpy as np
 from qpik.geometry import so3_log_kernel
 from qpik.limits.chain import Chain, advance_trig, chain_pose_trig
 from qpik.limits.kernels import brake_jerk_scalar, brakeable_upper_scalar, velocity_bound
-from qpik.limits.stop_distance import StopDistances, distance_failure
+from qpik.limits.stop_distance import EVALUATION_BUDGET, StopDistances, distance_failure
 
 #: braking durations tried, as multiples of T* (module doc); the ramp is τ = T/RAMP
 LADDER = np.array([1.0, 0.4, 2.5, 0.15, 6.0])
@@ -343,6 +344,7 @@ def certify(q, v, a, q_prev, a_prev, position, rotation, velocity, acceleration,
     T_star = max(speed / (CARTESIAN_SHARE * cartesian[1]), spin / (CARTESIAN_SHARE * cartesian[4]))
     T_star = min(max(T_star, DURATION_MIN), DURATION_MAX)
     work = 0
+    evaluations = 0
     entry = first
     for k in range(ladder.shape[0]):
         if k > 0:
@@ -353,8 +355,10 @@ def certify(q, v, a, q_prev, a_prev, position, rotation, velocity, acceleration,
                                    trajectory, WORK_BUDGET - work)
         work += tick + 1
         if code == 0 and has_distances:
-            at, pair = distance_failure(trajectory, tick + 1, q_prev, dh, cap_frame, cap_geometry, pairs, pair_joints,
-                                        pair_margin, kinds, params, reach, frames, w0, w1, work_d)
+            at, pair, used = distance_failure(trajectory, tick + 1, q_prev, dh, cap_frame, cap_geometry, pairs,
+                                              pair_joints, pair_margin, kinds, params, reach, frames, w0, w1, work_d,
+                                              EVALUATION_BUDGET - evaluations)
+            evaluations += used
             if at == -2:
                 code, tick = BUDGET, 0
             elif at >= 0:
@@ -372,8 +376,9 @@ def certify(q, v, a, q_prev, a_prev, position, rotation, velocity, acceleration,
                                        dt, joint, sides, has_curve, cartesian, placements, axes, frame, scratch, pose,
                                        cart, trajectory, WORK_BUDGET - work)
             if code == 0:
-                at, pair = distance_failure(trajectory, tick + 1, q_prev, dh, cap_frame, cap_geometry, pairs,
-                                            pair_joints, pair_margin, kinds, params, reach, frames, w0, w1, work_d)
+                at, pair, _ = distance_failure(trajectory, tick + 1, q_prev, dh, cap_frame, cap_geometry, pairs,
+                                               pair_joints, pair_margin, kinds, params, reach, frames, w0, w1, work_d,
+                                               EVALUATION_BUDGET - evaluations)
                 if at == -1:
                     return 0, tick, HARDEST, -1
                 code, tick = (BUDGET, 0) if at == -2 else (DISTANCE, at)

@@ -37,7 +37,7 @@ import numpy as np
 from qpik.collision import capsule_world, link_frames, segment_segment
 from qpik.scene import capsule_obstacle
 
-EVALUATION_BUDGET = 40  # exact evaluations of the suspect pairs per stop; past it: (−2, −1), "too much work"
+EVALUATION_BUDGET = 200  # exact evaluations of the suspect pairs per tick, all stops tried together
 FLOOR_SHARE = 0.5  # the share of a pair's margin the stop after a command always keeps (module doc)
 
 
@@ -98,10 +98,10 @@ def _spread(traj, first, last, out):
 
 @numba.njit(cache=True)
 def distance_failure(traj, n, q_prev, dh, cap_frame, cap_geometry, pairs, pair_joints, pair_margin, kinds, params,
-                     reach, frames, w0, w1, work):
+                     reach, frames, w0, w1, work, budget):
     """Check the stop's joint trajectory ``traj[:n]`` (module doc); returns (tick, pair) of the
-    first pair below its floor, (−1, −1) if none, (−2, −1) past EVALUATION_BUDGET exact
-    evaluations (the caller refuses the command: unverified is not safe). The bound is tried over the whole stop
+    first pair below its floor, (−1, −1) if none, (−2, −1) past ``budget`` exact evaluations
+    (the caller refuses the command: unverified is not safe), and the evaluations used. The bound is tried over the whole stop
     first; the pairs it cannot clear are evaluated exactly at a tick k, and again at the first
     later tick whose bound from k reaches the smallest slack d_p(q_k) − floor_p among them
     (so near contact and fast, every tick; far or slow, seldom)."""
@@ -124,11 +124,11 @@ def distance_failure(traj, n, q_prev, dh, cap_frame, cap_geometry, pairs, pair_j
     any_suspect = False
     for p in range(K):
         if dist[p] < floor[p]:
-            return 0, p
+            return 0, p, 0
         suspect[p] = 1.0 if dist[p] - reach * (spread[pair_joints[p, 1]] - spread[pair_joints[p, 0]]) < floor[p] else 0.0
         any_suspect = any_suspect or suspect[p] > 0.0
     if not any_suspect:
-        return -1, -1
+        return -1, -1, 0
     witness, normal = np.empty(3), np.empty(3)
     span = np.empty(7)
     k = 0
@@ -153,15 +153,15 @@ def distance_failure(traj, n, q_prev, dh, cap_frame, cap_geometry, pairs, pair_j
                 nxt = t
                 break
         if nxt >= n:
-            return -1, -1
+            return -1, -1, evaluations
         k = nxt
         evaluations += 1
-        if evaluations > EVALUATION_BUDGET:
-            return -2, -1
+        if evaluations > budget:
+            return -2, -1, evaluations
         link_frames(traj[k], dh[0], dh[1], dh[2], dh[3, 0], frames)
         capsule_world(frames, cap_frame, cap_geometry[:, 0:3], cap_geometry[:, 3:6], w0, w1)
         for p in range(K):
             if suspect[p] > 0.0:
                 dist[p] = _pair_distance(p, w0, w1, cap_geometry, pairs, kinds, params, witness, normal)
                 if dist[p] < floor[p]:
-                    return k, p
+                    return k, p, evaluations
