@@ -128,25 +128,25 @@ class MinkLoop:
         return self.configuration.q.copy()
 
 
-def run_mink(robot, scene, target, ticks):
-    loop = MinkLoop(robot, scene)
+def _timed(loop, target, ticks):
+    """``ticks`` steps of a peer's loop towards ``target``: the commands (held twice at the end,
+    as at rest) and each step's wall time (s)."""
     q, times = [], []
     for _ in range(ticks):
         t0 = time.perf_counter()
         q.append(loop.step(target))
         times.append(time.perf_counter() - t0)
     return np.array(q + [q[-1]] * 2), np.array(times)
+
+
+def run_mink(robot, scene, target, ticks):
+    return _timed(MinkLoop(robot, scene), target, ticks)
 
 
 def run_placo(robot, scene, target, ticks):
     with tempfile.TemporaryDirectory(prefix="qpik-placo-") as directory:
         loop = PlacoLoop(robot, scene, HOME, Path(directory))
-    q, times = [], []
-    for _ in range(ticks):
-        t0 = time.perf_counter()
-        q.append(loop.step(target))
-        times.append(time.perf_counter() - t0)
-    return np.array(q + [q[-1]] * 2), np.array(times)
+    return _timed(loop, target, ticks)
 
 
 def row(method, robot, probe, scene, q, times):
