@@ -15,9 +15,12 @@ the capsule, so that moving w along n increases the distance at rate 1):
   points (:func:`qpik.collision.segment_segment`) — exact;
 * box (c, half extents h, rotation R): d = min over t ∈ [0, 1] of sdf(w0 + t (w1 − w0)) − r,
   sdf the box's signed distance (x = Rᵀ(p − c), e = |x| − h: |max(e, 0)| + min(max eᵢ, 0)).
-  The signed distance of a convex set is convex, so along the segment it is a convex
-  function of t and golden-section search finds its minimum: exact up to the search's
-  tolerance (0.618⁵⁰ = 3.5e-11 of the segment's length), negative inside the box.
+  Outside the box, sdf² = Σᵢ max(|xᵢ| − hᵢ, 0)², and along the segment x(t) = x₀ + t u each
+  term is a quadratic in t between the (at most six) breakpoints where xᵢ(t) = ±hᵢ: on each
+  of the ≤ 7 intervals the sum is one quadratic, minimised in closed form — exact. Only a
+  segment that enters the box (sdf² = 0 somewhere) needs the signed value inside; the sdf is
+  convex, so along the segment it is a convex function of t and golden-section search finds
+  its minimum (tolerance 0.618⁵⁰ = 3.5e-11 of the segment's length), negative inside.
 """
 
 from __future__ import annotations
@@ -97,31 +100,93 @@ def capsule_obstacle(w0, w1, r, kind, par, witness, normal):
             normal[i] = par[i] + t * (par[3 + i] - par[i])  # the obstacle's closest point, for now
         _unit(witness, normal, dist, w1, w0, normal)
         return dist - r - par[6]
-    # BOX: golden-section search of the convex sdf along the segment
-    g = normal  # scratch until the final evaluation
+    t = _box_outside_parameter(w0, w1, par)
+    if t < 0.0:  # the segment enters the box: the signed distance inside, by golden section
+        t = _box_inside_parameter(w0, w1, par, witness, normal)
+    return _box_sdf_at(w0, w1, t, par, witness, normal) - r
+
+
+@numba.njit(cache=True)
+def _box_outside_parameter(w0, w1, par):
+    """The t ∈ [0, 1] of the segment point nearest the box (module doc: the piecewise
+    quadratic sdf² minimised per interval), or −1 if the segment touches or enters it."""
+    d0, d1, d2 = w0[0] - par[0], w0[1] - par[1], w0[2] - par[2]
+    e0, e1, e2 = w1[0] - w0[0], w1[1] - w0[1], w1[2] - w0[2]
+    x = (par[6] * d0 + par[9] * d1 + par[12] * d2, par[7] * d0 + par[10] * d1 + par[13] * d2,
+         par[8] * d0 + par[11] * d1 + par[14] * d2)  # x(t) = Rᵀ (w0 + t (w1 − w0) − c) = x + t u
+    u = (par[6] * e0 + par[9] * e1 + par[12] * e2, par[7] * e0 + par[10] * e1 + par[13] * e2,
+         par[8] * e0 + par[11] * e1 + par[14] * e2)
+    cuts = np.empty(8)
+    cuts[0], n = 0.0, 1
+    for i in range(3):
+        if u[i] != 0.0:
+            for side in (-1.0, 1.0):
+                t = (side * par[3 + i] - x[i]) / u[i]
+                if 0.0 < t < 1.0:
+                    cuts[n] = t
+                    n += 1
+    cuts[n] = 1.0
+    n += 1
+    for k in range(1, n):  # insertion sort of ≤ 8 values
+        v, j = cuts[k], k - 1
+        while j >= 0 and cuts[j] > v:
+            cuts[j + 1] = cuts[j]
+            j -= 1
+        cuts[j + 1] = v
+    best, best_t = np.inf, 0.0
+    for k in range(n - 1):
+        lo, hi = cuts[k], cuts[k + 1]
+        mid = 0.5 * (lo + hi)
+        o0, a0 = _slab(x[0], u[0], par[3], mid)  # f(t) = Σ aᵢ (oᵢ + t uᵢ)², aᵢ = 1 outside slab i
+        o1, a1 = _slab(x[1], u[1], par[4], mid)
+        o2, a2 = _slab(x[2], u[2], par[5], mid)
+        quad = a0 * u[0] * u[0] + a1 * u[1] * u[1] + a2 * u[2] * u[2]
+        lin = a0 * o0 * u[0] + a1 * o1 * u[1] + a2 * o2 * u[2]
+        t = min(max(-lin / quad, lo), hi) if quad > 0.0 else lo
+        f = a0 * (o0 + t * u[0]) ** 2 + a1 * (o1 + t * u[1]) ** 2 + a2 * (o2 + t * u[2]) ** 2
+        if f < best:
+            best, best_t = f, t
+    return best_t if best > 0.0 else -1.0
+
+
+@numba.njit(cache=True)
+def _slab(x, u, h, t):
+    """(offset, 1.0) of the coordinate x + t u beyond its slab [−h, h] (x − h above, x + h
+    below), (0.0, 0.0) inside it."""
+    xm = x + t * u
+    if xm > h:
+        return x - h, 1.0
+    if xm < -h:
+        return x + h, 1.0
+    return 0.0, 0.0
+
+
+@numba.njit(cache=True)
+def _box_inside_parameter(w0, w1, par, p, g):
+    """Golden-section search of the convex sdf along a segment that enters the box (module
+    doc); ``p``, ``g``: scratch (3,)."""
     inv_phi = 0.6180339887498949
     lo, hi = 0.0, 1.0
     a = hi - inv_phi * (hi - lo)
     b = lo + inv_phi * (hi - lo)
-    fa = _box_sdf_at(w0, w1, a, par, witness, g)
-    fb = _box_sdf_at(w0, w1, b, par, witness, g)
+    fa = _box_sdf_at(w0, w1, a, par, p, g)
+    fb = _box_sdf_at(w0, w1, b, par, p, g)
     for _ in range(GOLDEN_ITERATIONS):
         if fa <= fb:
             hi, b, fb = b, a, fa
             a = hi - inv_phi * (hi - lo)
-            fa = _box_sdf_at(w0, w1, a, par, witness, g)
+            fa = _box_sdf_at(w0, w1, a, par, p, g)
         else:
             lo, a, fa = a, b, fb
             b = lo + inv_phi * (hi - lo)
-            fb = _box_sdf_at(w0, w1, b, par, witness, g)
+            fb = _box_sdf_at(w0, w1, b, par, p, g)
     t = 0.5 * (lo + hi)
-    best = _box_sdf_at(w0, w1, t, par, witness, g)
+    best = _box_sdf_at(w0, w1, t, par, p, g)
     for end in (0.0, 1.0):  # the minimum of a convex function on [0, 1] may sit on an end
-        f = _box_sdf_at(w0, w1, end, par, witness, g)
+        f = _box_sdf_at(w0, w1, end, par, p, g)
         if f < best:
             best, t = f, end
-    best = _box_sdf_at(w0, w1, t, par, witness, normal)
-    return best - r
+    return t
 
 
 @numba.njit(cache=True)
