@@ -114,8 +114,8 @@ def test_the_distance_bound_finds_what_a_tick_by_tick_scan_finds():
         below = _distances(robot, scene, traj) < floor
         expected = int(np.flatnonzero(below.any(axis=1))[0]) if below.any() else -1
         d.work[:] = np.nan  # no cached distances: each trial stands alone
-        at, pair, _ = distance_failure(traj, n, traj[0], d.dh, d.cap_frame, d.cap_geometry, d.pairs, d.pair_joints,
-                                       d.pair_margin, d.kinds, d.params, d.reach, d.frames, d.w0, d.w1, d.work,
+        at, pair, _ = distance_failure(traj, n, traj[0], d.dh, d.cap_frame, d.cap_geometry, d.pairs, d.lever,
+                                       d.pair_margin, d.kinds, d.params, d.frames, d.w0, d.w1, d.work,
                                        EVALUATION_BUDGET)
         if at == -2:  # past the evaluation budget: the caller refuses the command (conservative)
             found["budget"] += 1
@@ -125,6 +125,30 @@ def test_the_distance_bound_finds_what_a_tick_by_tick_scan_finds():
             assert below[at, pair]
         found[at >= 0] += 1
     assert found[True] >= 5 and found[False] >= 5 and found["budget"] <= 20, found
+
+
+@pytest.mark.parametrize("name", ["fr3", "panda"])
+def test_a_pairs_distance_moves_no_more_than_its_lever_row_allows(name):
+    """The cheap bound of qpik.limits.stop_distance, against the exact distances: for random
+    configurations and random joint moves s (straight in joint space), every pair's distance
+    changes by at most lever[p] · max_k |q_k − q_0| — and the bound is not vacuous (within 10×
+    of the largest change seen for the pairs that move)."""
+    robot = Robot.load(name, tool="hand")
+    scene = Scene.default().add_box((0.5, 0.0, 0.2), (0.05, 0.15, 0.03))
+    ik = StreamingIK(robot, home_configuration(robot), scene=scene)
+    d = StopDistances(ik._distance)
+    rng = np.random.default_rng(11)
+    lo, hi = robot.joint_limits.position_min, robot.joint_limits.position_max
+    worst = np.zeros(len(d.pairs))
+    for _ in range(300):
+        q0 = rng.uniform(lo, hi)
+        q1 = q0 + rng.normal(size=7) * rng.choice([0.01, 0.1, 0.5])
+        path = q0 + np.linspace(0.0, 1.0, 30)[:, None] * (q1 - q0)
+        change = np.abs(_distances(robot, scene, path) - _distances(robot, scene, q0)).max(axis=0)
+        bound = d.lever[:len(d.pairs)] @ np.abs(q1 - q0)
+        assert np.all(change <= bound + 1e-12), (change - bound).max()
+        worst = np.maximum(worst, change / np.maximum(bound, 1e-12))
+    assert np.median(worst[worst > 0]) > 0.1, np.median(worst[worst > 0])
 
 
 def _distances(robot, scene, q):

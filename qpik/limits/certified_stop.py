@@ -106,14 +106,13 @@ class CertifiedStop:
         d = self.distances
         if d is None:  # no pairs: empty tables of the right types
             self._distance_arguments = (False, np.zeros((4, 7)), np.zeros(1, dtype=np.int64), np.zeros((1, 8)),
-                                        np.zeros((0, 3), dtype=np.int64), np.zeros((1, 2), dtype=np.int64),
+                                        np.zeros((0, 3), dtype=np.int64), np.zeros((1, 7)),
                                         np.zeros(0), np.zeros(1, dtype=np.int64),
-                                        np.zeros((1, 16)), 0.0, np.empty((9, 4, 4)), np.empty((1, 3)),
+                                        np.zeros((1, 16)), np.empty((9, 4, 4)), np.empty((1, 3)),
                                         np.empty((1, 3)), np.empty((5, 7)))
         else:
-            self._distance_arguments = (True, d.dh, d.cap_frame, d.cap_geometry, d.pairs, d.pair_joints, d.pair_margin,
-                                        d.kinds,
-                                        d.params, d.reach, d.frames, d.w0, d.w1, d.work)
+            self._distance_arguments = (True, d.dh, d.cap_frame, d.cap_geometry, d.pairs, d.lever, d.pair_margin,
+                                        d.kinds, d.params, d.frames, d.w0, d.w1, d.work)
         self.pair = -1  # the pair of the last distance failure
 
     def check(self, q, v, a, q_prev, a_prev, history) -> tuple[int, int]:
@@ -332,7 +331,7 @@ def _stop_failure(q, v, a, q_prev, a_prev, position, rotation, velocity, acceler
 @numba.njit(cache=True)
 def certify(q, v, a, q_prev, a_prev, position, rotation, velocity, acceleration, dt, joint, sides, has_curve,
             escalation, cartesian, placements, axes, frame, ladder, first, caps_out, scratch, trajectory,
-            has_distances, dh, cap_frame, cap_geometry, pairs, pair_joints, pair_margin, kinds, params, reach, frames,
+            has_distances, dh, cap_frame, cap_geometry, pairs, lever, pair_margin, kinds, params, frames,
             w0, w1, work_d):
     """Try the durations T* · ladder[k] from k = ``first`` on (module doc); the caps of the first
     stop that verifies go to ``caps_out``. Returns (failure code, tick, entry, pair): code 0 on
@@ -356,7 +355,7 @@ def certify(q, v, a, q_prev, a_prev, position, rotation, velocity, acceleration,
         work += tick + 1
         if code == 0 and has_distances:
             at, pair, used = distance_failure(trajectory, tick + 1, q_prev, dh, cap_frame, cap_geometry, pairs,
-                                              pair_joints, pair_margin, kinds, params, reach, frames, w0, w1, work_d,
+                                              lever, pair_margin, kinds, params, frames, w0, w1, work_d,
                                               EVALUATION_BUDGET - evaluations)
             evaluations += used
             if at == -2:
@@ -377,7 +376,7 @@ def certify(q, v, a, q_prev, a_prev, position, rotation, velocity, acceleration,
                                        cart, trajectory, WORK_BUDGET - work)
             if code == 0:
                 at, pair, _ = distance_failure(trajectory, tick + 1, q_prev, dh, cap_frame, cap_geometry, pairs,
-                                               pair_joints, pair_margin, kinds, params, reach, frames, w0, w1, work_d,
+                                               lever, pair_margin, kinds, params, frames, w0, w1, work_d,
                                                EVALUATION_BUDGET - evaluations)
                 if at == -1:
                     return 0, tick, HARDEST, -1

@@ -14,17 +14,23 @@ tests/test_stream_collision.py had stops refused for that, 26 ticks in 2.5 s hel
 body). So the rows keep d_m, and the certified stop, whatever happens, keeps d_m/2: never
 contact.
 
-**The cheap bound first.** Over a stretch of the stop joint i moves at most
-s_i = max_k |q_k,i − q_first,i|, and a point fixed to link F moves at most R · Σ_{i ≤ F} s_i
-(R, m: the reach — a bound on the distance of any capsule point from any joint axis,
-Σ (|a_i| + |d_i|) + |d_F| + the largest capsule end in its link frame). A distance between
-two links F_a < F_b does not change under the joints both share, so it changes by at most
-δ_p = R · Σ_{F_a < i ≤ F_b} s_i (against an obstacle: R · Σ_{i ≤ F} s_i). A pair with
-d_p − δ_p ≥ floor_p (d_p at the stretch's first tick) cannot reach its floor in it. The
-bound is applied to the whole stop first (one exact evaluation of every pair: the usual
-case, far from everything); the pairs it cannot clear are evaluated exactly at a tick, and
-next at the first tick where the bound from there reaches their slack d_p − floor_p — every
-tick when close and fast, seldom when far or slow.
+**The cheap bound first.** Over a stretch of the stop joint j moves at most
+s_j = max_k |q_k,j − q_first,j| (rad). In modified DH, joint j turns about the z axis of
+frame j through its origin o_j, and a point p fixed to link F ≥ j sits at most
+
+    L_j,c = Σ_{j < k ≤ min(F, 7)} √(a_k² + d_k²) + [F = 8] d_flange + max(|p0_c|, |p1_c|)   (m)
+
+from o_j whatever the configuration (the chain's translations, then the capsule's ends in
+frame F; a segment's points are convex combinations of its ends), so the point moves at most
+Σ_j L_j,c s_j. A distance between capsule a on link F_a and capsule b on link F_b > F_a does
+not change under the joints both share, so it changes by at most
+δ_p = Σ_{F_a < j ≤ F_b} L_j,b s_j (against an obstacle: Σ_{j ≤ F} L_j,c s_j): the pair's
+lever row ``lever[p]`` (m/rad) dotted with s. A pair with d_p − δ_p ≥ floor_p (d_p at the
+stretch's first tick) cannot reach its floor in it. The bound is applied to the whole stop
+first (one exact evaluation of every pair: the usual case, far from everything); the pairs
+it cannot clear are evaluated exactly at a tick, and next at the first tick where the bound
+from there reaches their slack d_p − floor_p — every tick when close and fast, seldom when
+far or slow.
 """
 
 from __future__ import annotations
@@ -52,19 +58,32 @@ class StopDistances:
         self.pairs, self.pair_margin = rows.pairs, rows.pair_margin
         self.kinds, self.params = rows.kinds, rows.params
         self.names = rows.names
-        a, d = self.dh[0], self.dh[1]
-        ends = np.concatenate([self.cap_geometry[:, 0:3], self.cap_geometry[:, 3:6]])
-        self.reach = float(np.sum(np.abs(a) + np.abs(d)) + abs(self.dh[3, 0]) + np.max(np.linalg.norm(ends, axis=1)))
+        self.lever = pair_levers(self.dh, self.cap_frame, self.cap_geometry, self.pairs)
         C, K = len(self.cap_frame), len(self.pairs)
-        # the joints (0-based, [first, last)) that move pair p's distance (module doc)
-        self.pair_joints = np.zeros((max(K, 1), 2), dtype=np.int64)
-        for p, (i, j, obstacle) in enumerate(self.pairs):
-            fa, fb = sorted((int(self.cap_frame[i]), int(self.cap_frame[j]))) if not obstacle else (0, int(self.cap_frame[i]))
-            self.pair_joints[p] = (fa if not obstacle else 0, min(fb, 7))
         self.frames = np.empty((9, 4, 4))
         self.w0, self.w1 = np.empty((C, 3)), np.empty((C, 3))
         # floor, last exact distance, suspect, distances at the last command checked, that command
         self.work = np.full((5, max(K, 7)), np.nan)
+
+
+def pair_levers(dh, cap_frame, cap_geometry, pairs) -> np.ndarray:
+    """The lever rows L (K, 7), m/rad, of the module doc: a pair's distance changes by at most
+    L[p] · s when the joints move by at most s (rad)."""
+    a, d, flange_d = dh[0], dh[1], dh[3, 0]
+    links = np.hypot(a, d)  # |o_k − o_{k−1}| for k = 1 … 7 (0-based k − 1)
+    lever = np.zeros((max(len(pairs), 1), 7))
+    for p, (i, j, obstacle) in enumerate(pairs):
+        if obstacle:
+            moving, shared = int(i), 0
+        else:
+            moving = int(i) if cap_frame[i] > cap_frame[j] else int(j)
+            shared = int(min(cap_frame[i], cap_frame[j]))
+        F = int(cap_frame[moving])
+        end = max(np.linalg.norm(cap_geometry[moving, 0:3]), np.linalg.norm(cap_geometry[moving, 3:6]))
+        end += flange_d if F == 8 else 0.0
+        for joint in range(shared + 1, min(F, 7) + 1):  # 1-based joints that move the pair
+            lever[p, joint - 1] = np.sum(links[joint:min(F, 7)]) + end
+    return lever
 
 
 @numba.njit(cache=True)
@@ -86,19 +105,8 @@ def _all_distances(q, dh, cap_frame, cap_geometry, pairs, kinds, params, frames,
 
 
 @numba.njit(cache=True)
-def _spread(traj, first, last, out):
-    """out[i + 1] = Σ_{j ≤ i} max_{first ≤ k < last} |traj[k, j] − traj[first, j]| (out[0] = 0)."""
-    out[0] = 0.0
-    for i in range(traj.shape[1]):
-        s = 0.0
-        for k in range(first + 1, last):
-            s = max(s, abs(traj[k, i] - traj[first, i]))
-        out[i + 1] = out[i] + s
-
-
-@numba.njit(cache=True)
-def distance_failure(traj, n, q_prev, dh, cap_frame, cap_geometry, pairs, pair_joints, pair_margin, kinds, params,
-                     reach, frames, w0, w1, work, budget):
+def distance_failure(traj, n, q_prev, dh, cap_frame, cap_geometry, pairs, lever, pair_margin, kinds, params,
+                     frames, w0, w1, work, budget):
     """Check the stop's joint trajectory ``traj[:n]`` (module doc); returns (tick, pair) of the
     first pair below its floor, (−1, −1) if none, (−2, −1) past ``budget`` exact evaluations
     (the caller refuses the command: unverified is not safe), and the evaluations used. The bound is tried over the whole stop
@@ -114,39 +122,40 @@ def distance_failure(traj, n, q_prev, dh, cap_frame, cap_geometry, pairs, pair_j
         _all_distances(q_prev, dh, cap_frame, cap_geometry, pairs, kinds, params, frames, w0, w1, cached)
     for p in range(K):
         floor[p] = min(FLOOR_SHARE * pair_margin[p], cached[p])
-    spread = np.empty(8)
+    span = np.empty(7)
     _all_distances(traj[0], dh, cap_frame, cap_geometry, pairs, kinds, params, frames, w0, w1, dist)
     for p in range(K):  # the command checked now is the next call's previous one, if emitted
         cached[p] = dist[p]
     for i in range(7):
         work[4, i] = traj[0, i]
-    _spread(traj, 0, n, spread)
-    any_suspect = False
+        s = 0.0
+        for k in range(1, n):
+            s = max(s, abs(traj[k, i] - traj[0, i]))
+        span[i] = s
+    suspects = np.empty(K, dtype=np.int64)
+    m = 0
     for p in range(K):
         if dist[p] < floor[p]:
             return 0, p, 0
-        suspect[p] = 1.0 if dist[p] - reach * (spread[pair_joints[p, 1]] - spread[pair_joints[p, 0]]) < floor[p] else 0.0
-        any_suspect = any_suspect or suspect[p] > 0.0
-    if not any_suspect:
+        if dist[p] - _moved(lever[p], span) < floor[p]:
+            suspects[m] = p
+            m += 1
+    if m == 0:
         return -1, -1, 0
     witness, normal = np.empty(3), np.empty(3)
-    span = np.empty(7)
     k = 0
     evaluations = 0
     while True:
         # the next tick at which some suspect pair's bound from tick k reaches its slack
-        for i in range(7):
-            span[i] = 0.0
+        span[:] = 0.0
         nxt = n
         for t in range(k + 1, n):
-            spread[0] = 0.0
             for i in range(7):
                 span[i] = max(span[i], abs(traj[t, i] - traj[k, i]))
-                spread[i + 1] = spread[i] + span[i]
             reached = False
-            for p in range(K):
-                if suspect[p] > 0.0 and reach * (spread[pair_joints[p, 1]] - spread[pair_joints[p, 0]]) >= \
-                        dist[p] - floor[p]:
+            for s_ in range(m):
+                p = suspects[s_]
+                if _moved(lever[p], span) >= dist[p] - floor[p]:
                     reached = True
                     break
             if reached:
@@ -160,8 +169,17 @@ def distance_failure(traj, n, q_prev, dh, cap_frame, cap_geometry, pairs, pair_j
             return -2, -1, evaluations
         link_frames(traj[k], dh[0], dh[1], dh[2], dh[3, 0], frames)
         capsule_world(frames, cap_frame, cap_geometry[:, 0:3], cap_geometry[:, 3:6], w0, w1)
-        for p in range(K):
-            if suspect[p] > 0.0:
-                dist[p] = _pair_distance(p, w0, w1, cap_geometry, pairs, kinds, params, witness, normal)
-                if dist[p] < floor[p]:
-                    return k, p, evaluations
+        for s_ in range(m):
+            p = suspects[s_]
+            dist[p] = _pair_distance(p, w0, w1, cap_geometry, pairs, kinds, params, witness, normal)
+            if dist[p] < floor[p]:
+                return k, p, evaluations
+
+
+@numba.njit(cache=True)
+def _moved(lever, span):
+    """The bound Σ_j L_j s_j (m) on a pair's change of distance (module doc)."""
+    total = 0.0
+    for j in range(7):
+        total += lever[j] * span[j]
+    return total
