@@ -30,6 +30,7 @@ import numpy as np
 import scipy.sparse as sp
 
 INFINITY = 1e30  # what DAQP and OSQP treat as an absent bound
+DAQP_INFEASIBLE = -1  # DAQP's exit flag for a primal infeasible problem
 
 
 @dataclass
@@ -45,9 +46,13 @@ class TickProblem:
 
 @dataclass
 class TickSolution:
+    """The solution z (None if the solver failed), the solver's status and iterations, and
+    whether the solver *proved* the problem infeasible (then another solver need not try)."""
+
     z: np.ndarray | None
     status: str
     iterations: int
+    infeasible: bool = False
 
 
 class OsqpTickSolver:
@@ -86,7 +91,8 @@ class OsqpTickSolver:
         res = self._solver.solve(raise_error=False)
         status = str(res.info.status).lower()
         ok = "solved" in status and "inaccurate" not in status and res.x is not None and np.all(np.isfinite(res.x))
-        return TickSolution(np.array(res.x) if ok else None, status, int(res.info.iter))
+        return TickSolution(np.array(res.x) if ok else None, status, int(res.info.iter),
+                            infeasible=status == "primal infeasible")
 
 
 class DaqpTickSolver:
@@ -110,8 +116,9 @@ class DaqpTickSolver:
             self._sense = np.zeros(len(prob.upper), dtype=self._c_int)
         x, _, exitflag, info = self._daqp.solve(prob.P, prob.q, np.ascontiguousarray(prob.A[nb:]), prob.upper,
                                                 prob.lower, self._sense)
-        if exitflag <= 0 or not math.isfinite(x.sum()):
-            return TickSolution(None, f"daqp exit flag {exitflag}", int(info.get("iterations", 0)))
+        if exitflag <= 0 or not math.isfinite(x.sum()):  # exit flag −1: primal infeasible (a certificate)
+            return TickSolution(None, f"daqp exit flag {exitflag}", int(info.get("iterations", 0)),
+                                infeasible=exitflag == DAQP_INFEASIBLE)
         return TickSolution(np.asarray(x), "solved", int(info.get("iterations", 0)))
 
 

@@ -336,7 +336,7 @@ class StreamingIK:
             reasons.append("Cartesian rows contradict each other; keeping their midpoint")
 
     def _solve_and_apply(self, reasons: list[str]) -> tuple[bool, float, int]:
-        """Solve (backup solver if the first fails), apply the solution clipped to the exact
+        """Solve (backup solver if the first fails without proving infeasibility), apply the solution clipped to the exact
         joint intervals (solver tolerance never decides a limit), then let the certified stop
         (:mod:`qpik.limits.certified_stop`) verify the command and the stop after it; a command
         it refuses — or no solution at all — is replaced by the next command of the plan kept
@@ -351,7 +351,7 @@ class StreamingIK:
         (the command is the QP's, solve time (s), iterations)."""
         t0 = time.perf_counter()
         sol = self.solver.solve(self._problem)
-        if sol.z is None:
+        if sol.z is None and not sol.infeasible:  # a proof of infeasibility needs no second opinion
             reasons.append(f"{self.solver.name} failed ({sol.status}); retried with {self.backup_solver.name}")
             sol = self.backup_solver.solve(self._problem)
         lower, upper = self._lower, self._upper

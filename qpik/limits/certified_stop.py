@@ -30,6 +30,7 @@ T* = max(‖ẋ‖/(½ A_t), ‖ω‖/(½ A_r)) (the last command's Cartesian ve
 translation / rotation acceleration limits; clipped to 10 ms … 1 s), then multiples of it
 (:data:`LADDER`, starting from the one that verified last): shorter brakes harder (it keeps
 position limits), longer gentler (it keeps Cartesian ones); the first that verifies is kept.
+After a stop fails on a distance only shorter ones are tried (a longer one drifts further).
 The check costs one compiled FK per tick of the stop: ~T* long, so proportional to speed.
 Its work per tick is capped (:data:`WORK_BUDGET` simulated ticks over all entries, and
 :data:`qpik.limits.stop_distance.EVALUATION_BUDGET` exact distance evaluations, all stops
@@ -69,7 +70,6 @@ DISTANCE, BUDGET = 12, 13  # failure codes: a pair below its floor (qpik.limits.
 #: simulated stop ticks per call, all ladder entries together (~0.4 µs each): past it the
 #: command is refused — the kept plan is followed instead, which is safe, just cautious
 WORK_BUDGET = 700
-HARDEST = 3  # the ladder entry tried after a distance failure (the shortest stop drifts least)
 
 
 class CertifiedStop:
@@ -344,10 +344,11 @@ def certify(q, v, a, q_prev, a_prev, position, rotation, velocity, acceleration,
     T_star = min(max(T_star, DURATION_MIN), DURATION_MAX)
     work = 0
     evaluations = 0
-    entry = first
+    drift_limit = np.inf  # after a distance failure only shorter stops are tried (they drift less)
     for k in range(ladder.shape[0]):
-        if k > 0:
-            entry = (first + k) % ladder.shape[0]
+        entry = (first + k) % ladder.shape[0]
+        if ladder[entry] >= drift_limit:
+            continue
         stop_caps(q, v, a, T_star * ladder[entry], joint[3], joint[4], joint[2], sides, has_curve, escalation, caps_out)
         code, tick = _stop_failure(q, v, a, q_prev, a_prev, position, rotation, velocity, acceleration, caps_out, dt,
                                    joint, sides, has_curve, cartesian, placements, axes, frame, scratch, pose, cart,
@@ -366,20 +367,6 @@ def certify(q, v, a, q_prev, a_prev, position, rotation, velocity, acceleration,
             return 0, tick, entry, -1
         if tick == 0 or code == BUDGET or work >= WORK_BUDGET:  # the command itself fails, or out of budget
             return code, tick, entry, pair
-        if code == DISTANCE:  # only a harder stop can drift less: try the hardest once, then give up
-            if entry == HARDEST:
-                return code, tick, entry, pair
-            stop_caps(q, v, a, T_star * ladder[HARDEST], joint[3], joint[4], joint[2], sides, has_curve, escalation,
-                      caps_out)
-            code, tick = _stop_failure(q, v, a, q_prev, a_prev, position, rotation, velocity, acceleration, caps_out,
-                                       dt, joint, sides, has_curve, cartesian, placements, axes, frame, scratch, pose,
-                                       cart, trajectory, WORK_BUDGET - work)
-            if code == 0:
-                at, pair, _ = distance_failure(trajectory, tick + 1, q_prev, dh, cap_frame, cap_geometry, pairs,
-                                               lever, pair_margin, kinds, params, frames, w0, w1, work_d,
-                                               EVALUATION_BUDGET - evaluations)
-                if at == -1:
-                    return 0, tick, HARDEST, -1
-                code, tick = (BUDGET, 0) if at == -2 else (DISTANCE, at)
-            return code, tick, entry, pair
+        if code == DISTANCE:
+            drift_limit = ladder[entry]
     return code, tick, first, pair

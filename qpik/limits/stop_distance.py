@@ -62,8 +62,8 @@ class StopDistances:
         C, K = len(self.cap_frame), len(self.pairs)
         self.frames = np.empty((9, 4, 4))
         self.w0, self.w1 = np.empty((C, 3)), np.empty((C, 3))
-        # floor, last exact distance, suspect, distances at the last command checked, that command
-        self.work = np.full((5, max(K, 7)), np.nan)
+        # floor, last exact distance, two cached distance rows each followed by its configuration
+        self.work = np.full((6, max(K, 7)), np.nan)
 
 
 def pair_levers(dh, cap_frame, cap_geometry, pairs) -> np.ndarray:
@@ -105,6 +105,25 @@ def _all_distances(q, dh, cap_frame, cap_geometry, pairs, kinds, params, frames,
 
 
 @numba.njit(cache=True)
+def _cached_distances(q, keep, dh, cap_frame, cap_geometry, pairs, kinds, params, frames, w0, w1, work):
+    """The row of ``work`` holding every pair's distance at q: the cache slots are rows 2 and
+    4, their configurations rows 3 and 5 (the previous command and the command being checked:
+    every ladder entry and the next tick ask for them again); a miss is computed into the
+    slot that is not ``keep``."""
+    for row in (2, 4):
+        hit = True
+        for i in range(7):
+            hit = hit and work[row + 1, i] == q[i]
+        if hit:
+            return row
+    row = 2 if keep != 2 else 4
+    _all_distances(q, dh, cap_frame, cap_geometry, pairs, kinds, params, frames, w0, w1, work[row])
+    for i in range(7):
+        work[row + 1, i] = q[i]
+    return row
+
+
+@numba.njit(cache=True)
 def distance_failure(traj, n, q_prev, dh, cap_frame, cap_geometry, pairs, lever, pair_margin, kinds, params,
                      frames, w0, w1, work, budget):
     """Check the stop's joint trajectory ``traj[:n]`` (module doc); returns (tick, pair) of the
@@ -114,20 +133,15 @@ def distance_failure(traj, n, q_prev, dh, cap_frame, cap_geometry, pairs, lever,
     later tick whose bound from k reaches the smallest slack d_p(q_k) − floor_p among them
     (so near contact and fast, every tick; far or slow, seldom)."""
     K = pairs.shape[0]
-    floor, dist, suspect, cached = work[0], work[1], work[2], work[3]
-    same = True  # work[3] holds the distances at work[4][:7], the last command checked
-    for i in range(7):
-        same = same and work[4, i] == q_prev[i]
-    if not same:
-        _all_distances(q_prev, dh, cap_frame, cap_geometry, pairs, kinds, params, frames, w0, w1, cached)
-    for p in range(K):
-        floor[p] = min(FLOOR_SHARE * pair_margin[p], cached[p])
+    floor, dist = work[0], work[1]
+    at_prev = _cached_distances(q_prev, -1, dh, cap_frame, cap_geometry, pairs, kinds, params, frames, w0, w1, work)
+    at_command = _cached_distances(traj[0], at_prev, dh, cap_frame, cap_geometry, pairs, kinds, params, frames, w0,
+                                   w1, work)
     span = np.empty(7)
-    _all_distances(traj[0], dh, cap_frame, cap_geometry, pairs, kinds, params, frames, w0, w1, dist)
-    for p in range(K):  # the command checked now is the next call's previous one, if emitted
-        cached[p] = dist[p]
+    for p in range(K):
+        floor[p] = min(FLOOR_SHARE * pair_margin[p], work[at_prev, p])
+        dist[p] = work[at_command, p]
     for i in range(7):
-        work[4, i] = traj[0, i]
         s = 0.0
         for k in range(1, n):
             s = max(s, abs(traj[k, i] - traj[0, i]))
