@@ -254,12 +254,13 @@ def _cartesian_failure(pose, position, rotation, velocity, acceleration, dt, lim
         v[r] = pose[r, 3] - position[r]
     _rotation_step(pose, rotation, v)
     slack = (1.0 + ROUNDING) ** 2  # squared norms against squared limits: no square roots
+    rate = 1.0 / dt  # products, not quotients: ~3× cheaper, and the last-digit difference is inside ROUNDING
     for g in range(2):
         sv = sa = sj = 0.0
         for r in range(3 * g, 3 * g + 3):
-            vel = v[r] / dt
-            acc = (vel - velocity[r]) / dt
-            jerk = (acc - acceleration[r]) / dt
+            vel = v[r] * rate
+            acc = (vel - velocity[r]) * rate
+            jerk = (acc - acceleration[r]) * rate
             sv += vel * vel
             sa += acc * acc
             sj += jerk * jerk
