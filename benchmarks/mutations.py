@@ -150,6 +150,10 @@ MUTANTS = [
            "        code = _cartesian_failure(pose, P, R, V, Acc, dt, cartesian, tmp)\n",
            "        code = 0 * _cartesian_failure(pose, P, R, V, Acc, dt, cartesian, tmp)\n", STREAM_TESTS,
            "the stop and the command are checked on the joints only"),
+    Mutant("certified stop: nothing tried counts as verified", "qpik/limits/certified_stop.py",
+           "    code, tick, pair = BUDGET, 0, -1",
+           "    code, tick, pair = 0, 0, -1", ("tests/test_certified_stop.py",),
+           "a ladder whose every entry is too long for the work budget would pass unverified"),
 ]
 
 

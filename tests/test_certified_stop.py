@@ -92,6 +92,35 @@ def test_the_check_refuses_at_its_limit_and_not_below():
     assert outcomes[1.001][1] > 0 or outcomes[1.001][0] == 0  # passes the command itself
 
 
+def test_a_stop_too_long_for_the_work_budget_is_a_refusal_not_a_pass():
+    """certify skips a ladder entry whose nominal length exceeds the work left; if it skips
+    every entry, nothing was verified and the answer is a refusal (BUDGET), never success —
+    and a skipped entry does not change the verdict of the ones tried."""
+    import copy
+
+    from qpik.limits import certified_stop as cs
+    from qpik.paths import circle, home_pose
+
+    robot = Robot.load("fr3")
+    _, poses = circle(home_pose(robot), radius=0.1, period=1.0, duration=1.0, ramp=0.2)
+    ik = StreamingIK(robot, home_configuration(robot))
+    for p in poses[:300]:
+        ik.step(p)
+    before, h = ik.state.copy(), copy.deepcopy(ik.history)
+    ik.step(poses[300])
+    s, c = ik.state, ik.certified
+
+    def run(ladder, first=0):
+        return cs.certify(s.q, s.v, s.a, before.q, before.a, h.position.copy(), h.rotation.copy(), h.velocity.copy(),
+                          h.acceleration.copy(), c.dt, c.joint, c.sides, c.has_curve, c.escalation, c.cartesian,
+                          c.chain.placements, c.chain.axes, c.chain.frame, np.array(ladder), first,
+                          np.empty((2, 7)), c._scratch.copy(), c._trajectory.copy(), *c._distance_arguments)
+
+    assert run([1.0])[0] == 0  # the ordinary entry verifies
+    assert run([50.0])[0] == cs.BUDGET  # 50 T* (≥ 0.6 s) does not fit in 700 ticks: refused, not passed
+    assert run([1.0, 50.0], first=1)[:2] == run([1.0])[:2]
+
+
 def test_the_distance_bound_finds_what_a_tick_by_tick_scan_finds():
     """Random stops of the FR3 with its hand near the mounting plane and its own links: the
     chunked bound and an exhaustive scan (every pair at every tick, qpik.scene / qpik.collision's

@@ -30,7 +30,8 @@ T* = max(‖ẋ‖/(½ A_t), ‖ω‖/(½ A_r)) (the last command's Cartesian ve
 translation / rotation acceleration limits; clipped to 10 ms … 1 s), then multiples of it
 (:data:`LADDER`, starting from the one that verified last): shorter brakes harder (it keeps
 position limits), longer gentler (it keeps Cartesian ones); the first that verifies is kept.
-After a stop fails on a distance only shorter ones are tried (a longer one drifts further).
+After a stop fails on a distance only shorter ones are tried (a longer one drifts further); a
+stop whose nominal length T (1 + 1/RAMP) exceeds the work left is skipped.
 The check costs one compiled FK per tick of the stop: ~T* long, so proportional to speed.
 Its work per tick is capped (:data:`WORK_BUDGET` simulated ticks over all entries, and
 :data:`qpik.limits.stop_distance.EVALUATION_BUDGET` exact distance evaluations, all stops
@@ -337,7 +338,7 @@ def certify(q, v, a, q_prev, a_prev, position, rotation, velocity, acceleration,
     """Try the durations T* · ladder[k] from k = ``first`` on (module doc); the caps of the first
     stop that verifies go to ``caps_out``. Returns (failure code, tick, entry, pair): code 0 on
     success; pair ≥ 0 names the pair of a distance failure."""
-    code, tick, pair = 0, 0, -1
+    code, tick, pair = BUDGET, 0, -1  # nothing tried (every entry too long for the budget) is a refusal
     pose, cart = np.empty((4, 4)), np.empty((4, 6))
     speed = math.sqrt(velocity[0] ** 2 + velocity[1] ** 2 + velocity[2] ** 2)
     spin = math.sqrt(velocity[3] ** 2 + velocity[4] ** 2 + velocity[5] ** 2)
@@ -350,6 +351,8 @@ def certify(q, v, a, q_prev, a_prev, position, rotation, velocity, acceleration,
         entry = (first + k) % ladder.shape[0]
         if ladder[entry] >= drift_limit:
             continue
+        if T_star * ladder[entry] * (1.0 + 1.0 / RAMP) > (WORK_BUDGET - work) * dt:
+            continue  # its nominal length T (1 + 1/RAMP) would not fit in the work left: try the others
         stop_caps(q, v, a, T_star * ladder[entry], joint[3], joint[4], joint[2], sides, has_curve, escalation, caps_out)
         code, tick = _stop_failure(q, v, a, q_prev, a_prev, position, rotation, velocity, acceleration, caps_out, dt,
                                    joint, sides, has_curve, cartesian, placements, axes, frame, scratch, pose, cart,
