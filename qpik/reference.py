@@ -13,7 +13,16 @@ last velocity and acceleration) needs a jerk inside the bound too, the reference
 target is followed with zero lag). *Approaching* otherwise (a jump, an unreachable pose, noise), within the gentler approach
 bounds: a cascade aims the relative approach speed at ``min(velocity, √(2 b |e|), k_p |e|)``
 (b = half the approach acceleration bound), the acceleration at the velocity error (anticipating the jerk ramp) and
-the jerk at the acceleration error, each clipped to its bound.
+the jerk at the acceleration error, each clipped to its bound. *Catching up*: when the target
+moves smoothly (a velocity within the bound on this tick and the last, its change within the
+acceleration bound) but the reference is more than ``CATCH_UP_DISTANCE`` (1 mm / 0.01 rad) off
+it — the arm fell behind at a joint limit and the reference was re-seeded on the arm — the
+same cascade runs with the locked bounds per axis (speed/√3, acceleration, jerk) instead of
+the gentle approach bounds, and may re-lock within them: the approach bounds are for jumps,
+and with them a fast path once lost is never caught again (the 1.2 s circle of
+``benchmarks/stream_vs_offline.py`` lagged 58.8 mm, 16.9 mm with catching up). Inside the
+1 mm the gentle bounds take over again: catching up in the last millimetre of a slowing,
+jittery stamped stream (a 30 Hz policy thread) made the arm ring around the target.
 """
 
 from __future__ import annotations
@@ -29,6 +38,7 @@ from qpik.geometry import relative_rotation_log, rotation_product, so3_exp_kerne
 from qpik.robot import Robot
 
 SQRT3 = np.sqrt(3.0)
+CATCH_UP_DISTANCE = (1e-3, 1e-2)  # m, rad: a moving target this far off is caught up with the locked bounds
 LOCKED_SPEED = 0.9  # share of the speed limit a locked reference may use (the rows allow 0.95 along the motion)
 
 
@@ -118,6 +128,14 @@ def _within_norms(x, bound):
 
 
 @numba.njit(cache=True)
+def _any_nonzero(x):
+    for value in x:
+        if value != 0.0:
+            return True
+    return False
+
+
+@numba.njit(cache=True)
 def _reference_step(position, rotation, velocity, acceleration, last_target, target_velocity_in, has_last, was_locked,
                     target, v_max, a_max, j_max, av_max, aa_max, aj_max, position_gain, velocity_gain, dt):
     """One tick of the reference (module doc), updating position (3), rotation (3, 3),
@@ -134,8 +152,15 @@ def _reference_step(position, rotation, velocity, acceleration, last_target, tar
         if _within_norms(step, v_max):
             target_velocity = step
     target_acceleration = (target_velocity - target_velocity_in) / dt
-    if not _within_norms(target_acceleration, a_max):
+    # smoothly moving: a velocity this tick and the last (a single small jump of a held target
+    # is not) and an acceleration within the bound
+    moving = _within_norms(target_acceleration, a_max)
+    if not moving:
         target_acceleration[:] = 0.0
+    moving = moving and _any_nonzero(target_velocity) and _any_nonzero(target_velocity_in)
+    far = e[0] ** 2 + e[1] ** 2 + e[2] ** 2 > CATCH_UP_DISTANCE[0] ** 2 or \
+        e[3] ** 2 + e[4] ** 2 + e[5] ** 2 > CATCH_UP_DISTANCE[1] ** 2
+    moving = moving and far  # catching up: a moving target this far off (module doc)
     target_velocity_in[:] = target_velocity
     jerk = (e - velocity * dt - acceleration * dt * dt) / dt**3  # lands exactly on the target next tick
     a_next = acceleration + jerk * dt
@@ -150,17 +175,24 @@ def _reference_step(position, rotation, velocity, acceleration, last_target, tar
     if was_locked:
         locked = _within_norms(jerk, j_max) and _within_norms(a_next, a_max) and _within_norms(v_land, v_max) \
             and _within_norms(jerk_after, j_max)
+    elif moving:
+        locked = np.all(np.abs(jerk) <= j_max) and np.all(np.abs(a_next) <= a_max) \
+            and np.all(np.abs(v_land) <= v_max / SQRT3) and np.all(np.abs(jerk_after) <= j_max)
     else:
         locked = np.all(np.abs(jerk) <= aj_max) and np.all(np.abs(a_next) <= aa_max) \
             and np.all(np.abs(v_land) <= av_max) and np.all(np.abs(jerk_after) <= aj_max)
     if not locked:
         for i in range(6):
+            if moving:
+                av, aa, aj = v_max[i] / SQRT3, a_max[i], j_max[i]
+            else:
+                av, aa, aj = av_max[i], aa_max[i], aj_max[i]
             # the approach bounds, but never below the current motion (it was within the
             # locked bounds): the approach then sheds the excess within the locked jerk
-            vm = max(av_max[i], min(abs(velocity[i]), v_max[i]))
-            am = max(aa_max[i], min(abs(acceleration[i]), a_max[i]))
-            jm = aj_max[i] if abs(acceleration[i]) <= aa_max[i] else j_max[i]
-            speed = min(vm, math.sqrt(2.0 * 0.5 * aa_max[i] * abs(e[i])), position_gain * abs(e[i]))
+            vm = max(av, min(abs(velocity[i]), v_max[i]))
+            am = max(aa, min(abs(acceleration[i]), a_max[i]))
+            jm = aj if abs(acceleration[i]) <= aa else j_max[i]
+            speed = min(vm, math.sqrt(2.0 * 0.5 * aa * abs(e[i])), position_gain * abs(e[i]))
             v_des = min(max(target_velocity[i] + math.copysign(speed, e[i]) * (e[i] != 0.0), -vm), vm)
             v_coast = velocity[i] + acceleration[i] * abs(acceleration[i]) / (2.0 * jm)  # a ramped to 0
             a_des = min(max(velocity_gain * (v_des - v_coast), -am), am)

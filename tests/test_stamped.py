@@ -365,7 +365,22 @@ def test_set_target_from_another_thread_is_never_torn(fr3):
         assert x == center[0, 3] + 1e-3 * stamp
 
 
-def test_a_30hz_policy_thread_drives_the_simulated_arm(fr3):
+@pytest.fixture
+def prompt_threads():
+    """The policy threads below run on the controller's simulated clock, which the loop advances
+    faster than real time while it holds the GIL (CPython switches threads every 5 ms by
+    default: 25–50 simulated ticks). Switching every 50 µs lets a thread see the clock at (about)
+    every tick, so its samples come at its rate and not in bursts; without it, the stamp
+    intervals of an idle machine came out 3–50 ms for a 33 ms rate and these tests flaked."""
+    import sys
+
+    before = sys.getswitchinterval()
+    sys.setswitchinterval(5e-5)
+    yield
+    sys.setswitchinterval(before)
+
+
+def test_a_30hz_policy_thread_drives_the_simulated_arm(fr3, prompt_threads):
     q0 = home_configuration(fr3)
     ik = StreamingIK(fr3, q0)  # default reference limits: see the README on irregular arrivals at 0.9
     sim = Simulator(fr3, q0)
@@ -384,7 +399,7 @@ def test_a_30hz_policy_thread_drives_the_simulated_arm(fr3):
     np.testing.assert_allclose(final[:3, 3], ik.stream._poses[-1][:3, 3], atol=1e-4)
 
 
-def test_the_bridge_is_driven_by_a_policy_thread(fr3):
+def test_the_bridge_is_driven_by_a_policy_thread(fr3, prompt_threads):
     q0 = home_configuration(fr3)
     # no lost packets here (test_franka has them): after one the controller lags its reference
     # for a while, stamped or not, and this test is about the thread driving the loop

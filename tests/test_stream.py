@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 
@@ -254,7 +256,10 @@ def test_every_qp_failing_mid_motion_ends_in_the_certified_stop(robot_name, monk
     assert all(c.status == Status.FALLBACK and "following the certified stop" in c.reason for c in rest)
     assert ik.at_rest or np.max(np.abs(ik.state.v)) < 1e-9
     commands = np.array([c.q for c in first + rest] + [rest[-1].q] * 3)
-    assert_stream_ok(robot, None, q_start=q0, commands=commands)
+    # the outputs declare the fallback ticks: the QP's per-axis cube is not claimed there,
+    # the safe Cartesian norms are (conftest.claim_violations)
+    outputs = SimpleNamespace(outputs=first + rest + [rest[-1]] * 3)
+    assert_stream_ok(robot, outputs, q_start=q0, commands=commands)
 
 
 def test_a_solver_returning_garbage_never_reaches_the_robot(fr3, monkeypatch):
