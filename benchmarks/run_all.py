@@ -40,6 +40,7 @@ BENCHMARKS: list[tuple[str, list[str], list[str], str | None]] = [
      ["--robots", "fr3", "--durations", "1", "--repeats", "1"], None),
     ("step_response.py", [], ["--quick"], "step_response.md"),
     ("stream_vs_offline.py", [], ["--robots", "fr3", "--no-offline"], "stream_vs_offline.md"),
+    ("random_lag.py", [], ["--robots", "fr3", "--seeds", "3"], "random_lag.md"),
     ("fuzz.py", ["--ticks", "1000000"], ["--ticks", "20000"], "fuzz.md"),
     ("mink_qpik_limits.py", [], ["--quick"], "mink_qpik_limits.md"),
     ("tick_work.py", [], [], None),
