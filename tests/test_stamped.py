@@ -405,16 +405,27 @@ def test_the_bridge_is_driven_by_a_policy_thread(fr3, prompt_threads):
     # for a while, stamped or not, and this test is about the thread driving the loop
     fake = FakeFranka(fr3, q0)
     center = home_pose(fr3)
-    threads = []
+    threads, stamps = [], []
+
+    def policy(t):
+        stamps.append(t)
+        return ramped_figure_eight_at(center, t, duration=2.0, ramp=1.0, width=0.1, height=0.08)
 
     def start(ik):
-        threads.append(PolicyThread(ik, lambda t: ramped_figure_eight_at(center, t, duration=2.0, ramp=1.0,
-                                                                          width=0.1, height=0.08),
-                                    rate=30, clock=lambda: ik.time).start())
+        threads.append(PolicyThread(ik, policy, rate=30, clock=lambda: ik.time).start())
+
+    def stop_requested():
+        # 0.5 s after the thread has sent the resting end of the path (t ≥ 2 s), whenever the
+        # scheduler let it: a starved thread once sent its last sample before 2 s on a loaded CI
+        # machine, and a stop at a fixed 2.6 s then rested 0.25 mm short. 10 s caps a dead thread.
+        if not threads or not stamps:
+            return False
+        now, last = threads[0].ik.time, stamps[-1]
+        return now > 10.0 or (last >= 2.0 and now > last + 0.5)
 
     try:
         result = run_path("172.16.0.2", None, None, fr3, franka=fake, on_start=start,
-                          stop_requested=lambda: bool(threads) and threads[0].ik.time > 2.6)
+                          stop_requested=stop_requested)
     finally:
         for t in threads:
             t.stop()
