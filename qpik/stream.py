@@ -98,8 +98,12 @@ class Weights:
     """QP weights: orientation error (m/rad, relative to position), posture (relative to the
     task, per rad²), the extra posture/damping weight at a singularity, slack of the torque
     rows, slack of the distance rows in the fallback QP, the posture loop's bandwidth
-    (rad/s) and the zone next to each position limit (rad) out of which the posture pushes
-    the null space."""
+    (rad/s: it damps the null space's velocity and acceleration), the fraction of that loop's
+    pull back to the posture while the flange moves (1: critically damped; at 0.2 the slow
+    pole is 0.57 rad/s, so a fast path's null-space motion is damped, not sprung back — the
+    full pull swung the Panda's joints 1, 3, 5, 7 at ~2 rad/s on a 1.2 s circle and it fell
+    95 mm behind), the flange speed (m/s) below which the pull rises back to full, and the
+    zone next to each position limit (rad) out of which the posture pushes the null space."""
 
     orientation: float = 0.3
     posture: float = 1e-4
@@ -108,6 +112,8 @@ class Weights:
     torque_slack: float = 1e5
     distance_slack: float = 1e6  # only in the fallback QP with soft distance rows
     posture_bandwidth: float = 8.0
+    posture_return: float = 0.2
+    posture_return_speed: float = 0.05  # m/s: at rest the pull is full, from this flange speed on it is posture_return
     limit_zone: float = 0.3  # rad: inside this distance from a position limit the posture pushes away
 
 
@@ -456,6 +462,7 @@ class StreamingIK:
         joint[tk.J_ENVELOPE_DECELERATION], joint[tk.J_ENVELOPE_JERK] = b.envelope_deceleration, b.envelope_jerk
         joint[tk.J_JERK], joint[tk.J_SCALE] = b.jerk, self.scale
         joint[tk.J_POSTURE], joint[tk.J_POSTURE_WEIGHT] = posture, 1.0  # an elbow request raises joint 3's
+        joint[tk.J_POSTURE_RETURN] = w.posture_return  # ... and pulls it back at the full bandwidth
         joint[tk.J_TORQUE_MAX], joint[tk.J_TORQUE_RATE_MAX] = s.torque_max, s.torque_rate_max
         joint[tk.J_RATE_SCALE] = s.torque_rate_max * dt  # Nm per tick: torque row scale
         self._joint = joint
@@ -474,7 +481,7 @@ class StreamingIK:
         tuning[tk.T_POSTURE], tuning[tk.T_SINGULAR_DAMPING] = w.posture, w.singular_damping
         tuning[tk.T_SINGULAR_THRESHOLD], tuning[tk.T_POSTURE_BANDWIDTH] = w.singular_threshold, w.posture_bandwidth
         tuning[tk.T_TORQUE_SLACK_REPORTED] = TORQUE_SLACK_REPORTED
-        tuning[tk.T_LIMIT_ZONE] = w.limit_zone
+        tuning[tk.T_LIMIT_ZONE], tuning[tk.T_RETURN_SPEED] = w.limit_zone, w.posture_return_speed
         self._tuning = tuning
         self._task_weights = np.repeat([1.0, w.orientation], 3)
 
@@ -545,6 +552,7 @@ class StreamingIK:
         self._joint[tk.J_POSTURE, ELBOW_JOINT] = float(np.clip(q3, lim.position_min[ELBOW_JOINT],
                                                                lim.position_max[ELBOW_JOINT]))
         self._joint[tk.J_POSTURE_WEIGHT, ELBOW_JOINT] = ELBOW_REQUEST_WEIGHT
+        self._joint[tk.J_POSTURE_RETURN, ELBOW_JOINT] = 1.0
 
     def _sync_to_robot(self, q_d, dq_d, ddq_d, period, reasons: list[str]) -> None:
         """Continue from the robot-reported desired state; replay its constant-acceleration

@@ -44,17 +44,18 @@ CARTESIAN_CONTRADICT = 4  # Cartesian rows contradicted each other; their midpoi
 LOCKED = 8  # the reference landed on the target (deadbeat)
 RESEEDED = 16  # the arm had fallen behind the reference; it was re-seeded from the arm
 
-LIMIT_PUSH = 10.0  # the limit zone's push on the posture target per rad of depth (the posture's own pull: 1)
+RETURN_LEVER = 0.1  # m: the flange's angular speed counts as its linear speed at this radius (posture return)
+LIMIT_PUSH = 10.0  # the limit zone's push per rad of depth (the posture's full pull, J_POSTURE_RETURN = 1: 1 per rad)
 # rows of the per-joint parameter table ``joint`` (each (7,))
 (J_REACH, J_ACCELERATION, J_POSITION_MIN, J_POSITION_MAX, J_VELOCITY_CAP, J_ENVELOPE_DECELERATION,
  J_ENVELOPE_JERK, J_JERK, J_SCALE, J_POSTURE, J_POSTURE_WEIGHT, J_TORQUE_MAX, J_TORQUE_RATE_MAX,
- J_RATE_SCALE) = range(14)
-N_JOINT_ROWS = 14
+ J_RATE_SCALE, J_POSTURE_RETURN) = range(15)
+N_JOINT_ROWS = 15
 # entries of the scalar parameter vector ``tuning``
 (T_DT, T_SCALE_REF, T_REF_POSITION_GAIN, T_REF_VELOCITY_GAIN, T_RESEED_POSITION, T_RESEED_ORIENTATION,
  T_POSTURE, T_SINGULAR_DAMPING, T_SINGULAR_THRESHOLD, T_POSTURE_BANDWIDTH, T_TORQUE_SLACK_REPORTED,
- T_LIMIT_ZONE) = range(12)
-N_TUNING = 12
+ T_LIMIT_ZONE, T_RETURN_SPEED) = range(13)
+N_TUNING = 13
 # rows of ``cartesian`` ((9, 6): per axis [x, y, z, rx, ry, rz]): the QP rows' bounds, the
 # reference's locked bounds and its approach bounds
 (C_VELOCITY, C_ACCELERATION, C_JERK, R_VELOCITY, R_ACCELERATION, R_JERK, R_APPROACH_VELOCITY,
@@ -106,10 +107,14 @@ def prepare_tick(mode, q, v, a, pose0, J, M, tau_free, torque_prev, target,
     re-seed tolerance (m, rad), the reference restarts there with the command's Cartesian
     velocity and acceleration (scaled down to its locked norm bounds); then it moves one tick towards
     ``target``; the task is its pose error e = [p_ref − p₀; log(R_ref R₀ᵀ)] (m, rad) at
-    the prediction; the posture proposal is the critically damped third-order pull
-    jerk = −3ω a − 3ω² v − ω³ (q − q_target) (clipped to the jerk box) × dt³, where q_target
-    is the posture pushed by LIMIT_PUSH × how deep q is inside the zone (tuning T_LIMIT_ZONE,
-    rad) next to a position limit, damped by
+    the prediction; the posture proposal is the third-order null-space law
+    jerk = −3ω a − 3ω² v − ω³ (r (q − q_posture) − LIMIT_PUSH · depth) (clipped to the jerk
+    box) × dt³: velocity and acceleration damped at the bandwidth ω (rad/s), the position
+    pulled back to the posture with the fraction r (J_POSTURE_RETURN: 1 is the critically
+    damped pull, smaller returns slowly) while the flange moves — r rises linearly to 1 as the
+    last command's flange speed |v| + RETURN_LEVER·|ω| falls from T_RETURN_SPEED (m/s) to 0,
+    so a held target settles at the full bandwidth — and pushed LIMIT_PUSH × how deep q is inside the
+    zone (tuning T_LIMIT_ZONE, rad) next to a position limit (signed: away from it), weighted
     w_posture + w_singular (1 − σ_min/σ_0)² below σ_0 (σ_min of J_p, m/rad).
     ``mode`` BRAKE: no task; the proposal is one tick of the joints' brake, weight 1.
     ``pose0``, ``J`` (6×7, base frame), ``M`` (upper triangle), ``tau_free`` (Nm): Pinocchio
@@ -174,12 +179,17 @@ def prepare_tick(mode, q, v, a, pose0, J, M, tau_free, torque_prev, target,
             weight += tuning[T_SINGULAR_DAMPING] * (1.0 - sigma / tuning[T_SINGULAR_THRESHOLD]) ** 2
         wb = tuning[T_POSTURE_BANDWIDTH]
         zone = tuning[T_LIMIT_ZONE]
+        speed = (math.sqrt(hist_velocity[0]**2 + hist_velocity[1]**2 + hist_velocity[2]**2)
+                 + RETURN_LEVER * math.sqrt(hist_velocity[3]**2 + hist_velocity[4]**2 + hist_velocity[5]**2))
+        moving = min(1.0, speed / tuning[T_RETURN_SPEED])
         for i in range(n):
             # the posture target, pushed out of the zone next to each position limit (joint 4's
             # limit includes the elbow-flip cut) LIMIT_PUSH times as hard as the posture pulls
-            target = joint[J_POSTURE, i] + LIMIT_PUSH * (max(0.0, joint[J_POSITION_MIN, i] + zone - q[i])
-                                                         - max(0.0, q[i] - (joint[J_POSITION_MAX, i] - zone)))
-            jerk = -3.0 * wb * a[i] - 3.0 * wb * wb * v[i] - wb**3 * (q[i] - target)
+            depth = (max(0.0, joint[J_POSITION_MIN, i] + zone - q[i])
+                     - max(0.0, q[i] - (joint[J_POSITION_MAX, i] - zone)))
+            pull = 1.0 - moving * (1.0 - joint[J_POSTURE_RETURN, i])
+            offset = pull * (q[i] - joint[J_POSTURE, i]) - LIMIT_PUSH * depth
+            jerk = -3.0 * wb * a[i] - 3.0 * wb * wb * v[i] - wb**3 * offset
             delta_des[i] = min(max(jerk, -joint[J_JERK, i]), joint[J_JERK, i]) * dt**3
             damping[i] = weight * joint[J_POSTURE_WEIGHT, i]
     else:

@@ -39,6 +39,21 @@ def test_smooth_circle_is_tracked_to_a_tenth_of_a_millimetre(name, request):
 
 
 @pytest.mark.parametrize("name", ["fr3", "panda"])
+def test_a_fast_circle_is_followed_without_the_null_space_swinging(name, request):
+    """The 0.1 m horizontal circle in 1.2 s (peak 0.52 m/s, 2.7 m/s² centripetal; the offline
+    fixed mode tracks it within 0.1 mm on both robots): at most 10 mm behind (4.8 / 3.9 mm
+    now). With the posture sprung back at the full bandwidth while the flange moves
+    (Weights(posture_return=1)) the null space swung joints 1, 3, 5, 7 up to their velocity
+    limits and the arm fell 17 mm (FR3) and 95 mm (Panda) behind."""
+    robot = request.getfixturevalue(name)
+    q0 = home_configuration(robot)
+    times, poses = circle(home_pose(robot), radius=0.1, period=1.2, duration=6.0, ramp=1.5, plane="xy")
+    run = playback(StreamingIK(robot, q0), poses)
+    assert max(c.position_error for c in run.outputs[:len(poses)]) < 1e-2
+    assert_stream_ok(robot, run)
+
+
+@pytest.mark.parametrize("name", ["fr3", "panda"])
 def test_target_step_of_30_cm_is_reached_within_limits(name, request):
     robot = request.getfixturevalue(name)
     q0 = home_configuration(robot)
@@ -331,17 +346,21 @@ def test_null_space_moves_joints_out_of_the_zone_next_to_their_limits(name, requ
 @pytest.mark.parametrize("name", ["fr3", "panda"])
 def test_a_staircase_at_policy_rate_settles_on_its_last_target(name, request):
     """A figure-eight sampled at 30 Hz and held between samples (no stamps: every sample is a
-    jump), then its last sample held for 1.5 s: the arm ends on that target (0.1 mm) and
-    settles — the last 500 commands within 10 µrad of each other, i.e. the flange slower than
-    ~0.02 mm/s (an earlier reference setting kept it drifting at ~3 cm/s here)."""
+    jump), then its last sample held for 2 s: the arm ends on that target (0.1 mm) and
+    settles — the flange of commands 4000–4500 within 10 nm of each other (an earlier
+    reference setting kept it drifting at ~3 cm/s here), and the joints of the last 500
+    within 10 µrad: the null space's return to the posture, slow while the flange moved
+    (Weights.posture_return), finishes at the full bandwidth once it is still."""
     from qpik.paths import ramped_figure_eight_at
 
     robot = request.getfixturevalue(name)
     q0, centre = home_configuration(robot), home_pose(robot)
     samples = ramped_figure_eight_at(centre, np.arange(0.0, 3.0 + 1e-9, 1 / 30), duration=3.0)
-    targets = [samples[min(int(k * 30e-3 + 1e-9), len(samples) - 1)] for k in range(4500)]
+    targets = [samples[min(int(k * 30e-3 + 1e-9), len(samples) - 1)] for k in range(5000)]
     run = playback(StreamingIK(robot, q0), targets)
     assert run.outputs[4499].position_error < 1e-4
-    held = run.commands[4000:4500]
+    flange = np.array([robot.kinematics.fk(q, robot.ee_frame)[:3, 3] for q in run.commands[4000:4500]])
+    assert np.max(np.abs(flange - flange[-1])) < 1e-8
+    held = run.commands[4500:5000]
     assert np.max(np.abs(held - held[-1])) < 1e-5
     assert_stream_ok(robot, run)
