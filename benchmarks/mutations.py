@@ -154,6 +154,10 @@ MUTANTS = [
            "    code, tick, pair = BUDGET, 0, -1",
            "    code, tick, pair = 0, 0, -1", ("tests/test_certified_stop.py",),
            "a ladder whose every entry is too long for the work budget would pass unverified"),
+    Mutant("null space: the full posture pull while the flange moves", "qpik/tick_kernel.py",
+           "            pull = 1.0 - moving * (1.0 - joint[J_POSTURE_RETURN, i])\n",
+           "            pull = 1.0\n", ("tests/test_stream.py",),
+           "the null space is sprung back to the posture on a fast path and swings (the 1.2 s circle lags)"),
 ]
 
 

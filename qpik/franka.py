@@ -150,7 +150,8 @@ class FrankaRunResult:
 def run_path(robot_ip: str, times: Any, poses: Any, robot: "Robot", *, franka: Any = None,
              frame: str | None = None, solver: str | None = None, realtime: bool = True,
              stop_requested: Callable[[], bool] | None = None, max_stop_time: float = 5.0,
-             on_start: Callable[[Any], None] | None = None) -> FrankaRunResult:
+             on_start: Callable[[Any], None] | None = None,
+             on_tick: Callable[[int, Any], None] | None = None) -> FrankaRunResult:
     """Drive the robot at ``robot_ip`` along the Cartesian path (``times`` s, ``poses`` 4×4 in
     the base frame, of ``frame``, default ``robot.ee_frame``) with :class:`StreamingIK`; see
     the module docstring. ``franka`` is the pylibfranka module (default: imported; tests pass a
@@ -164,7 +165,9 @@ def run_path(robot_ip: str, times: Any, poses: Any, robot: "Robot", *, franka: A
     ``on_start(ik)`` is called once the controller exists (e.g. to start a
     :class:`qpik.live.PolicyThread` that calls ``ik.set_target(pose, stamp=t)``), the arm
     holds its start pose until a target arrives, and the motion ends when ``stop_requested()``
-    returns true."""
+    returns true. ``on_tick(k, command)`` is called with each tick's
+    :class:`qpik.stream.Command` before it is written (k counts commands, from 0; keep it
+    cheap: it runs inside the 1 ms cycle)."""
     if times is None and poses is None:
         if stop_requested is None:
             raise ValueError("without a path, stop_requested is needed to end the motion")
@@ -183,7 +186,7 @@ def run_path(robot_ip: str, times: Any, poses: Any, robot: "Robot", *, franka: A
         handle = franka.Robot(robot_ip, config)
         control = handle.start_joint_position_control(franka.ControllerMode.JointImpedance)
         _control_loop(control, franka, robot, sampler, frame, solver, stop_requested, max_stop_time, result, log,
-                      on_start)
+                      on_start, on_tick)
         if not result.finished and result.error is not None:
             _stop_quietly(handle, errors)
     except errors as exc:
@@ -215,7 +218,8 @@ class _Log:
 
 def _control_loop(control: Any, franka: Any, robot: "Robot", sampler: PathSampler | None, frame: str | None,
                   solver: str | None, stop_requested: Callable[[], bool] | None, max_stop_time: float,
-                  result: FrankaRunResult, log: _Log, on_start: Callable[[Any], None] | None = None) -> None:
+                  result: FrankaRunResult, log: _Log, on_start: Callable[[Any], None] | None = None,
+                  on_tick: Callable[[int, Any], None] | None = None) -> None:
     from qpik.stream import StreamingIK
 
     state, _ = control.readOnce()
@@ -233,6 +237,8 @@ def _control_loop(control: Any, franka: Any, robot: "Robot", sampler: PathSample
         log.periods.append(dt)
         log.solve_times.append(float(cmd.solve_time))
         log.statuses[str(cmd.status.value)] += 1
+        if on_tick is not None:
+            on_tick(len(log.commands) - 1, cmd)
         if stop_time is None and ((sampler is not None and t >= sampler.end)
                                   or (stop_requested is not None and stop_requested())):
             ik.stop()

@@ -12,8 +12,11 @@ bounds to land), and staying on it the tick after (the target moving on at its
 last velocity and acceleration) needs a jerk inside the bound too, the reference does so (deadbeat: a smooth
 target is followed with zero lag). *Approaching* otherwise (a jump, an unreachable pose, noise), within the gentler approach
 bounds: a cascade aims the relative approach speed at ``min(velocity, √(2 b |e|), k_p |e|)``
-(b = half the approach acceleration bound), the acceleration at the velocity error (anticipating the jerk ramp) and
-the jerk at the acceleration error, each clipped to its bound. *Catching up*: when the target
+(b = half the approach acceleration bound), the acceleration at the target's own acceleration
+(its 1 kHz second difference, when within the bound; 0 after a jump) plus the velocity error
+(anticipating the jerk ramp), and the jerk at the acceleration error, each clipped to its
+bound: without the target's acceleration in it, a reference chasing a curving target lags
+it by the acceleration the velocity loop needs (the FR3's 4 s figure-eight: 5.5 → 2.4 mm). *Catching up*: when the target
 moves smoothly (a velocity within the bound on this tick and the last, its change within the
 acceleration bound) but the reference is more than ``CATCH_UP_DISTANCE`` (1 mm / 0.01 rad) off
 it — the arm fell behind at a joint limit and the reference was re-seeded on the arm — the
@@ -195,7 +198,7 @@ def _reference_step(position, rotation, velocity, acceleration, last_target, tar
             speed = min(vm, math.sqrt(2.0 * 0.5 * aa * abs(e[i])), position_gain * abs(e[i]))
             v_des = min(max(target_velocity[i] + math.copysign(speed, e[i]) * (e[i] != 0.0), -vm), vm)
             v_coast = velocity[i] + acceleration[i] * abs(acceleration[i]) / (2.0 * jm)  # a ramped to 0
-            a_des = min(max(velocity_gain * (v_des - v_coast), -am), am)
+            a_des = min(max(target_acceleration[i] + velocity_gain * (v_des - v_coast), -am), am)
             jerk_i = min(max((a_des - acceleration[i]) / dt, -jm), jm)
             a_next[i] = min(max(acceleration[i] + jerk_i * dt, -am), am)
     v_next = velocity + a_next * dt

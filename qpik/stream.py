@@ -99,10 +99,11 @@ class Weights:
     task, per rad²), the extra posture/damping weight at a singularity, slack of the torque
     rows, slack of the distance rows in the fallback QP, the posture loop's bandwidth
     (rad/s: it damps the null space's velocity and acceleration), the fraction of that loop's
-    pull back to the posture while the flange moves (1: critically damped; at 0.2 the slow
-    pole is 0.57 rad/s, so a fast path's null-space motion is damped, not sprung back — the
+    pull back to the posture while the flange moves (1: critically damped; at 0.15 the slow
+    pole is 0.42 rad/s, so a fast path's null-space motion is damped, not sprung back — the
     full pull swung the Panda's joints 1, 3, 5, 7 at ~2 rad/s on a 1.2 s circle and it fell
-    95 mm behind), the flange speed (m/s) below which the pull rises back to full, and the
+    95 mm behind; 0.1–0.175 measured alike, 0.2 and above lagged again on that circle), the
+    flange speed (m/s) below which the pull rises back to full, and the
     zone next to each position limit (rad) out of which the posture pushes the null space."""
 
     orientation: float = 0.3
@@ -112,7 +113,7 @@ class Weights:
     torque_slack: float = 1e5
     distance_slack: float = 1e6  # only in the fallback QP with soft distance rows
     posture_bandwidth: float = 8.0
-    posture_return: float = 0.2
+    posture_return: float = 0.15
     posture_return_speed: float = 0.05  # m/s: at rest the pull is full, from this flange speed on it is posture_return
     limit_zone: float = 0.3  # rad: inside this distance from a position limit the posture pushes away
 

@@ -126,8 +126,8 @@ def exempt_ticks(run, n: int) -> tuple[np.ndarray, np.ndarray]:
     outputs = list(run.outputs)
     assert len(outputs) == len(ticks), "every command the robot saw is either lost or one step() output"
     for k, cmd in zip(ticks, outputs):
-        joint[k] = any(r in cmd.reason for r in JOINT_EXCEPTIONS)
-        cartesian[k] = any(r in cmd.reason for r in CARTESIAN_EXCEPTIONS)
+        joint[k] |= any(r in cmd.reason for r in JOINT_EXCEPTIONS)  # |=: keep the extrapolation ticks
+        cartesian[k] |= any(r in cmd.reason for r in CARTESIAN_EXCEPTIONS)
     return joint, cartesian
 
 
@@ -213,7 +213,9 @@ def claim_violations(robot, commands, q_start, run=None, elbow_flip_margin: floa
     side = 1.0 if q_start[3] > flip else -1.0
     keep = min(elbow_flip_margin, side * (q_start[3] - flip))
     distance = side * (commands[:, 3] - flip)
-    bad = np.flatnonzero(distance < keep - 1e-12)
+    extrapolated = np.zeros(n, bool)  # the robot's own commands after a lost packet: not qpik's claim
+    extrapolated[list(getattr(run, "lost_ticks", ()))] = True
+    bad = np.flatnonzero((distance < keep - 1e-12) & ~extrapolated)
     if bad.size:
         problems.append(f"joint 4 within {elbow_flip_margin} rad of q_elbow_flip: {bad.size} ticks, first {bad[0]}, "
                         f"closest {distance.min():.6g} rad")

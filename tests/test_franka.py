@@ -88,9 +88,11 @@ def test_fake_refuses_to_finish_while_moving(fr3):
 def test_bridge_with_lost_packets_is_accepted_and_finishes_at_rest(fr3, path, drop):
     q0 = home_configuration(fr3)
     fake = FakeFranka(fr3, q0, drop_probability=drop, max_consecutive_drops=3, seed=7)
-    result = run_path(IP, *path, fr3, franka=fake)
+    outputs = []
+    result = run_path(IP, *path, fr3, franka=fake, on_tick=lambda k, cmd: outputs.append(cmd))
     assert result.error is None, result.error
     assert result.finished and result.ok and fake.finished
+    assert len(outputs) == result.ticks
     assert fake.connections == [(IP, fake.RealtimeConfig.kEnforce)]
     # lost packets happened, reported as periods of 2 ms or more, and were extrapolated
     assert fake.extrapolated_cycles > 10
@@ -104,8 +106,9 @@ def test_bridge_with_lost_packets_is_accepted_and_finishes_at_rest(fr3, path, dr
     assert not necessary
     np.testing.assert_array_equal(seen[-1], seen[-2])
     np.testing.assert_array_equal(seen[-1], seen[-3])
-    lost = SimpleNamespace(lost_ticks=np.flatnonzero(fake.side.extrapolated).tolist())  # the robot's, not qpik's
-    assert_stream_ok(fr3, lost, q0, seen)
+    # the robot's extrapolations, and qpik's outputs for the exceptions they declare (a fallback tick)
+    run = SimpleNamespace(lost_ticks=np.flatnonzero(fake.side.extrapolated).tolist(), outputs=outputs)
+    assert_stream_ok(fr3, run, q0, seen)
     assert sum(result.statuses.values()) == result.ticks
 
 

@@ -41,15 +41,15 @@ def test_smooth_circle_is_tracked_to_a_tenth_of_a_millimetre(name, request):
 @pytest.mark.parametrize("name", ["fr3", "panda"])
 def test_a_fast_circle_is_followed_without_the_null_space_swinging(name, request):
     """The 0.1 m horizontal circle in 1.2 s (peak 0.52 m/s, 2.7 m/s² centripetal; the offline
-    fixed mode tracks it within 0.1 mm on both robots): at most 10 mm behind (4.8 / 3.9 mm
-    now). With the posture sprung back at the full bandwidth while the flange moves
+    fixed mode tracks it within 0.1 mm on both robots): at most 6 mm (FR3) / 10 mm (Panda)
+    behind (2.4 / 2.3 mm now; 2.6–3.9 / 2.3–5.4 mm over posture_return 0.1–0.175). With the posture sprung back at the full bandwidth while the flange moves
     (Weights(posture_return=1)) the null space swung joints 1, 3, 5, 7 up to their velocity
-    limits and the arm fell 17 mm (FR3) and 95 mm (Panda) behind."""
+    limits and the arm fell 10.1 mm (FR3) and 124 mm (Panda) behind."""
     robot = request.getfixturevalue(name)
     q0 = home_configuration(robot)
     times, poses = circle(home_pose(robot), radius=0.1, period=1.2, duration=6.0, ramp=1.5, plane="xy")
     run = playback(StreamingIK(robot, q0), poses)
-    assert max(c.position_error for c in run.outputs[:len(poses)]) < 1e-2
+    assert max(c.position_error for c in run.outputs[:len(poses)]) < {"fr3": 6e-3, "panda": 1e-2}[name]
     assert_stream_ok(robot, run)
 
 
@@ -145,7 +145,11 @@ def test_other_qpsolvers_backend_gives_the_same_commands(fr3):
     _, poses = circle(home_pose(fr3), radius=0.1, period=2.0, duration=2.0, ramp=1.0)
     runs = [playback(StreamingIK(fr3, q0, solver=name), poses) for name in ("daqp", "osqp", "qpsolvers:daqp")]
     for run in runs[1:]:
-        assert np.max(np.abs(run.commands - runs[0].commands)) < 1e-8
+        # the same commands; the stop after the path may end one tick apart (its at-rest
+        # test crosses its threshold on a 1e-9 difference)
+        n = min(len(run.commands), len(runs[0].commands))
+        assert n >= len(poses) and abs(len(run.commands) - len(runs[0].commands)) <= 1
+        assert np.max(np.abs(run.commands[:n] - runs[0].commands[:n])) < 1e-8
     for run in runs:
         assert_stream_ok(fr3, run)
 

@@ -176,6 +176,19 @@ def test_fresh_hostile_streams_are_always_accepted(shard):
     check()
 
 
+def test_a_fresh_stream_once_failed_on_the_robots_extrapolation_near_the_elbow_cut():
+    """Found by the fresh streams (CI run of 2026-12-20): a lost packet at tick 1667 while
+    joint 4 rode its 0.05 rad margin from q_elbow_flip; the robot's constant-acceleration
+    extrapolation came 1e-7 rad inside the margin (the spec's elbow condition passed). The
+    margin is qpik's claim on its own commands, so the claim check now leaves the robot's
+    extrapolated ticks out of it (tests/conftest.py); the stream is kept as a regression."""
+    _check_fresh_stream("panda", (0.216020060286512, 0.0, -0.11174454919489185, 0.10545098540898412, 0.0,
+                                  -0.39999999999999997, -0.25181378286572775), None,
+                        [("drift", 522, (-0.08674243924682223, 0.11018679225948869, 0.195)),
+                         ("unreachable", 1, (1e-05, 0.0, 0.2315383908097257, 2.35546875))],
+                        None, [312, 469, 839, 1555, 1667])
+
+
 def _fresh_segment(kind: str, length: int, params: tuple, base: np.ndarray) -> list:
     pose = base.copy()
     if kind == "jump":
