@@ -41,6 +41,7 @@ BENCHMARKS: list[tuple[str, list[str], list[str], str | None]] = [
     ("step_response.py", [], ["--quick"], "step_response.md"),
     ("stream_vs_offline.py", [], ["--robots", "fr3", "--no-offline"], "stream_vs_offline.md"),
     ("random_lag.py", [], ["--robots", "fr3", "--seeds", "3"], "random_lag.md"),
+    ("lag_spread.py", [], ["--robots", "fr3", "--starts", "2"], "lag_spread.md"),
     ("fuzz.py", ["--ticks", "1000000"], ["--ticks", "20000"], "fuzz.md"),
     ("mink_qpik_limits.py", [], ["--quick"], "mink_qpik_limits.md"),
     ("tick_work.py", [], [], None),

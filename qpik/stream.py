@@ -102,7 +102,7 @@ class Weights:
     pull back to the posture while the flange moves (1: critically damped; at 0.15 the slow
     pole is 0.42 rad/s, so a fast path's null-space motion is damped, not sprung back — the
     full pull swung the Panda's joints 1, 3, 5, 7 at ~2 rad/s on a 1.2 s circle and it fell
-    95 mm behind; 0.1–0.175 measured alike, 0.2 and above lagged again on that circle), the
+    ~80 mm behind, a median over starts 1e-9 rad apart: benchmarks/lag_spread.py), the
     flange speed (m/s) below which the pull rises back to full, and the
     zone next to each position limit (rad) out of which the posture pushes the null space."""
 

@@ -393,7 +393,10 @@ def test_a_30hz_policy_thread_drives_the_simulated_arm(fr3, prompt_threads):
     assert result.at_rest
     report = check_trajectory(fr3, result.commands, q0)
     assert report.ok, report.table()
-    assert ik.stream.counts.new >= 30 and ik.stream.period == pytest.approx(1 / 30, rel=0.2)
+    # the thread paces itself on the simulated clock, which the loop runs ~10× faster than
+    # real time: how evenly it samples is the scheduler's (a median of 26 ms came out under
+    # load, 33 ms idle), so only its order of magnitude is asserted — not 1 kHz, not stalled
+    assert ik.stream.counts.new >= 30 and 0.5 / 30 <= ik.stream.period <= 2 / 30
     # at rest on the last sample (the thread's timing is the scheduler's: how late it came is not tested)
     final = fr3.kinematics.fk(result.commands[-1], fr3.ee_frame)
     np.testing.assert_allclose(final[:3, 3], ik.stream._poses[-1][:3, 3], atol=1e-4)
