@@ -159,8 +159,27 @@ def fresh_streams(draw, shard: int):
     return name, offsets, edge, parts, stop_at, lost
 
 
+@pytest.fixture
+def no_local_constants(monkeypatch):
+    """Hypothesis (≥ 6.131) sometimes draws a "local constant" — a literal from the source of
+    whichever local modules are imported at that moment — instead of a random value, so what
+    a seed generates depended on which tests had run before in the same process: a
+    fresh-stream failure of 2026-12-20 did not recur under its seed alone (the same seed drew
+    other streams after tests/test_stamped.py had run). The seed replays only with that pool
+    held fixed: empty here. Private API, hence the guard: without it nothing is patched."""
+    from hypothesis.internal.conjecture import providers
+
+    if hasattr(providers, "_get_local_constants") and hasattr(providers, "Constants"):
+        monkeypatch.setattr(providers, "_get_local_constants", lambda: providers.Constants())
+        if hasattr(providers, "CONSTANTS_CACHE"):
+            providers.CONSTANTS_CACHE.cache.clear()
+    yield
+    if hasattr(providers, "CONSTANTS_CACHE"):
+        providers.CONSTANTS_CACHE.cache.clear()
+
+
 @pytest.mark.parametrize("shard", range(SHARDS))
-def test_fresh_hostile_streams_are_always_accepted(shard):
+def test_fresh_hostile_streams_are_always_accepted(shard, no_local_constants):
     """EXAMPLES − FIXED fresh streams, drawn from this run's seed (printed in pytest's header)."""
     examples = _share(EXAMPLES - FIXED, shard)
     if examples == 0:
