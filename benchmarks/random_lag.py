@@ -10,7 +10,9 @@ max and median of each stream's largest position error (mm), the share of all ti
 than 1 mm off, and how many streams the validator accepted — over all curves, and over the
 *trackable* ones alone: those for which ``optimize_path(..., mode="fixed")`` returns
 ``ok=True`` (a compliant 1 kHz trajectory within 0.1 mm / 0.05° of the curve exists), the
-curves "the arm can follow". ``--no-offline`` skips that (and the second row).
+curves "the arm can follow", and the trackable ones streamed again with that result as the
+controller's preview (``StreamingIK(preview=...)``, :mod:`qpik.preview`: the caller knows the
+curve in advance). ``--no-offline`` skips that (and the second row).
 
     python benchmarks/random_lag.py [--robots fr3 panda] [--seeds 12] [--amplitudes 0.2 0.35] [--no-offline]
 """
@@ -30,6 +32,7 @@ from benchmarks.fast_paths import random_smooth  # noqa: E402
 from qpik.check import check_trajectory  # noqa: E402
 from qpik.paths import home_configuration, home_pose  # noqa: E402
 from qpik.playback import playback  # noqa: E402
+from qpik.preview import Preview  # noqa: E402
 from qpik.robot import Robot  # noqa: E402
 from qpik.stream import StreamingIK  # noqa: E402
 
@@ -44,16 +47,24 @@ def stream_lag(robot: Robot, seed: int, amplitude: float, offline: bool) -> dict
     run = playback(StreamingIK(robot, q0), list(poses))
     error = np.array([c.position_error for c in run.outputs[:len(poses)]])
     report = check_trajectory(robot, run.commands, q0)
-    trackable = None
+    out = {"max": float(error.max()), "median": float(np.median(error)), "late": int(np.sum(error > 1e-3)),
+           "ticks": len(error), "accepted": bool(report.ok), "trackable": None}
     if offline:
         from qpik.offline import PathUnreachable, optimize_path
 
         try:
-            trackable = bool(optimize_path(robot, poses, q0, times=times, mode="fixed", verbose=False).ok)
+            result = optimize_path(robot, poses, q0, times=times, mode="fixed", verbose=False)
         except PathUnreachable:
-            trackable = False
-    return {"max": float(error.max()), "median": float(np.median(error)), "late": int(np.sum(error > 1e-3)),
-            "ticks": len(error), "accepted": bool(report.ok), "trackable": trackable}
+            result = None
+        out["trackable"] = bool(result is not None and result.ok)
+        if out["trackable"]:  # the same stream with the optimiser's result as its preview
+            preview = Preview.from_result(robot, q0, times, poses, result)
+            run = playback(StreamingIK(robot, q0, preview=preview), list(poses))
+            error = np.array([c.position_error for c in run.outputs[:len(poses)]])
+            out["preview"] = {"max": float(error.max()), "median": float(np.median(error)),
+                              "late": int(np.sum(error > 1e-3)), "ticks": len(error),
+                              "accepted": bool(check_trajectory(robot, run.commands, q0).ok)}
+    return out
 
 
 def _row(name: str, amplitude: float, which: str, runs: list[dict]) -> list[str]:
@@ -83,6 +94,9 @@ def main(argv=None) -> int:
             print(rows[-1], flush=True)
             if not args.no_offline:
                 rows.append(_row(name, amplitude, "trackable (offline ok)", [r for r in runs if r["trackable"]]))
+                print(rows[-1], flush=True)
+                rows.append(_row(name, amplitude, "trackable, with the offline result as preview",
+                                 [r["preview"] for r in runs if r["trackable"]]))
                 print(rows[-1], flush=True)
     headers = ["robot", "amplitude (m)", "curves", "streams", "largest error: median over streams (mm)",
                "largest error: worst stream (mm)", "streams never > 1 mm off", "ticks > 1 mm off", "validator"]

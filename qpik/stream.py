@@ -36,6 +36,7 @@ import threading
 import time
 from dataclasses import dataclass, field
 from enum import Enum
+from typing import Any
 
 import numpy as np
 
@@ -44,6 +45,7 @@ from qpik.geometry import pose_problem, validate_pose
 from qpik.limits.cartesian import CARTESIAN_ROWS as C
 from qpik.limits.cartesian import CartesianHistory, CartesianRows
 from qpik.limits.certified_stop import CertifiedStop
+from qpik.preview import PREVIEW_ROWS, Preview
 from qpik.limits.joint import ELBOW_JOINT, ENVELOPE_GRID, JointMotionBounds, JointState
 from qpik.qp import INFINITY, TickProblem, make_solver
 from qpik.reference import CartesianReference, ReferenceLimits
@@ -156,7 +158,8 @@ class StreamingIK:
     def __init__(self, robot: Robot, q_start, dt: float = 1e-3, frame: str | None = None, solver: str = "daqp",
                  posture=None, reference_limits: ReferenceLimits | None = None, enforce_torque: bool = True,
                  elbow_flip_margin: float = 0.05, weights: Weights | None = None, tolerances: Tolerances | None = None,
-                 scene=None, self_collision: bool = True, certify_distances: bool = True):
+                 scene=None, self_collision: bool = True, certify_distances: bool = True,
+                 preview: "Preview | tuple[Any, Any] | None" = None):
         q_start = np.asarray(q_start, dtype=float)
         if q_start.shape != (N,) or not np.all(np.isfinite(q_start)):
             raise ValueError(f"q_start must be 7 finite joint angles (rad), got {q_start!r}")
@@ -203,6 +206,9 @@ class StreamingIK:
         self._stalled_ticks = 0  # ticks since the last progress towards it
         self._ticks_since_reseed = 10**9  # ticks since the arm last fell behind the reference
         self._flip_sign = self.bounds.flip_side
+        self.preview = _make_preview(robot, q_start, preview, dt)
+        self._preview_table = np.zeros((PREVIEW_ROWS, N))
+        self._aim = np.eye(4)  # the pose a previewed step aims at (Preview.aim)
         self._allocate_tables(q_start if posture is None else np.asarray(posture, dtype=float))
         self._allocate_problem()
         _warm_up_kernels(self)
@@ -322,8 +328,13 @@ class StreamingIK:
         (:func:`qpik.tick_kernel.prepare_tick`); returns its status bits."""
         s, ref, h = self.state, self.reference, self.history
         tk.predict(s.q, s.v, s.a, self.dt, self._q0, self._v0)
+        aim = self._target
+        if self.preview is not None:  # step k of the previewed path: the clock of this step, minus one period
+            k = int(round(self._time / self.dt)) - 1
+            self.preview.write(k, self._target, self._preview_table, self._aim)
+            aim = self._aim
         pose0, J, M, tau_free = self.kin.prediction_terms(self._q0, self._v0, s.a, self._frame_id)
-        flags = tk.prepare_tick(mode, s.q, s.v, s.a, pose0, J, M, tau_free, self.torque_prev, self._target,
+        flags = tk.prepare_tick(mode, s.q, s.v, s.a, pose0, J, M, tau_free, self.torque_prev, aim,
                                 ref.position, ref.rotation, ref.velocity, ref.acceleration, ref.last_target,
                                 ref.target_velocity, ref.has_last, ref.locked, h.position, h.rotation, h.velocity, h.acceleration,
                                 *self._fixed_arguments)
@@ -483,6 +494,7 @@ class StreamingIK:
         tuning[tk.T_SINGULAR_THRESHOLD], tuning[tk.T_POSTURE_BANDWIDTH] = w.singular_threshold, w.posture_bandwidth
         tuning[tk.T_TORQUE_SLACK_REPORTED] = TORQUE_SLACK_REPORTED
         tuning[tk.T_LIMIT_ZONE], tuning[tk.T_RETURN_SPEED] = w.limit_zone, w.posture_return_speed
+        tuning[tk.T_PREVIEW] = 1.0 if self.preview is not None else 0.0
         self._tuning = tuning
         self._task_weights = np.repeat([1.0, w.orientation], 3)
 
@@ -515,7 +527,8 @@ class StreamingIK:
         b = self.bounds  # prepare_tick's trailing arguments: arrays filled in place, never replaced
         self._fixed_arguments = (self._joint, b.sides, b.has_curve, b.tables, ENVELOPE_GRID, self._cartesian,
                                  self._row_frames,
-                                 self._task_weights, self._tuning, self.enforce_torque, self._P, self._qv, self._A,
+                                 self._task_weights, self._tuning, self.enforce_torque, self._preview_table,
+                                 self._P, self._qv, self._A,
                                  self._lo, self._hi, self._lower, self._upper, self._restricted)
 
     # ------------------------------------------------------------------ helpers
@@ -586,6 +599,23 @@ class StreamingIK:
             self.history.velocity, self.history.acceleration = J @ dq_d, J @ ddq_d
 
 
+def _make_preview(robot: Robot, q_start: np.ndarray, preview: "Preview | tuple[Any, Any] | None",
+                  dt: float) -> Preview | None:
+    """``preview`` as a :class:`qpik.preview.Preview`: one given is checked, a timed path
+    ``(times, poses)`` is optimised (:meth:`Preview.optimise`)."""
+    if preview is None:
+        return None
+    if isinstance(preview, Preview):
+        if not np.array_equal(preview.q[0], q_start) or preview.dt != dt:
+            raise ValueError("the preview must start at q_start, with the controller's dt")
+        return preview
+    try:
+        times, poses = preview
+    except (TypeError, ValueError):
+        raise ValueError("preview must be a qpik.preview.Preview or a timed path (times, poses)") from None
+    return Preview.optimise(robot, q_start, times, poses, dt)
+
+
 def _distance_rows(robot: Robot, scene, self_collision: bool, dt: float, row0: int):
     """The distance rows (:mod:`qpik.limits.distance`) appended after the QP's own rows, or
     None when there is nothing to keep apart."""
@@ -623,7 +653,7 @@ def _warm_up_kernels(ik: "StreamingIK") -> None:
     for mode in (tk.TRACK, tk.BRAKE):
         tk.prepare_tick(mode, s.q, s.v, s.a, pose0, J, M, tau, ik.torque_prev.copy(), ik._target.copy(), *refs,
                         ref.has_last, ref.locked, *hist, ik._joint.copy(), b.sides, b.has_curve, b.tables, ENVELOPE_GRID,
-                        ik._cartesian, ik._row_frames.copy(), ik._task_weights, ik._tuning, ik.enforce_torque, *arrays, lower, upper,
+                        ik._cartesian, ik._row_frames.copy(), ik._task_weights, ik._tuning, ik.enforce_torque, ik._preview_table.copy(), *arrays, lower, upper,
                         restricted)
     tk.hold_target(ik._target.copy(), ik._target.copy(), NEW_TARGET_DISTANCE)
     tk.finish_tick(ik._no_solution, s.q, s.v, s.a, lower, upper, ik._joint, ik._tuning, ik.enforce_torque, relaxed)

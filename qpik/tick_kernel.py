@@ -33,6 +33,7 @@ from qpik.geometry import pose_distance, relative_rotation_log
 from qpik.limits.cartesian import CARTESIAN_ROWS, _push, _row_bounds, row_frames
 from qpik.limits.kernels import brake_jerk_scalar, joint_box
 from qpik.limits.torque import torque_rows
+from qpik.preview import P_A, P_JERK, P_Q, P_SHARE, P_V
 from qpik.qp import fill_tick_problem, smallest_singular_value
 from qpik.reference import _reference_step
 
@@ -54,8 +55,8 @@ N_JOINT_ROWS = 15
 # entries of the scalar parameter vector ``tuning``
 (T_DT, T_SCALE_REF, T_REF_POSITION_GAIN, T_REF_VELOCITY_GAIN, T_RESEED_POSITION, T_RESEED_ORIENTATION,
  T_POSTURE, T_SINGULAR_DAMPING, T_SINGULAR_THRESHOLD, T_POSTURE_BANDWIDTH, T_TORQUE_SLACK_REPORTED,
- T_LIMIT_ZONE, T_RETURN_SPEED) = range(13)
-N_TUNING = 13
+ T_LIMIT_ZONE, T_RETURN_SPEED, T_PREVIEW) = range(14)
+N_TUNING = 14
 # rows of ``cartesian`` ((9, 6): per axis [x, y, z, rx, ry, rz]): the QP rows' bounds, the
 # reference's locked bounds and its approach bounds
 (C_VELOCITY, C_ACCELERATION, C_JERK, R_VELOCITY, R_ACCELERATION, R_JERK, R_APPROACH_VELOCITY,
@@ -98,7 +99,7 @@ def prepare_tick(mode, q, v, a, pose0, J, M, tau_free, torque_prev, target,
                  ref_has_last, ref_locked,
                  hist_position, hist_rotation, hist_velocity, hist_acceleration,
                  joint, sides, has_curve, tables, grid, cartesian, frames, task_weights, tuning, enforce_torque,
-                 P, qv, A, lo, hi, lower, upper, restricted):
+                 preview, P, qv, A, lo, hi, lower, upper, restricted):
     """Build this tick's QP in the preallocated arrays P, qv, A, lo, hi (see :mod:`qpik.qp`);
     write the joint intervals on Δ (rad) to lower/upper and the envelope-cut joints to
     ``restricted``. Returns the status bits (module constants).
@@ -115,7 +116,11 @@ def prepare_tick(mode, q, v, a, pose0, J, M, tau_free, torque_prev, target,
     last command's flange speed |v| + RETURN_LEVER·|ω| falls from T_RETURN_SPEED (m/s) to 0,
     so a held target settles at the full bandwidth — and pushed LIMIT_PUSH × how deep q is inside the
     zone (tuning T_LIMIT_ZONE, rad) next to a position limit (signed: away from it), weighted
-    w_posture + w_singular (1 − σ_min/σ_0)² below σ_0 (σ_min of J_p, m/rad).
+    w_posture + w_singular (1 − σ_min/σ_0)² below σ_0 (σ_min of J_p, m/rad). With tuning
+    T_PREVIEW set, the posture is the previewed joint trajectory instead (:mod:`qpik.preview`;
+    ``preview`` (PREVIEW_ROWS, 7): its state before this tick, the jerk of its next command and
+    the share s of it): jerk = s (j* − 3ω (a − a*) − 3ω² (v − v*) − ω³ (q − q*)) + (1 − s) × the
+    law above.
     ``mode`` BRAKE: no task; the proposal is one tick of the joints' brake, weight 1.
     ``pose0``, ``J`` (6×7, base frame), ``M`` (upper triangle), ``tau_free`` (Nm): Pinocchio
     at the prediction; ``torque_prev`` (Nm): the last command's torque."""
@@ -182,7 +187,9 @@ def prepare_tick(mode, q, v, a, pose0, J, M, tau_free, torque_prev, target,
         speed = (math.sqrt(hist_velocity[0]**2 + hist_velocity[1]**2 + hist_velocity[2]**2)
                  + RETURN_LEVER * math.sqrt(hist_velocity[3]**2 + hist_velocity[4]**2 + hist_velocity[5]**2))
         moving = min(1.0, speed / tuning[T_RETURN_SPEED])
+        previewed = tuning[T_PREVIEW] > 0.0
         for i in range(n):
+            share = preview[P_SHARE, i] if previewed else 0.0
             # the posture target, pushed out of the zone next to each position limit (joint 4's
             # limit includes the elbow-flip cut) LIMIT_PUSH times as hard as the posture pulls
             depth = (max(0.0, joint[J_POSITION_MIN, i] + zone - q[i])
@@ -190,6 +197,10 @@ def prepare_tick(mode, q, v, a, pose0, J, M, tau_free, torque_prev, target,
             pull = 1.0 - moving * (1.0 - joint[J_POSTURE_RETURN, i])
             offset = pull * (q[i] - joint[J_POSTURE, i]) - LIMIT_PUSH * depth
             jerk = -3.0 * wb * a[i] - 3.0 * wb * wb * v[i] - wb**3 * offset
+            if share > 0.0:  # track the previewed joint trajectory (qpik.preview), faded off the path
+                follow = (preview[P_JERK, i] - 3.0 * wb * (a[i] - preview[P_A, i])
+                          - 3.0 * wb * wb * (v[i] - preview[P_V, i]) - wb**3 * (q[i] - preview[P_Q, i]))
+                jerk = share * follow + (1.0 - share) * jerk
             delta_des[i] = min(max(jerk, -joint[J_JERK, i]), joint[J_JERK, i]) * dt**3
             damping[i] = weight * joint[J_POSTURE_WEIGHT, i]
     else:
