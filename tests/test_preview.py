@@ -124,3 +124,18 @@ def test_a_preview_must_fit_the_controller(panda, panda_circle):
         Preview(q0, np.zeros((5, 6)))
     with pytest.raises(ValueError, match="finite"):
         Preview(q0, np.full((5, 7), np.nan))
+
+
+def test_stream_cli_previews_the_whole_path(tmp_path, capsys):
+    """``qpik stream --preview``: the path file is optimised first and streamed with it as the
+    preview; the commands are accepted and as close to the path as the optimiser's."""
+    from pathlib import Path
+
+    from qpik.cli import main
+
+    examples = Path(__file__).resolve().parent.parent / "examples"
+    out = tmp_path / "traj.csv"
+    assert main(["stream", "--targets", str(examples / "fr3_circle.csv"), "--preview", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "preview: offline fixed mode" in printed and "ACCEPTED" in printed
+    assert main(["check", str(out), "--robot", "fr3"]) == 0

@@ -22,6 +22,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="start configuration (rad); default: IK of the first target from the home configuration")
     p.add_argument("--solver", default="daqp", help="QP solver: daqp (default), osqp, or any qpsolvers backend")
     p.add_argument("--plot", default=None, help="also write joint-signal and position-velocity plots (PNG)")
+    p.add_argument("--preview", action="store_true",
+                   help="the whole path is known: optimise it offline first and stream with it as the "
+                        "controller's preview (the null space anticipates; see qpik.preview)")
     p.add_argument("--json", action="store_true", help="print the validator report as JSON")
     add_scene_argument(p)
 
@@ -48,7 +51,18 @@ def run(args: argparse.Namespace) -> int:
         if err > 1e-6:
             print(f"warning: the first target is {err:.2e} from the closest start configuration found")
     scene = load_scene(args.scene)
-    ik_controller = StreamingIK(robot, q_start, solver=args.solver, scene=scene)
+    preview = None
+    if args.preview:
+        import time
+
+        from qpik.preview import Preview
+
+        t0 = time.perf_counter()
+        preview = Preview.optimise(robot, q_start, np.arange(len(targets)) * 1e-3, targets, scene=scene)
+        if not args.json:
+            print(f"preview: offline fixed mode in {time.perf_counter() - t0:.1f} s, ok={preview.result.ok}, "
+                  f"{preview.result.max_position_deviation * 1e3:.3f} mm off the path")
+    ik_controller = StreamingIK(robot, q_start, solver=args.solver, scene=scene, preview=preview)
     run_ = playback(ik_controller, targets)
     report = check_trajectory(robot, run_.commands, q_start, scene=scene)
     outs = run_.outputs[: len(targets)]
