@@ -160,15 +160,15 @@ MUTANTS = [
            "the null space is sprung back to the posture on a fast path and swings (the 1.2 s circle lags)"),
     # ------------------------------------------------------------------ the preview (qpik/preview.py)
     Mutant("preview: aim at the exact target", "qpik/preview.py",
-           "            aim[:3, 3] += share * d[:3, 3]\n"
-           "            aim[:3, :3] = so3_exp(share * self.deviation_log[i]) @ target[:3, :3]\n",
-           "", ("tests/test_preview.py",),
+           "        aim[:3, 3] += share * deviation[i, :3, 3]\n"
+           "        aim[:3, :3] = so3_exp_kernel(share * deviation_log[i]) @ np.ascontiguousarray(target[:3, :3])\n",
+           "        pass\n", ("tests/test_preview.py",),
            "the previewed posture with the caller's exact target: the optimum's own 0.1 mm tube is lost and the null space drifts"),
     Mutant("preview: never faded", "qpik/preview.py",
-           "        out[P_SHARE] = share\n", "        out[P_SHARE] = 1.0\n", ("tests/test_preview.py",),
+           "    out[P_SHARE] = share\n", "    out[P_SHARE] = 1.0\n", ("tests/test_preview.py",),
            "the previewed posture pulls even when the target left the path"),
     Mutant("preview: one tick late", "qpik/preview.py",
-           "        before = min(max(k - 1, 0), last)\n", "        before = min(max(k - 2, 0), last)\n",
+           "    before = min(max(k - 1, 0), last)\n", "    before = min(max(k - 2, 0), last)\n",
            ("tests/test_preview.py",), "the posture law tracks the trajectory's state of a tick earlier"),
 ]
 

@@ -27,11 +27,13 @@ After the path's end the posture holds the trajectory's final configuration.
 
 from __future__ import annotations
 
+import math
 from typing import TYPE_CHECKING, Any
 
+import numba
 import numpy as np
 
-from qpik.geometry import relative_rotation_log, so3_exp, so3_log
+from qpik.geometry import relative_rotation_log, so3_exp_kernel, so3_log
 
 if TYPE_CHECKING:
     from qpik.offline.result import OfflineResult
@@ -157,21 +159,39 @@ class Preview:
         trajectory's pose (the stream then follows it to rounding); a little off it, the
         caller's offset from the path on top of it; far off, the target itself. Without a path
         (a preview built from commands alone) s = 1 and the target is aimed at as it is."""
-        last = self.ticks - 1
-        before = min(max(k - 1, 0), last)
-        out[P_Q], out[P_V], out[P_A] = self.q[before], self.v[before], self.a[before]
-        out[P_JERK] = self.jerk[k] if 0 < k <= last else 0.0
-        aim[:, :] = target
         if self.deviation is None:
+            _write_table(k, self.q, self.v, self.a, self.jerk, out)
             out[P_SHARE] = 1.0
+            aim[:, :] = target
             return
-        i = min(max(k, 0), last)
-        p = self.path[i]
-        off = (np.linalg.norm(target[:3, 3] - p[:3, 3])
-               + ROTATION_LEVER * np.linalg.norm(relative_rotation_log(target[:3, :3], p[:3, :3])))
-        share = min(1.0, max(0.0, (FADE_END - off) / (FADE_END - FADE_START)))
-        out[P_SHARE] = share
-        if share > 0.0:
-            d = self.deviation[i]
-            aim[:3, 3] += share * d[:3, 3]
-            aim[:3, :3] = so3_exp(share * self.deviation_log[i]) @ target[:3, :3]
+        _write(k, np.ascontiguousarray(target, dtype=float), self.q, self.v, self.a, self.jerk, self.path,
+               self.deviation, self.deviation_log, out, aim)
+
+
+@numba.njit(cache=True)
+def _write_table(k, q, v, a, jerk, out):
+    """Rows P_Q, P_V, P_A, P_JERK of step k (see :meth:`Preview.write`)."""
+    last = q.shape[0] - 1
+    before = min(max(k - 1, 0), last)
+    out[P_Q], out[P_V], out[P_A] = q[before], v[before], a[before]
+    if 0 < k <= last:
+        out[P_JERK] = jerk[k]
+    else:
+        out[P_JERK] = 0.0
+
+
+@numba.njit(cache=True)
+def _write(k, target, q, v, a, jerk, path, deviation, deviation_log, out, aim):
+    """:meth:`Preview.write` with a path, compiled (one call per tick)."""
+    _write_table(k, q, v, a, jerk, out)
+    i = min(max(k, 0), q.shape[0] - 1)
+    p = path[i]
+    dp = target[:3, 3] - p[:3, 3]
+    dr = relative_rotation_log(target[:3, :3], p[:3, :3])
+    off = math.sqrt(dp[0] ** 2 + dp[1] ** 2 + dp[2] ** 2) + ROTATION_LEVER * math.sqrt(dr[0] ** 2 + dr[1] ** 2 + dr[2] ** 2)
+    share = min(1.0, max(0.0, (FADE_END - off) / (FADE_END - FADE_START)))
+    out[P_SHARE] = share
+    aim[:, :] = target
+    if share > 0.0:
+        aim[:3, 3] += share * deviation[i, :3, 3]
+        aim[:3, :3] = so3_exp_kernel(share * deviation_log[i]) @ np.ascontiguousarray(target[:3, :3])

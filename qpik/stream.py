@@ -208,7 +208,9 @@ class StreamingIK:
         self._flip_sign = self.bounds.flip_side
         self.preview = _make_preview(robot, q_start, preview, dt)
         self._preview_table = np.zeros((PREVIEW_ROWS, N))
-        self._aim = np.eye(4)  # the pose a previewed step aims at (Preview.aim)
+        self._aim = np.eye(4)  # the pose a previewed step aims at (Preview.write)
+        if self.preview is not None:  # compile (or load) its kernel now, not in the first tick
+            self.preview.write(0, pose, self._preview_table.copy(), self._aim.copy())
         self._allocate_tables(q_start if posture is None else np.asarray(posture, dtype=float))
         self._allocate_problem()
         _warm_up_kernels(self)
