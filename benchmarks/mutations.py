@@ -170,6 +170,9 @@ MUTANTS = [
     Mutant("preview: one tick late", "qpik/preview.py",
            "    before = min(max(k - 1, 0), last)\n", "    before = min(max(k - 2, 0), last)\n",
            ("tests/test_preview.py",), "the posture law tracks the trajectory's state of a tick earlier"),
+    Mutant("preview: the envelope never admits it", "qpik/stream.py",
+           "            self._admit_previewed(k)\n", "            pass\n", ("tests/test_preview.py",),
+           "the stopping envelope cuts a previewed command the optimum needs (random curve 1009 leaves the trajectory)"),
 ]
 
 

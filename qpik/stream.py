@@ -45,7 +45,7 @@ from qpik.geometry import pose_problem, validate_pose
 from qpik.limits.cartesian import CARTESIAN_ROWS as C
 from qpik.limits.cartesian import CartesianHistory, CartesianRows
 from qpik.limits.certified_stop import CertifiedStop
-from qpik.preview import PREVIEW_ROWS, Preview
+from qpik.preview import P_SHARE, PREVIEW_ROWS, Preview
 from qpik.limits.joint import ELBOW_JOINT, ENVELOPE_GRID, JointMotionBounds, JointState
 from qpik.qp import INFINITY, TickProblem, make_solver
 from qpik.reference import CartesianReference, ReferenceLimits
@@ -330,7 +330,7 @@ class StreamingIK:
         (:func:`qpik.tick_kernel.prepare_tick`); returns its status bits."""
         s, ref, h = self.state, self.reference, self.history
         tk.predict(s.q, s.v, s.a, self.dt, self._q0, self._v0)
-        aim = self._target
+        aim, k = self._target, 0
         if self.preview is not None:  # step k of the previewed path: the clock of this step, minus one period
             k = int(round(self._time / self.dt)) - 1
             self.preview.write(k, self._target, self._preview_table, self._aim)
@@ -340,12 +340,32 @@ class StreamingIK:
                                 ref.position, ref.rotation, ref.velocity, ref.acceleration, ref.last_target,
                                 ref.target_velocity, ref.has_last, ref.locked, h.position, h.rotation, h.velocity, h.acceleration,
                                 *self._fixed_arguments)
+        if self.preview is not None and flags & tk.RESTRICTED and self._preview_table[P_SHARE, 0] == 1.0:
+            self._admit_previewed(k)
         if self._distance is not None:
             self._distance.write(s.q, self._q0, s.v, self._lower, self._upper, self.scale, self._tuning[tk.T_SCALE_REF],
                                  self._A, self._lo, self._hi)
         if flags & EXPLAINED:
             self._explain(flags, reasons)
         return flags
+
+    def _admit_previewed(self, k: int) -> None:
+        """On the previewed path, where the stopping envelope cut a joint's interval: widen it
+        to the previewed command's Δ (rad), within the intervals whose envelope brakes at
+        RESERVE of the limits. The envelope's gentle brake (half the acceleration limit) is
+        what makes the QP's set recursively feasible by itself; the preview's optimum only keeps
+        the limits and may run a joint towards its range end faster (random_lag.py, Panda
+        seed 1009). The command is still verified by the certified stop like every other: a
+        previewed command whose stop fails is refused, and the kept plan followed."""
+        delta = self.preview.q[min(k, self.preview.ticks - 1)] - self._q0
+        lo, hi, _, _ = self.reserve_bounds.box(self.state)
+        lower, upper, scale = self._lower, self._upper, self._joint[tk.J_SCALE]
+        for i in np.flatnonzero(self._restricted):
+            if delta[i] < lower[i]:
+                lower[i] = max(delta[i], lo[i])
+            elif delta[i] > upper[i]:
+                upper[i] = min(delta[i], hi[i])
+            self._lo[i], self._hi[i] = lower[i] / scale[i], upper[i] / scale[i]
 
     def _explain(self, flags: int, reasons: list[str]) -> None:
         if flags & tk.INCONSISTENT:
