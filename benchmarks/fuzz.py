@@ -11,7 +11,12 @@ tick, then braking to rest. Prints streams, ticks, violations per condition, exc
 statuses; every stream with a violation or an exception is written to ``--cases`` as an
 ``.npz`` that tests/test_recorded_cases.py replays (q_start, targets, elbow, robot, tool).
 
-    python benchmarks/fuzz.py [--ticks 1000000] [--robots fr3 panda] [--seed 0] [--cases DIR]
+``--preview``: each stream is a planned path (a random smooth curve from the start) with
+hostile segments in place of half of its segments, streamed with the plan optimised offline
+as the controller's preview (:mod:`qpik.preview`; a plan the optimiser finds no compliant
+trajectory for is streamed without); replay such a seed with ``--preview --replay SEED``.
+
+    python benchmarks/fuzz.py [--ticks 1000000] [--robots fr3 panda] [--seed 0] [--cases DIR] [--preview]
 """
 
 from __future__ import annotations
@@ -28,7 +33,10 @@ import numpy as np
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from benchmarks.common import machine_info, print_machine, print_tables, write_markdown  # noqa: E402
+from benchmarks.fast_paths import random_smooth  # noqa: E402
 from qpik.check import check_trajectory  # noqa: E402
+from qpik.offline import PathUnreachable  # noqa: E402
+from qpik.preview import Preview  # noqa: E402
 from qpik.geometry import so3_exp  # noqa: E402
 from qpik.playback import playback  # noqa: E402
 from qpik.robot import Robot  # noqa: E402
@@ -130,35 +138,58 @@ def segment(kind: str, base: np.ndarray, n: int, rng: np.random.Generator, robot
     return [bad[rng.integers(len(bad))] for _ in range(n)], elbow
 
 
-def make_stream(seed: int, robots: list[str]) -> dict:
-    """The inputs of stream ``seed`` (replayable)."""
+def make_stream(seed: int, robots: list[str], preview: bool = False) -> dict:
+    """The inputs of stream ``seed`` (replayable). With ``preview``: a planned path first — a
+    random smooth curve from the start pose (:func:`benchmarks.fast_paths.random_smooth`,
+    0.1 m, 0.3 rad) — whose segments are each, with probability ½, replaced by a hostile one
+    of a random kind starting at the plan's pose there; the plan goes to ``stream["plan"]``."""
     rng = np.random.default_rng(seed)
     name = robots[rng.integers(len(robots))]
     tool = "hand" if rng.random() < 0.5 else "flange"
     robot = Robot.load(name, tool=tool)
     q0 = random_start(robot, rng)
     ticks = int(rng.integers(1000, 4000))
+    base = robot.fk(q0)
+    plan = None
+    if preview:
+        plan = random_smooth(base, seed, duration=max(ticks, 2500) * 1e-3, amplitude=0.1, rotation=0.3)
+        ticks = len(plan[1])
     kinds = rng.choice(KINDS, size=int(rng.integers(2, 9)))
     cuts = np.sort(rng.choice(np.arange(1, ticks), size=len(kinds) - 1, replace=False))
     bounds = [0, *cuts, ticks]
-    base = robot.fk(q0)
     targets, elbow = [], []
     for kind, a, b in zip(kinds, bounds[:-1], bounds[1:]):
-        tg, el = segment(str(kind), base, int(b - a), rng, robot)
+        if plan is not None and rng.random() < 0.5:  # this segment follows the plan
+            targets += list(plan[1][a:b])
+            elbow += [None] * int(b - a)
+            continue
+        tg, el = segment(str(kind), base if plan is None else plan[1][a], int(b - a), rng, robot)
         targets += tg
         elbow += el
     lost = set(rng.choice(np.arange(2, ticks), size=int(rng.integers(0, 20)), replace=False).tolist())
     stop_at = int(rng.integers(0, ticks)) if rng.random() < 0.3 else None
     return {"seed": seed, "robot": name, "tool": tool, "q_start": q0, "targets": targets, "elbow": elbow,
-            "lost": lost, "stop_at": stop_at, "kinds": [str(k) for k in kinds]}
+            "lost": lost, "stop_at": stop_at, "kinds": [str(k) for k in kinds], "plan": plan}
 
 
-def run_stream(stream: dict, robot: Robot) -> tuple[np.ndarray, collections.Counter]:
+def stream_preview(stream: dict, robot: Robot) -> Preview | None:
+    """The plan of a ``--preview`` stream optimised from its start (with the scene), or None
+    when there is no plan or the optimiser finds no compliant trajectory for it."""
+    if stream.get("plan") is None:
+        return None
+    try:
+        return Preview.optimise(robot, stream["q_start"], *stream["plan"], scene=SCENE, suggest=False)
+    except (PathUnreachable, ValueError):
+        return None
+
+
+def run_stream(stream: dict, robot: Robot, preview: Preview | None = None) -> tuple[np.ndarray, collections.Counter]:
     """Play the stream tick by tick as the robot would (:func:`qpik.playback.playback`: lost
     packets extrapolated at constant acceleration and reported with a 2 ms period, the stop,
-    braking to rest). Returns the 1 kHz commands the robot saw and the statuses."""
-    run = playback(StreamingIK(robot, stream["q_start"], scene=SCENE), stream["targets"], stop_at=stream["stop_at"],
-                   lost=stream["lost"], elbows=stream["elbow"])
+    braking to rest), with ``preview`` if given. Returns the 1 kHz commands the robot saw and
+    the statuses."""
+    run = playback(StreamingIK(robot, stream["q_start"], scene=SCENE, preview=preview), stream["targets"],
+                   stop_at=stream["stop_at"], lost=stream["lost"], elbows=stream["elbow"])
     return run.commands, run.statuses
 
 
@@ -177,13 +208,13 @@ def save_case(path: Path, stream: dict) -> None:
              stop_at=-1 if stream["stop_at"] is None else stream["stop_at"])
 
 
-def replay(seeds: list[int], robots: list[str]) -> int:
+def replay(seeds: list[int], robots: list[str], preview: bool = False) -> int:
     """Run the given stream seeds; print each one's necessary-condition violations."""
     failed = 0
     for seed in seeds:
-        stream = make_stream(seed, robots)
+        stream = make_stream(seed, robots, preview)
         robot = Robot.load(stream["robot"], tool=stream["tool"])
-        commands, _ = run_stream(stream, robot)
+        commands, _ = run_stream(stream, robot, stream_preview(stream, robot))
         report = check_trajectory(robot, commands, stream["q_start"], scene=SCENE)
         bad = [f"{c.name} ×{c.worst_ratio:.3f} at {c.first_tick}" for c in report.conditions
                if not c.passed and c.kind != "recommended"]
@@ -199,9 +230,11 @@ def main(argv=None) -> int:
     parser.add_argument("--seed", type=int, default=0, help="first stream seed")
     parser.add_argument("--cases", type=Path, default=Path("bench-output/fuzz-cases"))
     parser.add_argument("--replay", type=int, nargs="+", help="run only these stream seeds and print their verdicts")
+    parser.add_argument("--preview", action="store_true",
+                        help="each stream follows a planned path, previewed, with hostile segments in it")
     args = parser.parse_args(argv)
     if args.replay:
-        return replay(args.replay, args.robots)
+        return replay(args.replay, args.robots, args.preview)
     info = print_machine(machine_info())
     robots = {(n, t): Robot.load(n, tool=t) for n in args.robots for t in ("flange", "hand")}
     ticks = collections.Counter()
@@ -209,18 +242,21 @@ def main(argv=None) -> int:
     violations = collections.Counter()
     statuses = collections.Counter()
     exceptions = 0
+    previewed = collections.Counter()  # --preview: streams whose plan the optimiser gave a preview for
     failing = []
     seed = args.seed
     t0 = time.time()
     while min(ticks[n] for n in args.robots) < args.ticks:
-        stream = make_stream(seed, args.robots)
+        stream = make_stream(seed, args.robots, args.preview)
         seed += 1
         name = stream["robot"]
         if ticks[name] >= args.ticks:
             continue
         robot = robots[(name, stream["tool"])]
         try:
-            commands, st = run_stream(stream, robot)
+            preview = stream_preview(stream, robot)
+            previewed[name] += preview is not None
+            commands, st = run_stream(stream, robot, preview)
         except Exception:  # noqa: BLE001 - the fuzzer counts what escapes the controller
             exceptions += 1
             failing.append((stream["seed"], "exception: " + traceback.format_exc(limit=1).strip().splitlines()[-1]))
@@ -247,7 +283,8 @@ def main(argv=None) -> int:
     section = print_tables("Fuzzer: hostile streams through StreamingIK, validator on every command",
                            ["robot", "streams", "ticks", "streams violating", "violations per condition"], rows,
                            caption=f"exceptions: {exceptions}; statuses: {dict(statuses)}; seeds "
-                                   f"{args.seed}–{seed - 1}; {time.time() - t0:.0f} s")
+                                   f"{args.seed}–{seed - 1}; {time.time() - t0:.0f} s"
+                                   + (f"; --preview: streams with a preview {dict(previewed)}" if args.preview else ""))
     lines = [f"- seed {s}: {what}" for s, what in failing]
     for line in lines:
         print(" ", line[2:])
