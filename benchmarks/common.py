@@ -228,6 +228,17 @@ def write_markdown(name: str, sections: Sequence[str], info: dict[str, Any]) -> 
     return path
 
 
+def publish(name: str, title: str, headers: Sequence[str], rows: Sequence[Sequence[Any]], data: dict[str, Any],
+            info: dict[str, Any], caption: str = "") -> int:
+    """The end of a one-table benchmark: print the table (text and Markdown), write
+    ``bench-output/<name>.json`` (``data``) and ``.md`` (the machine line and the table);
+    returns the exit status 0."""
+    section = print_tables(title, headers, rows, caption)
+    write_json(name, data)
+    write_markdown(name, [section], info)
+    return 0
+
+
 def savefig(fig: Any, name: str) -> Path:
     path = output_dir() / f"{name}.png"
     fig.savefig(path, dpi=110, bbox_inches="tight")

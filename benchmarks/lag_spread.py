@@ -24,7 +24,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from benchmarks.common import machine_info, print_machine, print_tables, write_json, write_markdown  # noqa: E402
+from benchmarks.common import machine_info, print_machine, publish  # noqa: E402
 from benchmarks.fast_paths import fast_circle, fast_figure_eight, shuttle  # noqa: E402
 from qpik.paths import home_configuration, home_pose  # noqa: E402
 from qpik.playback import playback  # noqa: E402
@@ -77,11 +77,8 @@ def main(argv=None) -> int:
                              f"{np.percentile(mm, 90):.3g}", f"{mm.max():.3g}", f"{np.mean(mm <= 5.0):.0%}"])
                 print(rows[-1], flush=True)
     headers = ["robot", "path", "preview", "starts", "median (mm)", "p90 (mm)", "max (mm)", "runs ≤ 5 mm"]
-    section = print_tables(f"Largest streaming error over {args.starts} starts {args.eps:g} rad apart "
-                           f"(posture_return {args.posture_return:g})", headers, rows)
-    write_json("lag_spread", results)
-    write_markdown("lag_spread", [section], info)
-    return 0
+    return publish("lag_spread", f"Largest streaming error over {args.starts} starts {args.eps:g} rad apart "
+                   f"(posture_return {args.posture_return:g})", headers, rows, results, info)
 
 
 if __name__ == "__main__":

@@ -22,8 +22,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from benchmarks.common import (latency_stats, machine_info, pin_core, pinned, print_machine, print_tables,  # noqa: E402
-                               write_json, write_markdown)
+from benchmarks.common import latency_stats, machine_info, pin_core, pinned, print_machine, publish  # noqa: E402
 from qpik.check import check_trajectory  # noqa: E402
 from qpik.paths import circle, home_configuration, home_pose, step  # noqa: E402
 from qpik.robot import Robot  # noqa: E402
@@ -107,12 +106,9 @@ def main(argv=None) -> int:
                                                        "error_median_mm": float(np.median(err) * 1e3)}
                 rows.append([name, stream, label, lat["p50"], lat["p99"], lat["max"], fails,
                              float(np.median(err) * 1e3), float(err.max() * 1e3), ", ".join(failed) or "accepted"])
-    md = print_tables("StreamingIK vs mink.solve_ik with qpik's limits (µs, pinned)",
-                      ["robot", "stream", "loop", "p50", "p99", "max", "no solution", "error median (mm)",
-                       "error max (mm)", "validator (necessary)"], rows)
-    write_json("mink_qpik_limits", {"machine": info, "results": results})
-    write_markdown("mink_qpik_limits", [md], info)
-    return 0
+    return publish("mink_qpik_limits", "StreamingIK vs mink.solve_ik with qpik's limits (µs, pinned)",
+                   ["robot", "stream", "loop", "p50", "p99", "max", "no solution", "error median (mm)",
+                    "error max (mm)", "validator (necessary)"], rows, {"machine": info, "results": results}, info)
 
 
 if __name__ == "__main__":

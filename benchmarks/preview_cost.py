@@ -22,8 +22,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from benchmarks.common import (latency_stats, machine_info, pin_core, pinned, print_machine,  # noqa: E402
-                               print_tables, write_json, write_markdown)
+from benchmarks.common import latency_stats, machine_info, pin_core, pinned, print_machine, publish  # noqa: E402
 from benchmarks.fast_paths import fast_circle, fast_figure_eight  # noqa: E402
 from qpik.paths import home_configuration, home_pose  # noqa: E402
 from qpik.preview import Preview  # noqa: E402
@@ -73,11 +72,8 @@ def main(argv=None) -> int:
                 print(rows[-1], flush=True)
     headers = ["robot", "path", "preview", "step p50 (µs)", "step p99 (µs)", "preview built in (s)",
                "largest error (mm)"]
-    section = print_tables(f"StreamingIK with and without a preview, pinned to one core, {args.repeats} repeats "
-                           "alternating", headers, rows)
-    write_json("preview_cost", results)
-    write_markdown("preview_cost", [section], info)
-    return 0
+    return publish("preview_cost", f"StreamingIK with and without a preview, pinned to one core, {args.repeats} "
+                   "repeats alternating", headers, rows, results, info)
 
 
 if __name__ == "__main__":

@@ -27,7 +27,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from benchmarks.common import machine_info, print_machine, print_tables, write_json, write_markdown  # noqa: E402
+from benchmarks.common import machine_info, print_machine, publish  # noqa: E402
 from benchmarks.fast_paths import random_smooth  # noqa: E402
 from qpik.check import check_trajectory  # noqa: E402
 from qpik.paths import home_configuration, home_pose  # noqa: E402
@@ -100,11 +100,8 @@ def main(argv=None) -> int:
                 print(rows[-1], flush=True)
     headers = ["robot", "amplitude (m)", "curves", "streams", "largest error: median over streams (mm)",
                "largest error: worst stream (mm)", "streams never > 1 mm off", "ticks > 1 mm off", "validator"]
-    section = print_tables(f"Streaming lag on random smooth curves (seeds {FIRST_SEED}–{FIRST_SEED + args.seeds - 1}, "
-                           "6 s, from the home pose, flange)", headers, rows)
-    write_json("random_lag", results)
-    write_markdown("random_lag", [section], info)
-    return 0
+    return publish("random_lag", f"Streaming lag on random smooth curves (seeds {FIRST_SEED}–"
+                   f"{FIRST_SEED + args.seeds - 1}, 6 s, from the home pose, flange)", headers, rows, results, info)
 
 
 if __name__ == "__main__":

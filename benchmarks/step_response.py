@@ -20,7 +20,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from benchmarks.common import machine_info, print_machine, print_tables, write_json, write_markdown  # noqa: E402
+from benchmarks.common import machine_info, print_machine, publish  # noqa: E402
 from qpik.check import check_trajectory  # noqa: E402
 from qpik.paths import home_configuration, home_pose  # noqa: E402
 from qpik.playback import playback  # noqa: E402
@@ -65,13 +65,12 @@ def main(argv=None) -> int:
             rows.append([name, label, "yes" if r["reached"] else "no", r["qpik_s"], r["optimal_s"], r["ratio"],
                          r["final_error_mm"], "accepted" if r["accepted"] else "REJECTED",
                          "ok" if r["recommended_ok"] else "violated"])
-    md = print_tables("Step response: 0.3 m target jump", ["robot", "step", "within 1 mm", "qpik (s)",
-                      "time-optimal joint move (s)", "ratio", "final error (mm)", "validator", "torque (rec.)"], rows,
-                      "qpik: time until within 1 mm for good; optimal: jerk-limited rest-to-rest joint move to the "
-                      "same configuration, safe limits")
-    write_json("step_response", {"machine": info, "results": results})
-    write_markdown("step_response", [md], info)
-    return 0
+    return publish("step_response", "Step response: 0.3 m target jump",
+                   ["robot", "step", "within 1 mm", "qpik (s)", "time-optimal joint move (s)", "ratio",
+                    "final error (mm)", "validator", "torque (rec.)"], rows,
+                   {"machine": info, "results": results}, info,
+                   "qpik: time until within 1 mm for good; optimal: jerk-limited rest-to-rest joint move to the "
+                   "same configuration, safe limits")
 
 
 if __name__ == "__main__":

@@ -21,7 +21,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from benchmarks.common import machine_info, print_machine, print_tables, write_json, write_markdown  # noqa: E402
+from benchmarks.common import machine_info, print_machine, publish  # noqa: E402
 from benchmarks.fast_paths import suite  # noqa: E402
 from qpik.check import check_trajectory  # noqa: E402
 from qpik.paths import home_configuration, home_pose  # noqa: E402
@@ -73,11 +73,9 @@ def main(argv=None) -> int:
             print(rows[-1], flush=True)
     headers = ["robot", "path", "stream max (mm)", "stream median (mm)", "stream max (°)", "stream verdict",
                "offline fixed deviation", "offline verdict"]
-    section = print_tables("Streaming vs the offline optimum (1 kHz timed paths from the home pose, flange)",
-                           headers, rows)
-    write_json("stream_vs_offline", results)
-    write_markdown("stream_vs_offline", [section], info)
-    return 0
+    return publish("stream_vs_offline",
+                   "Streaming vs the offline optimum (1 kHz timed paths from the home pose, flange)",
+                   headers, rows, results, info)
 
 
 if __name__ == "__main__":

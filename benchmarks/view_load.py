@@ -27,7 +27,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from benchmarks.common import machine_info, print_machine, print_tables, write_json, write_markdown  # noqa: E402
+from benchmarks.common import machine_info, print_machine, publish  # noqa: E402
 from qpik.paths import home_configuration  # noqa: E402
 from qpik.robot import Robot  # noqa: E402
 from qpik.viewer import view  # noqa: E402
@@ -127,15 +127,13 @@ def main(argv=None) -> int:
                              "first_frame_ms_page": inside, "first_frame_ms_driver": outside}
             rows.append([name, ticks, f"{size:.2f}", marks, f"{build:.2f}", *(f"{v:.0f}" for v in si),
                          *(f"{v:.0f}" for v in so)])
-    md = print_tables("qpik view: HTML size and time to start playing in headless Chromium",
-                      ["trajectory", "ticks", "HTML (MB)", "limit marks", "build (s)", "page p50 (ms)", "page p90",
-                       "page max", "driver p50 (ms)", "driver p90", "driver max"], rows,
-                      f"{repeats} loads each; page: performance.now() at the first frame rendered while playing "
-                      "(from navigation start); driver: wall time goto → that frame; software WebGL (SwiftShader), "
-                      "1000×650 viewport; the machine is shared, so times are noisy")
-    write_json("view_load", {"machine": info, "results": results})
-    write_markdown("view_load", [md], info)
-    return 0
+    return publish("view_load", "qpik view: HTML size and time to start playing in headless Chromium",
+                   ["trajectory", "ticks", "HTML (MB)", "limit marks", "build (s)", "page p50 (ms)", "page p90",
+                    "page max", "driver p50 (ms)", "driver p90", "driver max"], rows,
+                   {"machine": info, "results": results}, info,
+                   f"{repeats} loads each; page: performance.now() at the first frame rendered while playing "
+                   "(from navigation start); driver: wall time goto → that frame; software WebGL (SwiftShader), "
+                   "1000×650 viewport; the machine is shared, so times are noisy")
 
 
 if __name__ == "__main__":
