@@ -18,9 +18,10 @@ Per tick (dt = 1 ms), with the last command's state (q, v, a) as the robot diffe
 5. the certified stop (:mod:`qpik.limits.certified_stop`) simulates the stop after the new
    command and checks both, tick by tick, against every necessary condition (and, with
    ``certify_distances``, the distances): only a command with a verified stop after it is
-   emitted. Otherwise — or if
-   no QP solution exists — the next command of the stop verified at the previous tick is
-   emitted instead (status ``fallback``): recursive feasibility by construction.
+   emitted. A refused command is blended towards the next command of the stop verified at
+   the previous tick (the first of a few shares whose own stop verifies; status ``limited``);
+   if none verifies — or no QP solution exists — that next command of the kept stop is
+   emitted (status ``fallback``): recursive feasibility by construction.
 
 Steps 2–4 run compiled (:mod:`qpik.tick_kernel`), around one Pinocchio pass at the
 prediction, the QP solver and one Pinocchio pass at the new command; step 5 is compiled too.
@@ -379,8 +380,9 @@ class StreamingIK:
         """Solve (backup solver if the first fails without proving infeasibility), apply the solution clipped to the exact
         joint intervals (solver tolerance never decides a limit), then let the certified stop
         (:mod:`qpik.limits.certified_stop`) verify the command and the stop after it; a command
-        it refuses — or no solution at all — is replaced by the next command of the plan kept
-        at the previous tick, which is verified by construction.
+        it refuses is blended towards the next command of the plan kept at the previous tick
+        (``CertifiedStop.recover``: the largest verified share); with no verified blend — or
+        no solution at all — that next command of the plan is emitted, verified by construction.
 
         Before that: if both solvers fail, the stopping envelope and the Cartesian rows
         contradict each other (the envelope assumes a gentle brake — half the acceleration, a
@@ -415,9 +417,15 @@ class StreamingIK:
                                      self.enforce_torque, self._relaxed)
             code, tick = stop.check(s.q, s.v, s.a, q_prev, a_prev, self.history)
             if code:
-                solved = False
                 where = "the command itself" if tick == 0 else f"{tick} ms into the stop after it"
-                reasons.append(f"QP command refused ({stop.describe(code)} at {where}); following the certified stop")
+                refused = f"QP command refused ({stop.describe(code)} at {where})"
+                share = stop.recover(s.q, s.v, s.a, q_prev, v_prev, a_prev, self.history)
+                if share:
+                    reasons.append(f"{refused}; emitted the command {share:.0%} of the way from the certified "
+                                   "stop's to it (verified)")
+                else:
+                    solved = False
+                    reasons.append(f"{refused}; following the certified stop")
         else:
             reasons.append(f"QP failed ({sol.status}); following the certified stop")
         if not solved:

@@ -90,7 +90,10 @@ RELAXABLE_JOINT_CONDITIONS = ("joint_position", "joint_velocity", "joint_acceler
 STRICT_JOINT_CONDITIONS = ("joint_jerk", "elbow_jerk")
 # reasons with which StreamingIK declares that it did not keep a class of its own limits this tick
 JOINT_EXCEPTIONS = ("joint limits contradict",)
-CARTESIAN_EXCEPTIONS = ("Cartesian rows contradict", "following the certified stop")
+# (a blend of a refused QP command with the certified stop's next one is the QP's no more: its
+# axes may leave the cube, its norms are verified like the stop's)
+CARTESIAN_EXCEPTIONS = ("Cartesian rows contradict", "following the certified stop",
+                        "of the way from the certified stop's")
 # the Cartesian norm conditions at the SAFE limits hold on every tick, exceptions or not: the
 # certified stop (qpik/limits/certified_stop.py) verifies each emitted command against them
 CARTESIAN_NORM_CONDITIONS = tuple(f"cartesian_{kind}_{signal}" for kind in ("translation", "rotation")

@@ -114,7 +114,8 @@ def test_a_stop_too_long_for_the_work_budget_is_a_refusal_not_a_pass():
         return cs.certify(s.q, s.v, s.a, before.q, before.a, h.position.copy(), h.rotation.copy(), h.velocity.copy(),
                           h.acceleration.copy(), c.dt, c.joint, c.sides, c.has_curve, c.escalation, c.cartesian,
                           c.chain.placements, c.chain.axes, c.chain.frame, np.array(ladder), first,
-                          np.empty((2, 7)), c._scratch.copy(), c._trajectory.copy(), *c._distance_arguments)
+                          np.empty((2, 7)), c._scratch.copy(), c._trajectory.copy(),
+                          np.array([cs.WORK_BUDGET, cs.EVALUATION_BUDGET]), *c._distance_arguments)
 
     assert run([1.0])[0] == 0  # the ordinary entry verifies
     assert run([50.0])[0] == cs.BUDGET  # 50 T* (≥ 0.6 s) does not fit in 700 ticks: refused, not passed
@@ -185,3 +186,53 @@ def _distances(robot, scene, q):
     from qpik.collision import pair_distances
 
     return np.concatenate([np.atleast_2d(pair_distances(robot, q)), np.atleast_2d(scene.distances(robot, q))], axis=1)
+
+
+@pytest.mark.parametrize("name", ["fr3", "panda"])
+def test_a_refused_command_is_blended_towards_the_plan_and_the_blend_is_verified(name):
+    """recover(): from a fast state, a command whose stop the check refuses (the plan's next
+    command with every joint's jerk pushed 60 % of its limit further along its motion) is
+    replaced by p + λ (c − p), p the plan's next command (one brake_step with the kept caps,
+    computed here), λ the largest share of BLEND whose stop verifies; that blend, then its
+    stop to rest, is accepted by the validator at the SAFE limits after the commands so far."""
+    import copy
+
+    from qpik.limits import certified_stop as cs
+
+    robot = Robot.load(name)
+    ik, q0, commands = _fast_controller(robot)
+    stop, dt = ik.certified, ik.dt
+    before, history, caps = ik.state.copy(), copy.deepcopy(ik.history), stop.caps.copy()
+    p = before.copy()
+    brake_step(p.q, p.v, p.a, caps[0], caps[1], dt)
+    push = 0.6 * stop.joint[4] * np.sign(before.v)  # rad/s³, along each joint's motion
+    c = p.copy()
+    c.a += push * dt
+    c.v += push * dt**2
+    c.q += push * dt**3
+    code, _ = stop.check(c.q, c.v, c.a, before.q, before.a, copy.deepcopy(history))
+    assert code != 0  # the pushed command is refused
+    share = stop.recover(c.q, c.v, c.a, before.q, before.v, before.a, copy.deepcopy(history))
+    assert share in cs.BLEND
+    blended = p.q + share * (p.q + push * dt**3 - p.q)
+    np.testing.assert_allclose(c.q, blended, rtol=0, atol=1e-15)
+    trajectory = commands + [c.q.copy()]
+    s = c.copy()
+    while np.max(np.abs(s.v)) > 1e-9 or np.max(np.abs(s.a)) > 1e-6:
+        brake_step(s.q, s.v, s.a, stop.caps[0], stop.caps[1], dt)
+        trajectory.append(s.q.copy())
+        assert len(trajectory) < 4000
+    trajectory += [trajectory[-1]] * 3
+    report = check_trajectory(robot, np.array(trajectory), q0, limits="safe")
+    assert all(x.passed for x in report.conditions if x.kind == "necessary"), report.table()
+    # every larger share was refused with the kept caps: λ is the largest that verifies
+    h = history
+    for larger in [b for b in cs.BLEND if b > share]:
+        x = p.copy()
+        x.q, x.v, x.a = p.q + larger * push * dt**3, p.v + larger * push * dt**2, p.a + larger * push * dt
+        code, _, _ = cs.certify_with_caps(x.q, x.v, x.a, before.q, before.a, h.position, h.rotation, h.velocity,
+                                          h.acceleration, dt, stop.joint, stop.sides, stop.has_curve, stop.cartesian,
+                                          stop.chain.placements, stop.chain.axes, stop.chain.frame, caps.copy(),
+                                          stop._scratch.copy(), stop._trajectory.copy(),
+                                          np.array([cs.WORK_BUDGET, cs.EVALUATION_BUDGET]), *stop._distance_arguments)
+        assert code != 0, larger

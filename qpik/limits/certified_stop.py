@@ -13,8 +13,12 @@ Recursive feasibility by construction, instead of margins that usually suffice. 
    acceleration and jerk (norms, with the Cartesian history of the commands already sent),
    and, with distance rows, every capsule pair's distance (:mod:`qpik.limits.stop_distance`);
 3. if c and its stop pass, c is emitted and the caps (A, J) are kept: that stop is now the
-   plan. If not (or if no QP solution exists), the controller emits the next command of the
-   plan kept at the previous tick instead: one :func:`brake_step` with the kept caps.
+   plan. If not, the commands between the plan's next one p (one :func:`brake_step` with the
+   kept caps from the previous command) and c are tried, c_λ = p + λ (c − p) for λ in
+   :data:`BLEND` (largest first), each with its own stop verified the same way: the brake
+   with the kept caps (the plan continued: for λ → 0 it is the plan itself); the first that
+   passes is emitted (``recover``). If none does (or no QP solution exists), the controller
+   emits p.
 
 Induction: the plan kept at tick k was verified from the state of tick k, so its command for
 tick k+1 passes every check, and the rest of it — the same brake with the same caps from the
@@ -32,10 +36,17 @@ translation / rotation acceleration limits; clipped to 10 ms … 1 s), then mult
 position limits), longer gentler (it keeps Cartesian ones); the first that verifies is kept.
 After a stop fails on a distance only shorter ones are tried (a longer one drifts further); a
 stop whose nominal length T (1 + 1/RAMP) exceeds the work left is skipped.
+Why blend: the three commands — previous, p and c — share the previous state, and one tick
+is linear in its jerk (a = a⁻ + j dt, v = v⁻ + a dt, q = q⁻ + v dt), so c_λ is the command of
+the jerk j_p + λ (j_c − j_p). Following p outright swings the jerk from the QP's to the
+brake's and back when the next tick's QP command passes: a refused tick between two
+accepted ones is a jerk pulse of the full limit, i.e. a torque-rate pulse
+(M_ii · 5000 rad/s³ ≫ the recommended 1000 Nm/s on joints 1–4; ``make demo`` showed 5.2×
+the recommended torque rate next to the body and the table before the blend).
 The check costs one compiled FK per tick of the stop: ~T* long, so proportional to speed.
-Its work per tick is capped (:data:`WORK_BUDGET` simulated ticks over all entries, and
-:data:`qpik.limits.stop_distance.EVALUATION_BUDGET` exact distance evaluations, all stops
-tried together):
+Its work per tick is capped (:data:`WORK_BUDGET` simulated ticks over all stops tried in the
+tick, the QP's command's and the blends', and
+:data:`qpik.limits.stop_distance.EVALUATION_BUDGET` exact distance evaluations, likewise):
 past the cap the command is refused and the kept plan followed — never unverified, only
 more cautious — so a tick's time stays bounded near obstacles and at high joint speeds.
 """
@@ -68,9 +79,14 @@ FAILURES = ("", "joint position", "joint velocity", "joint acceleration", "joint
             "Cartesian rotation velocity", "Cartesian rotation acceleration", "Cartesian rotation jerk",
             "not at rest within the horizon", "distance", "over the per-tick work budget")
 DISTANCE, BUDGET = 12, 13  # failure codes: a pair below its floor (qpik.limits.stop_distance); too much work
-#: simulated stop ticks per call, all ladder entries together (~0.4 µs each): past it the
+#: simulated stop ticks per tick, every stop tried together (~0.4 µs each): past it the
 #: command is refused — the kept plan is followed instead, which is safe, just cautious
 WORK_BUDGET = 700
+#: the shares λ of the way from the plan's next command to a refused QP command that are
+#: tried, largest first, each with the kept caps (module doc). Fuzzer seeds 7000–7039
+#: (115k ticks): the plan followed on 2049 ticks without blends, 1012 with these (1250 with
+#: 0.75, 0.5, 0.25, 0.1; 1210 with those and the ladder after the kept caps)
+BLEND = (0.8, 0.6, 0.4, 0.2, 0.1, 0.05)
 
 
 class CertifiedStop:
@@ -115,22 +131,54 @@ class CertifiedStop:
             self._distance_arguments = (True, d.dh, d.cap_frame, d.cap_geometry, d.pairs, d.lever, d.pair_margin,
                                         d.kinds, d.params, d.frames, d.w0, d.w1, d.work)
         self.pair = -1  # the pair of the last distance failure
+        self.budget = np.array([WORK_BUDGET, EVALUATION_BUDGET], dtype=np.int64)  # left in this tick
+        self._plan = np.empty((3, 7))  # the plan's next command (q; v; a)
+        self._candidate = np.empty((3, 7))
 
     def check(self, q, v, a, q_prev, a_prev, history) -> tuple[int, int]:
         """Verify the command (q, v, a) — after the previous command q_prev with acceleration
-        a_prev and the Cartesian ``history`` of the commands so far — and the stop after it.
-        On success the stop becomes the plan. Returns (failure code, tick of the failure:
-        0 is the command itself) of the last ladder entry tried; (0, n) on success."""
+        a_prev and the Cartesian ``history`` of the commands so far — and the stop after it,
+        the first check of a tick (it gets the tick's whole work budget). On success the stop
+        becomes the plan. Returns (failure code, tick of the failure: 0 is the command itself)
+        of the last ladder entry tried; (0, n) on success."""
+        self.budget[:] = WORK_BUDGET, EVALUATION_BUDGET
+        return self._certify(q, v, a, q_prev, a_prev, history)
+
+    def _certify(self, q, v, a, q_prev, a_prev, history) -> tuple[int, int]:
         h = history
         code, tick, entry, self.pair = certify(q, v, a, q_prev, a_prev, h.position, h.rotation, h.velocity,
                                                h.acceleration, self.dt, self.joint, self.sides, self.has_curve,
                                                self.escalation, self.cartesian, self.chain.placements, self.chain.axes,
                                                self.chain.frame, LADDER, self.entry, self._candidate_caps,
-                                               self._scratch, self._trajectory, *self._distance_arguments)
+                                               self._scratch, self._trajectory, self.budget, *self._distance_arguments)
         if code == 0:
             self.caps[:] = self._candidate_caps
             self.entry = entry
         return code, tick
+
+    def recover(self, q, v, a, q_prev, v_prev, a_prev, history) -> float:
+        """After :meth:`check` refused the command (q, v, a), which followed (q_prev, v_prev,
+        a_prev): try c_λ = p + λ (c − p) for λ in :data:`BLEND` (module doc), each with the
+        kept caps, within what is left of the tick's budget. Writes the first
+        that verifies into (q, v, a), its stop becoming the plan, and returns λ; returns 0.0
+        (q, v, a untouched) when none does."""
+        p, c = self._plan, self._candidate
+        p[0], p[1], p[2] = q_prev, v_prev, a_prev
+        brake_step(p[0], p[1], p[2], self.caps[0], self.caps[1], self.dt)
+        h = history
+        for share in BLEND:
+            c[0], c[1], c[2] = p[0] + share * (q - p[0]), p[1] + share * (v - p[1]), p[2] + share * (a - p[2])
+            code, _, _ = certify_with_caps(c[0], c[1], c[2], q_prev, a_prev, h.position, h.rotation, h.velocity,
+                                           h.acceleration, self.dt, self.joint, self.sides, self.has_curve,
+                                           self.cartesian, self.chain.placements, self.chain.axes, self.chain.frame,
+                                           self.caps, self._scratch, self._trajectory, self.budget,
+                                           *self._distance_arguments)
+            if code == 0:
+                q[:], v[:], a[:] = c[0], c[1], c[2]
+                return share
+            if code == BUDGET:
+                break
+        return 0.0
 
     def warm_up(self, q, v, a, position, rotation, velocity, acceleration) -> None:
         """Compile (or load) the kernels with step()'s argument layouts, on copies: the plan
@@ -138,7 +186,11 @@ class CertifiedStop:
         certify(q.copy(), v.copy(), a.copy(), q.copy(), a.copy(), position.copy(), rotation.copy(), velocity.copy(),
                 acceleration.copy(), self.dt, self.joint, self.sides, self.has_curve, self.escalation, self.cartesian,
                 self.chain.placements, self.chain.axes, self.chain.frame, LADDER, 0, self._candidate_caps.copy(),
-                self._scratch.copy(), self._trajectory.copy(), *self._distance_arguments)
+                self._scratch.copy(), self._trajectory.copy(), self.budget.copy(), *self._distance_arguments)
+        certify_with_caps(q.copy(), v.copy(), a.copy(), q.copy(), a.copy(), position.copy(), rotation.copy(),
+                          velocity.copy(), acceleration.copy(), self.dt, self.joint, self.sides, self.has_curve,
+                          self.cartesian, self.chain.placements, self.chain.axes, self.chain.frame, self.caps.copy(),
+                          self._scratch.copy(), self._trajectory.copy(), self.budget.copy(), *self._distance_arguments)
         brake_step(q.copy(), v.copy(), a.copy(), self.caps[0].copy(), self.caps[1].copy(), self.dt)
 
     def describe(self, code: int) -> str:
@@ -332,20 +384,21 @@ def _stop_failure(q, v, a, q_prev, a_prev, position, rotation, velocity, acceler
 
 @numba.njit(cache=True)
 def certify(q, v, a, q_prev, a_prev, position, rotation, velocity, acceleration, dt, joint, sides, has_curve,
-            escalation, cartesian, placements, axes, frame, ladder, first, caps_out, scratch, trajectory,
+            escalation, cartesian, placements, axes, frame, ladder, first, caps_out, scratch, trajectory, budget,
             has_distances, dh, cap_frame, cap_geometry, pairs, lever, pair_margin, kinds, params, frames,
             w0, w1, work_d):
     """Try the durations T* · ladder[k] from k = ``first`` on (module doc); the caps of the first
-    stop that verifies go to ``caps_out``. Returns (failure code, tick, entry, pair): code 0 on
-    success; pair ≥ 0 names the pair of a distance failure."""
+    stop that verifies go to ``caps_out``. ``budget`` (simulated ticks, exact distance
+    evaluations) left in this tick: what is used is taken from it. Returns (failure code,
+    tick, entry, pair): code 0 on success; pair ≥ 0 names the pair of a distance failure."""
     code, tick, pair = BUDGET, 0, -1  # nothing tried (every entry too long for the budget) is a refusal
     pose, cart = np.empty((4, 4)), np.empty((4, 6))
     speed = math.sqrt(velocity[0] ** 2 + velocity[1] ** 2 + velocity[2] ** 2)
     spin = math.sqrt(velocity[3] ** 2 + velocity[4] ** 2 + velocity[5] ** 2)
     T_star = max(speed / (CARTESIAN_SHARE * cartesian[1]), spin / (CARTESIAN_SHARE * cartesian[4]))
     T_star = min(max(T_star, DURATION_MIN), DURATION_MAX)
-    work = 0
-    evaluations = 0
+    work = WORK_BUDGET - budget[0]  # the budget's arithmetic below counts from the tick's start
+    evaluations = EVALUATION_BUDGET - budget[1]
     drift_limit = np.inf  # after a distance failure only shorter stops are tried (they drift less)
     for k in range(ladder.shape[0]):
         entry = (first + k) % ladder.shape[0]
@@ -358,11 +411,13 @@ def certify(q, v, a, q_prev, a_prev, position, rotation, velocity, acceleration,
                                    joint, sides, has_curve, cartesian, placements, axes, frame, scratch, pose, cart,
                                    trajectory, WORK_BUDGET - work)
         work += tick + 1
+        budget[0] = WORK_BUDGET - work
         if code == 0 and has_distances:
             at, pair, used = distance_failure(trajectory, tick + 1, q_prev, dh, cap_frame, cap_geometry, pairs,
                                               lever, pair_margin, kinds, params, frames, w0, w1, work_d,
                                               EVALUATION_BUDGET - evaluations)
             evaluations += used
+            budget[1] = EVALUATION_BUDGET - evaluations
             if at == -2:
                 code, tick = BUDGET, 0
             elif at >= 0:
@@ -374,3 +429,29 @@ def certify(q, v, a, q_prev, a_prev, position, rotation, velocity, acceleration,
         if code == DISTANCE:
             drift_limit = ladder[entry]
     return code, tick, first, pair
+
+
+@numba.njit(cache=True)
+def certify_with_caps(q, v, a, q_prev, a_prev, position, rotation, velocity, acceleration, dt, joint, sides, has_curve,
+                      cartesian, placements, axes, frame, caps, scratch, trajectory, budget,
+                      has_distances, dh, cap_frame, cap_geometry, pairs, lever, pair_margin, kinds, params, frames,
+                      w0, w1, work_d):
+    """The command (q, v, a) and the brake with the given ``caps`` after it (no ladder), within
+    ``budget`` (as :func:`certify`, used work taken from it). Returns (failure code, tick, pair)."""
+    if budget[0] <= 0:
+        return BUDGET, 0, -1
+    pose, cart = np.empty((4, 4)), np.empty((4, 6))
+    code, tick = _stop_failure(q, v, a, q_prev, a_prev, position, rotation, velocity, acceleration, caps, dt,
+                               joint, sides, has_curve, cartesian, placements, axes, frame, scratch, pose, cart,
+                               trajectory, budget[0] - 1)
+    budget[0] -= tick + 1
+    pair = -1
+    if code == 0 and has_distances:
+        at, pair, used = distance_failure(trajectory, tick + 1, q_prev, dh, cap_frame, cap_geometry, pairs,
+                                          lever, pair_margin, kinds, params, frames, w0, w1, work_d, budget[1])
+        budget[1] -= used
+        if at == -2:
+            code, tick = BUDGET, 0
+        elif at >= 0:
+            code, tick = DISTANCE, at
+    return code, tick, pair
