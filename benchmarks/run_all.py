@@ -43,6 +43,7 @@ BENCHMARKS: list[tuple[str, list[str], list[str], str | None]] = [
     ("random_lag.py", [], ["--robots", "fr3", "--seeds", "3"], "random_lag.md"),
     ("lag_spread.py", [], ["--robots", "fr3", "--starts", "2", "--preview-starts", "1"], "lag_spread.md"),
     ("preview_cost.py", [], ["--robots", "fr3", "--repeats", "1"], "preview_cost.md"),
+    ("certified_work.py", [], ["--seeds", "3"], "certified_work.md"),
     ("fuzz.py", ["--ticks", "1000000"], ["--ticks", "20000"], "fuzz.md"),
     ("mink_qpik_limits.py", [], ["--quick"], "mink_qpik_limits.md"),
     ("tick_work.py", [], [], None),

@@ -132,6 +132,7 @@ class CertifiedStop:
                                         d.kinds, d.params, d.frames, d.w0, d.w1, d.work)
         self.pair = -1  # the pair of the last distance failure
         self.budget = np.array([WORK_BUDGET, EVALUATION_BUDGET], dtype=np.int64)  # left in this tick
+        self.check_work = self.recover_work = 0  # simulated stop ticks of this tick's check and recovery
         self._plan = np.empty((3, 7))  # the plan's next command (q; v; a)
         self._candidate = np.empty((3, 7))
 
@@ -142,7 +143,10 @@ class CertifiedStop:
         becomes the plan. Returns (failure code, tick of the failure: 0 is the command itself)
         of the last ladder entry tried; (0, n) on success."""
         self.budget[:] = WORK_BUDGET, EVALUATION_BUDGET
-        return self._certify(q, v, a, q_prev, a_prev, history)
+        self.recover_work = 0
+        result = self._certify(q, v, a, q_prev, a_prev, history)
+        self.check_work = WORK_BUDGET - int(self.budget[0])
+        return result
 
     def _certify(self, q, v, a, q_prev, a_prev, history) -> tuple[int, int]:
         h = history
@@ -162,10 +166,17 @@ class CertifiedStop:
         kept caps, within what is left of the tick's budget. Writes the first
         that verifies into (q, v, a), its stop becoming the plan, and returns λ; returns 0.0
         (q, v, a untouched) when none does."""
-        p, c = self._plan, self._candidate
+        p = self._plan
         p[0], p[1], p[2] = q_prev, v_prev, a_prev
         brake_step(p[0], p[1], p[2], self.caps[0], self.caps[1], self.dt)
         h = history
+        left = int(self.budget[0])
+        share = self._blend(q, v, a, q_prev, a_prev, h)
+        self.recover_work = left - int(self.budget[0])
+        return share
+
+    def _blend(self, q, v, a, q_prev, a_prev, h) -> float:
+        p, c = self._plan, self._candidate
         for share in BLEND:
             c[0], c[1], c[2] = p[0] + share * (q - p[0]), p[1] + share * (v - p[1]), p[2] + share * (a - p[2])
             code, _, _ = certify_with_caps(c[0], c[1], c[2], q_prev, a_prev, h.position, h.rotation, h.velocity,
@@ -411,7 +422,7 @@ def certify(q, v, a, q_prev, a_prev, position, rotation, velocity, acceleration,
                                    joint, sides, has_curve, cartesian, placements, axes, frame, scratch, pose, cart,
                                    trajectory, WORK_BUDGET - work)
         work += tick + 1
-        budget[0] = WORK_BUDGET - work
+        budget[0] = max(WORK_BUDGET - work, 0)
         if code == 0 and has_distances:
             at, pair, used = distance_failure(trajectory, tick + 1, q_prev, dh, cap_frame, cap_geometry, pairs,
                                               lever, pair_margin, kinds, params, frames, w0, w1, work_d,
@@ -444,7 +455,7 @@ def certify_with_caps(q, v, a, q_prev, a_prev, position, rotation, velocity, acc
     code, tick = _stop_failure(q, v, a, q_prev, a_prev, position, rotation, velocity, acceleration, caps, dt,
                                joint, sides, has_curve, cartesian, placements, axes, frame, scratch, pose, cart,
                                trajectory, budget[0] - 1)
-    budget[0] -= tick + 1
+    budget[0] = max(budget[0] - (tick + 1), 0)
     pair = -1
     if code == 0 and has_distances:
         at, pair, used = distance_failure(trajectory, tick + 1, q_prev, dh, cap_frame, cap_geometry, pairs,
