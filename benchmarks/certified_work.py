@@ -28,7 +28,7 @@ from qpik.paths import HOME  # noqa: E402
 from qpik.playback import playback  # noqa: E402
 from qpik.robot import Robot  # noqa: E402
 from qpik.scene import Scene  # noqa: E402
-from qpik.stream import Status, StreamingIK  # noqa: E402
+from qpik.stream import BLENDED, Status, StreamingIK  # noqa: E402
 
 HOLD_TICKS = 2500
 FIRST_SEED = 7000
@@ -45,7 +45,7 @@ class WorkLog:
         self.check.append(stop.check_work)
         self.recover.append(stop.recover_work)
         self.fallback += cmd.status == Status.FALLBACK
-        self.blended += "of the way from the certified stop's" in cmd.reason
+        self.blended += BLENDED in cmd.reason
 
     def row(self, label: str) -> list:
         c, r = np.array(self.check, float), np.array(self.recover, float)

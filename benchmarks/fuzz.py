@@ -41,7 +41,7 @@ from qpik.geometry import so3_exp  # noqa: E402
 from qpik.playback import playback  # noqa: E402
 from qpik.robot import Robot  # noqa: E402
 from qpik.scene import Scene  # noqa: E402
-from qpik.stream import StreamingIK  # noqa: E402
+from qpik.stream import BLENDED, StreamingIK  # noqa: E402
 
 SCENE = Scene.default()  # the mounting plane: kept by the controller, judged by the validator
 KINDS = ("hold", "jump", "anywhere", "curve", "spin", "drift", "teleop", "singular", "flip", "invalid", "elbow")
@@ -183,14 +183,16 @@ def stream_preview(stream: dict, robot: Robot) -> Preview | None:
         return None
 
 
-def run_stream(stream: dict, robot: Robot, preview: Preview | None = None) -> tuple[np.ndarray, collections.Counter]:
+def run_stream(stream: dict, robot: Robot, preview: Preview | None = None
+               ) -> tuple[np.ndarray, collections.Counter, int]:
     """Play the stream tick by tick as the robot would (:func:`qpik.playback.playback`: lost
     packets extrapolated at constant acceleration and reported with a 2 ms period, the stop,
-    braking to rest), with ``preview`` if given. Returns the 1 kHz commands the robot saw and
-    the statuses."""
+    braking to rest), with ``preview`` if given. Returns the 1 kHz commands the robot saw, the
+    statuses and how many steps emitted a refused QP command's verified blend with the kept
+    stop (status ``limited``; :data:`qpik.stream.BLENDED` in the reason)."""
     run = playback(StreamingIK(robot, stream["q_start"], scene=SCENE, preview=preview), stream["targets"],
                    stop_at=stream["stop_at"], lost=stream["lost"], elbows=stream["elbow"])
-    return run.commands, run.statuses
+    return run.commands, run.statuses, sum(BLENDED in c.reason for c in run.outputs)
 
 
 def save_case(path: Path, stream: dict) -> None:
@@ -214,7 +216,7 @@ def replay(seeds: list[int], robots: list[str], preview: bool = False) -> int:
     for seed in seeds:
         stream = make_stream(seed, robots, preview)
         robot = Robot.load(stream["robot"], tool=stream["tool"])
-        commands, _ = run_stream(stream, robot, stream_preview(stream, robot))
+        commands, _, _ = run_stream(stream, robot, stream_preview(stream, robot))
         report = check_trajectory(robot, commands, stream["q_start"], scene=SCENE)
         bad = [f"{c.name} ×{c.worst_ratio:.3f} at {c.first_tick}" for c in report.conditions
                if not c.passed and c.kind != "recommended"]
@@ -242,6 +244,7 @@ def main(argv=None) -> int:
     violations = collections.Counter()
     statuses = collections.Counter()
     exceptions = 0
+    blended = 0  # limited steps that emitted a refused command's verified blend with the kept stop
     previewed = collections.Counter()  # --preview: streams whose plan the optimiser gave a preview for
     failing = []
     seed = args.seed
@@ -256,7 +259,7 @@ def main(argv=None) -> int:
         try:
             preview = stream_preview(stream, robot)
             previewed[name] += preview is not None
-            commands, st = run_stream(stream, robot, preview)
+            commands, st, mixed = run_stream(stream, robot, preview)
         except Exception:  # noqa: BLE001 - the fuzzer counts what escapes the controller
             exceptions += 1
             failing.append((stream["seed"], "exception: " + traceback.format_exc(limit=1).strip().splitlines()[-1]))
@@ -264,6 +267,7 @@ def main(argv=None) -> int:
             save_case(args.cases / f"{name}_seed{stream['seed']}.npz", stream)
             continue
         statuses.update(st)
+        blended += mixed
         streams[name] += 1
         ticks[name] += len(commands)
         report = check_trajectory(robot, commands, stream["q_start"], scene=SCENE)
@@ -282,7 +286,8 @@ def main(argv=None) -> int:
             for n in args.robots]
     section = print_tables("Fuzzer: hostile streams through StreamingIK, validator on every command",
                            ["robot", "streams", "ticks", "streams violating", "violations per condition"], rows,
-                           caption=f"exceptions: {exceptions}; statuses: {dict(statuses)}; seeds "
+                           caption=f"exceptions: {exceptions}; statuses: {dict(statuses)} (of the limited, "
+                                   f"{blended} a refused command blended with the kept stop); seeds "
                                    f"{args.seed}–{seed - 1}; {time.time() - t0:.0f} s"
                                    + (f"; --preview: streams with a preview {dict(previewed)}" if args.preview else ""))
     lines = [f"- seed {s}: {what}" for s, what in failing]

@@ -59,6 +59,7 @@ RESEED_MEMORY_TICKS = 100  # an arm that fell behind the reference this recently
 ELBOW_REQUEST_WEIGHT = 100.0  # joint 3's posture weight relative to the others under an elbow request
 EXPLAINED = tk.INCONSISTENT | tk.RESTRICTED | tk.CARTESIAN_CONTRADICT  # status bits that add a reason
 NEW_TARGET_DISTANCE = 1e-3  # a target differing from the last by more (any entry) restarts the progress count
+BLENDED = "of the way from the certified stop's"  # in the reason of a refused command's verified blend
 RESERVE = 0.9  # the fallback's stopping envelope brakes at this share of the acceleration and jerk limits
 
 
@@ -421,8 +422,7 @@ class StreamingIK:
                 refused = f"QP command refused ({stop.describe(code)} at {where})"
                 share = stop.recover(s.q, s.v, s.a, q_prev, v_prev, a_prev, self.history)
                 if share:
-                    reasons.append(f"{refused}; emitted the command {share:.0%} of the way from the certified "
-                                   "stop's to it (verified)")
+                    reasons.append(f"{refused}; emitted the command {share:.0%} {BLENDED} to it (verified)")
                 else:
                     solved = False
                     reasons.append(f"{refused}; following the certified stop")

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from qpik.robot import Robot
+from qpik.stream import BLENDED
 
 
 SEED_VARIABLE = "QPIK_HYPOTHESIS_SEED"
@@ -92,8 +93,7 @@ STRICT_JOINT_CONDITIONS = ("joint_jerk", "elbow_jerk")
 JOINT_EXCEPTIONS = ("joint limits contradict",)
 # (a blend of a refused QP command with the certified stop's next one is the QP's no more: its
 # axes may leave the cube, its norms are verified like the stop's)
-CARTESIAN_EXCEPTIONS = ("Cartesian rows contradict", "following the certified stop",
-                        "of the way from the certified stop's")
+CARTESIAN_EXCEPTIONS = ("Cartesian rows contradict", "following the certified stop", BLENDED)
 # the Cartesian norm conditions at the SAFE limits hold on every tick, exceptions or not: the
 # certified stop (qpik/limits/certified_stop.py) verifies each emitted command against them
 CARTESIAN_NORM_CONDITIONS = tuple(f"cartesian_{kind}_{signal}" for kind in ("translation", "rotation")
