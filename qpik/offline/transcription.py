@@ -133,12 +133,19 @@ class Transcription:
         small barrier parameter (1e-6) and small bound multipliers instead of re-centring it
         (measured on the FR3 8 s figure-eight, 40-tick blocks: 9 iterations instead of 40 with
         the adaptive barrier, whose first steps leave the optimum); FATROP likewise (FR3 8 s
-        figure-eight 3 iterations, was 50 in 2 solves; 4 s line 2, was 82)."""
+        figure-eight 3 iterations, was 50 in 2 solves; 4 s line 2, was 82). IPOPT also stops at
+        an *acceptable* point: the rows met to the same 1e-9, the objective changed by less than
+        1e-8 (relative) over 5 iterations, the scaled optimality error below 1 — the re-solves
+        with raised tracking weights of a timing the limits cannot follow otherwise spent 50–75
+        iterations at an unchanged objective (measured, figure-eight in 3 s: FR3 462 → 387
+        iterations, Panda 400 → 241, 7.97 → 2.83 s; every result of 1–16 s figure-eights and
+        1–4 s lines unchanged, deviations within 1 µm). The validator judges every result anyway."""
         if solver == "ipopt":
             opts = {"ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes", "ipopt.constr_viol_tol": 1e-9,
                     "ipopt.max_iter": 300, "expand": True, "ipopt.tol": 1e-6, "ipopt.mu_strategy": "monotone",
                     "ipopt.mu_init": 1e-6, "ipopt.warm_start_init_point": "yes", "ipopt.warm_start_bound_push": 1e-6,
-                    "ipopt.warm_start_mult_bound_push": 1e-6}
+                    "ipopt.warm_start_mult_bound_push": 1e-6, "ipopt.acceptable_tol": 1.0, "ipopt.acceptable_iter": 5,
+                    "ipopt.acceptable_constr_viol_tol": 1e-9, "ipopt.acceptable_obj_change_tol": 1e-8}
         elif solver == "fatrop":
             opts = {"print_time": False, "structure_detection": "auto", "fatrop.print_level": 0,
                     "fatrop.max_iter": 300, "expand": True, "fatrop.tol": 1e-6, "fatrop.mu_init": 1e-6}
