@@ -63,6 +63,9 @@ class CartesianLimits:
     elbow_jerk_max: float
 
 
+ROOT_FLOOR = 1e-18  # (rad/s)²: floor of the square root's argument in the symbolic bounds (VelocityBoundModel)
+
+
 @dataclass(frozen=True)
 class VelocityBoundModel:
     """The FCI velocity bounds as a function of joint position.
@@ -94,8 +97,12 @@ class VelocityBoundModel:
             zero = q * 0
             return zero - cap + shrink, zero + cap - shrink
         offset, gain = const(self.offset), const(self.gain)
-        upper = fmin(cap, fmax(0, -offset + sqrt(fmax(0, gain * (const(self.upper_reference) - q)))))
-        lower = fmax(-cap, fmin(0, offset - sqrt(fmax(0, gain * (q - const(self.lower_reference))))))
+        # √ under a floor of ROOT_FLOOR, not 0: √ has an infinite slope at 0, and where fmax
+        # clamps (beyond the reference point, outside the joint range) the chain rule gives
+        # 0·∞ = NaN in the optimiser's Jacobian; the floor changes the bound by ≤ 1e-9 rad/s
+        # there and nothing anywhere else
+        upper = fmin(cap, fmax(0, -offset + sqrt(fmax(ROOT_FLOOR, gain * (const(self.upper_reference) - q)))))
+        lower = fmax(-cap, fmin(0, offset - sqrt(fmax(ROOT_FLOOR, gain * (q - const(self.lower_reference))))))
         return fmin(0, lower + shrink), fmax(0, upper - shrink)
 
     def _numpy(self, q: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -160,3 +160,20 @@ def test_the_stopping_envelope_admits_the_previewed_command(panda):
     assert max(c.position_error for c in run.outputs[:n]) <= 1e-4
     assert any("stopping envelope active" in c.reason for c in run.outputs[:n])  # the cut was there
     assert_stream_ok(panda, run)
+
+
+def test_the_plan_of_a_start_next_to_a_limit_is_optimised_without_nan(capfd):
+    """Fuzzer stream 5000 of ``benchmarks/fuzz.py --preview`` (FR3 with the hand, joint 2
+    0.09 rad from its safe limit): the fixed-mode initial guess overshot joint 2's range, and
+    CasADi printed "NaN detected for output jac_g_x" (√ of the FR3 velocity bound at a clamped
+    argument); on stream 5006 the preview was lost to it. Now the guess is clipped to the
+    bounds and the symbolic bound has a finite slope everywhere: no NaN, and the plan is
+    previewed with a trajectory the validator accepts."""
+    from benchmarks.fuzz import SCENE, make_stream
+    from qpik.robot import Robot
+
+    stream = make_stream(5000, ["fr3", "panda"], preview=True)
+    robot = Robot.load(stream["robot"], tool=stream["tool"])
+    preview = Preview.optimise(robot, stream["q_start"], *stream["plan"], scene=SCENE, suggest=False)
+    assert "NaN" not in capfd.readouterr().err
+    assert preview.result.report.ok

@@ -222,6 +222,24 @@ def test_fr3_velocity_bounds_in_casadi(fr3):
         np.testing.assert_allclose(lo, spec_fr3_lower(q), atol=1e-12)
 
 
+def test_fr3_casadi_velocity_bounds_have_finite_derivatives_beyond_the_range(fr3):
+    """The optimiser's Jacobian of the bounds is finite everywhere — also past the formula's
+    reference points, where √ of a clamped argument had an infinite slope (0·∞ = NaN: CasADi's
+    "NaN detected for output jac_g_x" from an initial guess that overshot joint 2's range) —
+    and the values still equal the spec's formulas there."""
+    x = casadi.SX.sym("q", 7)
+    for safe in (False, True):
+        lower, upper = fr3.velocity_bounds(x, safe=safe)
+        f = casadi.Function("bounds", [x], [lower, upper, casadi.jacobian(casadi.vertcat(lower, upper), x)])
+        vm = fr3.velocity_model
+        for q in (vm.lower_reference - 0.05, vm.upper_reference + 0.05, vm.lower_reference, vm.upper_reference):
+            lo, up, jac = (np.array(v) for v in f(q))
+            assert np.all(np.isfinite(jac)), (safe, q)
+            if not safe:
+                np.testing.assert_allclose(up.ravel(), spec_fr3_upper(q), atol=1e-9)
+                np.testing.assert_allclose(lo.ravel(), spec_fr3_lower(q), atol=1e-9)
+
+
 def test_safe_velocity_bounds_are_inside_the_spec(fr3):
     rng = np.random.default_rng(RNG_SEED + 6)
     pts = fr3_sample_points(fr3, rng)

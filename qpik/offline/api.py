@@ -462,9 +462,12 @@ class _Problem:
         return self.tr.pack(X, U)
 
     def solve(self, w0: np.ndarray, verbose: bool, label: str, warm: dict[str, Any] | None = None) -> dict[str, Any]:
-        """Solve from ``w0``; ``warm``: a previous solution of this problem whose multipliers start the solve."""
+        """Solve from ``w0``, clipped to the variable bounds (IPOPT pushes it inside them anyway;
+        the feedback-simulated guess can overshoot a joint's range, where the rows are evaluated
+        for nothing); ``warm``: a previous solution of this problem whose multipliers start the solve."""
         lbx = self.tr.pack(self.X_lo, self.U_lo)
         ubx = self.tr.pack(self.X_hi, self.U_hi)
+        w0 = np.clip(w0, lbx, ubx)
         lbg = self.tr.pack_g(self.G_lo)
         ubg = self.tr.pack_g(self.G_hi)
         lam = (warm["lam_x"], warm["lam_g"]) if warm is not None else (None, None)
