@@ -237,3 +237,25 @@ def test_cli_optimize_suggests_a_timing_it_can_follow(fr3, tmp_path, capsys):
     assert main(["optimize", str(suggested), "--out", str(out), "--quiet"]) == 0
     traj = load_joint_trajectory(out)
     assert check_trajectory(fr3, traj.commands, traj.q_start).ok
+
+
+def test_a_start_between_the_safe_and_the_spec_limit_is_planned_from_in_fixed_mode(fr3):
+    """The arm can stand between qpik's safe limit and the spec's (the validator's, necessary):
+    joint 6 here 4 mrad below its safe lower limit. Fixed mode follows a path that moves it
+    inwards (before: it could not leave the start, ok=False), and no command goes further out
+    than the start; time-optimal mode, whose joint path must stay inside the safe limits,
+    says so at once instead of failing at the path's first sample after the IK chain."""
+    sl = fr3.safe_joint_limits
+    q0 = paths.home_configuration(fr3).copy()
+    q0[5] = sl.position_min[5] - 0.004
+    assert q0[5] > fr3.joint_limits.position_min[5]
+    t = np.linspace(0.0, 2.0, 201)
+    u = t / t[-1]
+    qs = q0 + np.outer(u * u * (3 - 2 * u), [0.0, 0.0, 0.0, 0.0, 0.0, 0.3, 0.0])  # joint 6 inwards, from rest
+    poses = np.array([fr3.fk(q) for q in qs])
+    res = optimize_path(fr3, poses, q0, times=t, verbose=False)
+    assert res.ok, res.message
+    assert check_trajectory(fr3, res.q, q0).ok
+    assert res.q[:, 5].min() >= q0[5] - 1e-9
+    fast = optimize_path(fr3, poses, q0, mode="time_optimal", verbose=False)
+    assert not fast.ok and "joint 6" in fast.message and "fixed mode plans from such a start" in fast.message

@@ -409,14 +409,8 @@ class _Problem:
     # -- bounds and parameters
     def setup_bounds(self, elbow_below: bool, tol: float, rot_tol: float, weights: Weights) -> None:
         robot, K = self.robot, self.K
-        sl = robot.safe_joint_limits
         caps = joint_limit_table(robot)
-        qlo, qhi = sl.position_min.copy(), sl.position_max.copy()
-        flip, margin = robot.q_elbow_flip, robot.margins.position
-        if elbow_below:
-            qhi[3] = min(qhi[3], flip - margin)
-        else:
-            qlo[3] = max(qlo[3], flip + margin)
+        qlo, qhi = seed_bounds(robot, self.q_start)  # elbow side: q_start's, as elbow_below
         x_lo = np.concatenate([qlo, -caps["velocity"], -caps["acceleration"]])
         x_hi = np.concatenate([qhi, caps["velocity"], caps["acceleration"]])
         self.X_lo = np.tile(x_lo, (K + 1, 1))
@@ -558,7 +552,6 @@ class _Problem:
                         + "; ".join(active[:3]))
         if self.distance_short:
             tick, i, dist = min(self.distance_short, key=lambda x: x[2] - self.distance.pairs[x[1]].margin)
-            pair = self.distance.pairs[i]
             sample = self.sample_of_knot[min(int(self.block_of_tick([tick])[0]) + 1, self.K)]
             msgs.append("distance margin not kept between knots: " + self.distance.shortfall_text(tick, i, dist, sample))
         if not report_ok:

@@ -52,6 +52,15 @@ def joint_limit_table(robot: "Robot") -> dict[str, np.ndarray]:
     return {"acceleration": acc, "jerk": jerk, "velocity": vel}
 
 
+def position_range(robot: "Robot", q_start: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The joint position range (rad) the optimiser keeps: the safe position limits, widened
+    per joint and side to include ``q_start`` — an arm that starts between a safe and a spec
+    limit (the validator's, necessary) is there already, and a path from it must not be refused
+    for that at its first sample; it is never allowed further out than where it started."""
+    sl = robot.safe_joint_limits
+    return np.minimum(sl.position_min, q_start), np.maximum(sl.position_max, q_start)
+
+
 @numba.njit(cache=True)
 def rotation_logs(R_from: np.ndarray, R_to: np.ndarray) -> np.ndarray:
     """Rotation vectors ``log(R_to[k] R_from[k]ᵀ)`` (N×3, rad, base frame) of two N×3×3 stacks."""
@@ -85,7 +94,7 @@ def check_safe(robot: "Robot", q_start: np.ndarray, q: np.ndarray, dt: float, el
                fk: tuple[np.ndarray, np.ndarray] | None = None) -> list[Excess]:
     """Every tick at which the commands ``q`` (N×7) exceed a safe limit, worst first per condition
     (``fk``: see :func:`cartesian_signals`)."""
-    sl, cl = robot.safe_joint_limits, robot.safe_cartesian_limits
+    cl = robot.safe_cartesian_limits
     caps = joint_limit_table(robot)
     dq, ddq, dddq = differences(q_start, q, dt)
     prev = np.vstack([q_start, q[:-1]])
@@ -99,8 +108,9 @@ def check_safe(robot: "Robot", q_start: np.ndarray, q: np.ndarray, dt: float, el
             lim = limit[tuple(idx)] if np.ndim(limit) else limit
             found.append(Excess(k, condition, j, float(value[tuple(idx)]), float(lim)))
 
-    add("joint position", q, np.broadcast_to(sl.position_max, q.shape))
-    add("joint position", -q, np.broadcast_to(-sl.position_min, q.shape))
+    lowest, highest = position_range(robot, q_start)
+    add("joint position", q, np.broadcast_to(highest, q.shape))
+    add("joint position", -q, np.broadcast_to(-lowest, q.shape))
     for at in (q, prev):  # FR3 bounds are checked at the previous commanded position by the robot
         lower, upper = robot.velocity_bounds(at, safe=True)
         add("joint velocity", dq, np.minimum(upper, caps["velocity"]))

@@ -472,5 +472,5 @@ def _stage_path(robot: "Robot", path: JointPath, q_start: np.ndarray, grid: np.n
     from qpik.offline.time_optimal import _path_problem
 
     new_path = JointPath.through(robot, path.curve, CubicSpline.from_pieces(grid, *knots))
-    problem = _path_problem(robot, new_path, bool(q_start[3] < robot.q_elbow_flip))
+    problem = _path_problem(robot, new_path, q_start)
     return (None, problem) if problem else (new_path, "")

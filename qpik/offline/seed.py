@@ -17,6 +17,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from qpik.geometry import pose_error
+from qpik.offline.compliance import position_range
 from qpik.offline.errors import PathUnreachable
 
 if TYPE_CHECKING:
@@ -53,15 +54,16 @@ BRANCHES = 6  # distinct solutions at the failing sample tried as attractors
 
 
 def seed_bounds(robot: "Robot", q_start: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """The joint range of the IK chain: the safe position limits, joint 4 also kept
-    ``margins.position`` away from ``q_elbow_flip`` on ``q_start``'s side (rad)."""
-    sl = robot.safe_joint_limits
-    lower, upper = sl.position_min.copy(), sl.position_max.copy()
+    """The joint range of the IK chain and of both modes' NLPs: the safe position limits
+    (widened to include ``q_start``: :func:`qpik.offline.compliance.position_range`), joint 4
+    also kept ``margins.position`` away from ``q_elbow_flip`` on ``q_start``'s side, or no
+    closer than it starts (rad)."""
+    lower, upper = position_range(robot, q_start)
     flip, margin = robot.q_elbow_flip, robot.margins.position
     if q_start[3] < flip:
-        upper[3] = min(upper[3], flip - margin)
+        upper[3] = max(min(upper[3], flip - margin), q_start[3])
     else:
-        lower[3] = max(lower[3], flip + margin)
+        lower[3] = min(max(lower[3], flip + margin), q_start[3])
     return lower, upper
 
 

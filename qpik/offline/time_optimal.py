@@ -58,7 +58,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from qpik.offline.compliance import Excess, check_safe, joint_limit_table
+from qpik.offline.compliance import Excess, check_safe, joint_limit_table, position_range
 from qpik.offline.curve import GeometricCurve
 from qpik.offline.distance_rows import DistanceModel
 from qpik.offline.integration import differences
@@ -131,6 +131,14 @@ def optimize_time_optimal(robot: "Robot", poses: np.ndarray, q_start: np.ndarray
         q_init = np.asarray(q_init, dtype=float)
         if q_init.shape != (len(poses), 7) or not np.all(np.isfinite(q_init)):
             raise ValueError(f"q_init must be {len(poses)}×7 finite joint angles, got shape {q_init.shape}")
+    sl = robot.safe_joint_limits
+    outside = np.flatnonzero((q_start < sl.position_min) | (q_start > sl.position_max))
+    if len(outside):  # the IK chain's limit potential is unbounded at the range's ends (measured: a wild chain)
+        j = int(outside[0])
+        return _failed(robot, q_start, tolerance, orientation_tolerance,
+                       f"q_start puts joint {j + 1} at {q_start[j]:.4f} rad, outside its safe position limits "
+                       f"[{sl.position_min[j]:.4f}, {sl.position_max[j]:.4f}]: time-optimal mode keeps the whole "
+                       f"joint path inside them; fixed mode plans from such a start (never further out), or start inside")
     curve = GeometricCurve(poses)
     path = JointPath(robot, poses, q_start, samples, q_init, curve=curve)
     while len(_intervals_outside(path, SPLINE_SHARE * tolerance, SPLINE_SHARE * orientation_tolerance)):
@@ -138,8 +146,7 @@ def optimize_time_optimal(robot: "Robot", poses: np.ndarray, q_start: np.ndarray
             break  # the 1 kHz deviation check reports it
         samples *= 2  # uniformly: the timing rows need q′, q″, q‴ accurate everywhere, not only fk(q)
         path = JointPath(robot, poses, q_start, samples, q_init, curve=curve)
-    elbow_below = bool(q_start[3] < robot.q_elbow_flip)
-    problem = _path_problem(robot, path, elbow_below)
+    problem = _path_problem(robot, path, q_start)
     if problem is not None:
         return _failed(robot, q_start, tolerance, orientation_tolerance, problem)
     distance = DistanceModel.build(robot, scene)
@@ -269,12 +276,14 @@ def _intervals_outside(path: JointPath, tol: float, rot_tol: float) -> np.ndarra
     return np.flatnonzero((dev_p > tol) | (dev_r > rot_tol))
 
 
-def _path_problem(robot: "Robot", path: JointPath, elbow_below: bool, per_piece: int = 20) -> str | None:
-    """Why the joint path itself breaks a limit no timing can fix (position, elbow side), or None."""
+def _path_problem(robot: "Robot", path: JointPath, q_start: np.ndarray, per_piece: int = 20) -> str | None:
+    """Why the joint path from ``q_start`` itself breaks a limit no timing can fix (position
+    range, elbow side), or None."""
     s = np.linspace(0.0, 1.0, per_piece * (len(path.s_samples) - 1) + 1)
     q = path(s)[0]
-    sl = robot.safe_joint_limits
-    for name, bad in (("above", q > sl.position_max), ("below", q < sl.position_min)):
+    lowest, highest = position_range(robot, q_start)
+    elbow_below = bool(q_start[3] < robot.q_elbow_flip)
+    for name, bad in (("above", q > highest), ("below", q < lowest)):
         if bad.any():
             k, j = np.argwhere(bad)[0]
             return (f"no timing can follow this path: at path sample {path.sample_of(s[k:k + 1])[0]} (s = {s[k]:.4f}) "
