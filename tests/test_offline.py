@@ -259,3 +259,28 @@ def test_a_start_between_the_safe_and_the_spec_limit_is_planned_from_in_fixed_mo
     assert res.q[:, 5].min() >= q0[5] - 1e-9
     fast = optimize_path(fr3, poses, q0, mode="time_optimal", verbose=False)
     assert not fast.ok and "joint 6" in fast.message and "fixed mode plans from such a start" in fast.message
+
+
+def test_a_failed_solve_comes_back_as_a_hold_the_robot_accepts():
+    """Found by random offline calls (development, seed 114): FR3 with the hand from a start next
+    to joint 6's limit, a random smooth path towards the body; IPOPT reports the NLP infeasible
+    twice and its last iterate broke the Cartesian acceleration and rotation limits — and was
+    returned. Now the result holds q_start instead: still ok=False, always compliant."""
+    from benchmarks.fast_paths import random_smooth
+    from benchmarks.fuzz import SCENE, random_start
+
+    rng = np.random.default_rng(114)
+    name = ["fr3", "panda"][rng.integers(2)]
+    tool = "hand" if rng.random() < 0.5 else "flange"
+    robot = qpik.Robot.load(name, tool=tool)
+    q0 = random_start(robot, rng)
+    t, poses = random_smooth(robot.fk(q0), 114, duration=rng.uniform(2, 6), amplitude=rng.uniform(0.03, 0.15),
+                             rotation=rng.uniform(0, 0.4))
+    idx = np.unique(np.concatenate([[0, len(t) - 1], rng.choice(len(t), size=int(rng.integers(20, 600)),
+                                                                replace=False)]))
+    assert rng.random() < 0.5 and rng.random() >= 0.5  # the recipe's draws: fixed mode, no scene
+    res = optimize_path(robot, poses[idx], q0, times=t[idx], verbose=False)
+    assert not res.success and not res.ok
+    assert res.report.ok and check_trajectory(robot, res.q, q0, scene=SCENE).ok
+    np.testing.assert_array_equal(res.q, np.repeat(q0[None], len(res.q), axis=0))
+    assert "holds q_start" in res.message

@@ -25,6 +25,8 @@ frees the joint path (with distance rows at its nodes for the pairs that come ne
 
 from __future__ import annotations
 
+import dataclasses
+
 import math
 from typing import TYPE_CHECKING, Any
 
@@ -170,7 +172,8 @@ def optimize_path(robot: "Robot", poses: Any, q_start: Any, times: Any = None, m
             problem.params[1:, P_W_TRACK] *= RELAXED_TRACKING[0]
             note = (f"the seed's joint path needs {slowdown:.2f}x the given time to meet the rate limits: "
                     f"tracking weight x{RELAXED_TRACKING[0]:g}")
-        result = problem.run(tolerance, orientation_tolerance, elbow_below, max_refinements, verbose, note)
+        result = problem.held_if_not_compliant(
+            problem.run(tolerance, orientation_tolerance, elbow_below, max_refinements, verbose, note))
         if suggest and not result.ok and _timing_limited(result):
             result.suggested_times, note = suggested_timing(
                 robot, poses, q_start, times, slowdown, tolerance=tolerance,
@@ -567,6 +570,24 @@ class _Problem:
             solver=self.tr.solver_name, status=sol["status"], success=sol["success"], iterations=iterations,
             build_time=self.build_time, solve_time=solve_time, report=report, ok=ok, message="\n".join(msgs),
             active_limits=active, excess=excess, solves=solves, blocks=a, ticks_per_block=int(self.block_ticks[0]))
+
+    def held_if_not_compliant(self, result: OfflineResult) -> OfflineResult:
+        """``result``, or — when its commands break a necessary condition (a failed solve's last
+        iterate: IPOPT reported the NLP infeasible) — the same result holding ``q_start`` at rest
+        for its duration instead: ``ok=False`` either way, but what comes back is always
+        something the robot accepts (fixed mode's promise for timings it cannot follow)."""
+        if result.report.ok:
+            return result
+        q = np.repeat(self.q_start[None], len(result.q), axis=0)
+        fk = self.robot.kinematics.fk_many(q, self.robot.ee_frame)
+        dev_p, dev_r = self.deviations(q, fk)
+        report = check_trajectory(self.robot, q, self.q_start, scene=self.scene)
+        broken = ", ".join(c.name for c in result.report.failed() if c.kind != "recommended")
+        note = (f"no compliant trajectory was found (the last iterate breaks {broken}): the result holds q_start "
+                f"at rest for the path's duration instead" + ("" if report.ok else f"; even that: {report}"))
+        return dataclasses.replace(result, q=q, dq=np.zeros_like(q), ddq=np.zeros_like(q), position_deviation=dev_p,
+                                   orientation_deviation=dev_r, report=report, ok=False, excess=[],
+                                   message="\n".join(m for m in (result.message, note) if m))
 
     def active_limits(self, sol: dict[str, Any], count: int = 5) -> list[str]:
         """The constraints with the largest multipliers, named with their time and path sample."""
