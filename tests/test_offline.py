@@ -261,25 +261,49 @@ def test_a_start_between_the_safe_and_the_spec_limit_is_planned_from_in_fixed_mo
     assert not fast.ok and "joint 6" in fast.message and "fixed mode plans from such a start" in fast.message
 
 
-def test_a_failed_solve_comes_back_as_a_hold_the_robot_accepts():
-    """Found by random offline calls (development, seed 114): FR3 with the hand from a start next
-    to joint 6's limit, a random smooth path towards the body; IPOPT reports the NLP infeasible
-    twice and its last iterate broke the Cartesian acceleration and rotation limits — and was
-    returned. Now the result holds q_start instead: still ok=False, always compliant."""
+def _random_offline_call(seed: int):
+    """The inputs of the development script's random offline call ``seed``: a random robot and
+    tool, a random start (a third next to a limit, ``benchmarks.fuzz.random_start``), a random
+    smooth path from there sampled unevenly, fixed or time-optimal mode, with or without the
+    fuzzer's scene."""
     from benchmarks.fast_paths import random_smooth
     from benchmarks.fuzz import SCENE, random_start
 
-    rng = np.random.default_rng(114)
+    rng = np.random.default_rng(seed)
     name = ["fr3", "panda"][rng.integers(2)]
     tool = "hand" if rng.random() < 0.5 else "flange"
     robot = qpik.Robot.load(name, tool=tool)
     q0 = random_start(robot, rng)
-    t, poses = random_smooth(robot.fk(q0), 114, duration=rng.uniform(2, 6), amplitude=rng.uniform(0.03, 0.15),
+    t, poses = random_smooth(robot.fk(q0), seed, duration=rng.uniform(2, 6), amplitude=rng.uniform(0.03, 0.15),
                              rotation=rng.uniform(0, 0.4))
     idx = np.unique(np.concatenate([[0, len(t) - 1], rng.choice(len(t), size=int(rng.integers(20, 600)),
                                                                 replace=False)]))
-    assert rng.random() < 0.5 and rng.random() >= 0.5  # the recipe's draws: fixed mode, no scene
-    res = optimize_path(robot, poses[idx], q0, times=t[idx], verbose=False)
+    mode = "fixed" if rng.random() < 0.5 else "time_optimal"
+    scene = SCENE if rng.random() < 0.5 else None
+    return robot, q0, t[idx], poses[idx], mode, scene
+
+
+def test_a_time_optimal_result_that_breaks_a_limit_is_not_returned():
+    """Random offline call 168 (FR3 with the hand, time-optimal): the re-timed joint path never
+    cleared its 1 kHz check and a 76.7 s trajectory breaking the joint and Cartesian
+    acceleration and jerk limits came back (ok=False). Now no commands come back."""
+    robot, q0, _, poses, mode, scene = _random_offline_call(168)
+    assert mode == "time_optimal"
+    res = optimize_path(robot, poses, q0, mode=mode, scene=scene, verbose=False)
+    assert not res.ok and len(res.q) == 0 and res.report is None
+    assert "no trajectory is returned: the best one found breaks joint_acceleration" in res.message
+
+
+def test_a_failed_solve_comes_back_as_a_hold_the_robot_accepts():
+    """Random offline call 114 (FR3 with the hand, fixed mode, from a start next to joint 6's
+    limit, a path towards the body): IPOPT reports the NLP infeasible twice and its last
+    iterate broke the Cartesian acceleration and rotation limits — and was returned. Now the
+    result holds q_start instead: still ok=False, always compliant."""
+    from benchmarks.fuzz import SCENE
+
+    robot, q0, times, poses, mode, scene = _random_offline_call(114)
+    assert mode == "fixed" and scene is None
+    res = optimize_path(robot, poses, q0, times=times, verbose=False)
     assert not res.success and not res.ok
     assert res.report.ok and check_trajectory(robot, res.q, q0, scene=SCENE).ok
     np.testing.assert_array_equal(res.q, np.repeat(q0[None], len(res.q), axis=0))

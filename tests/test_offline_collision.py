@@ -34,10 +34,9 @@ def test_a_path_into_the_base_is_refused_with_the_pair_and_sample():
     timed = qpik.optimize_path(robot, poses, HOME, mode="time_optimal", scene=qpik.Scene.default(), verbose=False)
     assert not timed.ok and "self collision: contact from command" in timed.message and "link2-hand" in timed.message
     assert "distance margin not kept by the joint path" in timed.message and "path sample" in timed.message
-    # the 1 kHz output is compliant apart from the contact: every other necessary condition passes
-    others = [c for c in timed.report.conditions if c.kind != "recommended" and c.name != "self_collision"]
-    assert "scene_collision" in [c.name for c in others] and all(c.passed for c in others)
-    assert not timed.report["self_collision"].passed
+    # ... and returns no commands: a trajectory into the body is never handed out, even with ok=False
+    assert len(timed.q) == 0 and timed.report is None
+    assert "no trajectory is returned: the best one found breaks self_collision" in timed.message
 
 
 def test_time_optimal_keeps_the_default_scene_on_an_ordinary_path():

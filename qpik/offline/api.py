@@ -184,10 +184,25 @@ def optimize_path(robot: "Robot", poses: Any, q_start: Any, times: Any = None, m
         return result
     # time-optimal: the joint path is fixed first, then only its timing is optimised (a 1-D
     # NLP, solved with FATROP: ``solver`` applies to fixed mode), see qpik.offline.time_optimal
-    return optimize_time_optimal(robot, poses, q_start, segments=knots, tolerance=tolerance,
-                                 orientation_tolerance=orientation_tolerance, margin=timing_margin,
-                                 max_refinements=max_refinements, max_iterations=max_iterations, q_init=q_init,
-                                 scene=scene, verbose=verbose)
+    return _without_violations(optimize_time_optimal(
+        robot, poses, q_start, segments=knots, tolerance=tolerance, orientation_tolerance=orientation_tolerance,
+        margin=timing_margin, max_refinements=max_refinements, max_iterations=max_iterations, q_init=q_init,
+        scene=scene, verbose=verbose))
+
+
+def _without_violations(result: OfflineResult) -> OfflineResult:
+    """A time-optimal ``result`` whose commands break a necessary condition (found by random
+    paths from starts next to the limits: a re-timing that never cleared its 1 kHz check,
+    76–111 s long) without them: ``ok=False`` with no commands, as when no timing can follow
+    the joint path at all — never a trajectory the robot would refuse."""
+    if result.report is None or result.report.ok:
+        return result
+    broken = ", ".join(c.name for c in result.report.failed() if c.kind != "recommended")
+    empty = np.zeros((0, 7))
+    return dataclasses.replace(
+        result, t=np.zeros(0), q=empty, dq=empty, ddq=empty, duration=0.0, position_deviation=np.zeros(0),
+        orientation_deviation=np.zeros(0), report=None, ok=False, excess=[], path_parameter=None, pose_parameter=None,
+        message=result.message + f"\nno trajectory is returned: the best one found breaks {broken}")
 
 
 def suggested_timing(robot: "Robot", poses: np.ndarray, q_start: np.ndarray, times: np.ndarray, slowdown: float,
