@@ -193,7 +193,7 @@ def optimize_path(robot: "Robot", poses: Any, q_start: Any, times: Any = None, m
 def _without_violations(result: OfflineResult) -> OfflineResult:
     """A time-optimal ``result`` whose commands break a necessary condition (found by random
     paths from starts next to the limits: a re-timing that never cleared its 1 kHz check,
-    76–111 s long) without them: ``ok=False`` with no commands, as when no timing can follow
+    10.7–111 s long) without them: ``ok=False`` with no commands, as when no timing can follow
     the joint path at all — never a trajectory the robot would refuse."""
     if result.report is None or result.report.ok:
         return result
