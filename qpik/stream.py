@@ -260,7 +260,8 @@ class StreamingIK:
              stamp: float | None = None) -> Command:
         """The next command for ``target`` (4×4 pose in the base frame). Never raises.
 
-        ``target`` None (and no stamp) uses the latest :meth:`set_target` pose, if any. With a
+        ``target`` None (and no stamp) uses the latest :meth:`set_target` pose, if any, else,
+        once stamped samples have come in, goes on following their stream. With a
         ``stamp`` (s, the caller's clock: when the pose was produced) the target is a sample of
         a stream and the controller follows its smooth interpolation, one sample period late
         (:mod:`qpik.target_stream`); ``Command.stream`` and the reason say when it is late or
@@ -278,7 +279,7 @@ class StreamingIK:
             with self._target_lock:
                 target, stamp = self._set_target
         stream = ""
-        if stamp is not None:
+        if stamp is not None or (target is None and self.stream.started):
             target, stream = self._stream_target(target, stamp, reasons)
         if q_d is not None:
             self._sync_to_robot(q_d, dq_d, ddq_d, period, reasons)
@@ -309,17 +310,17 @@ class StreamingIK:
                        solve_time, time.perf_counter() - t_start, self._tick, iterations, restricted, stream)
 
     def _stream_target(self, sample, stamp, reasons: list[str]):
-        """Feed a stamped sample to ``self.stream``; returns (the pose to aim at now, the stream
-        status). A rejected sample is dropped and the interpolation goes on; before the first
-        good one there is none, and the sample is passed on so that the status says
-        ``invalid_target``."""
-        result = self.stream.push(sample, stamp, self._time)
+        """Feed a stamped sample to ``self.stream`` (``stamp`` None: no new sample this tick);
+        returns (the pose to aim at now, the stream status). A rejected sample is dropped and
+        the interpolation goes on; before the first good one there is none, and the sample is
+        passed on so that the status says ``invalid_target``."""
+        result = None if stamp is None else self.stream.push(sample, stamp, self._time)
         target = self.stream.target(self._time)
         if target is None:
             return sample, self.stream.status(self._time).value
         if result == SampleResult.REJECTED:
             reasons.append("stamped sample rejected (invalid pose or stamp); dropped")
-        elif result in (SampleResult.OUT_OF_ORDER, SampleResult.CONFLICT):
+        elif result in (SampleResult.OUT_OF_ORDER, SampleResult.CONFLICT, SampleResult.AHEAD):
             reasons.append(f"stamped sample dropped ({result.value}: stamp {float(stamp):.6f} s)")
         status = self.stream.status(self._time)
         if status != StreamStatus.FOLLOWING:

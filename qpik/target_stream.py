@@ -90,8 +90,16 @@ newest sample: nothing is extrapolated.
 
 **Sample bookkeeping.** A stamp equal to the newest one is the same sample handed in again
 (callers at 1 kHz repeat it): ignored; with a *different* pose it is counted as a conflict
-and dropped. An older stamp is out of order: dropped and counted. A non-finite stamp or an
-invalid pose is rejected and counted. Every such event is in the reason text of that call.
+and dropped. An older stamp is out of order: dropped and counted. A stamp that maps to a
+controller time more than ``stale_timeout`` after its own arrival is *ahead* (a clock glitch:
+``arrival − stamp`` below the offset estimate by more than that): dropped and counted — taken
+as a sample it would be reached at that time, and the segment from the moving output to it
+would last that long, its quintic bulging metres away (v₀·τ) on the way; a caller's clock
+that really jumped forward is followed once the stream has gone stale. A non-finite stamp or
+an invalid pose is rejected and counted. Every such event is in the reason text of that call.
+Once the stream is stale, any new sample (other than the newest handed in again) starts a new
+stream, older stamp or not: a caller whose clock restarted is followed again after
+``stale_timeout``.
 """
 
 from __future__ import annotations
@@ -157,6 +165,7 @@ class SampleResult(str, Enum):
     HELD = "held"  # the newest sample handed in again (same stamp, same pose)
     CONFLICT = "conflict"  # the newest stamp with a different pose: dropped
     OUT_OF_ORDER = "out_of_order"  # older than the newest: dropped
+    AHEAD = "ahead"  # stamped more than stale_timeout ahead of the clock estimate: dropped
     REJECTED = "rejected"  # invalid pose or stamp
 
 
@@ -166,6 +175,7 @@ class StreamCounts:
     held: int = 0
     conflicts: int = 0
     out_of_order: int = 0
+    ahead: int = 0
     rejected: int = 0
     stops: int = 0  # stop segments started: the render time passed the newest sample (late, dropped, stopped)
     streams: int = 0  # streams started (1 + restarts after going stale)
@@ -335,20 +345,23 @@ class TargetStream:
             self._stamp0 = stamp
         s = stamp - self._stamp0
         pose = np.array(pose, dtype=float)
+        if self._stamps and s == self._stamps[-1] and np.array_equal(pose, self._poses[-1]):
+            self.counts.held += 1
+            return SampleResult.HELD
+        if self._segment is not None and self.status(now) == StreamStatus.STALE:  # a new stream
+            self._stamps.clear(), self._poses.clear(), self._lags.clear()
+            self._shift = None
         if self._stamps:
             newest = self._stamps[-1]
             if s == newest:
-                if np.array_equal(pose, self._poses[-1]):
-                    self.counts.held += 1
-                    return SampleResult.HELD
                 self.counts.conflicts += 1
                 return SampleResult.CONFLICT
             if s < newest:
                 self.counts.out_of_order += 1
                 return SampleResult.OUT_OF_ORDER
-        if self._segment is not None and self.status(now) == StreamStatus.STALE:
-            self._stamps.clear(), self._poses.clear(), self._lags.clear()
-            self._shift = None
+            if now - s < min(self._lags) - self.stale_timeout:
+                self.counts.ahead += 1
+                return SampleResult.AHEAD
         self.counts.new += 1
         self._stamps.append(s)
         self._poses.append(pose)
@@ -455,6 +468,11 @@ class TargetStream:
         if (ok & short).any():
             ok = ok & short
         return float(_STOP_TAUS[np.argmax(ok)] if ok.any() else _STOP_TAUS[np.argmin(ratio)])
+
+    @property
+    def started(self) -> bool:
+        """Whether a sample has been accepted (there is a pose to aim at)."""
+        return self._segment is not None
 
     def target(self, now: float) -> np.ndarray | None:
         """The pose (4×4) to aim at at controller time ``now``; None before the first sample."""

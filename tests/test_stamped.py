@@ -206,6 +206,43 @@ def test_a_stream_restarts_after_going_stale():
     np.testing.assert_array_less(np.abs(j).max(axis=0), JERK[:3] * 1.001)
 
 
+def test_a_sample_stamped_far_ahead_is_dropped_and_the_motion_goes_on():
+    """A clock glitch: one sample stamped 1000 s ahead. Taken as a sample it is reached 1000 s
+    later, and the segment from the moving output to it bulges metres away; it is dropped."""
+    stream, clean = TargetStream(ACC, JERK), TargetStream(ACC, JERK)
+    out, ref = [], []
+    for k in range(1000):
+        now = k * DT
+        if k % 50 == 0:
+            s = now
+            assert clean.push(moving_pose(s), s, now) == SampleResult.NEW
+            glitch = 1000.0 if k == 500 else 0.0
+            assert stream.push(moving_pose(s), s + glitch, now) == (SampleResult.AHEAD if glitch else SampleResult.NEW)
+            if glitch:
+                stream.push(moving_pose(s), s, now)
+        out.append(stream.target(now))
+        ref.append(clean.target(now))
+    np.testing.assert_array_equal(np.array(out), np.array(ref))
+    assert stream.counts.ahead == 1
+
+
+def test_a_caller_whose_clock_restarted_is_followed_after_the_stale_timeout():
+    """Stamps that start again from 0 (a restarted policy process) are out of order while the
+    stream is live; once it is stale they start a new stream, which is followed."""
+    stream = TargetStream(ACC, JERK, stale_timeout=0.1)
+    results = []
+    for k in range(3000):
+        now = k * DT
+        if k % 20 == 0:
+            s = 100.0 + now if k < 1000 else (k - 1000) * DT
+            results.append(stream.push(moving_pose(now), s, now))
+    new_stream = results[50:]  # from the restart at k = 1000 on
+    assert new_stream[:4] == [SampleResult.OUT_OF_ORDER] * 4  # the last new sample at 0.98 s: not yet stale
+    assert set(new_stream[4:]) == {SampleResult.NEW} and stream.counts.streams == 2
+    assert stream.status(2.999) == StreamStatus.FOLLOWING
+    np.testing.assert_allclose(stream.target(5.0), moving_pose(2.98), atol=1e-9)  # it ends on the newest sample
+
+
 def test_bad_stream_parameters_raise():
     with pytest.raises(ValueError, match="positive"):
         TargetStream(np.zeros(6), JERK)
@@ -304,6 +341,30 @@ def test_step_without_stamps_is_unchanged_and_set_target_equals_passing_the_targ
     assert a.stream.counts.new == 0
     with pytest.raises(ValueError, match="orthonormal"):
         b.set_target(np.diag([2.0, 1.0, 1.0, 1.0]))
+
+
+def test_step_without_a_target_goes_on_following_the_stamped_stream(fr3):
+    """Samples passed with step(pose, stamp=…) at 50 Hz and step() on the ticks between: the
+    same commands as set_target(pose, stamp=…) and step() on every tick, never invalid_target."""
+    q0 = home_configuration(fr3)
+    a, b = StreamingIK(fr3, q0), StreamingIK(fr3, q0)
+    center = home_pose(fr3)
+    ca, cb = [], []
+    for k in range(1500):
+        if k % 20 == 0:
+            s = k * DT
+            ca.append(a.step(ramped_figure_eight_at(center, s), stamp=s))
+            b.set_target(ramped_figure_eight_at(center, s), stamp=s)
+        else:
+            ca.append(a.step())
+        cb.append(b.step())
+    np.testing.assert_array_equal(np.array([c.q for c in ca]), np.array([c.q for c in cb]))
+    assert all(c.status != Status.INVALID_TARGET and c.stream == "following" for c in ca)
+    a.stop()
+    while not a.at_rest:
+        ca.append(a.step())
+    report = check_trajectory(fr3, np.array([c.q for c in ca] + [ca[-1].q] * 2), q0)
+    assert report.ok, report.table()
 
 
 def test_a_rejected_stamped_sample_is_reported_and_the_motion_goes_on(fr3):
