@@ -197,8 +197,10 @@ class StreamingIK:
         self.torque_prev = np.zeros(N)
         self.reference = CartesianReference(pose, reference_limits or ReferenceLimits.for_robot(robot), dt)
         self._target = pose.copy()  # the last valid target (a copy: callers may reuse their array)
-        lim = self.reference.limits  # stamped targets (qpik.target_stream): stops within half the reference's bounds
-        self.stream = TargetStream(0.5 * lim.acceleration, 0.5 * lim.jerk)
+        lim = self.reference.limits  # stamped targets (qpik.target_stream): stops within half the reference's
+        # bounds, the samples' slopes within its locked bounds (the reference could not follow more)
+        self.stream = TargetStream(0.5 * lim.acceleration, 0.5 * lim.jerk, velocity_cap=lim.velocity,
+                                   acceleration_cap=lim.acceleration)
         self._set_target: tuple[np.ndarray, float | None] | None = None  # from set_target(), under _target_lock
         self._target_lock = threading.Lock()
         self._time = 0.0  # the controller's clock (s): the time of the last command

@@ -40,7 +40,14 @@ vector (rad) relative to the current output orientation (re-anchored at every se
 rotations of any size are followed; the output's angular velocity and acceleration in the
 new chart come from central differences of the old segment, h = 1 ms, error O(h²)). v_k, a_k
 are the derivatives at s_k of the cubic through the last four samples (on the real, possibly
-uneven stamps; fewer at a stream's start). A sample equal to the one before (the caller
+uneven stamps; fewer at a stream's start; an older sample less than ``KNOT_GAP`` periods
+before the next knot is skipped, and stamp intervals under 1 ms are not periods), clipped to
+``CAP_SLACK`` (2) × the caps ``velocity_cap`` / ``acceleration_cap`` (StreamingIK: its
+reference's locked bounds, what the arm could follow at most); a segment starts from the
+output's own velocity clipped likewise. Without those rules two samples 1 µs and 5 mm apart
+gave a slope of km/s, and the output, re-planned from its own growing velocity at every
+sample, ran 10⁵–10⁹ mm off the samples (random hostile streams, measured); a stream within
+twice the caps is interpolated as before. A sample equal to the one before (the caller
 stopped moving) ends at rest, v = a = 0: the polynomial would point backwards and ring.
 (Per axis that rule would be wrong: two equal values of one axis are also a turning point
 sampled symmetrically, where v = 0 puts a jerk spike into a 100 Hz stream.) Why this scheme:
@@ -119,6 +126,17 @@ STALE_TIMEOUT = 0.2
 WINDOW = 32
 #: samples whose interpolating polynomial gives the velocity and acceleration at the newest one
 KNOT_SAMPLES = 4
+#: an older sample closer than this share of the period to the next knot is left out of the knots:
+#: two samples 1 µs apart and 5 mm apart made the polynomial's slope 5 km/s (measured: the output
+#: then went 10⁶ km off the path)
+KNOT_GAP = 0.5
+#: stamp intervals shorter than this (s) are not a stream's period (no caller streams above 1 kHz)
+MIN_INTERVAL = 1e-3
+#: a sample's velocity and acceleration are clipped to this many times the caps, and a segment
+#: starts from the output's velocity clipped likewise: a stream within twice what the arm can do is
+#: interpolated as if uncapped (a noisy or glitched stream: 5 mm of noise at 170 Hz made the
+#: output, re-planned from its own growing velocity at every sample, run metres off the samples)
+CAP_SLACK = 2.0
 #: percentile of the samples' lateness (arrival after one period past the previous one) added to the delay
 JITTER_PERCENTILE = 90.0
 #: a stamp interval this many periods long or longer counts as a dropped sample, not as jitter
@@ -177,6 +195,7 @@ class StreamCounts:
     out_of_order: int = 0
     ahead: int = 0
     rejected: int = 0
+    wild: int = 0  # segments started from a velocity clipped to CAP_SLACK × velocity_cap
     stops: int = 0  # stop segments started: the render time passed the newest sample (late, dropped, stopped)
     streams: int = 0  # streams started (1 + restarts after going stale)
 
@@ -249,12 +268,17 @@ class TargetStream:
 
     ``stale_timeout`` (s), ``stop_acceleration`` / ``stop_jerk`` (6,) per-axis bounds of the
     stop segment ([m, m, m, rad, rad, rad] per s², s³), ``window`` samples for the offset and
-    rate estimates. All times are seconds; ``now`` is the controller's clock."""
+    rate estimates; ``velocity_cap`` / ``acceleration_cap`` (6,): per-axis caps on the velocity
+    and acceleration the interpolation gives a sample (what the arm could do at most: a noisy
+    or glitched stream's slopes are clipped to them). All times are seconds; ``now`` is the
+    controller's clock."""
 
     def __init__(self, stop_acceleration, stop_jerk, stale_timeout: float = STALE_TIMEOUT, window: int = WINDOW,
-                 lookahead: float = 0.0):
+                 lookahead: float = 0.0, velocity_cap=math.inf, acceleration_cap=math.inf):
         self.stop_acceleration = np.broadcast_to(np.asarray(stop_acceleration, dtype=float), (6,)).copy()
         self.stop_jerk = np.broadcast_to(np.asarray(stop_jerk, dtype=float), (6,)).copy()
+        self.velocity_cap = np.broadcast_to(np.asarray(velocity_cap, dtype=float), (6,)).copy()
+        self.acceleration_cap = np.broadcast_to(np.asarray(acceleration_cap, dtype=float), (6,)).copy()
         if not (np.all(self.stop_acceleration > 0) and np.all(self.stop_jerk > 0)):
             raise ValueError("stop_acceleration and stop_jerk must be positive")
         if window < 3:
@@ -287,6 +311,9 @@ class TargetStream:
         if len(self._stamps) < 2:
             return None
         intervals = np.diff(np.asarray(self._stamps))
+        intervals = intervals[intervals >= MIN_INTERVAL]
+        if not intervals.size:
+            return None
         return _quantile(intervals[intervals < DROP_INTERVAL * _quantile(intervals, 0.25)], 0.5)
 
     @property
@@ -373,9 +400,9 @@ class TargetStream:
 
     def _plan(self, now: float) -> None:
         pose = self._poses[-1]
-        if self._segment is None or len(self._stamps) < 2:
-            self.counts.streams += 1
-            self._stopping = True  # at rest on the sample until a second one arrives
+        if self._segment is None or len(self._stamps) < 2 or self.period is None:
+            self.counts.streams += len(self._stamps) < 2
+            self._stopping = True  # at rest on the sample until one that gives the stream a rate arrives
             if self._segment is None:  # the very first sample: aimed at directly (the reference shapes the jump)
                 x = np.r_[pose[:3, 3], 0, 0, 0]
                 self._segment = _Segment(now, MIN_SEGMENT, quintic(x, np.zeros(6), np.zeros(6), x, np.zeros(6),
@@ -388,9 +415,12 @@ class TargetStream:
             self._segment = _Segment(now, tau, quintic(x0, v0, a0, x1, np.zeros(6), np.zeros(6), tau), anchor)
             return
         x0, v0, a0, anchor = self._current_state(now)
-        stamps = np.asarray(self._stamps)[-KNOT_SAMPLES:]
-        values = np.array([np.r_[P[:3, 3], so3_log(P[:3, :3] @ anchor.T)] for P in list(self._poses)[-KNOT_SAMPLES:]])
-        v1, a1 = knot_derivatives(stamps, values)
+        knots = self._knots()
+        stamps = np.asarray([self._stamps[i] for i in knots])
+        values = np.array([np.r_[P[:3, 3], so3_log(P[:3, :3] @ anchor.T)] for P in (self._poses[i] for i in knots)])
+        v1, a1 = knot_derivatives(stamps, values) if len(knots) > 1 else (np.zeros(6), np.zeros(6))
+        v_cap, a_cap = CAP_SLACK * self.velocity_cap, CAP_SLACK * self.acceleration_cap
+        v1, a1 = np.clip(v1, -v_cap, v_cap), np.clip(a1, -a_cap, a_cap)
         # controller time − stamp at which samples are reached
         shift = min(self._lags) + self._delay_estimate() + self.lookahead
         if self._shift is None:
@@ -404,8 +434,24 @@ class TargetStream:
             end = now + self._natural_duration(values[-1] - x0, v0, v1)
             self._shift = end - stamps[-1]
         tau = end - now
+        if np.any(np.abs(v0) > v_cap):  # far faster than the arm could follow: the output's state is not kept
+            self.counts.wild += 1
+            v0 = np.clip(v0, -v_cap, v_cap)
         self._segment = _Segment(now, tau, quintic(x0, v0, a0, values[-1], v1, a1, tau), anchor)
         self._stopping = False
+
+    def _knots(self) -> list[int]:
+        """Indices (oldest first) of the samples the newest one's derivatives are fitted through:
+        the newest and up to KNOT_SAMPLES − 1 before it, each at least KNOT_GAP periods before
+        the next knot (a near-duplicate stamp makes the polynomial's slope arbitrary)."""
+        gap = KNOT_GAP * (self.period or 0.0)
+        knots = [len(self._stamps) - 1]
+        for i in range(len(self._stamps) - 2, -1, -1):
+            if len(knots) == KNOT_SAMPLES:
+                break
+            if self._stamps[knots[-1]] - self._stamps[i] >= gap:
+                knots.append(i)
+        return knots[::-1]
 
     def _natural_duration(self, dx: np.ndarray, v0: np.ndarray, v1: np.ndarray) -> float:
         """Time to cover dx starting at speed |v0| and arriving at |v1| at a steady change of

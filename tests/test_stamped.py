@@ -15,6 +15,7 @@ from qpik.geometry import so3_exp, so3_log
 from qpik.live import PolicyThread, run_simulated
 from qpik.paths import home_configuration, home_pose, ramped_figure_eight_at
 from qpik.reference import ReferenceLimits
+from qpik.robot import Robot
 from qpik.sim import Simulator
 from qpik.stream import Status, StreamingIK
 from qpik.target_stream import SampleResult, StreamStatus, TargetStream, knot_derivatives
@@ -241,6 +242,30 @@ def test_a_caller_whose_clock_restarted_is_followed_after_the_stale_timeout():
     assert set(new_stream[4:]) == {SampleResult.NEW} and stream.counts.streams == 2
     assert stream.status(2.999) == StreamStatus.FOLLOWING
     np.testing.assert_allclose(stream.target(5.0), moving_pose(2.98), atol=1e-9)  # it ends on the newest sample
+
+
+def test_near_duplicate_noisy_samples_keep_the_output_next_to_the_samples():
+    """Every fifth sample of a 100 Hz stream is followed 1 µs later by a copy 5 mm off (two
+    sources, or a device's noise): the polynomial through them had a slope of km/s, and the
+    output, re-planned from its own growing velocity, ran 10⁵–10⁹ mm off the samples (measured).
+    With the caps StreamingIK gives its stream it stays within 2 cm of them."""
+    limits = ReferenceLimits.for_robot(Robot.load("fr3"))
+    stream = TargetStream(0.5 * limits.acceleration, 0.5 * limits.jerk, velocity_cap=limits.velocity,
+                          acceleration_cap=limits.acceleration)
+    rng = np.random.default_rng(3)
+    seen, worst = [], 0.0
+    for k in range(2000):
+        now = k * DT
+        if k % 10 == 0:
+            s = now
+            for stamp, offset in ((s, 0.0), (s + 1e-6, 0.005)) if k % 50 == 0 else ((s, 0.0),):
+                pose = moving_pose(stamp)
+                pose[:3, 3] += offset * rng.normal(size=3) / math.sqrt(3)
+                assert stream.push(pose, stamp, now) == SampleResult.NEW
+                seen.append(pose[:3, 3])
+        out = stream.target(now)[:3, 3]
+        worst = max(worst, min(np.linalg.norm(out - p) for p in seen[-20:]))
+    assert worst < 0.02, worst
 
 
 def test_bad_stream_parameters_raise():
