@@ -16,7 +16,13 @@ hostile segments in place of half of its segments, streamed with the plan optimi
 as the controller's preview (:mod:`qpik.preview`; a plan the optimiser finds no compliant
 trajectory for is streamed without); replay such a seed with ``--preview --replay SEED``.
 
+``--obstacles``: each stream's scene is the mounting plane plus 1–3 random obstacles (spheres,
+boxes, capsules; :func:`random_obstacles`), half of them placed next to the start pose, where
+the hostile targets drive the arm into them; kept by the controller, judged by the validator.
+Replay such a seed with ``--obstacles --replay SEED``; its cases store the scene.
+
     python benchmarks/fuzz.py [--ticks 1000000] [--robots fr3 panda] [--seed 0] [--cases DIR] [--preview]
+                              [--obstacles]
 """
 
 from __future__ import annotations
@@ -138,16 +144,51 @@ def segment(kind: str, base: np.ndarray, n: int, rng: np.random.Generator, robot
     return [bad[rng.integers(len(bad))] for _ in range(n)], elbow
 
 
-def make_stream(seed: int, robots: list[str], preview: bool = False) -> dict:
+def random_obstacles(robot: Robot, q0: np.ndarray, rng: np.random.Generator) -> Scene:
+    """The mounting plane and 1–3 random obstacles clear of the arm at ``q0`` (by its scene
+    margin + 1 cm; an obstacle that is not is redrawn): spheres (radius 3–15 cm), boxes (half
+    extents 2–20 cm, random rotation) and capsules (5–50 cm long, radius 2–8 cm), each centred
+    with probability ½ 10–35 cm from the start pose's end effector, else anywhere in the
+    reachable shell (0.25–0.9 m from the base's axis, 0–1.1 m high)."""
+    scene = Scene.default()
+    flange = robot.fk(q0)[:3, 3]
+    for k in range(int(rng.integers(1, 4))):
+        while True:
+            if rng.random() < 0.5:
+                direction = rng.normal(size=3)
+                centre = flange + rng.uniform(0.10, 0.35) * direction / np.linalg.norm(direction)
+            else:
+                angle, radius = rng.uniform(-np.pi, np.pi), rng.uniform(0.25, 0.9)
+                centre = np.array([radius * np.cos(angle), radius * np.sin(angle), rng.uniform(0.0, 1.1)])
+            alone = Scene.empty()  # the new obstacle on its own (the start may be near the plane)
+            kind = rng.integers(3)
+            if kind == 0:
+                alone.add_sphere(centre, rng.uniform(0.03, 0.15), name=f"sphere{k}")
+            elif kind == 1:
+                alone.add_box(centre, rng.uniform(0.02, 0.2, 3), rotation=random_rotation(rng), name=f"box{k}")
+            else:
+                half = rng.normal(size=3)
+                half *= rng.uniform(0.025, 0.25) / np.linalg.norm(half)
+                alone.add_capsule(centre - half, centre + half, rng.uniform(0.02, 0.08), name=f"capsule{k}")
+            if alone.smallest_distance(robot, q0)[0] > robot.margins.scene + 0.01:
+                scene.obstacles.append(alone.obstacles[0])
+                break
+    return scene
+
+
+def make_stream(seed: int, robots: list[str], preview: bool = False, obstacles: bool = False) -> dict:
     """The inputs of stream ``seed`` (replayable). With ``preview``: a planned path first — a
     random smooth curve from the start pose (:func:`benchmarks.fast_paths.random_smooth`,
     0.1 m, 0.3 rad) — whose segments are each, with probability ½, replaced by a hostile one
-    of a random kind starting at the plan's pose there; the plan goes to ``stream["plan"]``."""
+    of a random kind starting at the plan's pose there; the plan goes to ``stream["plan"]``.
+    With ``obstacles``: the scene has random obstacles (:func:`random_obstacles`), else it is
+    the mounting plane; it goes to ``stream["scene"]``."""
     rng = np.random.default_rng(seed)
     name = robots[rng.integers(len(robots))]
     tool = "hand" if rng.random() < 0.5 else "flange"
     robot = Robot.load(name, tool=tool)
     q0 = random_start(robot, rng)
+    scene = random_obstacles(robot, q0, rng) if obstacles else SCENE
     ticks = int(rng.integers(1000, 4000))
     base = robot.fk(q0)
     plan = None
@@ -169,7 +210,7 @@ def make_stream(seed: int, robots: list[str], preview: bool = False) -> dict:
     lost = set(rng.choice(np.arange(2, ticks), size=int(rng.integers(0, 20)), replace=False).tolist())
     stop_at = int(rng.integers(0, ticks)) if rng.random() < 0.3 else None
     return {"seed": seed, "robot": name, "tool": tool, "q_start": q0, "targets": targets, "elbow": elbow,
-            "lost": lost, "stop_at": stop_at, "kinds": [str(k) for k in kinds], "plan": plan}
+            "lost": lost, "stop_at": stop_at, "kinds": [str(k) for k in kinds], "plan": plan, "scene": scene}
 
 
 def stream_preview(stream: dict, robot: Robot) -> Preview | None:
@@ -178,7 +219,7 @@ def stream_preview(stream: dict, robot: Robot) -> Preview | None:
     if stream.get("plan") is None:
         return None
     try:
-        return Preview.optimise(robot, stream["q_start"], *stream["plan"], scene=SCENE, suggest=False)
+        return Preview.optimise(robot, stream["q_start"], *stream["plan"], scene=stream["scene"], suggest=False)
     except (PathUnreachable, ValueError):
         return None
 
@@ -190,7 +231,7 @@ def run_stream(stream: dict, robot: Robot, preview: Preview | None = None
     braking to rest), with ``preview`` if given. Returns the 1 kHz commands the robot saw, the
     statuses and how many steps emitted a refused QP command's verified blend with the kept
     stop (status ``limited``; :data:`qpik.stream.BLENDED` in the reason)."""
-    run = playback(StreamingIK(robot, stream["q_start"], scene=SCENE, preview=preview), stream["targets"],
+    run = playback(StreamingIK(robot, stream["q_start"], scene=stream["scene"], preview=preview), stream["targets"],
                    stop_at=stream["stop_at"], lost=stream["lost"], elbows=stream["elbow"])
     return run.commands, run.statuses, sum(BLENDED in c.reason for c in run.outputs)
 
@@ -205,19 +246,21 @@ def save_case(path: Path, stream: dict) -> None:
         except (TypeError, ValueError):
             pass
     elbow = np.array([(np.nan, np.nan) if e is None else e for e in stream["elbow"]], dtype=float)
+    extra = {o.name: np.concatenate([[o.kind], o.params]) for o in stream["scene"].obstacles[1:]}
     np.savez(path, q_start=stream["q_start"], targets=targets, elbow=elbow, robot=stream["robot"],
              tool=stream["tool"], scene="default", seed=stream["seed"], lost=np.array(sorted(stream["lost"]), dtype=int),
-             stop_at=-1 if stream["stop_at"] is None else stream["stop_at"])
+             stop_at=-1 if stream["stop_at"] is None else stream["stop_at"],
+             obstacle_names=np.array(list(extra), dtype=str), obstacles=np.array(list(extra.values())).reshape(-1, 17))
 
 
-def replay(seeds: list[int], robots: list[str], preview: bool = False) -> int:
+def replay(seeds: list[int], robots: list[str], preview: bool = False, obstacles: bool = False) -> int:
     """Run the given stream seeds; print each one's necessary-condition violations."""
     failed = 0
     for seed in seeds:
-        stream = make_stream(seed, robots, preview)
+        stream = make_stream(seed, robots, preview, obstacles)
         robot = Robot.load(stream["robot"], tool=stream["tool"])
         commands, _, _ = run_stream(stream, robot, stream_preview(stream, robot))
-        report = check_trajectory(robot, commands, stream["q_start"], scene=SCENE)
+        report = check_trajectory(robot, commands, stream["q_start"], scene=stream["scene"])
         bad = [f"{c.name} ×{c.worst_ratio:.3f} at {c.first_tick}" for c in report.conditions
                if not c.passed and c.kind != "recommended"]
         failed += bool(bad)
@@ -234,9 +277,11 @@ def main(argv=None) -> int:
     parser.add_argument("--replay", type=int, nargs="+", help="run only these stream seeds and print their verdicts")
     parser.add_argument("--preview", action="store_true",
                         help="each stream follows a planned path, previewed, with hostile segments in it")
+    parser.add_argument("--obstacles", action="store_true",
+                        help="each stream's scene has 1-3 random obstacles besides the mounting plane")
     args = parser.parse_args(argv)
     if args.replay:
-        return replay(args.replay, args.robots, args.preview)
+        return replay(args.replay, args.robots, args.preview, args.obstacles)
     info = print_machine(machine_info())
     robots = {(n, t): Robot.load(n, tool=t) for n in args.robots for t in ("flange", "hand")}
     ticks = collections.Counter()
@@ -250,7 +295,7 @@ def main(argv=None) -> int:
     seed = args.seed
     t0 = time.time()
     while min(ticks[n] for n in args.robots) < args.ticks:
-        stream = make_stream(seed, args.robots, args.preview)
+        stream = make_stream(seed, args.robots, args.preview, args.obstacles)
         seed += 1
         name = stream["robot"]
         if ticks[name] >= args.ticks:
@@ -270,7 +315,7 @@ def main(argv=None) -> int:
         blended += mixed
         streams[name] += 1
         ticks[name] += len(commands)
-        report = check_trajectory(robot, commands, stream["q_start"], scene=SCENE)
+        report = check_trajectory(robot, commands, stream["q_start"], scene=stream["scene"])
         bad = [c.name for c in report.conditions if not c.passed and c.kind != "recommended"]
         for c in bad:
             violations[(name, c)] += 1
@@ -289,7 +334,8 @@ def main(argv=None) -> int:
                            caption=f"exceptions: {exceptions}; statuses: {dict(statuses)} (of the limited, "
                                    f"{blended} a refused command blended with the kept stop); seeds "
                                    f"{args.seed}–{seed - 1}; {time.time() - t0:.0f} s"
-                                   + (f"; --preview: streams with a preview {dict(previewed)}" if args.preview else ""))
+                                   + (f"; --preview: streams with a preview {dict(previewed)}" if args.preview else "")
+                                   + ("; --obstacles: random obstacles in every scene" if args.obstacles else ""))
     lines = [f"- seed {s}: {what}" for s, what in failing]
     for line in lines:
         print(" ", line[2:])

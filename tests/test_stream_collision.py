@@ -139,3 +139,22 @@ def test_certified_distances_keep_the_probes_too(probe):
     _check_distances(robot, scene, q)
     d = min(robot.self_collision_distance(q)[0].min(), scene.smallest_distance(robot, q)[0].min())
     assert d < robot.margins.self_collision + 0.02
+
+
+@pytest.mark.parametrize("seed", [41001, 41002, 41006, 41011, 41031, 41036])
+def test_hostile_streams_among_random_obstacles_are_accepted(seed):
+    """Streams of ``benchmarks/fuzz.py --obstacles`` (a random robot, tool and start, 1–3 random
+    spheres, boxes and capsules, half of them next to the start pose, and hostile targets):
+    every command passes every condition of the validator with that scene, the scene's
+    collision condition included; the distances are checked again with coal. The seeds are
+    ones on which a controller that keeps only the mounting plane hits a random obstacle
+    (measured: 9 of the first 40 seeds, these among them)."""
+    from benchmarks.fuzz import make_stream, run_stream
+
+    stream = make_stream(seed, ["fr3", "panda"], obstacles=True)
+    assert len(stream["scene"]) >= 2  # the mounting plane and at least one random obstacle
+    robot = Robot.load(stream["robot"], tool=stream["tool"])
+    commands, _, _ = run_stream(stream, robot)
+    report = check_trajectory(robot, commands, stream["q_start"], scene=stream["scene"])
+    assert report.ok, report.table()
+    assert min(scene_distances(robot, stream["scene"], q).min() for q in commands[::25]) > 0.0
