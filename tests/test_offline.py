@@ -180,6 +180,10 @@ def test_bad_input_is_rejected_at_the_boundary(fr3):
         optimize_path(fr3, poses, q0, times=t2, verbose=False)
     with pytest.raises(PathUnreachable, match="does not start"):
         optimize_path(fr3, poses, q0 + 0.1, times=t, verbose=False)
+    with pytest.raises(InvalidTiming, match="in seconds"):  # 10⁴ s (times in ms): killed at 24 GB before
+        optimize_path(fr3, poses, q0, times=t * 1e4 / t[-1], verbose=False)
+    with pytest.raises(InvalidTiming, match="in seconds"):  # 1 ms: a RuntimeError from SuperLU before
+        optimize_path(fr3, poses, q0, times=t * 1e-3 / t[-1], verbose=False)
     with pytest.raises(ValueError, match="mode"):
         optimize_path(fr3, poses, q0, times=t, mode="fast", verbose=False)
 

@@ -72,6 +72,13 @@ FAR_START_OPTIONS = {"ipopt.mu_strategy": "adaptive", "ipopt.mu_init": 0.1, "ipo
 SUGGESTED_MARGIN = 1.05
 SUGGESTED_STEP = 1.2  # … multiplied by this while the verifying fixed-mode solve fails
 SUGGESTED_TRIES = 3
+#: fixed mode's longest path per call (s). Memory and time grow with the path's length (measured,
+#: FR3 figure-eight: 30 s 0.83 GB and 8 s, 60 s 1.4 GB and 19 s per call; a path handed in with
+#: its times in milliseconds, 10⁴ s long, was killed by the kernel at 24 GB)
+MAX_FIXED_DURATION = 300.0
+#: ... and its shortest (s): from rest to rest the 1 kHz commands need three ticks to move at all
+#: (a 1 ms path made the initial guess's KKT system singular: a RuntimeError from SuperLU)
+MIN_FIXED_DURATION = 3e-3
 #: orders of the rate conditions: slowing a timing uniformly by c divides velocity by c, acceleration by c², jerk by c³
 RATE_ORDER = {"velocity": 1, "acceleration": 2, "jerk": 3}
 
@@ -275,6 +282,13 @@ def _validated(robot: "Robot", poses: Any, q_start: Any, times: Any, mode: str, 
         if len(bad):
             raise InvalidTiming(f"times must increase strictly: sample {bad[0] + 1} at {t[bad[0] + 1]} s "
                                 f"does not come after {t[bad[0]]} s")
+        if t[-1] - t[0] < MIN_FIXED_DURATION - 1e-12:
+            raise InvalidTiming(f"the path lasts {t[-1] - t[0]:.6g} s; fixed mode needs at least "
+                                f"{MIN_FIXED_DURATION * 1e3:g} ms (three 1 kHz ticks from rest to rest): times are in seconds")
+        if t[-1] - t[0] > MAX_FIXED_DURATION:
+            raise InvalidTiming(f"the path lasts {t[-1] - t[0]:.6g} s; fixed mode takes at most {MAX_FIXED_DURATION:g} s "
+                                "per call (memory grows ~20 MB per second of path): times are in seconds — "
+                                "split a longer path into consecutive calls")
     e = pose_error(arr[0], robot.fk(q0))
     if np.linalg.norm(e[:3]) > tol or np.linalg.norm(e[3:]) > rot_tol:
         raise PathUnreachable(f"the path does not start at fk(q_start): {np.linalg.norm(e[:3]) * 1e3:.3f} mm, "
