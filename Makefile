@@ -27,6 +27,8 @@ bench: $(STAMP)
 
 fuzz: $(STAMP)  # hostile streams, 10^6 ticks per robot (minutes; not part of CI)
 	$(PY) benchmarks/fuzz.py --ticks 1000000
+	$(PY) benchmarks/fuzz.py --obstacles --ticks 500000
+	$(PY) benchmarks/stamped_fuzz.py
 
 mutate: $(STAMP)  # planted faults against the tests (minutes; not part of CI)
 	$(PY) benchmarks/mutations.py

@@ -339,7 +339,8 @@ def main(argv=None) -> int:
     lines = [f"- seed {s}: {what}" for s, what in failing]
     for line in lines:
         print(" ", line[2:])
-    write_markdown("fuzz", [section + ("\n\n" + "\n".join(lines) if lines else "")], info)
+    name = "fuzz" + ("_preview" if args.preview else "") + ("_obstacles" if args.obstacles else "")
+    write_markdown(name, [section + ("\n\n" + "\n".join(lines) if lines else "")], info)
     return 0 if not failing else 1
 
 

@@ -45,6 +45,8 @@ BENCHMARKS: list[tuple[str, list[str], list[str], str | None]] = [
     ("preview_cost.py", [], ["--robots", "fr3", "--repeats", "1"], "preview_cost.md"),
     ("certified_work.py", [], ["--seeds", "3"], "certified_work.md"),
     ("fuzz.py", ["--ticks", "1000000"], ["--ticks", "20000"], "fuzz.md"),
+    ("fuzz.py", ["--obstacles", "--ticks", "500000"], ["--obstacles", "--ticks", "20000"], "fuzz_obstacles.md"),
+    ("stamped_fuzz.py", [], ["--streams", "45"], "stamped_fuzz.md"),
     ("mink_qpik_limits.py", [], ["--quick"], "mink_qpik_limits.md"),
     ("tick_work.py", [], [], None),
     ("view_load.py", [], ["--quick"], "view_load.md"),
