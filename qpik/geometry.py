@@ -106,6 +106,8 @@ def pose_distance(position_a, rotation_a, position_b, rotation_b):
 
 def pose_problem(T) -> str | None:
     """Why ``T`` is not a proper homogeneous transform, or None when it is."""
+    if T is None:
+        return "target is None (no pose given, and no set_target pose or stamped stream to follow)"
     try:
         T = np.asarray(T, dtype=float)
     except (TypeError, ValueError):

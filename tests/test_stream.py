@@ -95,6 +95,7 @@ def test_invalid_targets_are_rejected_without_raising(fr3):
     for cmd in run.outputs[1:len(bad_targets) + 1]:
         assert cmd.status == Status.INVALID_TARGET
         assert cmd.reason
+    assert "target is None" in run.outputs[4].reason  # not "shape ()": None was read as a 0-d NaN
     assert_stream_ok(fr3, run)
     for t in bad_targets:
         with pytest.raises(qpik.InvalidTarget):
