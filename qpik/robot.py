@@ -15,6 +15,7 @@ Two views of every limit exist:
 
 from __future__ import annotations
 
+import math
 import tomllib
 from dataclasses import dataclass, replace
 from functools import cached_property
@@ -256,6 +257,36 @@ class Robot:
             **{k: float(self.margins.shrink(getattr(self.cartesian_limits, k))) for k in CartesianLimits.__dataclass_fields__})
         self._safe_velocity_model = replace(
             self._velocity_model, shrink=self.joint_limits.velocity_max - self.safe_joint_limits.velocity_max)
+        self._check_limits()
+
+    def _check_limits(self) -> None:
+        """Raise :class:`ConfigError` for limits no controller can keep: a rate limit ≤ 0, a
+        position range that is empty, margins outside 0 ≤ relative < 1 and ≥ 0 otherwise, or
+        safe (margined) limits that come out ≤ 0 or empty (a config once loaded with a
+        negative velocity limit, a relative margin of 1.5 or position_min > position_max)."""
+        m = self.margins
+        for name in ("absolute", "relative", "position", "self_collision", "scene"):
+            value = getattr(m, name)
+            if not (math.isfinite(value) and value >= 0.0):
+                raise ConfigError(f"{self.source}: margins.{name} must be a finite number ≥ 0, got {value}")
+        if m.relative >= 1.0:
+            raise ConfigError(f"{self.source}: margins.relative must be < 1 (a share of each limit), got {m.relative}")
+        for label, limits in (("joint_limits", self.joint_limits), ("safe joint limits (after the margins)",
+                                                                     self.safe_joint_limits)):
+            for name in ("velocity_max", "acceleration_max", "jerk_max", "torque_max", "torque_rate_max"):
+                bad = np.flatnonzero(getattr(limits, name) <= 0.0)
+                if bad.size:
+                    raise ConfigError(f"{self.source}: {label}.{name} must be > 0; joint(s) {(bad + 1).tolist()} "
+                                      f"are {getattr(limits, name)[bad].tolist()}")
+            bad = np.flatnonzero(limits.position_min >= limits.position_max)
+            if bad.size:
+                raise ConfigError(f"{self.source}: {label}: position_min must be below position_max; joint(s) "
+                                  f"{(bad + 1).tolist()}")
+        for label, limits in (("cartesian_limits", self.cartesian_limits), ("safe Cartesian limits (after the margins)",
+                                                                          self.safe_cartesian_limits)):
+            for name in CartesianLimits.__dataclass_fields__:
+                if not getattr(limits, name) > 0.0:
+                    raise ConfigError(f"{self.source}: {label}.{name} must be > 0, got {getattr(limits, name)}")
 
     # ------------------------------------------------------------------ loading
     @classmethod

@@ -261,3 +261,31 @@ def test_panda_velocity_bounds_are_constant(panda):
     lo1, up1 = (np.array(v).ravel() for v in f(pts[0]))
     np.testing.assert_array_equal(up1, spec_cap)
     np.testing.assert_array_equal(lo1, -spec_cap)
+
+
+@pytest.mark.parametrize("edit, message", [
+    (("velocity_max     = [ 2.62,", "velocity_max     = [ -2.62,"), "joint_limits.velocity_max must be > 0; joint\\(s\\) \\[1\\]"),
+    (("relative = ", "relative = 1.5 #"), "margins.relative must be < 1"),
+    (("absolute = ", "absolute = -0.1 #"), "margins.absolute must be a finite number ≥ 0"),
+    (("relative = ", "relative = 0.9 #"), None),  # loads: every safe limit still > 0
+    (("absolute = ", "absolute = 5.0 #"), "safe joint limits .*velocity_max must be > 0"),
+])
+def test_a_config_with_limits_no_controller_can_keep_is_refused(tmp_path, edit, message):
+    """Negative or zero limits, margins outside 0 ≤ relative < 1, and margins that leave no safe
+    limit were loaded as they were (a negative velocity limit, a relative margin of 1.5)."""
+    from qpik.errors import ConfigError
+    from qpik.robot import CONFIG_DIR
+
+    text = (CONFIG_DIR / "fr3.toml").read_text()
+    assert edit[0] in text
+    path = tmp_path / "edited.toml"
+    path.write_text(text.replace(edit[0], edit[1], 1))
+    if message is None:
+        assert Robot.load(path).margins.relative == 0.9
+        return
+    with pytest.raises(ConfigError, match=message):
+        Robot.load(path)
+    reversed_range = text.replace("position_min", "position_tmp", 1).replace("position_max", "position_min", 1)
+    path.write_text(reversed_range.replace("position_tmp", "position_max", 1))
+    with pytest.raises(ConfigError, match="position_min must be below position_max"):
+        Robot.load(path)
