@@ -55,6 +55,9 @@ from qpik.target_stream import SampleResult, StreamStatus, TargetStream
 
 N = 7
 TORQUE_SLACK_REPORTED = 1e-3  # torque-row slack (in units of the per-tick rate limit) worth reporting
+#: a robot-reported desired state this far (rad, rad/s) off the controller's own is named in the reason
+#: (the robot's q_d is the last command bit for bit; a measured q passed for it is off by µrad–mrad)
+REPORTED_GAP = (1e-6, 1e-4)
 RESEED_MEMORY_TICKS = 100  # an arm that fell behind the reference this recently is held back by a limit
 ELBOW_REQUEST_WEIGHT = 100.0  # joint 3's posture weight relative to the others under an elbow request
 EXPLAINED = tk.INCONSISTENT | tk.RESTRICTED | tk.CARTESIAN_CONTRADICT  # status bits that add a reason
@@ -624,7 +627,11 @@ class StreamingIK:
             s = self.state
             if self.certified.check(s.q, s.v, s.a, before.q, before.a, history_before)[0]:
                 reasons.append("no verified stop from the robot's extrapolation; the kept plan continues from it")
-        if np.max(np.abs(self.state.q - q_d)) > 1e-9 or np.max(np.abs(self.state.v - dq_d)) > 1e-6:
+        gap, speed_gap = np.max(np.abs(self.state.q - q_d)), np.max(np.abs(self.state.v - dq_d))
+        if gap > 1e-9 or speed_gap > 1e-6:
+            if gap > REPORTED_GAP[0] or speed_gap > REPORTED_GAP[1]:
+                reasons.append(f"robot-reported desired state is {gap:.3g} rad, {speed_gap:.3g} rad/s off the last command; "
+                               "continuing from it (q_d must be the robot's desired position, not the measured q)")
             self.state = JointState(q_d.copy(), dq_d.copy(), ddq_d.copy())
             pose = self.kin.fk(q_d, self.frame)
             self.history.position, self.history.rotation = pose[:3, 3].copy(), pose[:3, :3].copy()

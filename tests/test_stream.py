@@ -295,8 +295,6 @@ def test_a_solver_returning_garbage_never_reaches_the_robot(fr3, monkeypatch):
     """A QP 'solution' drawn at random inside the joint box (so the clip keeps every joint limit,
     but nothing else) is refused by the certified stop whenever it breaks a Cartesian limit or
     leaves no verified stop: over a circle the commands stay accepted."""
-    from qpik.qp import TickSolution
-
     q0 = home_configuration(fr3)
     _, poses = circle(home_pose(fr3), radius=0.1, period=1.5, duration=2.0, ramp=0.5)
     ik = StreamingIK(fr3, q0, self_collision=False)
@@ -378,3 +376,16 @@ def test_a_staircase_at_policy_rate_settles_on_its_last_target(name, request):
     held = run.commands[4500:5000]
     assert np.max(np.abs(held - held[-1])) < 1e-5
     assert_stream_ok(robot, run)
+
+
+def test_a_robot_reported_state_off_the_last_command_is_named_in_the_reason(fr3):
+    """The robot's q_d is the last command bit for bit; a measured q passed for it (a common
+    mix-up) is adopted as before, but now said so."""
+    q0 = home_configuration(fr3)
+    ik = StreamingIK(fr3, q0)
+    target = home_pose(fr3)
+    c = ik.step(target)
+    same = ik.step(target, q_d=c.q, dq_d=c.dq, ddq_d=c.ddq, period=1e-3)
+    assert "robot-reported" not in same.reason
+    off = ik.step(target, q_d=same.q + 1e-3, dq_d=same.dq, ddq_d=same.ddq, period=1e-3)
+    assert "robot-reported desired state is 0.001 rad" in off.reason and "not the measured q" in off.reason
