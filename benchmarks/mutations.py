@@ -252,7 +252,7 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     print(f"baseline passes ({seconds:.0f} s)\n", flush=True)
     rows = []
-    print(f"| mutant | file | outcome | first failing test | s |\n|---|---|---|---|---|", flush=True)
+    print("| mutant | file | outcome | first failing test | s |\n|---|---|---|---|---|", flush=True)
     for i, m in enumerate(mutants):
         fresh_copy(pristine, tree, files)
         cache = work / f"numba-{i}"

@@ -35,8 +35,6 @@ far or slow.
 
 from __future__ import annotations
 
-import math
-
 import numba
 import numpy as np
 
