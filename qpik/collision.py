@@ -183,7 +183,8 @@ class CapsuleModel:
     ``frame[k]``: its frame index 0…8 (module doc); ``p0``, ``p1`` (C, 3): segment ends in
     that frame (m); ``radius`` (C,) (m). ``link_pairs``: the checked link pairs (names);
     ``pair_a``, ``pair_b`` (K,): the capsule pairs they expand to; ``pair_link`` (K,): index
-    into ``link_pairs``. ``source``: where the numbers come from."""
+    into ``link_pairs``. ``source``: where the numbers come from. ``known_links``: every link
+    name the robot's config knows, any tool's included (what a scene may exempt)."""
 
     names: tuple[str, ...]
     frame: np.ndarray
@@ -195,6 +196,7 @@ class CapsuleModel:
     pair_b: np.ndarray
     pair_link: np.ndarray
     source: str
+    known_links: frozenset[str] = frozenset()
 
     @property
     def links(self) -> tuple[str, ...]:
@@ -274,9 +276,11 @@ def build_capsule_model(section: dict, tool_capsules: list[dict] | None, where: 
     except KeyError as exc:
         raise ConfigError(f"{where}: [collision] is missing key {exc}") from None
     as_int = lambda x: np.asarray(x, dtype=np.int64)  # noqa: E731
+    known = set(FRAME_INDEX) | set(frames) | set(names)
+    known |= {str(cap.get("link")) for tool in section.get("tools", {}).values() for cap in tool}
     return CapsuleModel(tuple(names), as_int(frame), np.array(p0).reshape(-1, 3), np.array(p1).reshape(-1, 3),
                         np.asarray(radius, dtype=float), tuple(link_pairs), as_int(pa), as_int(pb), as_int(pl),
-                        source)
+                        source, frozenset(known))
 
 
 def dh_arrays(robot) -> tuple[np.ndarray, np.ndarray, np.ndarray, float]:

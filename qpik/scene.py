@@ -385,7 +385,13 @@ class Scene:
     def arrays(self, model) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(kinds (O,), params (O, N_PARAMS), pair_cap (K,), pair_obs (K,)): every capsule of
         ``model`` (a :class:`qpik.collision.CapsuleModel`) against every obstacle that does
-        not exempt its link."""
+        not exempt its link. SceneError for an exempted link the robot does not have (a typo
+        exempted nothing: the arm's base then sat on the table at 0 mm, every command refused)."""
+        for o in self.obstacles:
+            unknown = sorted(set(o.exempt) - model.known_links) if model.known_links else []
+            if unknown:
+                raise SceneError(f"obstacle {o.name!r} exempts unknown link(s) {unknown}; the robot's links: "
+                                 f"{sorted(model.known_links)}")
         kinds = np.array([o.kind for o in self.obstacles], dtype=np.int64)
         params = np.array([o.params for o in self.obstacles]).reshape(-1, N_PARAMS)
         pc, po = [], []

@@ -150,3 +150,21 @@ def test_mujoco_model_carries_the_capsules_and_the_scene_as_visual_geoms():
     box = model.geom("scene_box")
     np.testing.assert_allclose(data.geom_xpos[box.id], scene.obstacles[1].params[:3])
     assert model.geom("scene_table").conaffinity[0] == 0
+
+
+def test_an_obstacle_exempting_a_link_the_robot_does_not_have_is_refused():
+    """A typo in ``exempt`` exempted nothing: with ``lnk0`` for ``link0`` the base sat on the
+    table at 0 mm and every command was refused. Links of any tool of the robot are known."""
+    from qpik.paths import home_configuration
+    from qpik.robot import Robot
+    from qpik.stream import StreamingIK
+
+    robot = Robot.load("fr3")
+    q0 = home_configuration(robot)
+    typo = Scene.empty().add_plane((0.0, 0.0, 1.0), 0.0, name="table", exempt=("lnk0", "link1"))
+    with pytest.raises(SceneError, match=r"'table' exempts unknown link\(s\) \['lnk0'\]"):
+        StreamingIK(robot, q0, scene=typo)
+    with pytest.raises(SceneError, match="lnk0"):
+        typo.smallest_distance(robot, q0)
+    shared = Scene.empty().add_plane((0.0, 0.0, 1.0), 0.0, name="table", exempt=("link0", "link1", "hand"))
+    assert shared.smallest_distance(robot, q0)[0] > 0.1  # the hand's link, exempted for a flange robot: fine
