@@ -34,12 +34,19 @@ class CommandHistory:
     """The commanded signal so far (joint state and end-effector signal), as the robot differences it."""
 
     def __init__(self, robot: Robot, q_start, dt: float = 1e-3, frame: str | None = None):
-        q_start = np.asarray(q_start, dtype=float)
+        if not (np.isfinite(dt) and dt > 0):
+            raise ValueError(f"dt must be a positive number of seconds, got {dt!r}")
+        q_start = _joints(q_start, "q_start")
+        lim = robot.joint_limits
+        outside = np.flatnonzero((q_start <= lim.position_min) | (q_start >= lim.position_max))
+        if outside.size:
+            raise ValueError(f"q_start is outside the joint position limits at joint(s) {(outside + 1).tolist()}")
         self.robot, self.dt = robot, dt
         self.frame = frame or robot.ee_frame
         self.bounds = JointMotionBounds(robot, q_start, dt)
         self.state = JointState(q_start.copy(), np.zeros(7), np.zeros(7))
         self.cartesian = CartesianHistory(robot.fk(q_start, self.frame))
+        self.broken: str | None = None  # the first spec limit a pushed command broke
 
     @property
     def free_displacement(self) -> np.ndarray:
@@ -48,16 +55,52 @@ class CommandHistory:
         return (s.v + s.a * self.dt) * self.dt
 
     def push(self, q) -> None:
-        """Record the next command q (rad) that was sent."""
-        q = np.asarray(q, dtype=float)[:7]
+        """Record the next command q (rad; the first 7 entries, so a MuJoCo configuration
+        with finger joints may be passed) that was sent; ValueError, the history unchanged,
+        if q is not finite. A command that breaks a spec joint limit as the robot differences
+        it (position, velocity, acceleration, jerk) is recorded and named in :attr:`broken`:
+        the robot would have aborted, and the limits refuse to continue from there."""
+        q = _joints(q, "the command")
         s, dt = self.state, self.dt
         v = (q - s.q) / dt
-        self.state = JointState(q.copy(), v, (v - s.v) / dt)
+        a = (v - s.v) / dt
+        if self.broken is None:
+            self.broken = _spec_breach(self.robot, q, v, a, (a - s.a) / dt)
+        self.state = JointState(q.copy(), v, a)
         self.cartesian.push(self.robot.fk(q, self.frame), dt)
+
+    def _check_continuable(self) -> None:
+        if self.broken is not None:
+            raise ValueError(f"the commands pushed so far broke a spec limit ({self.broken}): the robot "
+                             "would have aborted, and no limit row can continue from that state")
 
     def _check_dt(self, dt: float) -> None:
         if abs(dt - self.dt) > 1e-12:
             raise ValueError(f"mink dt = {dt} s but the command history runs at {self.dt} s")
+
+
+def _spec_breach(robot: Robot, q, v, a, jerk) -> str | None:
+    """The first spec joint limit (position, velocity, acceleration, jerk) the command q with
+    backward differences v, a, jerk breaks, as text; None if none."""
+    lim = robot.joint_limits
+    outside = np.flatnonzero((q < lim.position_min) | (q > lim.position_max))
+    if outside.size:
+        return f"joint position at joint {int(outside[0]) + 1}"
+    for name, value, limit in (("velocity", v, lim.velocity_max), ("acceleration", a, lim.acceleration_max),
+                               ("jerk", jerk, lim.jerk_max)):
+        over = np.flatnonzero(np.abs(value) > limit)
+        if over.size:
+            i = int(over[0])
+            return f"joint {name} at joint {i + 1}: |{value[i]:.4g}| > {limit[i]:.4g}"
+    return None
+
+
+def _joints(q, name: str) -> np.ndarray:
+    """The first 7 entries of q as finite joint angles (rad); ValueError otherwise."""
+    q = np.asarray(q, dtype=float).reshape(-1)
+    if q.size < 7 or not np.all(np.isfinite(q[:7])):
+        raise ValueError(f"{name} must hold 7 finite joint angles (rad), got {q!r}")
+    return q[:7].copy()
 
 
 class JointMotionLimit(mink.Limit):
@@ -78,6 +121,7 @@ class JointMotionLimit(mink.Limit):
 
     def compute_qp_inequalities(self, configuration: mink.Configuration, dt: float) -> mink.Constraint:
         self.history._check_dt(dt)
+        self.history._check_continuable()
         lower, upper = self.interval()
         # rows scaled to one tick of the jerk limit, so a solver's tolerance is relative to it
         scale = 1.0 / (self.history.bounds.jerk * dt**3)
@@ -98,6 +142,7 @@ class CartesianMotionLimit(mink.Limit):
     def compute_qp_inequalities(self, configuration: mink.Configuration, dt: float) -> mink.Constraint:
         h = self.history
         h._check_dt(dt)
+        h._check_continuable()
         s = h.state
         free = h.free_displacement
         q0 = s.q + free  # the zero-jerk prediction

@@ -172,8 +172,8 @@ class StreamingIK:
         outside = np.flatnonzero((q_start <= lim.position_min) | (q_start >= lim.position_max))
         if outside.size:
             raise ValueError(f"q_start is outside the joint position limits at joint(s) {(outside + 1).tolist()}")
-        if dt <= 0:
-            raise ValueError("dt must be positive")
+        if not (np.isfinite(dt) and dt > 0):
+            raise ValueError(f"dt must be a positive number of seconds, got {dt!r}")
         self.robot, self.dt = robot, dt
         self.frame = frame or robot.ee_frame
         self.kin = robot.kinematics

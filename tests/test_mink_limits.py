@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import mink
 import numpy as np
+import pytest
 
 from qpik.check import check_trajectory
 from qpik.mink_limits import CartesianMotionLimit, CommandHistory, JointMotionLimit
@@ -57,3 +58,33 @@ def test_qpik_limits_in_mink_keep_every_joint_and_cartesian_condition(fr3):
     goal = home_pose(fr3)
     goal[1, 3] += 0.3
     assert np.linalg.norm(fr3.fk(commands[-1])[:3, 3] - goal[:3, 3]) < 1e-3
+
+
+def test_command_history_refuses_what_no_limit_row_can_continue_from(fr3):
+    """Before: a NaN q_start, a negative dt and a pushed NaN command were taken (every limit
+    row then NaN), dt = 0 raised ZeroDivisionError, and after a pushed 0.5 rad jump (500 rad/s)
+    the joint box forced the next displacement to 1 rad — the runaway continued."""
+    q0 = home_configuration(fr3)
+    with pytest.raises(ValueError, match="q_start must hold 7 finite"):
+        CommandHistory(fr3, np.full(7, np.nan))
+    with pytest.raises(ValueError, match="outside the joint position limits at joint"):
+        CommandHistory(fr3, q0 + np.r_[10.0, np.zeros(6)])
+    for dt in (0.0, -1e-3, np.nan):
+        with pytest.raises(ValueError, match="dt must be a positive"):
+            CommandHistory(fr3, q0, dt=dt)
+    history = CommandHistory(fr3, q0)
+    with pytest.raises(ValueError, match="the command must hold 7 finite"):
+        history.push(np.full(7, np.nan))
+    np.testing.assert_array_equal(history.state.q, q0)  # unchanged
+    configuration = mink_configuration(fr3)
+    configuration.update(q0)
+    limits = [JointMotionLimit(history), CartesianMotionLimit(history)]
+    history.push(q0 + 1e-7)  # within every limit
+    assert history.broken is None
+    for limit in limits:
+        limit.compute_qp_inequalities(configuration, 1e-3)
+    history.push(q0 + np.r_[0.5, np.zeros(6)])
+    assert "joint velocity at joint 1" in history.broken
+    for limit in limits:
+        with pytest.raises(ValueError, match="broke a spec limit"):
+            limit.compute_qp_inequalities(configuration, 1e-3)

@@ -327,6 +327,38 @@ def test_view_input_errors(hand):
     assert qpik.view is view
 
 
+def test_view_refuses_malformed_extras_with_a_clear_message(hand):
+    """Targets, their times, segments, obstacles and q_start are checked where they enter:
+    before, NaN segments raised json's "Out of range float values", a NaN or unsorted target
+    time, NaN targets and an obstacle of an unknown kind went into the page, a q_start of 6
+    raised numpy's reshape error, and fps=1e9 tried to allocate 41 GB of frames."""
+    q0, q = smooth_motion(hand, 0.1)
+    with pytest.raises(ValueError, match="targets are not finite at row 2"):
+        view(hand, q, q0, targets=np.where(np.arange(5)[:, None] == 2, np.nan, 0.0) * np.ones((5, 3)))
+    with pytest.raises(ValueError, match="M×3 positions or M×4×4 poses"):
+        view(hand, q, q0, targets=np.zeros(5))
+    with pytest.raises(ValueError, match="non-decreasing"):
+        view(hand, q, q0, targets=np.zeros((3, 3)), target_times=[0.0, 0.2, 0.1])
+    with pytest.raises(ValueError, match="non-decreasing"):
+        view(hand, q, q0, targets=np.zeros((3, 3)), target_times=[0.0, np.nan, 0.1])
+    with pytest.raises(ValueError, match="target_times given without targets"):
+        view(hand, q, q0, target_times=[0.0])
+    with pytest.raises(ValueError, match="segment 'a'"):
+        view(hand, q, q0, segments=[("a", np.nan, 0.05)])
+    with pytest.raises(ValueError, match="segment 'b'"):
+        view(hand, q, q0, segments=[("b", 0.05, 0.01)])
+    with pytest.raises(SceneFileError, match="obstacle 0"):
+        view(hand, q, q0, scene=[{"kind": "blob"}])
+    with pytest.raises(SceneFileError, match="obstacle 1: malformed sphere"):
+        view(hand, q, q0, scene=[{"kind": "sphere", "center": [0.5, 0, 0.2], "radius": 0.1},
+                                 {"kind": "sphere", "center": [0.5, 0, 0.2], "radius": -1}])
+    with pytest.raises(ValueError, match="q_start must be 7 joint positions"):
+        view(hand, q, q0[:6])
+    page = view(hand, q, q0, fps=1e9)  # capped at one frame per tick
+    data = json.loads(re.search(r'id="qpik-data">(.*?)</script>', page, re.S).group(1))
+    assert data["n_samples"] == len(q) + 1
+
+
 def test_cli_writes_the_page(tmp_path, fr3):
     from qpik.io import save_cartesian_path, save_joint_trajectory
 

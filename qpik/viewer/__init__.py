@@ -13,7 +13,7 @@ import numpy as np
 
 from qpik.viewer.model import robot_capsules
 from qpik.viewer.page import DEFAULT_FPS, ViewerLibraryMissing, payload, render_html
-from qpik.viewer.scene_file import SceneFileError, load_scene_obstacles, scene_object_obstacles
+from qpik.viewer.scene_file import KINDS, SceneFileError, load_scene_obstacles, obstacle_dict, scene_object_obstacles
 from qpik.viewer.timeline import NEAR_LIMIT, limit_marks, segment_marks, status_marks
 
 __all__ = ["view", "ViewHTML", "ViewerLibraryMissing", "SceneFileError", "NEAR_LIMIT"]
@@ -77,9 +77,14 @@ def view(robot: Any, q: Any, q_start: Any = None, *, dt: float = 1e-3, targets: 
             raise ValueError("q needs the start row and at least one command")
         q_all = q
     else:
-        q_all = np.vstack([np.asarray(q_start, dtype=float).reshape(1, 7), q])
+        start = np.asarray(q_start, dtype=float)
+        if start.shape not in ((7,), (1, 7)):
+            raise ValueError(f"q_start must be 7 joint positions, got shape {start.shape}")
+        q_all = np.vstack([start.reshape(1, 7), q])
     if not (np.isfinite(dt) and dt > 0) or not (np.isfinite(fps) and fps > 0):
         raise ValueError(f"dt and fps must be positive, got dt={dt!r}, fps={fps!r}")
+    fps = min(fps, 1.0 / dt)  # more frames than ticks would only repeat them
+    segments = _segments(segments)
     commands = q_all[1:]
     if report is None:
         report = check_trajectory(robot, commands, q_all[0], dt=dt, **_validator_scene(scene, check_trajectory))
@@ -95,23 +100,76 @@ def view(robot: Any, q: Any, q_start: Any = None, *, dt: float = 1e-3, targets: 
     elif hasattr(scene, "obstacles"):  # a qpik.scene.Scene
         obstacles = scene_object_obstacles(scene)
     else:
-        obstacles = list(scene)
-    target_points = None
-    if targets is not None:
-        t = np.asarray(targets, dtype=float)
-        target_points = t[:, :3, 3] if t.ndim == 3 else t.reshape(-1, 3)
-        if target_times is not None and len(np.asarray(target_times).reshape(-1)) != len(target_points):
-            raise ValueError("target_times must have one time per target")
+        obstacles = _obstacle_list(scene)
+    target_points, target_times = _targets(targets, target_times)
     capsules, source = robot_capsules(robot)
     verdict = "ACCEPTED" if report.ok else "REJECTED (" + ", ".join(
         c.name for c in report.failed() if c.kind != "recommended") + ")"
     data = payload(robot, q_all, dt, capsules=capsules, capsule_source=source, marks=marks, obstacles=obstacles,
-                   targets=target_points, target_times=None if target_times is None else np.asarray(target_times, float),
+                   targets=target_points, target_times=target_times,
                    title=title or f"qpik view: {robot.name}, {len(commands) * dt:.3f} s", verdict=verdict, fps=fps)
     page = ViewHTML(render_html(data))
     if out is not None:
         page.save(out)
     return page
+
+
+def _targets(targets: Any, target_times: Any) -> tuple[np.ndarray | None, np.ndarray | None]:
+    """(M×3 target positions, M times or None) from targets given as M×3 positions, one
+    position (3,) or M×4×4 poses; ValueError unless finite, of one of those shapes, and with
+    ``target_times`` (s) finite, non-decreasing and one per target."""
+    if targets is None:
+        if target_times is not None:
+            raise ValueError("target_times given without targets")
+        return None, None
+    t = np.asarray(targets, dtype=float)
+    if t.ndim == 3 and t.shape[1:] == (4, 4):
+        points = t[:, :3, 3]
+    elif t.shape == (3,) or (t.ndim == 2 and t.shape[1] == 3):
+        points = t.reshape(-1, 3)
+    else:
+        raise ValueError(f"targets must be M×3 positions or M×4×4 poses, got shape {t.shape}")
+    if not np.all(np.isfinite(points)):
+        raise ValueError(f"targets are not finite at row {int(np.argmin(np.isfinite(points).all(axis=1)))}")
+    if target_times is None:
+        return points, None
+    times = np.asarray(target_times, dtype=float).reshape(-1)
+    if len(times) != len(points):
+        raise ValueError(f"target_times must have one time per target: {len(times)} for {len(points)}")
+    if not np.all(np.isfinite(times)) or np.any(np.diff(times) < 0):
+        raise ValueError("target_times must be finite and non-decreasing (s)")
+    return points, times
+
+
+def _segments(segments: Iterable[tuple[str, float, float]]) -> list[tuple[str, float, float]]:
+    """The named spans (name, t0, t1) in s; ValueError unless 0 ≤ t0 ≤ t1, both finite."""
+    out = []
+    for entry in segments:
+        try:
+            name, t0, t1 = entry
+            t0, t1 = float(t0), float(t1)
+        except (TypeError, ValueError):
+            raise ValueError(f"a segment is (name, t0, t1) in s, got {entry!r}") from None
+        if not (np.isfinite(t0) and np.isfinite(t1) and 0.0 <= t0 <= t1):
+            raise ValueError(f"segment {name!r}: need finite 0 <= t0 <= t1 (s), got {t0}, {t1}")
+        out.append((str(name), t0, t1))
+    return out
+
+
+def _obstacle_list(scene: Any) -> list[dict[str, Any]]:
+    """Obstacle dicts given as a list (the scene-file keys: kind plus its parameters),
+    each checked and normalised as a scene file's (SceneFileError naming the entry)."""
+    out = []
+    for i, entry in enumerate(scene):
+        kind = str(entry.get("kind", "")) if isinstance(entry, dict) else ""
+        if kind not in KINDS.values():
+            raise SceneFileError(f"obstacle {i}: need a dict with 'kind' one of {sorted(set(KINDS.values()))}, "
+                                 f"got {entry!r}")
+        try:
+            out.append(obstacle_dict(kind, entry))
+        except (KeyError, TypeError, ValueError) as exc:
+            raise SceneFileError(f"obstacle {i}: malformed {kind} ({exc!r})") from None
+    return out
 
 
 def _validator_scene(scene: Any, check: Any) -> dict[str, Any]:

@@ -46,7 +46,7 @@ def load_scene_obstacles(path: str | Path) -> list[dict[str, Any]]:
     out = []
     for where, kind, entry in _entries(config):
         try:
-            out.append(_obstacle(kind, entry))
+            out.append(obstacle_dict(kind, entry))
         except (KeyError, TypeError, ValueError) as exc:
             raise SceneFileError(f"{path}: {where}: malformed {kind} ({exc!r})") from None
     return out
@@ -62,13 +62,13 @@ def scene_object_obstacles(scene: Any) -> list[dict[str, Any]]:
     for o in scene.obstacles:
         kind, p = KIND_NAMES[o.kind], np.asarray(o.params, dtype=float)
         if kind == "plane":
-            out.append(_obstacle(kind, {"normal": p[:3], "offset": p[3]}))
+            out.append(obstacle_dict(kind, {"normal": p[:3], "offset": p[3]}))
         elif kind == "sphere":
-            out.append(_obstacle(kind, {"center": p[:3], "radius": p[3]}))
+            out.append(obstacle_dict(kind, {"center": p[:3], "radius": p[3]}))
         elif kind == "capsule":
-            out.append(_obstacle(kind, {"p0": p[:3], "p1": p[3:6], "radius": p[6]}))
+            out.append(obstacle_dict(kind, {"p0": p[:3], "p1": p[3:6], "radius": p[6]}))
         else:
-            out.append(_obstacle(kind, {"center": p[:3], "half_extents": p[3:6], "rotation": p[6:15].reshape(3, 3)}))
+            out.append(obstacle_dict(kind, {"center": p[:3], "half_extents": p[3:6], "rotation": p[6:15].reshape(3, 3)}))
     return out
 
 
@@ -86,7 +86,9 @@ def _entries(config: dict[str, Any], prefix: str = "", depth: int = 0) -> list[t
     return found
 
 
-def _obstacle(kind: str, e: dict[str, Any]) -> dict[str, Any]:
+def obstacle_dict(kind: str, e: dict[str, Any]) -> dict[str, Any]:
+    """One obstacle of ``kind`` from its keys (module docstring), checked and normalised:
+    KeyError, TypeError or ValueError when malformed."""
     if kind == "plane":
         normal = _vec(e["normal"])
         norm = float(np.linalg.norm(normal))
