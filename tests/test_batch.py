@@ -284,3 +284,16 @@ def test_killed_worker_loses_and_duplicates_nothing(fr3, dataset, client, tmp_pa
     _assert_rows_match(fr3, table, source=lambda f: str(dataset / "joint" / Path(f).name.split("_", 1)[1]))
     client.wait_for_workers(2, timeout=60)
     assert victim not in client.run(os.getpid).values()  # the worker really died (and its nanny restarted it)
+
+
+def test_mixed_inputs_keep_their_order(tmp_path):
+    """Files and in-memory items mixed in one iterable come back in input order (as the
+    summary's rows are documented); before, every file was moved to the front."""
+    from qpik.batch.items import resolve
+
+    for name in ("a.csv", "b.csv"):
+        (tmp_path / name).write_text("t,q1,q2,q3,q4,q5,q6,q7\n")
+    memory = (np.zeros(7), np.zeros((3, 7)))
+    items = resolve([memory, str(tmp_path / "b.csv"), memory, str(tmp_path / "a.csv")], "check")
+    assert [it.key for it in items] == ["item-000000", "b.csv", "item-000002", "a.csv"]
+    assert items[1].path == str(tmp_path / "b.csv") and items[0].data is memory

@@ -76,14 +76,12 @@ def resolve(inputs: Any, kind: str) -> list[Item]:
         return _file_items(paths)
     if not isinstance(inputs, Iterable):
         raise BatchInputError(f"inputs must be a folder, a glob, a file or an iterable, got {type(inputs).__name__}")
-    items: list[Item] = []
-    files: list[str] = []
-    for k, element in enumerate(inputs):
-        if isinstance(element, (str, os.PathLike)):
-            files.append(os.fspath(element))
-        else:
-            items.append(Item(key=f"item-{k:06d}", data=element))
-    out = _file_items(files) + items if files else items
+    elements = list(inputs)
+    file_positions = [k for k, e in enumerate(elements) if isinstance(e, (str, os.PathLike))]
+    file_items = iter(_file_items([os.fspath(elements[k]) for k in file_positions]))
+    # input order kept: files and in-memory items may be mixed
+    out = [next(file_items) if isinstance(e, (str, os.PathLike)) else Item(key=f"item-{k:06d}", data=e)
+           for k, e in enumerate(elements)]
     keys = [it.key for it in out]
     if len(set(keys)) != len(keys):
         dup = sorted({k for k in keys if keys.count(k) > 1})[:3]
