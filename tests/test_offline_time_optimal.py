@@ -265,3 +265,46 @@ def test_null_space_stage_moves_the_redundancy_and_gains_time(both_stages):
     along = chain(free.path_parameter)[0]
     assert np.abs(free.q - along).max() > 0.01  # rad
     assert "null-space stage: joint path optimised" in free.message
+
+
+def _shuttle(robot, n, cycles=3.0, amplitude=0.1, uneven_seed=None):
+    """x = amplitude · sin(2π cycles τ) from the home pose: 2·cycles cusps (the path turns back)."""
+    tau = np.linspace(0.0, 1.0, n)
+    if uneven_seed is not None:
+        tau = np.concatenate([[0.0], np.sort(np.random.default_rng(uneven_seed).uniform(0, 1, n - 2)), [1.0]])
+    poses = np.repeat(paths.home_pose(robot)[None], n, axis=0)
+    poses[:, 0, 3] += amplitude * np.sin(2 * np.pi * cycles * tau)
+    return poses
+
+
+def test_a_path_that_turns_back_is_timed_piece_by_piece_and_does_not_depend_on_its_sampling(fr3):
+    """A back-and-forth path (six cusps): before, no timing was found (SOLVER_RET_UNKNOWN,
+    ok=False, 100 or 300 samples) and two cusps took 2.09 s; now it is cut at its cusps and
+    every piece timed from rest to rest. Checked independently of qpik's deviation code: every
+    command's flange stays on the x line through the home pose (within 0.1 mm / 0.05°), and the
+    arm reaches both turning points (so no piece of the path is skipped)."""
+    q0 = paths.home_configuration(fr3)
+    home = paths.home_pose(fr3)
+    durations = []
+    for n, seed in ((100, None), (230, 5)):
+        res = optimize_path(fr3, _shuttle(fr3, n, uneven_seed=seed), q0, mode="time_optimal")
+        assert_accepted(fr3, res, q0)
+        assert "6 cusp(s)" in res.message
+        poses, rotations = fr3.kinematics.fk_many(res.q, fr3.ee_frame)
+        assert np.abs(poses[:, 1:3] - home[1:3, 3]).max() <= 1e-4
+        cosine = (np.einsum("ji,njk->nik", home[:3, :3], rotations).trace(axis1=1, axis2=2) - 1) / 2
+        assert np.degrees(np.arccos(np.clip(cosine, -1, 1))).max() <= 0.05
+        x = poses[:, 0] - home[0, 3]
+        assert x.max() == pytest.approx(0.1, abs=1e-4) and x.min() == pytest.approx(-0.1, abs=1e-4)
+        durations.append(res.duration)
+    assert max(durations) <= 1.02 * min(durations), durations
+
+
+def test_a_path_within_the_tolerance_of_its_start_is_refused_at_once(fr3):
+    """A 1 nm path: before, the timing NLP ran for more than 20 minutes; now it is the
+    zero-length case, refused at once (fixed mode, given times, still holds it)."""
+    q0 = paths.home_configuration(fr3)
+    poses = np.repeat(paths.home_pose(fr3)[None], 50, axis=0)
+    poses[:, 0, 3] += np.linspace(0.0, 1e-9, 50)
+    with pytest.raises(PathUnreachable, match="zero length: every pose is within the tolerance"):
+        optimize_path(fr3, poses, q0, mode="time_optimal")

@@ -39,6 +39,7 @@ from qpik.offline.errors import InvalidTiming, PathUnreachable
 from qpik.offline.integration import advance, differences, fit_jerks, reconstruct
 from qpik.offline.result import OfflineResult
 from qpik.offline.curve import CartesianCurve
+from qpik.offline.cusps import pieces, time_in_pieces
 from qpik.offline.distance_rows import DISTANCE_SLACK, NEAR, SLOTS, TIGHTEN_MIN, DistanceModel
 from qpik.offline.seed import ik_chain, seed_bounds, stream_commands
 from qpik.offline.time_optimal import optimize_time_optimal
@@ -191,10 +192,21 @@ def optimize_path(robot: "Robot", poses: Any, q_start: Any, times: Any = None, m
         return result
     # time-optimal: the joint path is fixed first, then only its timing is optimised (a 1-D
     # NLP, solved with FATROP: ``solver`` applies to fixed mode), see qpik.offline.time_optimal
-    return _without_violations(optimize_time_optimal(
-        robot, poses, q_start, segments=knots, tolerance=tolerance, orientation_tolerance=orientation_tolerance,
-        margin=timing_margin, max_refinements=max_refinements, max_iterations=max_iterations, q_init=q_init,
-        scene=scene, verbose=verbose))
+    options = dict(segments=knots, tolerance=tolerance, orientation_tolerance=orientation_tolerance,
+                   margin=timing_margin, max_refinements=max_refinements, max_iterations=max_iterations, verbose=verbose)
+    splittable = q_init is None or np.shape(q_init) == (len(poses), 7)
+    cut = pieces(poses, tolerance, orientation_tolerance) if splittable else []
+    split = None
+    if len(cut) > 1:  # the path turns back: timed piece by piece, at rest at each cusp (qpik.offline.cusps)
+        split = _without_violations(time_in_pieces(robot, poses, q_start, cut, optimize_time_optimal, q_init, scene,
+                                                   **options))
+        if split.ok:
+            return split
+    whole = _without_violations(optimize_time_optimal(robot, poses, q_start, q_init=q_init, scene=scene, **options))
+    if split is not None:  # neither is ok: the whole path's attempt is returned, the pieces' failure named
+        whole.message = (f"{split.message.splitlines()[-1]} (cut at its cusps); timed as one path instead:\n"
+                         + whole.message)
+    return whole
 
 
 def _without_violations(result: OfflineResult) -> OfflineResult:

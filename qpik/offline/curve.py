@@ -62,6 +62,15 @@ def unwrapped_rotvecs(rotations: np.ndarray) -> np.ndarray:
     return out
 
 
+def pose_spread(poses: np.ndarray) -> tuple[float, float]:
+    """How far the poses (N×4×4) get from the first: (largest distance (m), largest rotation
+    angle (rad))."""
+    position = np.linalg.norm(poses[:, :3, 3] - poses[0, :3, 3], axis=1).max()
+    relative = np.einsum("ji,njk->nik", poses[0, :3, :3], poses[:, :3, :3])
+    angle = np.arccos(np.clip((np.trace(relative, axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0)).max()
+    return float(position), float(angle)
+
+
 class CartesianCurve:
     """The C² curve through ``poses`` (N×4×4) at the increasing ``parameter`` values (N,).
 
@@ -85,6 +94,12 @@ class CartesianCurve:
 
     def positions(self, u: np.ndarray) -> np.ndarray:
         return self._p(np.clip(np.asarray(u, dtype=float), self.u[0], self.u[-1]))
+
+    def coordinates(self, u: np.ndarray, derivative: int = 0) -> np.ndarray:
+        """The curve's coordinates (n×6: position (m), unwrapped rotation vector relative to the
+        first pose (rad)) at u, or their ``derivative``-th derivative in u."""
+        u = np.clip(np.asarray(u, dtype=float), self.u[0], self.u[-1])
+        return np.hstack([self._p(u, nu=derivative), self._r(u, nu=derivative)])
 
     def rotations(self, u: np.ndarray) -> np.ndarray:
         r = self._r(np.clip(np.asarray(u, dtype=float), self.u[0], self.u[-1]))

@@ -59,8 +59,9 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from qpik.offline.compliance import Excess, check_safe, joint_limit_table, position_range
-from qpik.offline.curve import GeometricCurve
+from qpik.offline.curve import GeometricCurve, pose_spread
 from qpik.offline.distance_rows import DistanceModel
+from qpik.offline.errors import PathUnreachable
 from qpik.offline.integration import differences
 from qpik.offline.joint_path import JointPath
 from qpik.offline.path_derivatives import PathDerivatives, path_derivatives, third_derivatives
@@ -139,6 +140,7 @@ def optimize_time_optimal(robot: "Robot", poses: np.ndarray, q_start: np.ndarray
                        f"q_start puts joint {j + 1} at {q_start[j]:.4f} rad, outside its safe position limits "
                        f"[{sl.position_min[j]:.4f}, {sl.position_max[j]:.4f}]: time-optimal mode keeps the whole "
                        f"joint path inside them; fixed mode plans from such a start (never further out), or start inside")
+    _check_moves(poses, tolerance, orientation_tolerance)
     curve = GeometricCurve(poses)
     path = JointPath(robot, poses, q_start, samples, q_init, curve=curve)
     while len(_intervals_outside(path, SPLINE_SHARE * tolerance, SPLINE_SHARE * orientation_tolerance)):
@@ -688,6 +690,17 @@ def _result(robot: "Robot", path: JointPath, law: _TimingLaw, sol: dict[str, Any
                          iterations=iterations, build_time=build, solve_time=solve_time, report=report, ok=ok,
                          message="\n".join(messages), active_limits=active, excess=excess, solves=solves,
                          path_parameter=s_all, pose_parameter=path.s_poses)
+
+
+def _check_moves(poses: np.ndarray, tolerance: float, orientation_tolerance: float) -> None:
+    """PathUnreachable when every pose lies within the tolerance (m, rad) of the first: such
+    a path has no length to time (before, a 1 nm path ran the timing NLP for > 20 min)."""
+    position, angle = pose_spread(poses)
+    if position <= tolerance and angle <= orientation_tolerance:
+        raise PathUnreachable(f"the path has zero length: every pose is within the tolerance ({tolerance * 1e3:g} mm, "
+                              f"{math.degrees(orientation_tolerance):g}°) of the first ({position * 1e3:.3g} mm, "
+                              f"{math.degrees(angle):.3g}° at most), so there is nothing to time; hold q_start, "
+                              "or use fixed mode with times")
 
 
 def _failed(robot: "Robot", q_start: np.ndarray, tol: float, rot_tol: float, message: str) -> OfflineResult:
