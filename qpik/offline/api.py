@@ -204,8 +204,7 @@ def optimize_path(robot: "Robot", poses: Any, q_start: Any, times: Any = None, m
             return split
     whole = _without_violations(optimize_time_optimal(robot, poses, q_start, q_init=q_init, scene=scene, **options))
     if split is not None:  # neither is ok: the whole path's attempt is returned, the pieces' failure named
-        whole.message = (f"{split.message.splitlines()[-1]} (cut at its cusps); timed as one path instead:\n"
-                         + whole.message)
+        whole.message = f"{split.message}\nso the path was timed as one path instead:\n{whole.message}"
     return whole
 
 
