@@ -312,3 +312,48 @@ def test_a_failed_solve_comes_back_as_a_hold_the_robot_accepts():
     assert res.report.ok and check_trajectory(robot, res.q, q0, scene=SCENE).ok
     np.testing.assert_array_equal(res.q, np.repeat(q0[None], len(res.q), axis=0))
     assert "holds q_start" in res.message
+
+
+def test_a_timed_curves_own_cartesian_rates_set_the_first_suggested_timing(fr3, monkeypatch):
+    """CartesianCurve.rate_slowdown is (max |dᵏx/dtᵏ| / limit_k)^(1/k): a line at 5 m/s is
+    5 / v_max too fast, a full yaw turn in 1 s 2π / ω_max. The suggested-timing search starts
+    there when the curve, not the seed's joint path, is what is too fast (a 180° turn between
+    two samples 10 ms apart: the seed said 16x, the curve needs ~150x; before, three verifying
+    solves of 17–25 s paths failed, 145 s in all), and tries no timing beyond fixed mode's
+    300 s per call (it raised InvalidTiming from inside the search)."""
+    import qpik.offline.api as api
+    from qpik.geometry import so3_exp
+    from qpik.offline.curve import CartesianCurve
+
+    limits = fr3.safe_cartesian_limits
+    home = paths.home_pose(fr3)
+    t = np.linspace(0.0, 0.1, 11)
+    line = np.repeat(home[None], len(t), axis=0)
+    line[:, 1, 3] += 5.0 * t
+    assert CartesianCurve.timed(t, line).rate_slowdown(limits) == pytest.approx(5.0 / limits.translation_velocity_max,
+                                                                                 rel=1e-6)
+    t = np.linspace(0.0, 1.0, 41)
+    turn = np.repeat(home[None], len(t), axis=0)
+    turn[:, :3, :3] = [home[:3, :3] @ so3_exp(np.array([0.0, 0.0, 2 * np.pi * x])) for x in t]
+    assert CartesianCurve.timed(t, turn).rate_slowdown(limits) == pytest.approx(2 * np.pi / limits.rotation_velocity_max,
+                                                                                 rel=1e-6)
+    flip = np.repeat(home[None], 100, axis=0)
+    flip[50:, :3, :3] = home[:3, :3] @ so3_exp(np.array([0.0, 0.0, np.pi]))
+    times = np.linspace(0.0, 1.0, 100)
+    tried = []
+
+    def verify(robot, poses, q_start, candidate, mode, **kwargs):  # records the candidates, solves nothing
+        tried.append(candidate[-1] - candidate[0])
+        return type("Result", (), {"ok": len(tried) == 2})()
+
+    monkeypatch.setattr(api, "optimize_path", verify)
+    q0 = paths.home_configuration(fr3)
+    suggested, note = api.suggested_timing(fr3, flip, q0, times, 16.3)
+    curve = CartesianCurve.timed(times, flip).rate_slowdown(limits)
+    assert curve > 100 and tried[0] == pytest.approx(api.SUGGESTED_MARGIN * curve)
+    assert suggested is not None and suggested[-1] == pytest.approx(tried[1]) and "the curve itself" in note
+    tried.clear()
+    sharp = np.repeat(home[None], 1000, axis=0)  # the same turn between samples 1 ms apart: > 300 s needed
+    sharp[500:, :3, :3] = flip[-1, :3, :3]
+    suggested, note = api.suggested_timing(fr3, sharp, q0, np.linspace(0.0, 1.0, 1000), 16.3)
+    assert suggested is None and tried == [] and "beyond fixed mode's 300 s per call" in note

@@ -94,6 +94,15 @@ def test_rotation_vectors_are_unwrapped_through_pi():
     assert np.abs(curve.rotations(mid) - expected).max() < 1e-6
 
 
+def test_a_full_turn_back_to_the_start_orientation_stays_unwrapped():
+    """A sample at exactly the start orientation after a turn (2π, 4π) has no rotation axis of
+    its own: it was unwrapped to 0, so the curve snapped back through a whole turn between two
+    samples (its rotation rate 76x the real one); it takes the predecessor's axis now."""
+    angles = np.linspace(0.0, 4 * np.pi, 41)  # hits 2π and 4π exactly
+    R = Rotation.from_rotvec(np.outer(angles, [0.0, 0.0, 1.0])).as_matrix()
+    assert np.allclose(unwrapped_rotvecs(R)[:, 2], angles, atol=1e-9)
+
+
 def test_geometric_curve_is_the_same_for_every_sampling():
     robot = qpik.Robot.load("fr3")
     s = np.linspace(0.0, 1.0, 501)

@@ -227,23 +227,32 @@ def suggested_timing(robot: "Robot", poses: np.ndarray, q_start: np.ndarray, tim
                      **fixed: Any) -> tuple[np.ndarray | None, str]:
     """Time stamps for ``poses`` that fixed mode follows within the tolerance: the given
     ``times`` slowed uniformly, ``t₀ + c (t − t₀)``. The first ``c`` is ``SUGGESTED_MARGIN ×
-    max(1, slowdown)``, ``slowdown`` the factor at which the seed's joint path meets every
+    max(1, slowdown, curve)``, ``slowdown`` the factor at which the seed's joint path meets every
     safe rate limit (:meth:`_FixedProblem.seed_slowdown`: velocity ∝ 1/c, acceleration ∝ 1/c²,
-    jerk ∝ 1/c³); at that timing fixed mode starts next to its optimum, so the verifying
-    solve is cheap (a few iterations). Each candidate is verified by a fixed-mode solve
+    jerk ∝ 1/c³), ``curve`` the one at which the timed curve itself meets the safe Cartesian
+    limits (:meth:`CartesianCurve.rate_slowdown`; a 180° turn between two samples 10 ms apart
+    needs 150x where the seed's joint path said 16x, and three verifying solves of 17–25 s
+    paths, 145 s in all, failed); at that timing fixed mode starts next to its optimum, so the
+    verifying solve is cheap (a few iterations). A candidate longer than fixed mode's
+    :data:`MAX_FIXED_DURATION` is not tried. Each candidate is verified by a fixed-mode solve
     (``fixed``: its keyword arguments) and ``c`` multiplied by ``SUGGESTED_STEP`` while it
     fails, at most ``SUGGESTED_TRIES`` candidates. Returns (times or None, a line for the
     result's message)."""
     span = times[-1] - times[0]
-    c = SUGGESTED_MARGIN * max(1.0, slowdown)
+    curve = CartesianCurve.timed(times, poses).rate_slowdown(robot.safe_cartesian_limits)
+    c = SUGGESTED_MARGIN * max(1.0, slowdown, curve)
     for _ in range(SUGGESTED_TRIES):
+        if c * span > MAX_FIXED_DURATION:
+            return None, (f"no suggested timing: it would take at least {c:.3f}x ({c * span:.1f} s), beyond fixed "
+                          f"mode's {MAX_FIXED_DURATION:g} s per call (the seed's joint path needs {slowdown:.3f}x, "
+                          f"the curve itself {curve:.3f}x)")
         candidate = times[0] + c * (times - times[0])
         again = optimize_path(robot, poses, q_start, candidate, FIXED, suggest=False, verbose=False, **fixed)
         if again.ok:
             return candidate, (f"the given timing ({span:.3f} s) cannot be followed within the tolerance; "
                                f"result.suggested_times, the same timing {c:.3f}x slower ({c * span:.3f} s), can "
                                f"(verified by a fixed-mode solve; the seed's joint path needs {slowdown:.3f}x to "
-                               f"meet every rate limit)")
+                               f"meet every joint rate limit, the curve itself {curve:.3f}x the Cartesian ones)")
         c *= SUGGESTED_STEP
     return None, (f"no suggested timing: the given timing slowed up to {c / SUGGESTED_STEP:.3f}x was not followed "
                   f"within the tolerance either")

@@ -54,10 +54,14 @@ def unwrapped_rotvecs(rotations: np.ndarray) -> np.ndarray:
         return r
     out = r.copy()
     for i in range(1, len(r)):
-        if angle[i] < 1e-12:
-            continue
-        axis = r[i] / angle[i]
-        candidates = axis[None] * (angle[i] + 2 * np.pi * np.arange(-2, 3))[:, None]
+        if angle[i] < 1e-12:  # the start orientation again: no axis of its own, the predecessor's
+            previous = float(np.linalg.norm(out[i - 1]))  # (a full turn is 2π about it, not 0)
+            if previous < 1e-12:
+                continue
+            axis, angle_i = out[i - 1] / previous, 0.0
+        else:
+            axis, angle_i = r[i] / angle[i], angle[i]
+        candidates = axis[None] * (angle_i + 2 * np.pi * np.arange(-2, 3))[:, None]
         out[i] = candidates[np.argmin(np.linalg.norm(candidates - out[i - 1], axis=1))]
     return out
 
@@ -100,6 +104,25 @@ class CartesianCurve:
         first pose (rad)) at u, or their ``derivative``-th derivative in u."""
         u = np.clip(np.asarray(u, dtype=float), self.u[0], self.u[-1])
         return np.hstack([self._p(u, nu=derivative), self._r(u, nu=derivative)])
+
+    def rate_slowdown(self, limits, points: int = 20001) -> float:
+        """The uniform slow-down c ≥ 0 of the parameter (u → c·u) at which the curve's own
+        translation and rotation velocity, acceleration and jerk meet ``limits``
+        (:class:`qpik.robot.CartesianLimits`): max over k = 1, 2, 3 of (max |dᵏx/duᵏ| /
+        limit_k)^(1/k), on ``points`` evenly spaced parameters. Rotation is the unwrapped
+        rotation vector's derivatives (exact about a fixed axis, else an estimate): for a timed
+        curve (u = t, s) a necessary condition on any timing that follows it, up to the
+        tolerance, and a starting point for a search."""
+        u = np.linspace(self.u[0], self.u[-1], points)
+        pairs = ((limits.translation_velocity_max, limits.rotation_velocity_max),
+                 (limits.translation_acceleration_max, limits.rotation_acceleration_max),
+                 (limits.translation_jerk_max, limits.rotation_jerk_max))
+        c = 0.0
+        for k, (translation, rotation) in enumerate(pairs, start=1):
+            d = self.coordinates(u, derivative=k)
+            for part, limit in ((d[:, :3], translation), (d[:, 3:], rotation)):
+                c = max(c, float(np.linalg.norm(part, axis=1).max() / limit) ** (1.0 / k))
+        return c
 
     def rotations(self, u: np.ndarray) -> np.ndarray:
         r = self._r(np.clip(np.asarray(u, dtype=float), self.u[0], self.u[-1]))
