@@ -357,3 +357,21 @@ def test_a_timed_curves_own_cartesian_rates_set_the_first_suggested_timing(fr3, 
     sharp[500:, :3, :3] = flip[-1, :3, :3]
     suggested, note = api.suggested_timing(fr3, sharp, q0, np.linspace(0.0, 1.0, 1000), 16.3)
     assert suggested is None and tried == [] and "beyond fixed mode's 300 s per call" in note
+
+
+def test_cli_refuses_an_output_it_cannot_write_before_it_works(fr3, tmp_path, capsys, monkeypatch):
+    """An --out or --plot in a folder that does not exist: before, the whole optimisation ran
+    and then a FileNotFoundError traceback ended it; now exit 2 at once, naming the argument."""
+    import qpik.offline
+    from qpik.cli import main
+    from qpik.io import save_cartesian_path
+
+    t, poses = short_line(fr3)
+    src = save_cartesian_path(tmp_path / "path.csv", t, poses)
+    monkeypatch.setattr(qpik.offline, "optimize_path", lambda *a, **k: pytest.fail("optimised before checking --out"))
+    missing = tmp_path / "no-such-folder"
+    for extra in (["--out", str(missing / "traj.csv")], ["--out", str(tmp_path / "t.csv"), "--plot", str(missing / "p.png")]):
+        assert main(["optimize", str(src), "--quiet", *extra]) == 2
+        assert f"no folder {missing} to write it in" in capsys.readouterr().err
+    assert main(["view", str(src), "--out", str(missing / "v.html")]) == 2
+    assert "--out" in capsys.readouterr().err

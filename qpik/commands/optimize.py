@@ -9,6 +9,8 @@ from qpik.commands import add_scene_argument, load_scene
 
 NAME = "optimize"
 HELP = "optimise a Cartesian path (CSV t,x,y,z,qx,qy,qz,qw) into a 1 kHz joint trajectory the robot accepts"
+#: arguments that name a file to write: their folder must exist before any work starts
+OUTPUT_FILES = ('out', 'plot', 'suggest', 'view')
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

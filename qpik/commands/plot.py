@@ -8,6 +8,8 @@ from pathlib import Path
 NAME = "plot"
 HELP = ("plot a joint trajectory: q, dq, ddq, dddq over time (<out>), velocity over position (<stem>_pv.png) "
         "and the smallest capsule distances over time (<stem>_distance.png)")
+#: arguments that name a file to write: their folder must exist before any work starts
+OUTPUT_FILES = ('out',)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

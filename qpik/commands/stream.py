@@ -10,6 +10,8 @@ from qpik.commands import add_scene_argument, load_scene
 
 NAME = "stream"
 HELP = "run a Cartesian path (CSV t,x,y,z,qx,qy,qz,qw) through the streaming controller and validate the commands"
+#: arguments that name a file to write: their folder must exist before any work starts
+OUTPUT_FILES = ('out', 'plot')
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:

@@ -8,6 +8,8 @@ from pathlib import Path
 
 NAME = "view"
 HELP = "write one offline HTML page animating a joint trajectory (.csv or .npz): arm, paths, obstacles, limit marks"
+#: arguments that name a file to write: their folder must exist before any work starts
+OUTPUT_FILES = ('out',)
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
