@@ -146,7 +146,8 @@ class StreamingIK:
     "osqp", or any qpsolvers backend name; the other of daqp/osqp is the backup), ``posture`` (7, rad; null-space target, default q_start),
     ``reference_limits`` (the target shaping: locked on smooth targets within the safe Cartesian limits,
     approaching jumps within gentler bounds; see :class:`qpik.reference.ReferenceLimits`),
-    ``enforce_torque`` (soft recommended torque rows), ``elbow_flip_margin`` (rad).
+    ``enforce_torque`` (soft recommended torque rows), ``elbow_flip_margin`` (rad, in [0, 0.5): the
+    distance joint 4 keeps from ``q_elbow_flip`` on the start side).
     ``self_collision`` (default on when the robot has a collision model): distance rows keep
     the checked capsule pairs ``margins.self_collision`` apart; ``scene`` (a :class:`qpik.Scene`,
     e.g. ``Scene.default()``, the mounting plane): rows keep every capsule ``margins.scene``
@@ -174,6 +175,14 @@ class StreamingIK:
             raise ValueError(f"q_start is outside the joint position limits at joint(s) {(outside + 1).tolist()}")
         if not (np.isfinite(dt) and dt > 0):
             raise ValueError(f"dt must be a positive number of seconds, got {dt!r}")
+        if not (np.isfinite(elbow_flip_margin) and 0.0 <= elbow_flip_margin < 0.5):
+            raise ValueError(f"elbow_flip_margin must be in [0, 0.5) rad, got {elbow_flip_margin!r}")
+        if posture is not None:
+            posture = np.asarray(posture, dtype=float)
+            if posture.shape != (N,) or not np.all(np.isfinite(posture)):
+                raise ValueError(f"posture must be 7 finite joint angles (rad), got {posture!r}")
+        if scene is not None and not hasattr(scene, "obstacles"):
+            raise TypeError(f"scene must be a qpik.Scene (e.g. Scene.load(path)), got {type(scene).__name__}")
         self.robot, self.dt = robot, dt
         self.frame = frame or robot.ee_frame
         self.kin = robot.kinematics
@@ -218,7 +227,7 @@ class StreamingIK:
         self._aim = np.eye(4)  # the pose a previewed step aims at (Preview.write)
         if self.preview is not None:  # compile (or load) its kernel now, not in the first tick
             self.preview.write(0, pose, self._preview_table.copy(), self._aim.copy())
-        self._allocate_tables(q_start if posture is None else np.asarray(posture, dtype=float))
+        self._allocate_tables(q_start if posture is None else posture)
         self._allocate_problem()
         _warm_up_kernels(self)
         if self._distance is not None:  # compile/load the distance kernel now, on copies, not in the first tick

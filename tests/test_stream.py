@@ -110,6 +110,24 @@ def test_bad_start_configuration_raises(fr3):
         StreamingIK(fr3, np.full(7, np.nan))
 
 
+def test_bad_constructor_options_raise(fr3):
+    """Before: a NaN posture was taken (every tick then fell back to the stop: the arm never
+    moved), a 3-vector raised numpy's broadcast error, an elbow_flip_margin of NaN, −1 or 10 rad
+    was taken, a scene given as a path string raised AttributeError, and dt = NaN passed."""
+    q0 = home_configuration(fr3)
+    with pytest.raises(ValueError, match="posture must be 7 finite"):
+        StreamingIK(fr3, q0, posture=np.full(7, np.nan))
+    with pytest.raises(ValueError, match="posture must be 7 finite"):
+        StreamingIK(fr3, q0, posture=np.zeros(3))
+    for margin in (np.nan, -1.0, 10.0):
+        with pytest.raises(ValueError, match="elbow_flip_margin must be in"):
+            StreamingIK(fr3, q0, elbow_flip_margin=margin)
+    with pytest.raises(TypeError, match="scene must be a qpik.Scene"):
+        StreamingIK(fr3, q0, scene="configs/scenes/table.toml")
+    with pytest.raises(ValueError, match="dt must be a positive"):
+        StreamingIK(fr3, q0, dt=np.nan)
+
+
 def test_stop_brings_the_arm_to_rest_with_three_identical_commands(fr3):
     q0 = home_configuration(fr3)
     start = home_pose(fr3)
