@@ -177,7 +177,7 @@ MUTANTS = [
            ("tests/test_preview.py",), "the posture law tracks the trajectory's state of a tick earlier"),
     Mutant("preview: the envelope never admits it", "qpik/stream.py",
            "            self._admit_previewed(k)\n", "            pass\n", ("tests/test_preview.py",),
-           "the stopping envelope cuts a previewed command the optimum needs (random curve 1009 leaves the trajectory)"),
+           "the stopping envelope cuts a previewed command the optimum needs (FR3 random curve 4011 leaves the trajectory)"),
 ]
 
 

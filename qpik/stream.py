@@ -371,8 +371,8 @@ class StreamingIK:
         to the previewed command's Δ (rad), within the intervals whose envelope brakes at
         RESERVE of the limits. The envelope's gentle brake (half the acceleration limit) is
         what makes the QP's set recursively feasible by itself; the preview's optimum only keeps
-        the limits and may run a joint towards its range end faster (random_lag.py, Panda
-        seed 1009). The command is still verified by the certified stop like every other: a
+        the limits and may run a joint towards its range end faster (random_smooth seed 4011
+        at 0.35 m, FR3). The command is still verified by the certified stop like every other: a
         previewed command whose stop fails is refused, and the kept plan followed."""
         delta = self.preview.q[min(k, self.preview.ticks - 1)] - self._q0
         lo, hi, _, _ = self.reserve_bounds.box(self.state)

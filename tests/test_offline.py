@@ -290,12 +290,23 @@ def _random_offline_call(seed: int):
 def test_a_time_optimal_result_that_breaks_a_limit_is_not_returned():
     """Random offline call 168 (FR3 with the hand, time-optimal): the re-timed joint path never
     cleared its 1 kHz check and a 76.7 s trajectory breaking the joint and Cartesian
-    acceleration and jerk limits came back (ok=False). Now no commands come back."""
+    acceleration and jerk limits came back (ok=False). Since the IK chain is a null-space flow
+    (twelfth session) that call is timed and accepted; the guard is checked on its result with
+    the report of a trajectory that breaks a limit: no commands come back."""
+    import dataclasses
+
+    from qpik.offline.api import _without_violations
+
     robot, q0, _, poses, mode, scene = _random_offline_call(168)
     assert mode == "time_optimal"
     res = optimize_path(robot, poses, q0, mode=mode, scene=scene, verbose=False)
-    assert not res.ok and len(res.q) == 0 and res.report is None
-    assert "no trajectory is returned: the best one found breaks joint_acceleration" in res.message
+    assert res.ok and check_trajectory(robot, res.q, q0, scene=scene).ok
+    jumped = res.q.copy()
+    jumped[len(jumped) // 2:, 0] += 0.01  # a 0.01 rad step: 10 rad/s for one tick
+    bad = _without_violations(dataclasses.replace(res, report=check_trajectory(robot, jumped, q0, scene=scene)))
+    assert not bad.ok and len(bad.q) == 0 and bad.report is None
+    assert "no trajectory is returned: the best one found breaks joint_velocity" in bad.message
+    assert _without_violations(res) is res
 
 
 def test_a_failed_solve_comes_back_as_a_hold_the_robot_accepts():

@@ -178,9 +178,10 @@ def test_chain_reaches_the_base_side_circle_continuously_within_the_limits(name)
     lower, upper = seed_bounds(robot, q0)
     q = path(np.linspace(0.0, 1.0, 8001))[0]
     assert np.all(q >= lower - 1e-9) and np.all(q <= upper + 1e-9)
-    denser = JointPath(robot, poses, q0, samples=1600)  # one branch: four times the samples, the same joint path
-    # (the null-space drift of the chain depends on the step: 0.18 rad measured; another branch is ~π away)
-    assert np.abs(denser.q_samples[::4] - path.q_samples).max() < 0.3
+    denser = JointPath(robot, poses, q0, samples=1600)  # four times the samples, the same joint path
+    # (0.013–0.014 rad measured: the null-space flow's step error; 0.18 before the chain was a
+    # flow in the path fraction; another branch is ~π away)
+    assert np.abs(denser.q_samples[::4] - path.q_samples).max() < 0.03
     dev_p, dev_r = path.path_deviation(path.s_samples, path.q_samples)
     assert dev_p.max() < 1e-6 and dev_r.max() < 1e-6
 
@@ -217,3 +218,19 @@ def test_truly_unreachable_sample_is_named(fr3):
     poses[:, 0, 3] += np.linspace(0.0, 1.2, 30)  # 1.2 m further out: beyond the reach of the arm
     with pytest.raises(PathUnreachable, match=r"path sample \d+ .*no IK solution within the joint limits"):
         ik_chain(fr3, poses, Q0, lower, upper, 1e-9)
+
+
+@pytest.mark.parametrize("name", ["fr3", "panda"])
+def test_chain_from_a_start_in_the_limit_potential_is_smooth_and_the_same_at_every_sample_count(name):
+    # joint 4 at x ≈ −0.69 of its range: inside the potential's zone, so the chain's null space
+    # drifts. It used to drift 40 SQP iterations per sample whatever the step: a step 30–84× the
+    # median one, and 0.79–0.90 rad between the chains at 200 and 800 samples
+    robot = qpik.Robot.load(name)
+    q0 = paths.home_configuration(robot).copy()
+    q0[3] = -2.6
+    poses = np.repeat(robot.fk(q0)[None], 20, axis=0)
+    poses[:, 1, 3] += np.linspace(0.0, 0.05, 20)
+    coarse, dense = JointPath(robot, poses, q0, 200), JointPath(robot, poses, q0, 800)
+    steps = np.linalg.norm(np.diff(dense.q_samples, axis=0), axis=1)
+    assert steps.max() < 1.5 * np.median(steps)
+    assert np.abs(coarse.q_samples - dense.q_samples[::4]).max() < 0.01

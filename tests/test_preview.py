@@ -141,25 +141,27 @@ def test_stream_cli_previews_the_whole_path(tmp_path, capsys):
     assert main(["check", str(out), "--robot", "fr3"]) == 0
 
 
-def test_the_stopping_envelope_admits_the_previewed_command(panda):
-    """A random curve (benchmarks/random_lag.py, seed 1009 at 0.35 m: without a preview the
-    stream lags it by 196 mm) whose optimum runs joint 2 towards its range end faster than the
-    stream's stopping envelope (a brake at half the acceleration limit) admits: on the
-    previewed path the envelope's cut is widened to the previewed command (the certified stop
-    still verifies it), so the stream reproduces the optimum (1.63 mm off before, where the
-    envelope cut it from tick 4253 on)."""
+def test_the_stopping_envelope_admits_the_previewed_command(fr3):
+    """A random curve (benchmarks/fast_paths.random_smooth, seed 4011 at 0.35 m) whose optimum
+    runs a joint towards its range end faster than the stream's stopping envelope (a brake at
+    half the acceleration limit) admits: on the previewed path the envelope's cut is widened to
+    the previewed command (the certified stop still verifies it), so the stream reproduces the
+    optimum (without the widening: 0.0198 rad off it). Until the twelfth session this was
+    Panda seed 1009 (1.63 mm off without the widening); since the IK chain became a null-space
+    flow, fixed mode's seed for that curve leads to ok=False at 6 s and there is no optimum to
+    preview."""
     from benchmarks.fast_paths import random_smooth
 
-    q0 = home_configuration(panda)
-    times, poses = random_smooth(home_pose(panda), 1009, amplitude=0.35)
-    preview = Preview.optimise(panda, q0, times, poses)
+    q0 = home_configuration(fr3)
+    times, poses = random_smooth(home_pose(fr3), 4011, amplitude=0.35)
+    preview = Preview.optimise(fr3, q0, times, poses)
     assert preview.result.ok
-    run = playback(StreamingIK(panda, q0, preview=preview), poses)
+    run = playback(StreamingIK(fr3, q0, preview=preview), poses)
     n = len(poses)
     assert np.abs(np.array(run.commands[:n]) - preview.q[:n]).max() < 1e-6
     assert max(c.position_error for c in run.outputs[:n]) <= 1e-4
     assert any("stopping envelope active" in c.reason for c in run.outputs[:n])  # the cut was there
-    assert_stream_ok(panda, run)
+    assert_stream_ok(fr3, run)
 
 
 def test_the_plan_of_a_start_next_to_a_limit_is_optimised_without_nan(capfd):

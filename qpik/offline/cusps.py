@@ -9,9 +9,9 @@ would have to place a stop at an unknown s inside one of its segments; measured 
 ``x = 0.1 m · sin(2π·3·k/N)`` from the FR3's home pose (6 cusps), it found no timing
 (``SOLVER_RET_UNKNOWN``, ``ok=False``, N = 100 or 300), and with two cusps it took 2.09 s.
 
-So the path is cut at each cusp: each piece is the C² curve through its own samples with the
-cusp pose ``curve(u*)`` of the whole curve as its end (and the next piece's start), timed by
-time-optimal mode from rest to rest; the next piece starts from the last command. Detection:
+So the path is cut at each cusp: each piece is the sub-arc of the whole curve up to the cusp
+pose ``curve(u*)`` (and the next piece starts there), resampled densely (:func:`pieces`),
+timed by time-optimal mode from rest to rest; the next piece starts from the last command. Detection:
 on the curve's dense grid, the chord vectors ``c_k = (Δp, ℓ_rot Δr)`` of consecutive points
 (r: the unwrapped rotation vector; ℓ_rot: :data:`qpik.offline.curve.ROTATION_LENGTH`) point
 more than 90° apart (``c_k · c_{k+1} < 0``): a smooth curve of nonzero speed turns that much
@@ -34,8 +34,10 @@ from qpik.offline.result import OfflineResult
 if TYPE_CHECKING:
     from qpik.robot import Robot
 
-CLOSE = 0.25  # a sample nearer a cusp than this share of its interval is left out (the cusp pose replaces it)
 REFINE = 201  # points on which u* is located within the two dense steps around a cusp
+PIECE_SAMPLES_PER_INPUT = 4  # poses of the whole curve per input sample a piece spans (+ PIECE_SAMPLES_EXTRA)
+PIECE_SAMPLES_EXTRA = 8
+MAX_PIECE_SAMPLES = 4000
 
 
 def cusp_parameters(curve: GeometricCurve, rotation_length: float = ROTATION_LENGTH) -> list[float]:
@@ -56,49 +58,45 @@ def cusp_parameters(curve: GeometricCurve, rotation_length: float = ROTATION_LEN
 
 
 def pieces(poses: np.ndarray, tolerance: float, orientation_tolerance: float) -> list[tuple[np.ndarray, np.ndarray]]:
-    """The path cut at its cusps: [(poses of the piece (M×4×4), index of the input pose each
-    row stands for (M,))]; one piece (the input) when there is no cusp."""
+    """The path cut at its cusps: [(poses of the piece (M×4×4), index of the input pose nearest
+    to each row (M,))]; one piece (the input) when there is no cusp.
+
+    A piece is the sub-arc of the whole curve between two cusps (or an end), sampled at
+    ``PIECE_SAMPLES_PER_INPUT`` × (input samples it spans) + ``PIECE_SAMPLES_EXTRA`` values
+    evenly spaced in the whole curve's chord parameter, its first and last poses exactly the
+    input's ends and the cusp poses. (The input samples themselves were the piece's poses up to
+    the twelfth session: near a cusp a random sampling clusters them — the path slows to rest
+    there — and the piece's own spline through a near-duplicate pair and the cusp pose curled,
+    two spurious cusps 0.0001 of the piece from its end, 0.13 mm off at 3201 joint-path
+    samples, ok=False.)"""
     curve = GeometricCurve(poses)
     cuts = cusp_parameters(curve)
     if not cuts:
         return [(poses, np.arange(len(poses)))]
     u = chord_parameter(poses, ROTATION_LENGTH)
-    eps = 1e-9 * max(u[-1], 1e-12)
+    ends = [float(u[0])] + cuts + [float(u[-1])]
     out: list[tuple[np.ndarray, np.ndarray]] = []
-    start_pose, start_index, start_u = poses[0], 0, u[0]
-    for cut in cuts + [None]:
-        if cut is None:
-            inside = _apart(np.flatnonzero(u > start_u + eps), u, start_u, None)
-            rows = [start_pose] + [poses[j] for j in inside]
-            index = [start_index] + inside.tolist()
-        else:
-            inside = _apart(np.flatnonzero((u > start_u + eps) & (u < cut - eps)), u, start_u, cut)
-            end_pose = curve.curve(np.array([cut]))[0]
-            rows = [start_pose] + [poses[j] for j in inside] + [end_pose]
-            nearest = int(np.argmin(np.abs(u - cut)))
-            index = [start_index] + inside.tolist() + [nearest]
-            if not _moves(np.array(rows), tolerance, orientation_tolerance):
-                continue  # a sub-tolerance piece: not cut here
-        out.append((np.array(rows), np.array(index)))
-        if cut is not None:
-            start_pose, start_index, start_u = rows[-1], index[-1], cut
+    start = ends[0]
+    for n, end in enumerate(ends[1:]):
+        last = n == len(ends) - 2
+        spanned = int(np.count_nonzero((u > start) & (u < end)))
+        m = min(MAX_PIECE_SAMPLES, PIECE_SAMPLES_PER_INPUT * spanned + PIECE_SAMPLES_EXTRA)
+        grid = np.linspace(start, end, m + 1)
+        rows = curve.curve(grid)
+        if start == ends[0]:
+            rows[0] = poses[0]
+        if last:
+            rows[-1] = poses[-1]
+        elif not _moves(rows, tolerance, orientation_tolerance):
+            continue  # a sub-tolerance piece: not cut here
+        after = np.clip(np.searchsorted(u, grid), 1, len(poses) - 1)
+        index = np.where(u[after] - grid < grid - u[after - 1], after, after - 1)
+        out.append((rows, index))
+        start = end
     if len(out) > 1 and not _moves(out[-1][0], tolerance, orientation_tolerance):
-        last = out.pop()  # a sub-tolerance tail joins the piece before it
-        out[-1] = (np.concatenate([out[-1][0], last[0][1:]]), np.concatenate([out[-1][1], last[1][1:]]))
+        last_piece = out.pop()  # a sub-tolerance tail joins the piece before it
+        out[-1] = (np.concatenate([out[-1][0], last_piece[0][1:]]), np.concatenate([out[-1][1], last_piece[1][1:]]))
     return out
-
-
-def _apart(inside: np.ndarray, u: np.ndarray, start: float, end: float | None) -> np.ndarray:
-    """The samples ``inside`` a piece from chord parameter ``start`` to ``end`` (None: the
-    path's end), without the first / last one when it lies closer to the cusp than
-    :data:`CLOSE` × its interval to the next sample: a sample at the cusp itself (evenly
-    sampled shuttles have them) left the piece's spline an interval of ~1e-5 of the others,
-    and its curvature there made the piece 13–20 % slower than at other samplings."""
-    if len(inside) >= 2 and u[inside[0]] - start < CLOSE * (u[inside[1]] - u[inside[0]]) and start > u[0]:
-        inside = inside[1:]
-    if end is not None and len(inside) >= 2 and end - u[inside[-1]] < CLOSE * (u[inside[-1]] - u[inside[-2]]):
-        inside = inside[:-1]
-    return inside
 
 
 def _moves(poses: np.ndarray, tolerance: float, orientation_tolerance: float) -> bool:

@@ -49,6 +49,7 @@ CHAIN_ITERATIONS = 40  # per pose
 NULL_CONVERGED = 1e-9  # rad: a step this small ends the iteration (smooth chains: no solver noise)
 MAX_JUMP = 0.25  # rad: a larger change of any joint between consecutive poses is checked by sub-steps
 SUBSTEPS = 16  # poses in between for that check; a sub-step larger than MAX_JUMP is a branch switch
+NULL_RATE = 10.0  # rad² per unit path fraction: κ of the chain's null-space flow dq/dσ = −κ ∇H (on the manifold)
 BRANCH_RESTARTS = 48  # random IK starts when the chain breaks
 BRANCHES = 6  # distinct solutions at the failing sample tried as attractors
 
@@ -134,30 +135,54 @@ class _Broken(Exception):
         self.sample, self.err, self.q = sample, err, q
 
 
+def _objective(k: int, n: int, q_prev: np.ndarray, q_first: np.ndarray, attractor: tuple[int, np.ndarray] | None,
+               share: float = 1.0) -> tuple[np.ndarray, float]:
+    """(target_q, weight) of :func:`redundant_ik` at chain sample ``k`` of ``n`` (a sub-step
+    ``share`` of the way from sample k−1): the attractor's pull ``w_a/2 |q − t_a|²`` (none, or
+    along the line to the branch solution, see :func:`ik_chain`) plus the proximal term
+    ``(1 − w_a) w_p/2 |q − q_prev|²`` with ``w_p = 1 / (κ Δσ)``, ``Δσ = share/(n − 1)`` the
+    step in path fraction σ and κ = :data:`NULL_RATE`. The proximal term makes each sample one
+    implicit step of the null-space flow ``dq/dσ = −κ P ∇H`` (P: onto the self-motion
+    manifold): the chain is the discretisation of one curve q(σ), the same at every number of
+    samples, and it leaves ``q_seed`` continuously even when that is not where ``H`` is
+    smallest. (Without it, every sample took 40 iterations of that flow whatever the step:
+    measured 0.19 rad between the chains at 200 and 800 samples of one path, and a 0.12 rad
+    jump at the first sample of a path starting in the potential's zone.)"""
+    w_prox = (n - 1) / (NULL_RATE * share)
+    if attractor is None:
+        return q_prev, w_prox
+    at, q_att = attractor
+    if k <= at:  # pulled along the straight joint-space line from the start to q_att
+        t_a, w_a = q_first + (k / at) * (q_att - q_first), 1.0
+    else:  # then let go smoothly over as many samples again
+        x = min((k - at) / at, 1.0)
+        t_a, w_a = q_att, 1.0 - x * x * (3 - 2 * x)
+    w_p = (1.0 - w_a) * w_prox
+    weight = w_a + w_p
+    return (w_a * t_a + w_p * q_prev) / weight, weight
+
+
 def _chain(robot: "Robot", poses: np.ndarray, q_seed: np.ndarray, lower: np.ndarray, upper: np.ndarray,
            tolerance: float, seeds: np.ndarray | None, attractor: tuple[int, np.ndarray] | None) -> np.ndarray:
     """One continuous IK chain (see :func:`ik_chain`); raises :class:`_Broken`."""
-    n = len(poses)
-    out = np.empty((n, 7))
+    n = max(len(poses), 2)
+    out = np.empty((len(poses), 7))
     q = np.asarray(q_seed, dtype=float)
     q_first = q.copy()
     for k, target in enumerate(poses):
-        target_q, weight = None, 0.0
-        if attractor is not None:
-            at, q_att = attractor
-            if k <= at:  # pulled along the straight joint-space line from the start to q_att
-                target_q, weight = q_first + (k / at) * (q_att - q_first), 1.0
-            else:  # then let go smoothly over as many samples again
-                x = min((k - at) / at, 1.0)
-                target_q, weight = q_att, 1.0 - x * x * (3 - 2 * x)
-        q, err = redundant_ik(robot, target, q if seeds is None else seeds[k], lower, upper, tolerance,
-                              target_q, weight)
+        q_prev = q_first if k == 0 else out[k - 1]
+        if seeds is None:
+            target_q, weight = _objective(k, n, q_prev, q_first, attractor)
+            q, err = redundant_ik(robot, target, q, lower, upper, tolerance, target_q, weight)
+        else:
+            q, err = redundant_ik(robot, target, seeds[k], lower, upper, tolerance)
         if err <= tolerance and k and seeds is None and np.abs(q - out[k - 1]).max() > MAX_JUMP:
             # a large step: walk there through SUBSTEPS poses in between (fast joint motion near a
             # singularity stays continuous; a switch to another branch does not)
             q = out[k - 1]
             for w in np.arange(1, SUBSTEPS + 1) / SUBSTEPS:
                 previous = q
+                target_q, weight = _objective(k, n, previous, q_first, attractor, 1.0 / SUBSTEPS)
                 q, err = redundant_ik(robot, _between(poses[k - 1], target, w), q, lower, upper, tolerance,
                                       target_q, weight)
                 if err > tolerance or np.abs(q - previous).max() > MAX_JUMP:
@@ -191,7 +216,9 @@ def ik_chain(robot: "Robot", poses: np.ndarray, q_seed: np.ndarray, lower: np.nd
     Each pose is solved by :func:`redundant_ik` from the previous solution (or from
     ``seeds[k]``, N×7, when given), so the chain follows one branch and uses the redundancy
     to stay away from the limits (a potential that is zero in the middle 60 % of each
-    range). When it breaks at sample ``k`` (the pose is not reached within ``tolerance``,
+    range) — as one implicit step of the null-space flow ``dq/dσ = −κ P ∇H`` in the path
+    fraction σ = k/(N − 1) (:func:`_objective`), so the chain does not depend on N beyond the
+    step error of that flow. When it breaks at sample ``k`` (the pose is not reached within ``tolerance``,
     m / rad, or it is reached only by a switch of branch: a joint moving more than
     ``MAX_JUMP`` within one of ``SUBSTEPS`` sub-steps from the previous sample), other
     branches are tried: IK solutions of pose ``k`` from ``BRANCH_RESTARTS`` random starts, and for each of the ``BRANCHES`` most central ones
