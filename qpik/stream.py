@@ -368,20 +368,19 @@ class StreamingIK:
 
     def _admit_previewed(self, k: int) -> None:
         """On the previewed path, where the stopping envelope cut a joint's interval: widen it
-        to the previewed command's Δ (rad), within the intervals whose envelope brakes at
-        RESERVE of the limits. The envelope's gentle brake (half the acceleration limit) is
-        what makes the QP's set recursively feasible by itself; the preview's optimum only keeps
-        the limits and may run a joint towards its range end faster (random_smooth seed 4011
-        at 0.35 m, FR3). The command is still verified by the certified stop like every other: a
-        previewed command whose stop fails is refused, and the kept plan followed."""
+        to the previewed command's Δ (rad). The envelope's gentle brake (half the acceleration
+        limit) is what makes the QP's set recursively feasible by itself; the preview's optimum
+        only keeps the limits and may run a joint towards its range end faster (random_smooth
+        seed 4011 at 0.35 m, FR3). The command is still verified by the certified stop like
+        every other: a previewed command whose stop fails is refused, and the kept plan
+        followed. (Until the twelfth session the widening stopped at the intervals of an
+        envelope braking at RESERVE of the limits: on two of 31 trackable random curves the
+        stream then left the optimum, 0.97 and 2.16 mm off the path where it is within 0.05 mm.)"""
         delta = self.preview.q[min(k, self.preview.ticks - 1)] - self._q0
-        lo, hi, _, _ = self.reserve_bounds.box(self.state)
         lower, upper, scale = self._lower, self._upper, self._joint[tk.J_SCALE]
         for i in np.flatnonzero(self._restricted):
-            if delta[i] < lower[i]:
-                lower[i] = max(delta[i], lo[i])
-            elif delta[i] > upper[i]:
-                upper[i] = min(delta[i], hi[i])
+            lower[i] = min(lower[i], delta[i])
+            upper[i] = max(upper[i], delta[i])
             self._lo[i], self._hi[i] = lower[i] / scale[i], upper[i] / scale[i]
 
     def _explain(self, flags: int, reasons: list[str]) -> None:

@@ -141,19 +141,21 @@ def test_stream_cli_previews_the_whole_path(tmp_path, capsys):
     assert main(["check", str(out), "--robot", "fr3"]) == 0
 
 
-def test_the_stopping_envelope_admits_the_previewed_command(fr3):
-    """A random curve (benchmarks/fast_paths.random_smooth, seed 4011 at 0.35 m) whose optimum
-    runs a joint towards its range end faster than the stream's stopping envelope (a brake at
-    half the acceleration limit) admits: on the previewed path the envelope's cut is widened to
-    the previewed command (the certified stop still verifies it), so the stream reproduces the
-    optimum (without the widening: 0.0198 rad off it). Until the twelfth session this was
-    Panda seed 1009 (1.63 mm off without the widening); since the IK chain became a null-space
-    flow, fixed mode's seed for that curve leads to ok=False at 6 s and there is no optimum to
-    preview."""
+@pytest.mark.parametrize("seed", [4011, 3002])
+def test_the_stopping_envelope_admits_the_previewed_command(fr3, seed):
+    """Random curves (benchmarks/fast_paths.random_smooth at 0.35 m) whose optimum runs a joint
+    towards its range end faster than the stream's stopping envelope (a brake at half the
+    acceleration limit) admits: on the previewed path the envelope's cut is widened to the
+    previewed command (the certified stop still verifies it), so the stream reproduces the
+    optimum. Without the widening seed 4011 leaves it by 0.0198 rad; with the widening capped
+    at an envelope braking at 90 % of the limits (before the twelfth session) seed 3002 left it
+    by 0.45 rad, 0.97 mm off the path. Until the twelfth session the first case was Panda seed
+    1009; since the IK chain became a null-space flow, fixed mode's seed for that curve leads
+    to ok=False at 6 s and there is no optimum to preview."""
     from benchmarks.fast_paths import random_smooth
 
     q0 = home_configuration(fr3)
-    times, poses = random_smooth(home_pose(fr3), 4011, amplitude=0.35)
+    times, poses = random_smooth(home_pose(fr3), seed, amplitude=0.35)
     preview = Preview.optimise(fr3, q0, times, poses)
     assert preview.result.ok
     run = playback(StreamingIK(fr3, q0, preview=preview), poses)
