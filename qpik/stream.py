@@ -374,8 +374,8 @@ class StreamingIK:
         seed 4011 at 0.35 m, FR3). The command is still verified by the certified stop like
         every other: a previewed command whose stop fails is refused, and the kept plan
         followed. (Until the twelfth session the widening stopped at the intervals of an
-        envelope braking at RESERVE of the limits: on two of 31 trackable random curves the
-        stream then left the optimum, 0.97 and 2.16 mm off the path where it is within 0.05 mm.)"""
+        envelope braking at RESERVE of the limits: on 3 of 55 trackable random curves the
+        stream then left the optimum, 0.97–2.16 mm off the path where it is within 0.06 mm.)"""
         delta = self.preview.q[min(k, self.preview.ticks - 1)] - self._q0
         lower, upper, scale = self._lower, self._upper, self._joint[tk.J_SCALE]
         for i in np.flatnonzero(self._restricted):
