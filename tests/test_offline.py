@@ -386,3 +386,21 @@ def test_cli_refuses_an_output_it_cannot_write_before_it_works(fr3, tmp_path, ca
         assert f"no folder {missing} to write it in" in capsys.readouterr().err
     assert main(["view", str(src), "--out", str(missing / "v.html")]) == 2
     assert "--out" in capsys.readouterr().err
+
+
+def test_a_velocity_bound_of_zero_exceeded_by_round_off_is_tightened_not_divided_by():
+    """The fuzzer's --preview stream 9080 (FR3, a start within 5 mrad of a limit): fixed mode's
+    1 kHz check found joint 4 moving 2.8e-11 rad/s where its velocity bound is 0, and the
+    tightening divided by that limit (ZeroDivisionError out of ``optimize_path``). An excess of
+    a zero bound is now infinitely over (``Excess.ratio``)."""
+    from benchmarks.fuzz import make_stream
+    from qpik.offline.compliance import Excess
+
+    assert Excess(tick=0, condition="joint velocity", joint=4, value=2.8e-11, limit=-0.0).ratio == math.inf
+    stream = make_stream(9080, ["fr3", "panda"], preview=True)
+    robot = qpik.Robot.load(stream["robot"], tool=stream["tool"])
+    times, poses = stream["plan"]
+    res = optimize_path(robot, poses, stream["q_start"], times=times, scene=stream["scene"], suggest=False,
+                        verbose=False)
+    necessary = [c for c in res.report.conditions if c.kind != "recommended"]
+    assert necessary and all(c.passed for c in necessary)

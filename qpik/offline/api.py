@@ -541,7 +541,7 @@ class _Problem:
         worst: dict[tuple, Excess] = {}  # one tightening per block, condition and joint: the worst tick
         for e in excess:
             key = (int(self.block_of_tick([e.tick])[0]), e.condition, e.joint)
-            if key not in worst or e.value / e.limit > worst[key].value / worst[key].limit:
+            if key not in worst or e.ratio > worst[key].ratio:
                 worst[key] = e
         for (n, _, _), e in worst.items():
             knots = [k for k in (n, n + 1) if 0 < k <= self.K]

@@ -10,6 +10,8 @@ FK (position, m) and of ``log(R_k R_{k−1}ᵀ)`` (rad).
 
 from __future__ import annotations
 
+import math
+
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -36,6 +38,14 @@ class Excess:
     joint: int | None  # 1-based joint number, None for Cartesian conditions
     value: float
     limit: float
+
+    @property
+    def ratio(self) -> float:
+        """``value / limit``; infinite when the limit is zero (an FR3 velocity bound at the end
+        of a joint's range, a start within 5 mrad of it: any motion that way exceeds it —
+        measured, the fuzzer's seed 9080 at 2.8e-11 rad/s beyond 0, which raised
+        ZeroDivisionError in fixed mode's tightening)."""
+        return self.value / self.limit if self.limit > 0 else math.inf
 
     def __str__(self) -> str:
         where = f" joint {self.joint}" if self.joint else ""

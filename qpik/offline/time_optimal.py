@@ -532,7 +532,7 @@ class _TimingLaw:
                 continue
             n = int(np.clip(np.searchsorted(self.grid, s[min(e.tick, len(s) - 1)]) - 1, 0, self.N - 1))
             key = (*row, n)
-            worst[key] = max(worst.get(key, 1.0), e.value / e.limit)
+            worst[key] = max(worst.get(key, 1.0), e.ratio)
         factors: dict[tuple[str, int, int], float] = {}
         for (kind, index, n), ratio in worst.items():
             near = range(max(n - 1, 0), min(n + 3, self.N + 1)) if kind != "end" else range(max(n - 1, 0), min(n + 2, self.N))
@@ -581,7 +581,9 @@ def _slow_down_factor(excess: list[Excess]) -> float:
     acceleration part), plus 0.1 %."""
     worst = 1.0
     for e in excess:
-        ratio = e.value / e.limit
+        ratio = e.ratio
+        if not math.isfinite(ratio):
+            continue  # a zero bound: no slow-down meets it (the validator reports it)
         c = e.condition
         order = 3 if ("jerk" in c or c == "torque rate") else 2 if ("acceleration" in c or c == "torque") else 1
         worst = max(worst, ratio ** (1 / order))
@@ -663,7 +665,7 @@ def _result(robot: "Robot", path: JointPath, law: _TimingLaw, sol: dict[str, Any
         messages.append(f"no timing found that meets every limit ({law.solver}: {sol['status']} after {sol['iterations']} "
                         f"iterations); most binding: " + "; ".join(active[:3]))
     if excess:
-        worst = max(excess, key=lambda e: e.value / e.limit)
+        worst = max(excess, key=lambda e: e.ratio)
         sample = int(path.sample_of(s_all[min(worst.tick, len(s_all) - 1):][:1])[0])
         messages.append(f"safe limit exceeded at 1 kHz: {worst} (path sample {sample})")
     if not within:
