@@ -178,6 +178,18 @@ MUTANTS = [
     Mutant("preview: the envelope never admits it", "qpik/stream.py",
            "            self._admit_previewed(k)\n", "            pass\n", ("tests/test_preview.py",),
            "the stopping envelope cuts a previewed command the optimum needs (FR3 random curve 4011 leaves the trajectory)"),
+    Mutant("preview: the widening capped at the reserve envelope", "qpik/stream.py",
+           "            lower[i] = min(lower[i], delta[i])\n            upper[i] = max(upper[i], delta[i])\n",
+           "            lo_r, hi_r, _, _ = self.reserve_bounds.box(self.state)\n"
+           "            lower[i] = min(lower[i], max(delta[i], lo_r[i]))\n"
+           "            upper[i] = max(upper[i], min(delta[i], hi_r[i]))\n", ("tests/test_preview.py",),
+           "the widening stops at an envelope braking at 90 % of the limits (before the twelfth session: FR3 random "
+           "curve 3002 leaves the optimum by 0.45 rad)"),
+    # ------------------------------------------------------------------ the offline IK chain (qpik/offline/seed.py)
+    Mutant("offline chain: no proximal step", "qpik/offline/seed.py",
+           "    w_prox = (n - 1) / (NULL_RATE * share)\n", "    w_prox = 0.0\n", ("tests/test_offline_sampling.py",),
+           "each chain sample runs the null-space descent for its iteration budget whatever the step (before the twelfth "
+           "session): the chain depends on its number of samples and jumps from a start in the potential's zone"),
 ]
 
 
