@@ -308,3 +308,18 @@ def test_a_path_within_the_tolerance_of_its_start_is_refused_at_once(fr3):
     poses[:, 0, 3] += np.linspace(0.0, 1e-9, 50)
     with pytest.raises(PathUnreachable, match="zero length: every pose is within the tolerance"):
         optimize_path(fr3, poses, q0, mode="time_optimal")
+
+
+def test_three_poses_there_and_back_are_one_parabola_with_a_cusp(fr3):
+    """Three poses A, B, A: the curve through them is the parabola (a cubic's not-a-knot ends
+    need four poses; three raised scipy's ValueError out of optimize_path, both modes). It
+    turns back at B, so time-optimal mode cuts it there and ends at rest back at A."""
+    q0 = paths.home_configuration(fr3)
+    poses = np.repeat(paths.home_pose(fr3)[None], 3, axis=0)
+    poses[1, 1, 3] += 0.1
+    res = optimize_path(fr3, poses, q0, mode="time_optimal", verbose=False)
+    assert res.ok and check_trajectory(fr3, res.q, q0).ok
+    assert "cut there into 2 pieces" in res.message
+    reach = max(fr3.fk(q)[1, 3] for q in res.q[::10]) - poses[0, 1, 3]
+    assert abs(reach - 0.1) < 1e-3
+    assert np.linalg.norm(fr3.fk(res.q[-1])[:3, 3] - poses[0, :3, 3]) < 1e-4

@@ -85,7 +85,9 @@ class CartesianCurve:
         u = np.asarray(parameter, dtype=float)
         if len(u) != len(poses) or len(u) < 2 or np.any(np.diff(u) <= 0):
             raise ValueError("a curve needs ≥ 2 poses at strictly increasing parameter values")
-        k = min(DEGREE, len(u) - 1) // 2 * 2 + 1 if len(u) > 2 else 1  # odd: not-a-knot ends
+        # DEGREE with not-a-knot ends; through 2 or 3 poses the polynomial through them (a line, a
+        # parabola: a cubic's not-a-knot ends need 4, and 3 poses raised scipy's ValueError)
+        k = DEGREE if len(u) > DEGREE else len(u) - 1
         self.u = u
         self.poses = poses
         self.R_ref = poses[0, :3, :3].copy()
