@@ -312,7 +312,7 @@ def timing_grid(robot: "Robot", path: JointPath, n_segments: int, dense: int = 4
     q, d1, d2, d3 = path(s)
     lower, upper = robot.velocity_bounds(q, safe=True)
     upper, lower = np.minimum(upper, caps["velocity"]), np.maximum(lower, -caps["velocity"])
-    with np.errstate(divide="ignore", invalid="ignore"):
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):  # a zero or denormal |q′|: no bound
         velocity = np.where(d1 > 0, upper / d1, np.where(d1 < 0, lower / d1, np.inf)).min(axis=1)
         acceleration = np.sqrt(caps["acceleration"] / np.abs(d2)).min(axis=1)
         jerk = np.cbrt(caps["jerk"] / np.abs(d3)).min(axis=1)
@@ -397,7 +397,7 @@ class _TimingLaw:
     def _acceleration_bound(self, d: PathDerivatives, cap: np.ndarray) -> np.ndarray:
         """Upper bound on |s̈| (1/s²) the joint acceleration rows allow at ṡ ≤ cap:
         min over joints of (A + |q″| cap²) / |q′|."""
-        with np.errstate(divide="ignore"):
+        with np.errstate(divide="ignore", over="ignore"):
             return np.min((self.acc + np.abs(d.ddq) * (cap**2)[:, None]) / np.abs(d.dq), axis=1)
 
     def _inactive_acceleration_rows(self, d: PathDerivatives, cap: np.ndarray, share: float = 0.5) -> np.ndarray:
