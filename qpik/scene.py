@@ -306,6 +306,8 @@ class Scene:
         params[:len(values)] = values
         if not np.all(np.isfinite(params)):
             raise SceneError(f"{KIND_NAMES[kind]} {name or ''}: parameters must be finite")
+        if isinstance(exempt, str) or not all(isinstance(x, str) for x in exempt):
+            raise SceneError(f"{name or KIND_NAMES[kind]}: exempt must be a list of link names, got {exempt!r}")
         name = name or f"{KIND_NAMES[kind]}{len(self.obstacles)}"
         if any(o.name == name for o in self.obstacles):
             raise SceneError(f"obstacle name {name!r} is used twice")
@@ -359,7 +361,14 @@ class Scene:
         if unknown:
             raise SceneError(f"{path}: unknown obstacle kind(s) {sorted(unknown)}; known: {sorted(known)}")
         for kind, keys in known.items():
-            for k, entry in enumerate(data.get(kind, [])):
+            entries = data.get(kind, [])
+            if not isinstance(entries, list) or not all(isinstance(e, dict) for e in entries):
+                raise SceneError(f"{path}: {kind} must be an array of tables, [[{kind}]] (got [{kind}] or a value)")
+            allowed = set(keys) | {"name", "exempt"} | ({"rotation"} if kind == "box" else set())
+            for k, entry in enumerate(entries):
+                typo = sorted(set(entry) - allowed)
+                if typo:  # a misspelt key (exmept, radus) was ignored: its obstacle silently differed
+                    raise SceneError(f"{path}: {kind} {k}: unknown key(s) {typo}; known: {sorted(allowed)}")
                 try:
                     args = [entry[key] for key in keys]
                 except KeyError as exc:

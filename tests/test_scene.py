@@ -168,3 +168,18 @@ def test_an_obstacle_exempting_a_link_the_robot_does_not_have_is_refused():
         typo.smallest_distance(robot, q0)
     shared = Scene.empty().add_plane((0.0, 0.0, 1.0), 0.0, name="table", exempt=("link0", "link1", "hand"))
     assert shared.smallest_distance(robot, q0)[0] > 0.1  # the hand's link, exempted for a flange robot: fine
+
+
+@pytest.mark.parametrize("text, match", [
+    # a misspelt key was ignored: the sphere loaded without the exemption it was written with
+    ('[[sphere]]\ncenter = [0.5, 0, 0.3]\nradius = 0.1\nexmept = ["link0"]\n', r"unknown key\(s\) \['exmept'\]"),
+    # a string exempted its characters ('l', 'i', 'n', 'k', '0')
+    ('[[sphere]]\ncenter = [0.5, 0, 0.3]\nradius = 0.1\nexempt = "link0"\n', "exempt must be a list of link names"),
+    # [sphere] instead of [[sphere]]: TypeError "string indices must be integers"
+    ("[sphere]\ncenter = [0.5, 0, 0.3]\nradius = 0.1\n", r"must be an array of tables, \[\[sphere\]\]"),
+])
+def test_a_scene_file_with_a_typo_is_refused_naming_it(tmp_path, text, match):
+    path = tmp_path / "scene.toml"
+    path.write_text(text)
+    with pytest.raises(SceneError, match=match):
+        Scene.load(path)
