@@ -94,19 +94,19 @@ def _check_times(path: Path, t: np.ndarray, where: list[str], uniform: bool) -> 
     bad = np.flatnonzero(steps <= 0)
     if len(bad):
         k = bad[0] + 1
-        raise TrajectoryFileError(f"{path}, {where[k]}: time {t[k]!r} is not greater than the previous {t[k - 1]!r}")
+        raise TrajectoryFileError(f"{path}, {where[k]}: time {float(t[k]):.9g} is not greater than the previous {float(t[k - 1]):.9g}")
     if not uniform:
         return None
     if t[0] != 0.0:
-        raise TrajectoryFileError(f"{path}, {where[0]}: the first row (start state) must be at t = 0, got {t[0]!r}")
+        raise TrajectoryFileError(f"{path}, {where[0]}: the first row (start state) must be at t = 0, got t = {float(t[0]):g}")
     if len(t) < 2:
         return None
     dt = float(steps[0])
     off = np.flatnonzero(np.abs(steps - dt) > TIME_STEP_TOLERANCE * dt)
     if len(off):
         k = off[0] + 1
-        raise TrajectoryFileError(f"{path}, {where[k]}: time step {steps[k - 1]!r} s differs from the first step "
-                                  f"{dt!r} s; joint trajectories must be uniformly sampled")
+        raise TrajectoryFileError(f"{path}, {where[k]}: time step {float(steps[k - 1]):.9g} s differs from the first step "
+                                  f"{float(dt):.9g} s; joint trajectories must be uniformly sampled")
     return dt
 
 

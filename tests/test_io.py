@@ -83,9 +83,9 @@ GOOD_ROWS = [_row(0.0), _row(0.001), _row(0.002)]
     (HEADER + "\n" + GOOD_ROWS[0] + "\n" + GOOD_ROWS[1].replace("-0.78", "abc", 1) + "\n", 3, "column q2.*not a number"),
     (HEADER + "\n" + GOOD_ROWS[0] + "\n" + _row(0.001, [0, 0, float("nan"), 0, 0, 0, 0]), 3, "column q3.*not finite"),
     (HEADER + "\n" + GOOD_ROWS[0] + "\n" + _row(0.001, [0, 0, 0, float("inf"), 0, 0, 0]), 3, "column q4.*not finite"),
-    (HEADER + "\n" + GOOD_ROWS[0] + "\n" + GOOD_ROWS[1] + "\n" + _row(0.001), 4, "not greater"),
-    (HEADER + "\n" + GOOD_ROWS[0] + "\n" + GOOD_ROWS[1] + "\n" + _row(0.003), 4, "time step"),
-    (HEADER + "\n" + _row(0.5) + "\n" + _row(0.501), 2, "t = 0"),
+    (HEADER + "\n" + GOOD_ROWS[0] + "\n" + GOOD_ROWS[1] + "\n" + _row(0.001), 4, r"time 0\.001 is not greater than the previous 0\.001$"),
+    (HEADER + "\n" + GOOD_ROWS[0] + "\n" + GOOD_ROWS[1] + "\n" + _row(0.003), 4, r"time step 0\.002 s differs from the first step 0\.001 s"),
+    (HEADER + "\n" + _row(0.5) + "\n" + _row(0.501), 2, r"t = 0, got t = 0\.5$"),  # numbers, not np.float64(…) reprs
 ])
 def test_bad_joint_csv(tmp_path, text, line, problem):
     path = tmp_path / "bad.csv"
