@@ -176,15 +176,28 @@ MUTANTS = [
            "    before = min(max(k - 1, 0), last)\n", "    before = min(max(k - 2, 0), last)\n",
            ("tests/test_preview.py",), "the posture law tracks the trajectory's state of a tick earlier"),
     Mutant("preview: the envelope never admits it", "qpik/stream.py",
-           "            self._admit_previewed(k)\n", "            pass\n", ("tests/test_preview.py",),
+           "            self._admit_previewed(guide, k)\n", "            pass\n", ("tests/test_preview.py",),
            "the stopping envelope cuts a previewed command the optimum needs (FR3 random curve 4011 leaves the trajectory)"),
     Mutant("preview: the widening capped at the reserve envelope", "qpik/stream.py",
-           "            lower[i] = min(lower[i], delta[i])\n            upper[i] = max(upper[i], delta[i])\n",
+           "            lower[i] = min(lower[i], wanted)\n            upper[i] = max(upper[i], wanted)\n",
            "            lo_r, hi_r, _, _ = self.reserve_bounds.box(self.state)\n"
-           "            lower[i] = min(lower[i], max(delta[i], lo_r[i]))\n"
-           "            upper[i] = max(upper[i], min(delta[i], hi_r[i]))\n", ("tests/test_preview.py",),
+           "            lower[i] = min(lower[i], max(wanted, lo_r[i]))\n"
+           "            upper[i] = max(upper[i], min(wanted, hi_r[i]))\n", ("tests/test_preview.py",),
            "the widening stops at an envelope braking at 90 % of the limits (before the twelfth session: FR3 random "
            "curve 3002 leaves the optimum by 0.45 rad)"),
+    # ------------------------------------------------------------------ jumped targets (qpik/joint_move.py)
+    Mutant("jump: the move kept when the target leaves it", "qpik/stream.py",
+           "                    self._drop_jump()  # the target left the jumped-to pose: the reference takes over\n",
+           "                    pass\n", ("tests/test_joint_move.py",),
+           "a target that moves on after a jump is ignored until the move ends (the arm keeps aiming at the old goal)"),
+    Mutant("jump: no torque-rate bound on the move's jerk", "qpik/joint_move.py",
+           "    jerk = min(SHARE * np.min(b.jerk / span),\n"
+           "               TORQUE_RATE_SHARE * np.min(ik.robot.safe_joint_limits.torque_rate_max / np.maximum(mass, 1e-12)))\n",
+           "    jerk = SHARE * np.min(b.jerk / span)\n", ("tests/test_joint_move.py",),
+           "the move's jerk at the joint jerk limits breaks the recommended torque rate (M_ii × jerk ≫ 1000 Nm/s)"),
+    Mutant("jump: the move's timing not verified", "qpik/joint_move.py",
+           "        if factor <= 1.0:\n            return q\n", "        return q\n", ("tests/test_joint_move.py",),
+           "the phase-plane timing alone: its Cartesian velocity, acceleration and jerk are not checked"),
     # ------------------------------------------------------------------ the offline IK chain (qpik/offline/seed.py)
     Mutant("offline chain: no proximal step", "qpik/offline/seed.py",
            "    w_prox = (n - 1) / (NULL_RATE * share)\n", "    w_prox = 0.0\n", ("tests/test_offline_sampling.py",),

@@ -22,7 +22,8 @@ from numba.core.registry import CPUDispatcher
 # checked at `import qpik` (the streaming controller's kernels) ...
 KERNEL_MODULES = ("qpik.geometry", "qpik.reference", "qpik.qp", "qpik.tick_kernel", "qpik.limits.kernels",
                   "qpik.limits.cartesian", "qpik.limits.torque", "qpik.collision", "qpik.scene", "qpik.limits.distance",
-                  "qpik.limits.chain", "qpik.limits.stop_distance", "qpik.limits.certified_stop", "qpik.preview")
+                  "qpik.limits.chain", "qpik.limits.stop_distance", "qpik.limits.certified_stop", "qpik.preview",
+                  "qpik.joint_move")
 # ... and at `import qpik.offline` (which alone pulls in CasADi); geometry is a callee of both
 OFFLINE_KERNEL_MODULES = ("qpik.geometry", "qpik.offline.compliance")
 

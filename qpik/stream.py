@@ -42,10 +42,11 @@ from typing import Any
 import numpy as np
 
 from qpik import tick_kernel as tk
-from qpik.geometry import pose_problem, validate_pose
+from qpik.geometry import pose_problem, relative_rotation_log, validate_pose
 from qpik.limits.cartesian import CARTESIAN_ROWS as C
 from qpik.limits.cartesian import CartesianHistory, CartesianRows
 from qpik.limits.certified_stop import CertifiedStop
+from qpik.joint_move import JumpPlan, warm_up_jump_kernels
 from qpik.preview import P_SHARE, PREVIEW_ROWS, Preview
 from qpik.limits.joint import ELBOW_JOINT, ENVELOPE_GRID, JointMotionBounds, JointState
 from qpik.qp import INFINITY, TickProblem, make_solver
@@ -64,6 +65,12 @@ EXPLAINED = tk.INCONSISTENT | tk.RESTRICTED | tk.CARTESIAN_CONTRADICT  # status 
 NEW_TARGET_DISTANCE = 1e-3  # a target differing from the last by more (any entry) restarts the progress count
 BLENDED = "of the way from the certified stop's"  # in the reason of a refused command's verified blend
 RESERVE = 0.9  # the fallback's stopping envelope brakes at this share of the acceleration and jerk limits
+#: a target this far (m, rad) from a resting arm's pose is approached on a joint-space move
+#: (``jump_approach="joint"``, :mod:`qpik.joint_move`); "line": on the reference's straight line
+JUMP_DISTANCE = (0.01, 0.1)
+JUMP_HOLD = 1e-4  # a target whose entries move this far from the jumped-to pose drops the move
+JUMP_REST = (1e-4, 1e-2)  # rad/s, rad/s²: an arm this slow counts as resting (the move starts from rest)
+JUMP_APPROACHES = ("joint", "line")
 
 
 class Status(str, Enum):
@@ -165,7 +172,7 @@ class StreamingIK:
                  posture=None, reference_limits: ReferenceLimits | None = None, enforce_torque: bool = True,
                  elbow_flip_margin: float = 0.05, weights: Weights | None = None, tolerances: Tolerances | None = None,
                  scene=None, self_collision: bool = True, certify_distances: bool = True,
-                 preview: "Preview | tuple[Any, Any] | None" = None):
+                 preview: "Preview | tuple[Any, Any] | None" = None, jump_approach: str = "joint"):
         q_start = np.asarray(q_start, dtype=float)
         if q_start.shape != (N,) or not np.all(np.isfinite(q_start)):
             raise ValueError(f"q_start must be 7 finite joint angles (rad), got {q_start!r}")
@@ -183,6 +190,8 @@ class StreamingIK:
                 raise ValueError(f"posture must be 7 finite joint angles (rad), got {posture!r}")
         if scene is not None and not hasattr(scene, "obstacles"):
             raise TypeError(f"scene must be a qpik.Scene (e.g. Scene.load(path)), got {type(scene).__name__}")
+        if jump_approach not in JUMP_APPROACHES:
+            raise ValueError(f"jump_approach must be one of {JUMP_APPROACHES}, got {jump_approach!r}")
         self.robot, self.dt = robot, dt
         self.frame = frame or robot.ee_frame
         self.kin = robot.kinematics
@@ -197,6 +206,12 @@ class StreamingIK:
                                                 envelope_deceleration_fraction=RESERVE,
                                                 envelope_jerk_fraction=RESERVE)
         self.scale = self.bounds.jerk * dt**3  # rad per unit of x
+        self.scene = scene if robot.has_collision_model else None
+        self.self_collision_checked = self_collision and robot.has_collision_model
+        self.jump_approach = jump_approach
+        self._jump: JumpPlan | None = None  # the joint-space move to a jumped target being followed
+        self._planning = None  # JumpPlan.stages of the move being planned (a generator), if any
+        self._jumped = ""  # how far the target of that move jumped (for the reason)
         self._distance = _distance_rows(robot, scene, self_collision, dt, N + C + N)
         self._extra_rows = 0 if self._distance is None else self._distance.max_rows
         self.certified = CertifiedStop(self.bounds, robot.safe_cartesian_limits, self.kin, self._frame_id, dt, RESERVE,
@@ -251,6 +266,7 @@ class StreamingIK:
     def stop(self) -> None:
         """Brake to rest within every limit on the following ``step`` calls."""
         self._stopping = True
+        self._drop_jump()
 
     def resume(self) -> None:
         """Track targets again after ``stop()``; the reference restarts from the arm's pose."""
@@ -303,10 +319,15 @@ class StreamingIK:
             if problem is None:
                 if tk.hold_target(np.ascontiguousarray(target, dtype=float), self._target, NEW_TARGET_DISTANCE):
                     self._best_error, self._stalled_ticks = np.inf, 0  # a new target: progress restarts
+                    self._new_target(reasons)
+                elif self._jump is not None and np.max(np.abs(self._target - self._jump.target)) > JUMP_HOLD:
+                    self._drop_jump()  # the target left the jumped-to pose: the reference takes over
             else:
                 target_ok = False
                 reasons.append(f"invalid target rejected ({problem}); holding the last valid target")
             self._apply_elbow(elbow, reasons)
+            if self._planning is not None:
+                self._advance_planning(reasons)
         if self._stopping:
             status, solve_time, iterations, flags = self._brake_tick(reasons)
         else:
@@ -322,6 +343,41 @@ class StreamingIK:
         restricted = tuple(int(j) + 1 for j in np.flatnonzero(self._restricted)) if flags & tk.RESTRICTED else ()
         return Command(s.q.copy(), s.v.copy(), s.a.copy(), status, "; ".join(reasons), pos_err, rot_err,
                        solve_time, time.perf_counter() - t_start, self._tick, iterations, restricted, stream)
+
+    def _drop_jump(self) -> None:
+        """Stop planning or following the joint-space move: the posture law is the controller's
+        own again."""
+        self._planning = None
+        if self._jump is not None:
+            self._jump = None
+            self._preview_table[P_SHARE] = 0.0
+
+    def _new_target(self, reasons: list[str]) -> None:
+        """A target that moved: the joint-space move to the old one is dropped; one to this one
+        is planned when it jumped far from a resting arm (:mod:`qpik.joint_move`)."""
+        self._drop_jump()
+        s = self.state
+        resting = np.all(np.abs(s.v) <= JUMP_REST[0]) and np.all(np.abs(s.a) <= JUMP_REST[1])
+        if self.jump_approach != "joint" or self.preview is not None or not resting:
+            return
+        pose = self.kin.fk(self.state.q, self.frame)
+        jump = np.linalg.norm(self._target[:3, 3] - pose[:3, 3])
+        turn = np.linalg.norm(relative_rotation_log(self._target[:3, :3], pose[:3, :3]))
+        if jump < JUMP_DISTANCE[0] and turn < JUMP_DISTANCE[1]:
+            return
+        self._planning = JumpPlan.stages(self, self._target)
+        self._jumped = f"target jumped {jump * 1e3:.0f} mm / {np.degrees(turn):.0f}°"
+
+    def _advance_planning(self, reasons: list[str]) -> None:
+        """One stage of the joint-space move being planned (≤ ~0.5 ms); the arm holds until the
+        last, whose step emits the move's first command."""
+        try:
+            next(self._planning)
+            reasons.append(f"{self._jumped}: planning a joint-space move to it (holding)")
+        except StopIteration as done:
+            self._planning, self._jump = None, done.value
+            if self._jump is not None:
+                reasons.append(f"{self._jumped}: approaching it on a {self._jump.duration:.3f} s joint-space move")
 
     def _stream_target(self, sample, stamp, reasons: list[str]):
         """Feed a stamped sample to ``self.stream`` (``stamp`` None: no new sample this tick);
@@ -347,18 +403,23 @@ class StreamingIK:
         (:func:`qpik.tick_kernel.prepare_tick`); returns its status bits."""
         s, ref, h = self.state, self.reference, self.history
         tk.predict(s.q, s.v, s.a, self.dt, self._q0, self._v0)
-        aim, k = self._target, 0
+        aim, k, guide = self._target, 0, self.preview or self._jump
+        if self._planning is not None:  # hold where the last command is until the move is planned
+            aim = self.history.pose
         if self.preview is not None:  # step k of the previewed path: the clock of this step, minus one period
             k = int(round(self._time / self.dt)) - 1
-            self.preview.write(k, self._target, self._preview_table, self._aim)
+        elif self._jump is not None:
+            k = self._jump.index(self._time)
+        if guide is not None:
+            guide.write(k, self._target, self._preview_table, self._aim)
             aim = self._aim
         pose0, J, M, tau_free = self.kin.prediction_terms(self._q0, self._v0, s.a, self._frame_id)
         flags = tk.prepare_tick(mode, s.q, s.v, s.a, pose0, J, M, tau_free, self.torque_prev, aim,
                                 ref.position, ref.rotation, ref.velocity, ref.acceleration, ref.last_target,
                                 ref.target_velocity, ref.has_last, ref.locked, h.position, h.rotation, h.velocity, h.acceleration,
                                 *self._fixed_arguments)
-        if self.preview is not None and flags & tk.RESTRICTED and self._preview_table[P_SHARE, 0] == 1.0:
-            self._admit_previewed(k)
+        if guide is not None and flags & tk.RESTRICTED and self._preview_table[P_SHARE, 0] == 1.0:
+            self._admit_previewed(guide, k)
         if self._distance is not None:
             self._distance.write(s.q, self._q0, s.v, self._lower, self._upper, self.scale, self._tuning[tk.T_SCALE_REF],
                                  self._A, self._lo, self._hi)
@@ -366,7 +427,7 @@ class StreamingIK:
             self._explain(flags, reasons)
         return flags
 
-    def _admit_previewed(self, k: int) -> None:
+    def _admit_previewed(self, guide: "Preview | JumpPlan", k: int) -> None:
         """On the previewed path, where the stopping envelope cut a joint's interval: widen it
         to the previewed command's Δ (rad). The envelope's gentle brake (half the acceleration
         limit) is what makes the QP's set recursively feasible by itself; the preview's optimum
@@ -375,12 +436,20 @@ class StreamingIK:
         every other: a previewed command whose stop fails is refused, and the kept plan
         followed. (Until the twelfth session the widening stopped at the intervals of an
         envelope braking at RESERVE of the limits: on 3 of 55 trackable random curves the
-        stream then left the optimum, 0.97–2.16 mm off the path where it is within 0.06 mm.)"""
-        delta = self.preview.q[min(k, self.preview.ticks - 1)] - self._q0
+        stream then left the optimum, 0.97–2.16 mm off the path where it is within 0.06 mm.)
+        The widening stays inside the acceleration and jerk limits' own window,
+        Δ = jerk dt³ with |jerk| ≤ J and |a + Δ/dt²| ≤ A: an arm a little off the guide would
+        otherwise be sent back onto it in one tick, a command the certified stop refuses.
+        ``guide``: the preview or the joint-space move to a jumped target (:mod:`qpik.joint_move`)."""
+        delta = guide.q[min(k, guide.ticks - 1)] - self._q0
         lower, upper, scale = self._lower, self._upper, self._joint[tk.J_SCALE]
+        b, a, dt = self.bounds, self.state.a, self.dt
         for i in np.flatnonzero(self._restricted):
-            lower[i] = min(lower[i], delta[i])
-            upper[i] = max(upper[i], delta[i])
+            reach = min(b.jerk[i] * dt**3, (b.acceleration[i] - a[i]) * dt**2)
+            back = max(-b.jerk[i] * dt**3, (-b.acceleration[i] - a[i]) * dt**2)
+            wanted = min(max(delta[i], back), reach)
+            lower[i] = min(lower[i], wanted)
+            upper[i] = max(upper[i], wanted)
             self._lo[i], self._hi[i] = lower[i] / scale[i], upper[i] / scale[i]
 
     def _explain(self, flags: int, reasons: list[str]) -> None:
@@ -538,7 +607,7 @@ class StreamingIK:
         tuning[tk.T_SINGULAR_THRESHOLD], tuning[tk.T_POSTURE_BANDWIDTH] = w.singular_threshold, w.posture_bandwidth
         tuning[tk.T_TORQUE_SLACK_REPORTED] = TORQUE_SLACK_REPORTED
         tuning[tk.T_LIMIT_ZONE], tuning[tk.T_RETURN_SPEED] = w.limit_zone, w.posture_return_speed
-        tuning[tk.T_PREVIEW] = 1.0 if self.preview is not None else 0.0
+        tuning[tk.T_PREVIEW] = 1.0 if self.preview is not None or self.jump_approach == "joint" else 0.0
         self._tuning = tuning
         self._task_weights = np.repeat([1.0, w.orientation], 3)
 
@@ -706,6 +775,7 @@ def _warm_up_kernels(ik: "StreamingIK") -> None:
     tk.hold_target(ik._target.copy(), ik._target.copy(), NEW_TARGET_DISTANCE)
     tk.finish_tick(ik._no_solution, s.q, s.v, s.a, lower, upper, ik._joint, ik._tuning, ik.enforce_torque, relaxed)
     ik.certified.warm_up(s.q, s.v, s.a, *hist)
+    warm_up_jump_kernels(ik)
     pose, _ = ik.kin.command_terms(s.q, s.v, s.a, ik._frame_id)
     tk.record_tick(pose, *hist, ik.dt, ik._target.copy(), True)
     _KERNELS_WARM = True

@@ -8,6 +8,14 @@ one acceleration phase lasts v_p/a_p + a_p/J and covers half of v_p (v_p/a_p + a
 * otherwise v_p < V solves D = v_p (v_p/a_p + a_p/J): with a_p = A,
   v_p = (−A²/J + √(A⁴/J² + 4 A D))/2 (valid when v_p ≥ A²/J), else v_p = (D √J / 2)^(2/3);
   T = 2 (v_p/a_p + a_p/J).
+
+On the FR3 the velocity bounds depend on the position (spec, "Limits for Franka Research 3":
+the bound towards a limit shrinks as the joint nears it), which the profile above ignores.
+:func:`position_bounded_time` is the other half of a lower bound: the fastest move under
+|v| ≤ v(q) (the bound in the direction of motion) and |a| ≤ A with the jerk ignored — a
+phase-plane pass on the joint's own coordinate, u = v² ≤ v(q)², |du/dq| ≤ 2A, forward from
+rest and backward to rest, T = ∫ dq/√u. Both ignore something, so the larger is a lower
+bound too.
 """
 
 from __future__ import annotations
@@ -32,10 +40,38 @@ def rest_to_rest_time(distance, velocity, acceleration, jerk) -> np.ndarray:
     return np.where(D >= V * ramp, cruise_time, short_time)
 
 
-def time_optimal_joint_move(robot: Robot, q_from, q_to) -> float:
+def time_optimal_joint_move(robot: Robot, q_from, q_to, position_dependent: bool = False) -> float:
     """Duration (s) of the fastest jerk-limited joint-space move between two rest
     configurations under the safe constant limits (the slowest joint decides). On the FR3 the
-    position-dependent velocity bounds are ignored, so this is a lower bound."""
+    position-dependent velocity bounds are ignored, so this is a lower bound; with
+    ``position_dependent`` the larger of it and :func:`position_bounded_time` (still a lower
+    bound, closer to the true optimum where the bounds bind)."""
     s = robot.safe_joint_limits
     times = rest_to_rest_time(np.asarray(q_to) - np.asarray(q_from), s.velocity_max, s.acceleration_max, s.jerk_max)
+    if position_dependent:
+        times = np.maximum(times, position_bounded_time(robot, q_from, q_to))
     return float(np.max(times))
+
+
+def position_bounded_time(robot: Robot, q_from, q_to, samples: int = 2000) -> np.ndarray:
+    """Per joint (7,): the fastest rest-to-rest move from q_from to q_to (rad) under the safe
+    position-dependent velocity bounds and the safe acceleration limit, jerk ignored (module
+    doc), on ``samples`` positions along each joint's way."""
+    q_from, q_to = np.asarray(q_from, dtype=float), np.asarray(q_to, dtype=float)
+    accel = robot.safe_joint_limits.acceleration_max
+    fraction = np.linspace(0.0, 1.0, samples)[:, None]
+    path = q_from + fraction * (q_to - q_from)  # (samples, 7): each joint on its own way
+    lower, upper = robot.velocity_bounds(path, safe=True)
+    bound = np.where(q_to > q_from, upper, -lower)
+    step = np.abs(q_to - q_from) / (samples - 1)
+    u = bound**2
+    u[0] = u[-1] = 0.0
+    for k in range(1, samples):
+        u[k] = np.minimum(u[k], u[k - 1] + 2.0 * accel * step)
+    for k in range(samples - 2, -1, -1):
+        u[k] = np.minimum(u[k], u[k + 1] + 2.0 * accel * step)
+    speed = np.sqrt(u)
+    mean = 0.5 * (speed[1:] + speed[:-1])
+    with np.errstate(divide="ignore", invalid="ignore"):  # a joint that does not move: no cells
+        cells = np.where(step > 0, step / mean, 0.0)
+    return cells.sum(axis=0)

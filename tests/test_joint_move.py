@@ -1,0 +1,122 @@
+"""Jumped targets approached in joint space (qpik.joint_move): the plan keeps every limit, the
+stream follows it, and the cases where there must be no plan have none."""
+
+from __future__ import annotations
+
+import re
+
+import numpy as np
+import pytest
+
+from conftest import assert_stream_ok
+from qpik.check import check_trajectory
+from qpik.joint_move import JumpPlan, goal_configuration
+from qpik.paths import home_configuration
+from qpik.playback import playback
+from qpik.scene import Scene
+from qpik.stream import StreamingIK
+from qpik.timing import time_optimal_joint_move
+
+PLANNED = "joint-space move"
+
+
+def _plan_of(run) -> tuple[int, float]:
+    """(tick, duration in s) of the joint-space move the run followed, from its reason."""
+    for k, c in enumerate(run.outputs):
+        match = re.search(r"approaching it on a ([0-9.]+) s joint-space move", c.reason)
+        if match:
+            return k, float(match.group(1))
+    raise AssertionError("no joint-space move was planned")
+
+
+def _random_step(robot, rng):
+    lim = robot.safe_joint_limits
+    q0 = np.clip(home_configuration(robot) + rng.uniform(-0.4, 0.4, 7), lim.position_min + 0.1,
+                 lim.position_max - 0.1)
+    d = rng.normal(size=3)
+    goal = robot.fk(q0)
+    goal[:3, 3] += 0.3 * d / np.linalg.norm(d)
+    return q0, goal
+
+
+@pytest.mark.parametrize("seed", [11, 12, 13])
+def test_a_plan_keeps_every_condition_including_the_recommended_torque(robot, seed):
+    """The move itself (no QP): the validator accepts it, the recommended torque and torque
+    rate included, and it ends on the target."""
+    rng = np.random.default_rng(seed)
+    q0, goal = _random_step(robot, rng)
+    ik = StreamingIK(robot, q0)
+    plan = JumpPlan.build(ik, goal)
+    if plan is None:  # a random goal may be out of reach: then there is no goal either
+        assert goal_configuration(ik, goal) is None
+        return
+    report = check_trajectory(robot, np.vstack([plan.q[1:], plan.q[-1:].repeat(3, axis=0)]), q0)
+    assert report.ok and report.recommended_ok, report.table()
+    assert np.linalg.norm(robot.fk(plan.q[-1])[:3, 3] - goal[:3, 3]) < 1e-6
+
+
+@pytest.mark.parametrize("name, offset", [("panda", (0.0, 0.3, 0.0)), ("panda", (0.3, 0.0, 0.0)),
+                                          ("panda", (0.0, 0.0, -0.3)), ("fr3", (0.0, 0.3, 0.0))])
+def test_a_jumped_target_is_reached_on_the_plan_within_a_quarter_above_the_joint_optimum(name, offset, request):
+    """The stream follows its plan (reached within 1 mm no later than the plan ends plus 20 ms),
+    and on these home steps that is within 1.25× the time-optimal joint move to the same
+    configuration (the line approach takes 1.2–2.1×). The FR3's +y move is slowed by its
+    Cartesian acceleration: unverified, the reference could not lock onto it."""
+    panda = request.getfixturevalue(name)
+    q0 = home_configuration(panda)
+    start = panda.fk(q0)
+    goal = start.copy()
+    goal[:3, 3] += offset
+    ik = StreamingIK(panda, q0)
+    run = playback(ik, [start] * 10 + [goal] * 1500)
+    assert PLANNED in run.outputs[10].reason
+    start_tick, duration = _plan_of(run)
+    assert start_tick <= 14  # planned within four ticks of holding (one per stage)
+    err = np.array([c.position_error for c in run.outputs[10:]])
+    reached = (np.flatnonzero(err > 1e-3)[-1] + 2) * 1e-3
+    assert reached <= duration + (start_tick - 10) * 1e-3 + 0.02
+    assert reached <= 1.25 * time_optimal_joint_move(panda, q0, run.outputs[-1].q)
+    assert_stream_ok(panda, run)
+
+
+def test_a_target_that_moves_on_drops_the_plan_and_the_stream_stays_compliant(fr3):
+    q0 = home_configuration(fr3)
+    start = fr3.fk(q0)
+    goal = start.copy()
+    goal[:3, 3] += (0.0, 0.3, 0.0)
+    ik = StreamingIK(fr3, q0)
+    targets = [start] * 5 + [goal] * 200
+    for k in range(300):  # then the target drifts back along y, 0.15 m in 0.3 s
+        moved = goal.copy()
+        moved[1, 3] -= 0.0005 * (k + 1)
+        targets.append(moved)
+    run = playback(ik, targets + [targets[-1]] * 1500)
+    _plan_of(run)
+    # the plan aimed at the old goal, 0.15 m from where the target drifted: dropped, the arm follows
+    assert run.outputs[len(targets) - 1].position_error < 0.075
+    assert run.outputs[len(targets) + 1400].position_error < 1e-3
+    assert_stream_ok(fr3, run)
+
+
+def test_no_plan_through_an_obstacle_or_from_a_moving_arm_or_when_asked_for_a_line(fr3):
+    q0 = home_configuration(fr3)
+    start = fr3.fk(q0)
+    below = start.copy()
+    below[2, 3] = -0.05  # under the mounting plane: the goal itself is in the table
+    ik = StreamingIK(fr3, q0, scene=Scene.default())
+    run = playback(ik, [start] * 5 + [below] * 800, hold_ticks=3)
+    assert not any(PLANNED in c.reason for c in run.outputs)
+    assert_stream_ok(fr3, run, scene=Scene.default())
+    goal = start.copy()
+    goal[:3, 3] += (0.0, 0.3, 0.0)
+    line = playback(StreamingIK(fr3, q0, jump_approach="line"), [start] * 5 + [goal] * 1500)
+    assert not any(PLANNED in c.reason for c in line.outputs)
+    ik = StreamingIK(fr3, q0)
+    moving = [start.copy() for _ in range(200)]
+    for k, pose in enumerate(moving):
+        pose[1, 3] += 0.1 * k / 200
+    run = playback(ik, moving + [goal] * 1500)  # jumps while the arm still moves: the line
+    assert PLANNED not in run.outputs[200].reason
+    assert_stream_ok(fr3, run)
+    with pytest.raises(ValueError, match="jump_approach"):
+        StreamingIK(fr3, q0, jump_approach="straight")
