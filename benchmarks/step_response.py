@@ -31,6 +31,7 @@ from qpik.timing import time_optimal_joint_move  # noqa: E402
 STEPS = {"+y 0.3 m": (0.0, 0.3, 0.0), "-x 0.3 m": (-0.3, 0.0, 0.0), "-z 0.3 m": (0.0, 0.0, -0.3),
          "diag 0.3 m": tuple(0.3 * np.array([1.0, -1.0, -1.0]) / np.sqrt(3.0)), "+x 0.3 m": (0.3, 0.0, 0.0),
          "-y 0.3 m": (0.0, -0.3, 0.0), "+z 0.3 m": (0.0, 0.0, 0.3)}
+PLANNING_TICKS = 8  # the jump's tick and the next ones: the joint-space move is planned in these (one stage each)
 
 
 def measure(robot: Robot, offset, q0=None, approach: str = "joint", hold_ticks: int = 5000) -> dict:
@@ -47,12 +48,14 @@ def measure(robot: Robot, offset, q0=None, approach: str = "joint", hold_ticks: 
     t_qpik = (outside[-1] + 2) * 1e-3 if outside.size else 1e-3
     q_end = run.outputs[10 + hold_ticks - 1].q
     t_opt = time_optimal_joint_move(robot, q0, q_end)
+    t_curve = time_optimal_joint_move(robot, q0, q_end, position_dependent=True)
     report = check_trajectory(robot, run.commands, q0)
-    planned = "joint-space move" in run.outputs[10].reason
+    planned = any("approaching it on a" in c.reason for c in run.outputs[10:10 + PLANNING_TICKS])
     return {"reached": bool(reached and outside.size < len(err) - 1), "qpik_s": float(t_qpik), "optimal_s": t_opt,
-            "ratio": float(t_qpik / t_opt), "final_error_mm": float(err[-1] * 1e3), "accepted": report.ok,
+            "ratio": float(t_qpik / t_opt), "ratio_curve": float(t_qpik / t_curve),
+            "final_error_mm": float(err[-1] * 1e3), "accepted": report.ok,
             "recommended_ok": report.recommended_ok, "planned": planned,
-            "jump_tick_ms": float(run.outputs[10].step_time * 1e3)}
+            "jump_tick_ms": float(max(c.step_time for c in run.outputs[10:10 + PLANNING_TICKS]) * 1e3)}
 
 
 def random_steps(robot: Robot, count: int, seed: int) -> list[tuple[np.ndarray, np.ndarray]]:
@@ -85,15 +88,19 @@ def main(argv=None) -> int:
             line = measure(robot, np.array(offset), approach="line")
             results[f"{name} {label}"] = {"joint": r, "line": line}
             rows.append([name, label, "yes" if r["reached"] else "no", r["qpik_s"], r["optimal_s"], r["ratio"],
-                         line["ratio"], "yes" if r["planned"] else "no", r["jump_tick_ms"],
+                         r["ratio_curve"], line["ratio"], "yes" if r["planned"] else "no", r["jump_tick_ms"],
                          "accepted" if r["accepted"] and line["accepted"] else "REJECTED",
                          "ok" if r["recommended_ok"] else "violated"])
     publish("step_response", "Step response: 0.3 m target jump",
             ["robot", "step", "within 1 mm", "qpik (s)", "time-optimal joint move (s)", "ratio",
-             "ratio, jump_approach=line", "planned", "jump tick (ms)", "validator (both)", "torque (rec.)"], rows,
+             "ratio to the curve-aware bound", "ratio, jump_approach=line", "planned", "planning ticks max (ms)",
+             "validator (both)", "torque (rec.)"], rows,
             {"machine": info, "results": results}, info,
             "qpik: time until within 1 mm for good (default jump_approach='joint'); optimal: jerk-limited "
-            "rest-to-rest joint move to the same configuration, safe limits, FR3 curve ignored (a lower bound)")
+            "rest-to-rest joint move to the same configuration, safe limits, FR3 curve ignored (a lower bound); "
+            "curve-aware bound: the larger of it and the jerk-free move under the FR3's position-dependent velocity "
+            "bounds (qpik.timing, also a lower bound); planning ticks: the longest step() of the jump's first "
+            f"{PLANNING_TICKS} ticks (wall time, not pinned)")
     if args.random <= 0 or args.quick:
         return 0
     rows, random_results = [], {}
@@ -105,14 +112,16 @@ def main(argv=None) -> int:
                 runs[approach].append(measure(robot, offset, q0=q0, approach=approach, hold_ticks=4000))
         for approach, rs in runs.items():
             ratios = np.array([r["ratio"] for r in rs if r["reached"]])
+            curve = np.array([r["ratio_curve"] for r in rs if r["reached"]])
             rows.append([name, approach, len(rs), sum(r["reached"] for r in rs), float(np.median(ratios)),
                          float(np.percentile(ratios, 90)), float(ratios.max()), int(np.sum(ratios <= 1.25)),
+                         int(np.sum(curve <= 1.25)),
                          sum(r["planned"] for r in rs), max(r["jump_tick_ms"] for r in rs),
                          sum(r["accepted"] for r in rs)])
         random_results[name] = runs
     return publish("step_response_random", f"Random 0.3 m steps from random starts (seed {args.seed})",
                    ["robot", "jump_approach", "steps", "within 1 mm", "ratio median", "p90", "max", "≤ 1.25×",
-                    "planned", "jump tick max (ms)", "validator accepted"], rows,
+                    "≤ 1.25× the curve-aware bound", "planned", "planning ticks max (ms)", "validator accepted"], rows,
                    {"machine": info, "results": random_results}, info,
                    "ratio: time to within 1 mm for good / the time-optimal joint move to the configuration qpik "
                    "ends in (safe limits, FR3 curve ignored)")

@@ -8,9 +8,10 @@ joint-space move. :class:`JumpPlan` is that move, built once, on the tick the ta
 1. **Goal** (:func:`goal_configuration`): the configuration nearest the controller's posture
    (weighted, with a push out of the zone next to each position limit) whose end-effector
    pose is the target — Gauss–Newton steps on ``min ½‖q − q_p‖²  s.t.  fk(q) = T``,
-   q ← q + J⁺e + (I − J⁺J)(q_p − q + push) (e: 6-D pose error, m and rad, base frame).
-   None when it does not converge (out of reach, singular) or ends outside the controller's
-   joint range.
+   q ← q + J⁺e + (I − J⁺J)(q_p − q + push) (e: 6-D pose error, m and rad, base frame);
+   a solution outside the controller's range is repaired by a second pass with the joints
+   that were outside clamped inside and held (the task solved with the others). None when it
+   does not converge (out of reach within the range, singular).
 2. **Timing** (:func:`synchronised_move`): every joint on one normalised path
    q(s) = q₀ + s Δ, s ∈ [0, 1], Δ = q_goal − q₀, time-parametrised by a phase-plane pass
    (forward and backward: ṡ² ≤ ṡ²_max(s), |s̈| ≤ Ã) with
@@ -44,7 +45,7 @@ from qpik.geometry import relative_rotation_log
 from qpik.limits.certified_stop import _rotation_step
 from qpik.limits.chain import chain_pose
 from qpik.limits.kernels import velocity_bound
-from qpik.preview import P_SHARE, _write_table
+from qpik.preview import P_SHARE, PREVIEW_ROWS, _write_table
 
 if TYPE_CHECKING:
     from qpik.stream import StreamingIK
@@ -53,6 +54,7 @@ SHARE = 0.9  # of every joint and Cartesian bound the plan may use (the rest is 
 TORQUE_RATE_SHARE = 0.75  # of the recommended torque rate the M·Δ·s⃛ estimate may use
 GOAL_ITERATIONS = 30
 GOAL_TOLERANCE = (1e-7, 1e-6)  # m, rad: the goal's pose error when the IK has converged
+GOAL_ROOM = 0.01  # rad: a goal joint stays this far inside the controller's range
 LIMIT_ZONE = 0.3  # rad: inside this distance from a position limit the goal is pushed out
 GRID = 250  # phase-plane samples of s
 CLEARANCE_STRIDE = 10  # every this many commands of the move are checked for distances
@@ -70,8 +72,29 @@ def goal_configuration(ik: "StreamingIK", target: np.ndarray) -> np.ndarray | No
 
 @numba.njit(cache=True)
 def _solve_goal(q, posture, target, q_min, q_max, placements, axes, frame):
-    """Gauss–Newton on min ½‖q − q_p‖² s.t. fk(q) = target (module doc, 1); NaNs when it does
-    not converge within GOAL_ITERATIONS or ends outside (q_min, q_max)."""
+    """Gauss–Newton on min ½‖q − q_p‖² s.t. fk(q) = target (module doc, 1). If it converges
+    outside the range, a second pass from that solution clamped into the range: every joint
+    that was outside (or that a step would take past its range end, less GOAL_ROOM) is held
+    there and the task solved with the others (its Jacobian column zeroed). NaNs when neither
+    converges within GOAL_ITERATIONS."""
+    low, high = q_min + GOAL_ROOM, q_max - GOAL_ROOM
+    held = np.zeros(7, dtype=np.bool_)
+    q, converged = _goal_pass(q, posture, target, q_min, q_max, low, high, held, False, placements, axes, frame)
+    if converged and np.all(q > q_min) and np.all(q < q_max):
+        return q
+    if not converged:
+        return np.full(7, np.nan)
+    for i in range(7):
+        held[i] = q[i] < low[i] or q[i] > high[i]
+        q[i] = min(max(q[i], low[i]), high[i])
+    q, converged = _goal_pass(q, posture, target, q_min, q_max, low, high, held, True, placements, axes, frame)
+    return q if converged else np.full(7, np.nan)
+
+
+@numba.njit(cache=True)
+def _goal_pass(q, posture, target, q_min, q_max, low, high, held, clamp, placements, axes, frame):
+    """One Gauss–Newton pass of :func:`_solve_goal` (``clamp``: with held joints); returns
+    (q, converged)."""
     pose, J = np.empty((4, 4)), np.empty((6, 7))
     e = np.empty(6)
     for _ in range(GOAL_ITERATIONS):
@@ -80,15 +103,23 @@ def _solve_goal(q, posture, target, q_min, q_max, placements, axes, frame):
         e[3:] = relative_rotation_log(np.ascontiguousarray(target[:3, :3]), np.ascontiguousarray(pose[:3, :3]))
         if (math.sqrt(e[0] ** 2 + e[1] ** 2 + e[2] ** 2) < GOAL_TOLERANCE[0]
                 and math.sqrt(e[3] ** 2 + e[4] ** 2 + e[5] ** 2) < GOAL_TOLERANCE[1]):
-            if np.all(q > q_min) and np.all(q < q_max):
-                return q
-            break
+            return q, True
+        for i in range(7):
+            if held[i]:
+                J[:, i] = 0.0
         J_pinv = np.linalg.pinv(J, rcond=1e-4)
         push = np.maximum(LIMIT_ZONE - (q - q_min), 0.0) - np.maximum(LIMIT_ZONE - (q_max - q), 0.0)
-        q = q + J_pinv @ e + (np.eye(7) - J_pinv @ J) @ (posture - q + push)
+        step = J_pinv @ e + (np.eye(7) - J_pinv @ J) @ (posture - q + push)
+        for i in range(7):
+            if held[i]:
+                step[i] = 0.0
+            elif clamp and (q[i] + step[i] < low[i] or q[i] + step[i] > high[i]):
+                held[i] = True
+                step[i] = min(max(q[i] + step[i], low[i]), high[i]) - q[i]
+        q = q + step
         if not np.all(np.isfinite(q)):
-            break
-    return np.full(7, np.nan)
+            return q, False
+    return q, False
 
 
 @numba.njit(cache=True)
@@ -380,5 +411,7 @@ def warm_up_jump_kernels(ik: "StreamingIK") -> None:
     commands = synchronised_move(ik, q, np.clip(q + 0.01, lim.position_min, lim.position_max))
     if commands is not None:
         chain = ik.certified.chain
-        _poses(commands, chain.placements, chain.axes, chain.frame)
+        poses = _poses(commands, chain.placements, chain.axes, chain.frame)
         _clear(ik, commands[::CLEARANCE_STRIDE])
+        plan = JumpPlan(commands, poses, poses[-1], ik.time, ik.dt)
+        plan.write(1, poses[-1], np.zeros((PREVIEW_ROWS, 7)), np.eye(4))
