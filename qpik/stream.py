@@ -211,6 +211,7 @@ class StreamingIK:
         self.jump_approach = jump_approach
         self._jump: JumpPlan | None = None  # the joint-space move to a jumped target being followed
         self._planning = None  # JumpPlan.stages of the move being planned (a generator), if any
+        self._rearm = False  # after resume(): the held target is treated as a new one
         self._jumped = ""  # how far the target of that move jumped (for the reason)
         self._distance = _distance_rows(robot, scene, self_collision, dt, N + C + N)
         self._extra_rows = 0 if self._distance is None else self._distance.max_rows
@@ -272,6 +273,7 @@ class StreamingIK:
         """Track targets again after ``stop()``; the reference restarts from the arm's pose."""
         self._stopping = False
         self._reseed_reference()
+        self._rearm = True  # the held target counts as new: a resting arm far from it plans a joint-space move
 
     @property
     def posture(self) -> np.ndarray:
@@ -317,8 +319,11 @@ class StreamingIK:
         if not self._stopping:
             problem = pose_problem(target)
             if problem is None:
+                rearm, self._rearm = self._rearm, False
                 if tk.hold_target(np.ascontiguousarray(target, dtype=float), self._target, NEW_TARGET_DISTANCE):
                     self._best_error, self._stalled_ticks = np.inf, 0  # a new target: progress restarts
+                    self._new_target(reasons)
+                elif rearm:
                     self._new_target(reasons)
                 elif self._jump is not None and np.max(np.abs(self._target - self._jump.target)) > JUMP_HOLD:
                     self._drop_jump()  # the target left the jumped-to pose: the reference takes over

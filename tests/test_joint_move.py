@@ -120,3 +120,38 @@ def test_no_plan_through_an_obstacle_or_from_a_moving_arm_or_when_asked_for_a_li
     assert_stream_ok(fr3, run)
     with pytest.raises(ValueError, match="jump_approach"):
         StreamingIK(fr3, q0, jump_approach="straight")
+
+
+def test_a_stop_mid_move_brakes_and_resume_plans_again(panda):
+    q0 = home_configuration(panda)
+    start = panda.fk(q0)
+    goal = start.copy()
+    goal[:3, 3] += (0.0, 0.3, 0.0)
+    ik = StreamingIK(panda, q0)
+    outputs = [ik.step(start) for _ in range(5)]
+    outputs += [ik.step(goal) for _ in range(200)]  # mid-move
+    ik.stop()
+    while not ik.at_rest:
+        outputs.append(ik.step(goal))
+    ik.resume()
+    outputs += [ik.step(goal) for _ in range(1200)]
+    reasons = [c.reason for c in outputs]
+    assert sum("approaching it on a" in r for r in reasons) == 2  # planned again from the new rest
+    assert outputs[-1].position_error < 1e-3
+    assert_stream_ok(panda, None, q_start=q0, commands=np.array([c.q for c in outputs]), at_rest=False)
+
+
+def test_lost_ticks_and_an_elbow_request_during_a_move_stay_compliant(fr3):
+    """Lost packets (the robot extrapolates; the plan is indexed by the controller's clock)
+    and libfranka-style elbow requests during a joint-space move."""
+    q0 = home_configuration(fr3)
+    start = fr3.fk(q0)
+    goal = start.copy()
+    goal[:3, 3] += (0.2, -0.2, 0.1)
+    ik = StreamingIK(fr3, q0)
+    elbow = (0.3, float(ik.bounds.flip_side))  # joint 3 to 0.3 rad, on the side the motion started
+    run = playback(ik, [start] * 5 + [goal] * 1500, lost=[8, 60, 61, 300], elbows=[None] * 100 + [elbow] * 1405)
+    assert not any("refused" in c.reason for c in run.outputs)
+    _plan_of(run)
+    assert run.outputs[1400].position_error < 1e-3
+    assert_stream_ok(fr3, run)
