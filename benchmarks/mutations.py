@@ -195,6 +195,10 @@ MUTANTS = [
            "               TORQUE_RATE_SHARE * np.min(ik.robot.safe_joint_limits.torque_rate_max / np.maximum(mass, 1e-12)))\n",
            "    jerk = SHARE * np.min(b.jerk / span)\n", ("tests/test_joint_move.py",),
            "the move's jerk at the joint jerk limits breaks the recommended torque rate (M_ii × jerk ≫ 1000 Nm/s)"),
+    Mutant("jump: the reference keeps its norm bounds during a move", "qpik/stream.py",
+           "                self._widen_reference(True)\n", "                pass\n", ("tests/test_joint_move.py",),
+           "the move is checked per axis against the rows' cube, but the reference's L/√3 norm bound refuses to lock "
+           "onto it (FR3 +y): the arm falls behind its plan"),
     Mutant("jump: the move's timing not verified", "qpik/joint_move.py",
            "        if factor <= 1.0:\n            return q\n", "        return q\n", ("tests/test_joint_move.py",),
            "the phase-plane timing alone: its Cartesian velocity, acceleration and jerk are not checked"),

@@ -19,10 +19,12 @@ joint-space move. :class:`JumpPlan` is that move, built once, on the tick the ta
    included), Ã = share · minᵢ Aᵢ/|Δᵢ|, then the acceleration's corners rounded by a moving
    average of w = ⌈2Ã/(J̃ dt)⌉ ticks, J̃ = min(share · minᵢ Jᵢ/|Δᵢ|, the torque-rate bound
    ¾ minᵢ τ̇_max,ᵢ/|(M Δ)ᵢ|) (1/s³), so the jerk stays within J̃. The 1 kHz commands are then
-   checked against the joint bounds and the end effector's velocity, acceleration and jerk
-   (norms, against the reference's locked bounds: what the Cartesian rows admit in every
-   direction); the whole move is slowed by the worst ratio (its n-th root for the n-th
-   derivative) until it passes.
+   checked against the joint bounds, the end effector's speed (norm, against the reference's
+   locked bound) and its acceleration and jerk per base axis (against the Cartesian rows'
+   cube, L/√3 per axis); the whole move is slowed by the worst ratio (its n-th root for the
+   n-th derivative) until it passes. While the move is followed, the reference's locked
+   acceleration and jerk are the cube's corners (its norm bound L/√3 would refuse a move the
+   rows admit), and restored when it is dropped.
 3. **Clearance**: every 10th configuration of the move keeps the self-collision and scene
    margins, else no plan (a straight approach keeps the distance rows' shape instead).
 
@@ -46,6 +48,7 @@ from qpik.limits.certified_stop import _rotation_step
 from qpik.limits.chain import chain_pose
 from qpik.limits.kernels import velocity_bound
 from qpik.preview import P_SHARE, PREVIEW_ROWS, _write_table
+from qpik.tick_kernel import C_ACCELERATION, C_JERK, R_VELOCITY
 
 if TYPE_CHECKING:
     from qpik.stream import StreamingIK
@@ -174,7 +177,6 @@ def _move_stages(ik: "StreamingIK", q0: np.ndarray, q1: np.ndarray) -> Generator
     mass = np.maximum(np.abs(ik.kin.mass_matrix(q0) @ delta), np.abs(ik.kin.mass_matrix(q1) @ delta))
     jerk = min(SHARE * np.min(b.jerk / span),
                TORQUE_RATE_SHARE * np.min(ik.robot.safe_joint_limits.torque_rate_max / np.maximum(mass, 1e-12)))
-    cart = ik.reference.limits
     chain = ik.certified.chain
     slow = 1.0
     for attempt in range(MAX_SLOWDOWNS):
@@ -184,7 +186,7 @@ def _move_stages(ik: "StreamingIK", q0: np.ndarray, q1: np.ndarray) -> Generator
         if s is None or len(s) * dt > MAX_DURATION:
             return None
         q = q0 + s[:, None] * delta
-        ratio = _worst_ratios(ik, q, chain, cart)
+        ratio = _worst_ratios(ik, q, chain)
         factor = max(ratio[0], math.sqrt(ratio[1]), ratio[2] ** (1.0 / 3.0))
         if factor <= 1.0:
             return q
@@ -251,29 +253,32 @@ def _timing(s_grid: np.ndarray, speed: np.ndarray, accel: float, jerk: float, dt
     return smooth[max(first, 0):last + 1]
 
 
-def _worst_ratios(ik: "StreamingIK", q: np.ndarray, chain, cart) -> np.ndarray:
-    """The move's worst share (velocity, acceleration, jerk) of SHARE × its bounds: joints
-    (the position-dependent velocity bounds at each command) and end effector (norms against
-    the reference's locked bounds), on the validator's 1 kHz backward differences."""
+def _worst_ratios(ik: "StreamingIK", q: np.ndarray, chain) -> np.ndarray:
+    """The move's worst share (velocity, acceleration, jerk) of SHARE × its bounds, on the
+    validator's 1 kHz backward differences: joints (the position-dependent velocity bounds at
+    each command) and end effector — its speed against the reference's locked bound, its
+    acceleration and jerk per base axis against the Cartesian rows' cube (what the QP keeps:
+    a norm bound of L/√3 would cost a move along one axis √3 more than the rows ask)."""
     b = ik.bounds
     lower, upper = _velocity_bounds(ik, q)
-    limits = np.array([cart.velocity[0], cart.acceleration[0], cart.jerk[0], cart.velocity[3], cart.acceleration[3],
-                       cart.jerk[3]])
+    table = ik.cartesian_table
+    limits = np.array([table[R_VELOCITY, 0], table[R_VELOCITY, 3]])
     return _ratios(q, lower, upper, b.acceleration, b.jerk, chain.placements, chain.axes, chain.frame, limits,
-                   ik.dt) / SHARE
+                   table[C_ACCELERATION], table[C_JERK], ik.dt) / SHARE
 
 
 @numba.njit(cache=True)
-def _ratios(q, lower, upper, acceleration, jerk, placements, axes, frame, cartesian, dt):
+def _ratios(q, lower, upper, acceleration, jerk, placements, axes, frame, speed, cube_acceleration, cube_jerk, dt):
     """(velocity, acceleration, jerk): the largest ratio of each to its bound over the joints
-    and the end effector's translation and rotation norms (``cartesian``: v, a, j of the
-    translation, then of the rotation)."""
+    and the end effector: translation and rotation speed (norms) against ``speed`` (2,),
+    acceleration and jerk per base axis against ``cube_acceleration`` and ``cube_jerk`` (6,:
+    per axis, translation then rotation)."""
     worst = np.zeros(3)
     n = q.shape[0]
     pose = np.empty((4, 4))
     chain_pose(q[0], placements, axes, frame, pose)
     position, rotation = pose[:3, 3].copy(), pose[:3, :3].copy()
-    step, velocity, accel = np.empty(6), np.zeros(6), np.zeros(6)
+    step, velocity, accel, jk = np.empty(6), np.zeros(6), np.zeros(6), np.zeros(6)
     v_prev, a_prev = np.zeros(7), np.zeros(7)
     for k in range(1, n):
         for i in range(7):
@@ -290,16 +295,17 @@ def _ratios(q, lower, upper, acceleration, jerk, placements, axes, frame, cartes
             step[r] = pose[r, 3] - position[r]
         _rotation_step(pose, rotation, step)
         for g in range(2):
-            sv = sa = sj = 0.0
+            sv = 0.0
             for r in range(3 * g, 3 * g + 3):
                 vel = step[r] / dt
                 acc = (vel - velocity[r]) / dt
-                jk = (acc - accel[r]) / dt
-                sv, sa, sj = sv + vel * vel, sa + acc * acc, sj + jk * jk
+                jk[r] = (acc - accel[r]) / dt
+                sv += vel * vel
                 velocity[r], accel[r] = vel, acc
-            worst[0] = max(worst[0], math.sqrt(sv) / cartesian[3 * g])
-            worst[1] = max(worst[1], math.sqrt(sa) / cartesian[3 * g + 1])
-            worst[2] = max(worst[2], math.sqrt(sj) / cartesian[3 * g + 2])
+            worst[0] = max(worst[0], math.sqrt(sv) / speed[g])
+            for r in range(3 * g, 3 * g + 3):
+                worst[1] = max(worst[1], abs(accel[r]) / cube_acceleration[r])
+                worst[2] = max(worst[2], abs(jk[r]) / cube_jerk[r])
         position[:] = pose[:3, 3]
         rotation[:, :] = pose[:3, :3]
     return worst

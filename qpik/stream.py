@@ -69,7 +69,8 @@ RESERVE = 0.9  # the fallback's stopping envelope brakes at this share of the ac
 #: (``jump_approach="joint"``, :mod:`qpik.joint_move`); "line": on the reference's straight line
 JUMP_DISTANCE = (0.01, 0.1)
 JUMP_HOLD = 1e-4  # a target whose entries move this far from the jumped-to pose drops the move
-JUMP_REST = (1e-4, 1e-2)  # rad/s, rad/s²: an arm this slow counts as resting (the move starts from rest)
+JUMP_REST = (1e-4, 1e-2)
+SQRT3 = math.sqrt(3.0)  # rad/s, rad/s²: an arm this slow counts as resting (the move starts from rest)
 JUMP_APPROACHES = ("joint", "line")
 
 
@@ -252,6 +253,12 @@ class StreamingIK:
 
     # ------------------------------------------------------------------ public API
     @property
+    def cartesian_table(self) -> np.ndarray:
+        """The compiled tick's Cartesian bounds (9, 6; rows :data:`qpik.tick_kernel.C_VELOCITY` …
+        ``R_APPROACH_JERK``): the rows' box and cube half-widths, the reference's bounds. Read only."""
+        return self._cartesian
+
+    @property
     def at_rest(self) -> bool:
         return bool(np.all(self.state.v == 0.0) and np.all(self.state.a == 0.0))
 
@@ -356,6 +363,7 @@ class StreamingIK:
         if self._jump is not None:
             self._jump = None
             self._preview_table[P_SHARE] = 0.0
+            self._widen_reference(False)
 
     def _new_target(self, reasons: list[str]) -> None:
         """A target that moved: the joint-space move to the old one is dropped; one to this one
@@ -383,6 +391,18 @@ class StreamingIK:
             self._planning, self._jump = None, done.value
             if self._jump is not None:
                 reasons.append(f"{self._jumped}: approaching it on a {self._jump.duration:.3f} s joint-space move")
+                self._widen_reference(True)
+
+    def _widen_reference(self, planned: bool) -> None:
+        """While a planned move is followed (``planned``), the reference's locked acceleration
+        and jerk are the Cartesian rows' cube corners (per axis × √3: the norm limit ×
+        CUBE_SHARE), so it locks onto the move, which was checked per axis against the cube
+        (:mod:`qpik.joint_move`); else its own bounds (L/√3 in norm)."""
+        if planned:
+            self._cartesian[tk.R_ACCELERATION] = self._cartesian[tk.C_ACCELERATION] * SQRT3
+            self._cartesian[tk.R_JERK] = self._cartesian[tk.C_JERK] * SQRT3
+        else:
+            self._cartesian[tk.R_ACCELERATION], self._cartesian[tk.R_JERK] = self._locked_bounds
 
     def _stream_target(self, sample, stamp, reasons: list[str]):
         """Feed a stamped sample to ``self.stream`` (``stamp`` None: no new sample this tick);
@@ -603,6 +623,7 @@ class StreamingIK:
                                                          lim.velocity, lim.acceleration, lim.jerk,
                                                          lim.approach_velocity, lim.approach_acceleration,
                                                          lim.approach_jerk]))
+        self._locked_bounds = (lim.acceleration.copy(), lim.jerk.copy())  # restored after a planned move
         tuning = np.zeros(tk.N_TUNING)
         tuning[tk.T_DT], tuning[tk.T_SCALE_REF] = dt, float(np.mean(self.scale))
         tuning[tk.T_REF_POSITION_GAIN], tuning[tk.T_REF_VELOCITY_GAIN] = lim.position_gain, lim.velocity_gain
