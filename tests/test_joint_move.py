@@ -39,12 +39,17 @@ def _random_step(robot, rng):
     return q0, goal
 
 
-@pytest.mark.parametrize("seed", [11, 12, 13])
+@pytest.mark.parametrize("seed", [11, 12, 13, None])
 def test_a_plan_keeps_every_condition_including_the_recommended_torque(robot, seed):
     """The move itself (no QP): the validator accepts it, the recommended torque and torque
-    rate included, and it ends on the target."""
-    rng = np.random.default_rng(seed)
-    q0, goal = _random_step(robot, rng)
+    rate included, and it ends on the target. ``None``: the home +y step, whose first timing
+    is 1.19x over its acceleration bounds (its verification slows it down)."""
+    if seed is None:
+        q0 = home_configuration(robot)
+        goal = robot.fk(q0)
+        goal[1, 3] += 0.3
+    else:
+        q0, goal = _random_step(robot, np.random.default_rng(seed))
     ik = StreamingIK(robot, q0)
     plan = JumpPlan.build(ik, goal)
     if plan is None:  # a random goal may be out of reach: then there is no goal either
@@ -68,6 +73,14 @@ def test_a_jumped_target_is_reached_on_the_plan_within_a_quarter_above_the_joint
     goal = start.copy()
     goal[:3, 3] += offset
     ik = StreamingIK(panda, q0)
+    off_plan = 0.0  # the end effector's distance from the plan's pose of the same command (m)
+    for k in range(1000):
+        command = ik.step(start if k < 10 else goal)
+        plan = ik._jump
+        if plan is not None and plan.index(ik.time) < plan.ticks:
+            off_plan = max(off_plan, np.linalg.norm(panda.fk(command.q)[:3, 3] - plan.poses[plan.index(ik.time)][:3, 3]))
+    assert off_plan < 1e-9  # the move is followed to rounding: every row admits it (it was checked against them)
+    ik = StreamingIK(panda, q0)
     run = playback(ik, [start] * 10 + [goal] * 1500)
     assert PLANNED in run.outputs[10].reason
     start_tick, duration = _plan_of(run)
@@ -77,6 +90,24 @@ def test_a_jumped_target_is_reached_on_the_plan_within_a_quarter_above_the_joint
     assert reached <= duration + (start_tick - 10) * 1e-3 + 0.02
     assert reached <= 1.25 * time_optimal_joint_move(panda, q0, run.outputs[-1].q)
     assert_stream_ok(panda, run)
+
+
+def test_the_reference_locks_onto_a_move_whose_acceleration_is_off_the_axes(fr3):
+    """A random step (benchmarks/step_response.py, seed 10, step 15): its move, checked per axis
+    against the Cartesian rows' cube, has an end-effector acceleration whose norm exceeds the
+    reference's own L/√3 bound; with the reference's locked bounds widened to the cube's
+    corners while the move is followed it is reached at 1.12x the time-optimal joint move,
+    with the reference's own bounds it unlocks and takes 1.49x."""
+    q0 = np.array([-0.18195955747420609, -1.1737592830930164, -0.2446430530684423, -2.1332647966426994,
+                   -0.2527909483449742, 1.335764638647606, 1.1109090158878319])
+    start = fr3.fk(q0)
+    goal = start.copy()
+    goal[:3, 3] += (-0.17702350098460667, -0.14949153740991272, -0.19056484550402686)
+    run = playback(StreamingIK(fr3, q0), [start] * 10 + [goal] * 2000)
+    err = np.array([c.position_error for c in run.outputs[10:2010]])
+    reached = (np.flatnonzero(err > 1e-3)[-1] + 2) * 1e-3
+    assert reached <= 1.25 * time_optimal_joint_move(fr3, q0, run.outputs[2009].q)
+    assert_stream_ok(fr3, run)
 
 
 def test_a_target_that_moves_on_drops_the_plan_and_the_stream_stays_compliant(fr3):
