@@ -186,3 +186,28 @@ def test_lost_ticks_and_an_elbow_request_during_a_move_stay_compliant(fr3):
     _plan_of(run)
     assert run.outputs[1400].position_error < 1e-3
     assert_stream_ok(fr3, run)
+
+
+def test_the_stream_cli_takes_the_jump_approach(tmp_path, capsys, fr3):
+    """A 1 kHz targets file with a 0.3 m jump (a coarser file's jump is smoothed by the 1 kHz
+    resampling spline and approached on the line)."""
+    from qpik.cli import main
+    from qpik.io import load_joint_trajectory, save_cartesian_path
+
+    start = fr3.fk(home_configuration(fr3))
+    goal = start.copy()
+    goal[1, 3] += 0.3
+    times = np.arange(1500) * 1e-3
+    targets = tmp_path / "jump.csv"
+    save_cartesian_path(targets, times, [start] * 100 + [goal] * 1400)
+    outs = {}
+    for approach in ("joint", "line"):
+        outs[approach] = tmp_path / f"{approach}.csv"
+        assert main(["stream", "--targets", str(targets), "--jump-approach", approach, "--out",
+                     str(outs[approach])]) == 0
+        assert "ACCEPTED" in capsys.readouterr().out
+    joint, line = (load_joint_trajectory(outs[a]).q for a in ("joint", "line"))
+    goal_error = {a: np.linalg.norm(fr3.fk(q[700])[:3, 3] - goal[:3, 3]) for a, q in (("joint", joint), ("line", line))}
+    assert goal_error["joint"] < 1e-3 < goal_error["line"]  # 0.6 s after the jump: the joint move is there
+    with pytest.raises(SystemExit):
+        main(["stream", "--targets", str(targets), "--jump-approach", "straight"])

@@ -27,6 +27,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--preview", action="store_true",
                    help="the whole path is known: optimise it offline first and stream with it as the "
                         "controller's preview (the null space anticipates; see qpik.preview)")
+    p.add_argument("--jump-approach", choices=("joint", "line"), default="joint",
+                   help="a target that jumps from a resting arm: a planned joint-space move (joint, default) or "
+                        "the reference's straight Cartesian line (line)")
     p.add_argument("--json", action="store_true", help="print the validator report as JSON")
     add_scene_argument(p)
 
@@ -64,7 +67,8 @@ def run(args: argparse.Namespace) -> int:
         if not args.json:
             print(f"preview: offline fixed mode in {time.perf_counter() - t0:.1f} s, ok={preview.result.ok}, "
                   f"{preview.result.max_position_deviation * 1e3:.3f} mm off the path")
-    ik_controller = StreamingIK(robot, q_start, solver=args.solver, scene=scene, preview=preview)
+    ik_controller = StreamingIK(robot, q_start, solver=args.solver, scene=scene, preview=preview,
+                                jump_approach=args.jump_approach)
     run_ = playback(ik_controller, targets)
     report = check_trajectory(robot, run_.commands, q_start, scene=scene)
     outs = run_.outputs[: len(targets)]
