@@ -29,13 +29,23 @@ def _plan_of(run) -> tuple[int, float]:
     raise AssertionError("no joint-space move was planned")
 
 
+def _step(robot, offset, q0=None):
+    """(q0, start, goal): the arm at rest at ``q0`` (default the home configuration), its pose,
+    and that pose moved by ``offset`` (m, base frame)."""
+    q0 = home_configuration(robot) if q0 is None else np.asarray(q0, dtype=float)
+    start = robot.fk(q0)
+    goal = start.copy()
+    goal[:3, 3] += offset
+    return q0, start, goal
+
+
 def _random_step(robot, rng):
+    """(q0, goal): a random resting start within ±0.4 rad of home, a 0.3 m step in a random direction."""
     lim = robot.safe_joint_limits
     q0 = np.clip(home_configuration(robot) + rng.uniform(-0.4, 0.4, 7), lim.position_min + 0.1,
                  lim.position_max - 0.1)
     d = rng.normal(size=3)
-    goal = robot.fk(q0)
-    goal[:3, 3] += 0.3 * d / np.linalg.norm(d)
+    q0, _, goal = _step(robot, 0.3 * d / np.linalg.norm(d), q0)
     return q0, goal
 
 
@@ -45,9 +55,7 @@ def test_a_plan_keeps_every_condition_including_the_recommended_torque(robot, se
     rate included, and it ends on the target. ``None``: the home +y step, whose first timing
     is 1.19x over its acceleration bounds (its verification slows it down)."""
     if seed is None:
-        q0 = home_configuration(robot)
-        goal = robot.fk(q0)
-        goal[1, 3] += 0.3
+        q0, _, goal = _step(robot, (0.0, 0.3, 0.0))
     else:
         q0, goal = _random_step(robot, np.random.default_rng(seed))
     ik = StreamingIK(robot, q0)
@@ -68,10 +76,7 @@ def test_a_jumped_target_is_reached_on_the_plan_within_a_quarter_above_the_joint
     configuration (the line approach takes 1.2–2.1×). The FR3's +y move is slowed by its
     Cartesian acceleration: unverified, the reference could not lock onto it."""
     panda = request.getfixturevalue(name)
-    q0 = home_configuration(panda)
-    start = panda.fk(q0)
-    goal = start.copy()
-    goal[:3, 3] += offset
+    q0, start, goal = _step(panda, offset)
     ik = StreamingIK(panda, q0)
     off_plan = 0.0  # the end effector's distance from the plan's pose of the same command (m)
     for k in range(1000):
@@ -100,9 +105,7 @@ def test_the_reference_locks_onto_a_move_whose_acceleration_is_off_the_axes(fr3)
     with the reference's own bounds it unlocks and takes 1.49x."""
     q0 = np.array([-0.18195955747420609, -1.1737592830930164, -0.2446430530684423, -2.1332647966426994,
                    -0.2527909483449742, 1.335764638647606, 1.1109090158878319])
-    start = fr3.fk(q0)
-    goal = start.copy()
-    goal[:3, 3] += (-0.17702350098460667, -0.14949153740991272, -0.19056484550402686)
+    q0, start, goal = _step(fr3, (-0.17702350098460667, -0.14949153740991272, -0.19056484550402686), q0)
     run = playback(StreamingIK(fr3, q0), [start] * 10 + [goal] * 2000)
     err = np.array([c.position_error for c in run.outputs[10:2010]])
     reached = (np.flatnonzero(err > 1e-3)[-1] + 2) * 1e-3
@@ -111,10 +114,7 @@ def test_the_reference_locks_onto_a_move_whose_acceleration_is_off_the_axes(fr3)
 
 
 def test_a_target_that_moves_on_drops_the_plan_and_the_stream_stays_compliant(fr3):
-    q0 = home_configuration(fr3)
-    start = fr3.fk(q0)
-    goal = start.copy()
-    goal[:3, 3] += (0.0, 0.3, 0.0)
+    q0, start, goal = _step(fr3, (0.0, 0.3, 0.0))
     ik = StreamingIK(fr3, q0)
     targets = [start] * 5 + [goal] * 200
     for k in range(300):  # then the target drifts back along y, 0.15 m in 0.3 s
@@ -130,16 +130,13 @@ def test_a_target_that_moves_on_drops_the_plan_and_the_stream_stays_compliant(fr
 
 
 def test_no_plan_through_an_obstacle_or_from_a_moving_arm_or_when_asked_for_a_line(fr3):
-    q0 = home_configuration(fr3)
-    start = fr3.fk(q0)
+    q0, start, goal = _step(fr3, (0.0, 0.3, 0.0))
     below = start.copy()
     below[2, 3] = -0.05  # under the mounting plane: the goal itself is in the table
     ik = StreamingIK(fr3, q0, scene=Scene.default())
     run = playback(ik, [start] * 5 + [below] * 800, hold_ticks=3)
     assert not any(PLANNED in c.reason for c in run.outputs)
     assert_stream_ok(fr3, run, scene=Scene.default())
-    goal = start.copy()
-    goal[:3, 3] += (0.0, 0.3, 0.0)
     line = playback(StreamingIK(fr3, q0, jump_approach="line"), [start] * 5 + [goal] * 1500)
     assert not any(PLANNED in c.reason for c in line.outputs)
     ik = StreamingIK(fr3, q0)
@@ -154,10 +151,7 @@ def test_no_plan_through_an_obstacle_or_from_a_moving_arm_or_when_asked_for_a_li
 
 
 def test_a_stop_mid_move_brakes_and_resume_plans_again(panda):
-    q0 = home_configuration(panda)
-    start = panda.fk(q0)
-    goal = start.copy()
-    goal[:3, 3] += (0.0, 0.3, 0.0)
+    q0, start, goal = _step(panda, (0.0, 0.3, 0.0))
     ik = StreamingIK(panda, q0)
     outputs = [ik.step(start) for _ in range(5)]
     outputs += [ik.step(goal) for _ in range(200)]  # mid-move
@@ -175,10 +169,7 @@ def test_a_stop_mid_move_brakes_and_resume_plans_again(panda):
 def test_lost_ticks_and_an_elbow_request_during_a_move_stay_compliant(fr3):
     """Lost packets (the robot extrapolates; the plan is indexed by the controller's clock)
     and libfranka-style elbow requests during a joint-space move."""
-    q0 = home_configuration(fr3)
-    start = fr3.fk(q0)
-    goal = start.copy()
-    goal[:3, 3] += (0.2, -0.2, 0.1)
+    q0, start, goal = _step(fr3, (0.2, -0.2, 0.1))
     ik = StreamingIK(fr3, q0)
     elbow = (0.3, float(ik.bounds.flip_side))  # joint 3 to 0.3 rad, on the side the motion started
     run = playback(ik, [start] * 5 + [goal] * 1500, lost=[8, 60, 61, 300], elbows=[None] * 100 + [elbow] * 1405)
@@ -194,9 +185,7 @@ def test_the_stream_cli_takes_the_jump_approach(tmp_path, capsys, fr3):
     from qpik.cli import main
     from qpik.io import load_joint_trajectory, save_cartesian_path
 
-    start = fr3.fk(home_configuration(fr3))
-    goal = start.copy()
-    goal[1, 3] += 0.3
+    _, start, goal = _step(fr3, (0.0, 0.3, 0.0))
     times = np.arange(1500) * 1e-3
     targets = tmp_path / "jump.csv"
     save_cartesian_path(targets, times, [start] * 100 + [goal] * 1400)
