@@ -408,9 +408,18 @@ def _clear(ik: "StreamingIK", Q: np.ndarray) -> bool:
     return True
 
 
+def jump_size(ik: "StreamingIK", target: np.ndarray) -> tuple[float, float]:
+    """How far ``target`` (4×4) is from the pose of ``ik``'s last command: (m, rad)."""
+    pose = ik.kin.fk(ik.state.q, ik.frame)
+    turn = relative_rotation_log(np.ascontiguousarray(target[:3, :3]), np.ascontiguousarray(pose[:3, :3]))
+    return float(np.linalg.norm(target[:3, 3] - pose[:3, 3])), float(np.linalg.norm(turn))
+
+
 def warm_up_jump_kernels(ik: "StreamingIK") -> None:
-    """Compile (or load) every kernel :meth:`JumpPlan.build` uses, read only, so the first
-    jump's tick does not pay for it."""
+    """Compile (or load) every kernel :meth:`JumpPlan.build` and :func:`jump_size` use, read
+    only, so the first jump's tick does not pay for it (measured: loading one more cached
+    overload of a kernel called with a non-contiguous slice cost the first jump's tick 6–10 ms)."""
+    jump_size(ik, ik._target.copy())
     q = ik.state.q.copy()
     goal_configuration(ik, ik.kin.fk(q, ik.frame))
     lim = ik.bounds

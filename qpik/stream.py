@@ -42,11 +42,11 @@ from typing import Any
 import numpy as np
 
 from qpik import tick_kernel as tk
-from qpik.geometry import pose_problem, relative_rotation_log, validate_pose
+from qpik.geometry import pose_problem, validate_pose
 from qpik.limits.cartesian import CARTESIAN_ROWS as C
 from qpik.limits.cartesian import CartesianHistory, CartesianRows
 from qpik.limits.certified_stop import CertifiedStop
-from qpik.joint_move import JumpPlan, warm_up_jump_kernels
+from qpik.joint_move import JumpPlan, jump_size, warm_up_jump_kernels
 from qpik.preview import P_SHARE, PREVIEW_ROWS, Preview
 from qpik.limits.joint import ELBOW_JOINT, ENVELOPE_GRID, JointMotionBounds, JointState
 from qpik.qp import INFINITY, TickProblem, make_solver
@@ -373,9 +373,7 @@ class StreamingIK:
         resting = np.all(np.abs(s.v) <= JUMP_REST[0]) and np.all(np.abs(s.a) <= JUMP_REST[1])
         if self.jump_approach != "joint" or self.preview is not None or not resting:
             return
-        pose = self.kin.fk(self.state.q, self.frame)
-        jump = np.linalg.norm(self._target[:3, 3] - pose[:3, 3])
-        turn = np.linalg.norm(relative_rotation_log(self._target[:3, :3], pose[:3, :3]))
+        jump, turn = jump_size(self, self._target)
         if jump < JUMP_DISTANCE[0] and turn < JUMP_DISTANCE[1]:
             return
         self._planning = JumpPlan.stages(self, self._target)

@@ -4,6 +4,9 @@ stream follows it, and the cases where there must be no plan have none."""
 from __future__ import annotations
 
 import re
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -200,3 +203,36 @@ def test_the_stream_cli_takes_the_jump_approach(tmp_path, capsys, fr3):
     assert goal_error["joint"] < 1e-3 < goal_error["line"]  # 0.6 s after the jump: the joint move is there
     with pytest.raises(SystemExit):
         main(["stream", "--targets", str(targets), "--jump-approach", "straight"])
+
+
+_FIRST_JUMP = """
+import importlib, sys
+from qpik.kernel_cache import KERNEL_MODULES, cached_kernels
+from qpik.paths import home_configuration
+from qpik.robot import Robot
+from qpik.stream import StreamingIK
+
+robot = Robot.load(sys.argv[1])
+q0 = home_configuration(robot)
+ik = StreamingIK(robot, q0)
+kernels = cached_kernels([importlib.import_module(name) for name in KERNEL_MODULES])
+before = [len(k.signatures) for k in kernels]
+goal = robot.fk(q0)
+goal[:3, 3] += (0.0, 0.3, 0.0)
+reasons = [ik.step(goal).reason for _ in range(40)]
+assert any("joint-space move" in r for r in reasons), reasons[-1]
+print([k.__name__ for k, n in zip(kernels, before) if len(k.signatures) > n])
+"""
+
+
+def test_the_first_jump_of_a_process_compiles_or_loads_no_kernel():
+    """Every kernel signature a jump's planning ticks use is loaded at construction: loading
+    one more cached overload (a kernel called from Python with a non-contiguous 3×3 slice)
+    cost the first jump's tick 6–10 ms. In a fresh process, so no earlier test loaded it, with
+    the cache the suite's earlier tests wrote (compiling from scratch registers a callee's
+    overloads as its callers compile, so there the first jump pays nothing either)."""
+    root = Path(__file__).resolve().parent.parent
+    out = subprocess.run([sys.executable, "-c", _FIRST_JUMP, "fr3"], capture_output=True, text=True, cwd=root,
+                         timeout=600)
+    assert out.returncode == 0, out.stderr
+    assert out.stdout.strip() == "[]", f"kernels given a new signature by the first jump: {out.stdout.strip()}"
