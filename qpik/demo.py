@@ -188,11 +188,13 @@ def demo_segments(robot: Robot, duration: float) -> list[Segment]:
     return [Segment(name, a * duration, b * duration, target, smooth) for name, a, b, target, smooth in spans]
 
 
-def file_segments(path: str | Path, duration: float | None) -> tuple[list[Segment], float]:
-    """One segment streaming the Cartesian CSV at ``path``; duration defaults to its last time."""
+def file_segments(robot: Robot, path: str | Path, duration: float | None) -> tuple[list[Segment], float]:
+    """One segment streaming the Cartesian CSV at ``path`` (its jumps as jumps: samples further
+    apart than ``robot``'s Cartesian velocity limits allow); duration defaults to its last time."""
     from qpik.io import load_cartesian_path
 
-    sampler = PathSampler(*load_cartesian_path(path))
+    c = robot.cartesian_limits
+    sampler = PathSampler(*load_cartesian_path(path), (c.translation_velocity_max, c.rotation_velocity_max))
     total = sampler.end if duration is None else duration
     return [Segment(Path(path).name, 0.0, total, sampler, True)], total
 
@@ -226,7 +228,7 @@ def run_demo(robot_name: str = "fr3", duration: float | None = 10.0, *, tool: st
 
     robot = Robot.load(robot_name, tool=tool)
     if targets is not None:
-        segments, duration = file_segments(targets, duration)
+        segments, duration = file_segments(robot, targets, duration)
     else:
         duration = 10.0 if duration is None else duration
         segments = demo_segments(robot, duration)

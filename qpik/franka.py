@@ -43,6 +43,7 @@ import numpy as np
 
 from qpik.errors import QpikError
 from qpik.geometry import so3_exp, so3_log, validate_pose
+from qpik.paths import jump_intervals
 
 if TYPE_CHECKING:
     from qpik.robot import Robot
@@ -75,9 +76,12 @@ class PathSampler:
 
         p(t) = (1 − s) p_k + s p_{k+1},   R(t) = exp(s · log(R_{k+1} R_kᵀ)) R_k
 
-    Before ``times[0]`` the first pose is held, after ``times[-1]`` the last one."""
+    Before ``times[0]`` the first pose is held, after ``times[-1]`` the last one. With
+    ``jump_speed = (v, ω)`` (m/s, rad/s; the robot's Cartesian velocity limits), an interval
+    crossed faster than that is a jump (:func:`qpik.paths.jump_intervals`, as ``qpik stream``
+    reads a file): p_k is held until t_{k+1}, where the target jumps."""
 
-    def __init__(self, times: Any, poses: Any):
+    def __init__(self, times: Any, poses: Any, jump_speed: tuple[float, float] | None = None):
         t = np.asarray(times, dtype=float)
         if t.ndim != 1 or len(t) == 0 or not np.all(np.isfinite(t)):
             raise ValueError(f"times must be a non-empty 1-D array of finite seconds, got shape {t.shape}")
@@ -88,6 +92,9 @@ class PathSampler:
             raise ValueError(f"poses must have shape ({len(t)}, 4, 4), got {p.shape}")
         self.times = t
         self.poses = np.array([validate_pose(T) for T in p])
+        self.jumps = np.zeros(max(len(t) - 1, 0), bool)
+        if jump_speed is not None and len(t) > 1:
+            self.jumps[jump_intervals(t, self.poses, jump_speed)] = True
 
     @property
     def start(self) -> float:
@@ -105,6 +112,8 @@ class PathSampler:
         if t >= times[-1]:
             return self.poses[-1].copy()
         k = int(np.searchsorted(times, t, side="right")) - 1
+        if self.jumps[k]:
+            return self.poses[k].copy()
         s = (t - times[k]) / (times[k + 1] - times[k])
         a, b = self.poses[k], self.poses[k + 1]
         out = np.eye(4)
@@ -173,7 +182,8 @@ def run_path(robot_ip: str, times: Any, poses: Any, robot: "Robot", *, franka: A
             raise ValueError("without a path, stop_requested is needed to end the motion")
         sampler = None
     else:
-        sampler = PathSampler(times, poses)
+        c = robot.cartesian_limits
+        sampler = PathSampler(times, poses, (c.translation_velocity_max, c.rotation_velocity_max))
     if not (math.isfinite(max_stop_time) and max_stop_time > 0):
         raise ValueError(f"max_stop_time must be a positive number of seconds, got {max_stop_time!r}")
     franka = load_pylibfranka() if franka is None else franka

@@ -171,12 +171,20 @@ def step(pose, offset: Sequence[float], at_time: float, duration: float,
     return t, poses
 
 
-def resample(times, poses, dt: float = 1e-3) -> np.ndarray:
+def resample(times, poses, dt: float = 1e-3, jump_speed: tuple[float, float] | None = None) -> np.ndarray:
     """Poses at every ``dt`` from times[0] to times[-1]: positions by a natural cubic spline,
     orientations by a cubic spline of the rotation vector relative to the first sample,
     w_k = log(R_0ᵀ R_k), unwrapped across ±π so it stays continuous; R(t) = R_0 exp(w(t))
     passes through every sample. A path sampled at e.g.
-    100 Hz thus reaches the streaming controller with continuous velocity and acceleration."""
+    100 Hz thus reaches the streaming controller with continuous velocity and acceleration.
+
+    ``jump_speed = (v, ω)`` (m/s, rad/s; e.g. the robot's Cartesian velocity limits): a sample
+    interval the flange would have to cross faster than that, |Δp|/Δt > v or |Δθ|/Δt > ω, is a
+    *jump*, not motion: the file says "be here, then there". The path is cut there; each piece
+    is splined on its own (a piece of one sample is held), and across a jump the pose before it
+    is held until the sample after it is due, where the target jumps (the streaming controller's
+    jump handling takes over). One spline through a step instead rings: a 0.3 m step sampled at
+    100 Hz became a target running 32 mm the wrong way before the step and 32 mm past it after."""
     from scipy.interpolate import CubicSpline
 
     from qpik.geometry import so3_log
@@ -196,14 +204,35 @@ def resample(times, poses, dt: float = 1e-3) -> np.ndarray:
             if np.linalg.norm(alt - rotvec[k - 1]) < np.linalg.norm(w - rotvec[k - 1]):
                 w = alt
         rotvec[k] = w
-    spline_p = CubicSpline(times, poses[:, :3, 3], bc_type="natural")
-    spline_w = CubicSpline(times, rotvec, bc_type="natural")
+    starts = [0] + [int(k) + 1 for k in jump_intervals(times, poses, jump_speed)] if jump_speed is not None else [0]
+    bounds = starts + [len(times)]
+    positions, vectors = np.empty((len(ticks), 3)), np.empty((len(ticks), 3))
+    piece_of_tick = np.searchsorted(times[starts], ticks + 1e-9 * dt, side="right") - 1
+    for piece, (first, stop) in enumerate(zip(bounds[:-1], bounds[1:])):
+        mine = piece_of_tick == piece
+        t = np.minimum(ticks[mine], times[stop - 1])  # after its last sample a piece holds it (a jump follows)
+        if stop - first == 1:
+            positions[mine], vectors[mine] = poses[first, :3, 3], rotvec[first]
+            continue
+        positions[mine] = CubicSpline(times[first:stop], poses[first:stop, :3, 3], bc_type="natural")(t)
+        vectors[mine] = CubicSpline(times[first:stop], rotvec[first:stop], bc_type="natural")(t)
     out = np.repeat(np.eye(4)[None], len(ticks), axis=0)
-    out[:, :3, 3] = spline_p(ticks)
-    w = spline_w(ticks)
+    out[:, :3, 3] = positions
     for k in range(len(ticks)):
-        out[k, :3, :3] = R0 @ so3_exp(w[k])
+        out[k, :3, :3] = R0 @ so3_exp(vectors[k])
     return out
+
+
+def jump_intervals(times, poses, jump_speed: tuple[float, float]) -> np.ndarray:
+    """Indices k of the sample intervals [t_k, t_{k+1}] crossed faster than ``jump_speed``
+    = (v m/s, ω rad/s): |p_{k+1} − p_k| > v Δt or the rotation angle between them > ω Δt."""
+    times = np.asarray(times, dtype=float)
+    poses = np.asarray(poses, dtype=float)
+    gap = np.diff(times)
+    step = np.linalg.norm(np.diff(poses[:, :3, 3], axis=0), axis=1)
+    relative = np.einsum("kji,kjl->kil", poses[:-1, :3, :3], poses[1:, :3, :3])  # R_kᵀ R_{k+1}
+    turn = np.arccos(np.clip((np.trace(relative, axis1=1, axis2=2) - 1.0) / 2.0, -1.0, 1.0))
+    return np.flatnonzero((step > jump_speed[0] * gap) | (turn > jump_speed[1] * gap))
 
 
 def ramped_figure_eight_at(center_pose, t, width: float = 0.2, height: float = 0.16, period: float = 3.0,

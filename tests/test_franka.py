@@ -42,6 +42,19 @@ def test_path_sampler_interpolates_position_and_geodesic_rotation():
     assert (sampler.start, sampler.end) == (1.0, 3.0)
 
 
+def test_path_sampler_holds_then_jumps_across_a_sample_interval_faster_than_the_limits():
+    """The bridge reads a file as qpik stream does: 0.3 m in 10 ms (30 m/s) is a jump, held at
+    the pose before it until the sample after it is due; 3 mm in 10 ms (0.3 m/s) is motion."""
+    poses = [np.eye(4) for _ in range(4)]
+    for T, x in zip(poses, (0.0, 0.003, 0.303, 0.306)):
+        T[0, 3] = x
+    times = [0.0, 0.01, 0.02, 0.03]
+    sampler = PathSampler(times, poses, jump_speed=(3.0, 2.5))
+    assert sampler(0.005)[0, 3] == pytest.approx(0.0015)
+    assert sampler(0.0199)[0, 3] == 0.003 and sampler(0.02)[0, 3] == pytest.approx(0.303)
+    assert PathSampler(times, poses)(0.015)[0, 3] == pytest.approx(0.153)  # without: a 30 m/s ramp
+
+
 def test_path_sampler_rejects_bad_paths():
     with pytest.raises(ValueError, match="strictly increasing"):
         PathSampler([0.0, 0.0], [np.eye(4)] * 2)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from pathlib import Path
 from types import SimpleNamespace
 
 import numpy as np
@@ -233,6 +234,77 @@ def test_resampled_path_passes_through_its_samples(fr3):
     assert dense.shape == poses.shape
     assert np.max(np.abs(dense[::20] - poses[::20])) < 1e-12
     assert np.max(np.abs(dense[:, :3, 3] - poses[:, :3, 3])) < 1e-5
+
+
+def _step_file():
+    from pathlib import Path
+
+    from qpik.io import load_cartesian_path
+
+    return load_cartesian_path(Path(__file__).resolve().parent.parent / "examples" / "fr3_step.csv")
+
+
+def _along(points, start, goal):
+    """How far along start → goal each point is (0 at start, 1 at goal)."""
+    d = goal - start
+    return (points - start) @ d / (d @ d)
+
+
+def test_a_step_sampled_at_100_hz_is_resampled_as_a_jump_not_a_ringing_spline(fr3):
+    """One spline through a 0.3 m step sampled every 10 ms runs the target 32 mm the wrong way
+    before the step and 32 mm past the goal after it. Cut at the interval the flange would
+    cross faster than its Cartesian velocity limit, the target holds, then jumps."""
+    from qpik.paths import jump_intervals, resample
+
+    times, poses = _step_file()
+    start, goal = poses[0, :3, 3], poses[-1, :3, 3]
+    c = fr3.cartesian_limits
+    speed = (c.translation_velocity_max, c.rotation_velocity_max)
+    assert jump_intervals(times, poses, speed).tolist() == [19]
+    ringing = _along(resample(times, poses)[:, :3, 3], start, goal)
+    assert ringing.min() < -0.05 and ringing.max() > 1.05  # what the cut is for
+    targets = resample(times, poses, jump_speed=speed)
+    along = _along(targets[:, :3, 3], start, goal)
+    assert along.min() >= -1e-12 and along.max() <= 1 + 1e-12
+    jump = int(round((times[20] - times[0]) / 1e-3))
+    assert np.all(along[:jump] == 0.0) and np.max(np.abs(targets[jump] - poses[20])) < 1e-12
+    assert np.max(np.abs(targets[::10] - poses)) < 1e-12  # every sample still passed at its time
+
+
+def test_a_smooth_path_sampled_unevenly_has_no_jump_and_resamples_as_before(fr3):
+    """The cut only fires faster than the Cartesian velocity limit: a 0.6 m/s circle sampled at
+    random 5–40 ms intervals resamples exactly as the single spline does."""
+    from qpik.paths import jump_intervals, resample
+
+    times, poses = circle(home_pose(fr3), radius=0.15, period=1.6, duration=4.0, ramp=1.0)
+    rng = np.random.default_rng(3)
+    keep = np.unique(np.concatenate([[0], np.cumsum(rng.integers(5, 41, size=400)), [len(times) - 1]]))
+    keep = keep[keep < len(times)]
+    c = fr3.cartesian_limits
+    speed = (c.translation_velocity_max, c.rotation_velocity_max)
+    assert len(jump_intervals(times[keep], poses[keep], speed)) == 0
+    assert np.array_equal(resample(times[keep], poses[keep], jump_speed=speed), resample(times[keep], poses[keep]))
+
+
+def test_stream_cli_moves_to_a_stepped_target_without_overshoot(tmp_path, capsys):
+    """qpik stream on the 100 Hz step file: the jump is reported, the arm approaches it on a
+    planned joint-space move and ends within 1 mm of the goal, never more than 1 mm past it
+    (through one spline it ran 24 mm past the goal and 5 mm the wrong way first)."""
+    from qpik.cli import main
+    from qpik.io import load_joint_trajectory
+
+    examples = Path(__file__).resolve().parent.parent / "examples"
+    out = tmp_path / "traj.csv"
+    assert main(["stream", "--targets", str(examples / "fr3_step.csv"), "--robot", "fr3", "--out", str(out)]) == 0
+    assert "1 jump(s) in the path" in capsys.readouterr().out
+    fr3 = qpik.Robot.load("fr3")
+    commands = load_joint_trajectory(out).q
+    _, poses = _step_file()
+    start, goal = poses[0, :3, 3], poses[-1, :3, 3]
+    flange = np.array([fr3.fk(q)[:3, 3] for q in commands])
+    along = _along(flange, start, goal)
+    assert along.min() > -1e-3 / 0.3 and along.max() < 1 + 1e-3 / 0.3
+    assert np.linalg.norm(flange[-1] - goal) < 1e-3
 
 
 def test_a_reused_target_buffer_filled_with_nan_does_not_reach_the_arm(fr3):

@@ -16,7 +16,8 @@ OUTPUT_FILES = ('out', 'plot')
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--targets", required=True,
-                   help="Cartesian path CSV (t,x,y,z,qx,qy,qz,qw); resampled to 1 kHz with cubic splines")
+                   help="Cartesian path CSV (t,x,y,z,qx,qy,qz,qw); resampled to 1 kHz with cubic splines, cut "
+                        "where two samples are further apart than the Cartesian velocity limits allow (a jump)")
     p.add_argument("--robot", default="fr3", help="fr3, panda or a path to a .toml config (default fr3)")
     p.add_argument("--tool", default="flange", help="end-effector frame: flange or hand")
     p.add_argument("--out", default=None, help="write the 1 kHz joint commands here (.csv or .npz)")
@@ -39,15 +40,21 @@ def run(args: argparse.Namespace) -> int:
     from qpik.commands.check import parse_q_start
     from qpik.io import load_cartesian_path, save_joint_trajectory
     from qpik.offline.seed import ik
-    from qpik.paths import resample
-    from qpik.paths import home_configuration
+    from qpik.paths import home_configuration, jump_intervals, resample
     from qpik.playback import playback
     from qpik.robot import Robot
     from qpik.stream import StreamingIK
 
     robot = Robot.load(args.robot, tool=args.tool)
     times, poses = load_cartesian_path(args.targets)
-    targets = resample(times, poses, dt=1e-3)
+    limits = robot.cartesian_limits  # a sample interval crossed faster than these is a jump, not motion
+    jump_speed = (limits.translation_velocity_max, limits.rotation_velocity_max)
+    targets = resample(times, poses, dt=1e-3, jump_speed=jump_speed)
+    jumps = jump_intervals(times, poses, jump_speed)
+    if len(jumps) and not args.json:
+        at = ", ".join(f"{times[k + 1]:.3f}" for k in jumps[:5]) + (", …" if len(jumps) > 5 else "")
+        print(f"{len(jumps)} jump(s) in the path (samples further apart than the Cartesian velocity limits allow), "
+              f"at t = {at} s: the pose before each is held, then the target jumps")
     if args.q_start is not None:
         q_start = np.array(parse_q_start(args.q_start))
     else:
