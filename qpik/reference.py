@@ -42,6 +42,10 @@ from qpik.robot import Robot
 
 SQRT3 = np.sqrt(3.0)
 CATCH_UP_DISTANCE = (1e-3, 1e-2)  # m, rad: a moving target this far off is caught up with the locked bounds
+#: m/s, rad/s: a target whose 1 kHz difference is slower is still, not moving (a held pose that a
+#: stamped stream recomputes every tick differs by ~1e-16 between ticks, i.e. moves at ~1e-13: taken
+#: for motion, a jump from a resting arm was caught up with the locked bounds and overshot by 21 mm)
+STILL_SPEED = (1e-6, 1e-6)
 LOCKED_SPEED = 0.9  # share of the speed limit a locked reference may use (the rows allow 0.95 along the motion)
 
 
@@ -131,11 +135,10 @@ def _within_norms(x, bound):
 
 
 @numba.njit(cache=True)
-def _any_nonzero(x):
-    for value in x:
-        if value != 0.0:
-            return True
-    return False
+def _moves(x):
+    """‖x[0:3]‖ > STILL_SPEED[0] or ‖x[3:6]‖ > STILL_SPEED[1] (x: a velocity, m/s and rad/s)."""
+    return x[0] ** 2 + x[1] ** 2 + x[2] ** 2 > STILL_SPEED[0] ** 2 or \
+        x[3] ** 2 + x[4] ** 2 + x[5] ** 2 > STILL_SPEED[1] ** 2
 
 
 @numba.njit(cache=True)
@@ -160,7 +163,7 @@ def _reference_step(position, rotation, velocity, acceleration, last_target, tar
     moving = _within_norms(target_acceleration, a_max)
     if not moving:
         target_acceleration[:] = 0.0
-    moving = moving and _any_nonzero(target_velocity) and _any_nonzero(target_velocity_in)
+    moving = moving and _moves(target_velocity) and _moves(target_velocity_in)
     far = e[0] ** 2 + e[1] ** 2 + e[2] ** 2 > CATCH_UP_DISTANCE[0] ** 2 or \
         e[3] ** 2 + e[4] ** 2 + e[5] ** 2 > CATCH_UP_DISTANCE[1] ** 2
     moving = moving and far  # catching up: a moving target this far off (module doc)
