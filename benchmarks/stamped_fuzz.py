@@ -1,7 +1,7 @@
 """Hostile stamped streams: how far does the interpolated target leave the samples it was given?
 
 Random streams of position samples (orientation fixed) through :class:`qpik.target_stream.TargetStream`
-configured as :class:`qpik.stream.StreamingIK` configures its own (stop bounds, slope caps),
+configured as :class:`qpik.stream.StreamingIK` configures its own (stop bounds, slope caps, jump speed),
 without the arm: what the controller would be asked to aim at. Each stream: a random rate
 (5–200 Hz), a random smooth path (per-axis sines, amplitude ≤ 0.2 m, 0.1–1 Hz), 3 s of samples
 arriving 2 ms + exp(1 ms) after their stamps, and one kind of trouble:
@@ -52,7 +52,7 @@ def like_streaming_ik(robot: Robot) -> TargetStream:
     """A fresh TargetStream with the parameters StreamingIK gives its own."""
     own = StreamingIK(robot, home_configuration(robot)).stream
     return TargetStream(own.stop_acceleration, own.stop_jerk, own.stale_timeout, own.window, own.lookahead,
-                        velocity_cap=own.velocity_cap, acceleration_cap=own.acceleration_cap)
+                        velocity_cap=own.velocity_cap, acceleration_cap=own.acceleration_cap, jump_speed=own.jump_speed)
 
 
 def samples_of(kind: str, rng: np.random.Generator) -> list[tuple[float, float, np.ndarray]]:

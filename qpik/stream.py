@@ -228,8 +228,10 @@ class StreamingIK:
         self._target = pose.copy()  # the last valid target (a copy: callers may reuse their array)
         lim = self.reference.limits  # stamped targets (qpik.target_stream): stops within half the reference's
         # bounds, the samples' slopes within its locked bounds (the reference could not follow more)
+        c = robot.cartesian_limits  # a sample faster than these from the one before is a jump
         self.stream = TargetStream(0.5 * lim.acceleration, 0.5 * lim.jerk, velocity_cap=lim.velocity,
-                                   acceleration_cap=lim.acceleration)
+                                   acceleration_cap=lim.acceleration,
+                                   jump_speed=(c.translation_velocity_max, c.rotation_velocity_max))
         self._set_target: tuple[np.ndarray, float | None] | None = None  # from set_target(), under _target_lock
         self._target_lock = threading.Lock()
         self._time = 0.0  # the controller's clock (s): the time of the last command

@@ -95,6 +95,17 @@ pose repeated right after moving fast); a stream that slows to rest in its sampl
 its last sample without overshoot. Apart from that brake the output never goes beyond the
 newest sample: nothing is extrapolated.
 
+**Jumps.** A sample the flange would have to reach from the one before faster than
+``jump_speed`` (StreamingIK: the robot's Cartesian velocity limits) is not motion but a new
+goal (a policy that changed its mind, a teleop device re-engaged elsewhere): the output rests
+on it from its arrival, as on a stream's first sample, and the knots of the samples after it
+start at it. The controller then sees its target jump (from a resting arm: a planned
+joint-space move, :mod:`qpik.joint_move`). Interpolated instead, the jump sample got the
+largest slope the caps allow, and the output ran past it: 0.1–0.4 m steps in random 10–100 Hz
+streams took the arm a median 5–7 mm and at most 66 mm past the goal
+(``benchmarks/path_file_steps.py``). Path files are read by the same rule
+(:func:`qpik.paths.jump_intervals`).
+
 **Sample bookkeeping.** A stamp equal to the newest one is the same sample handed in again
 (callers at 1 kHz repeat it): ignored; with a *different* pose it is counted as a conflict
 and dropped. An older stamp is out of order: dropped and counted. A stamp that maps to a
@@ -197,6 +208,7 @@ class StreamCounts:
     rejected: int = 0
     wild: int = 0  # segments started from a velocity clipped to CAP_SLACK × velocity_cap
     stops: int = 0  # stop segments started: the render time passed the newest sample (late, dropped, stopped)
+    jumps: int = 0  # samples further from the one before than jump_speed allows: aimed at directly
     streams: int = 0  # streams started (1 + restarts after going stale)
 
 
@@ -270,11 +282,13 @@ class TargetStream:
     stop segment ([m, m, m, rad, rad, rad] per s², s³), ``window`` samples for the offset and
     rate estimates; ``velocity_cap`` / ``acceleration_cap`` (6,): per-axis caps on the velocity
     and acceleration the interpolation gives a sample (what the arm could do at most: a noisy
-    or glitched stream's slopes are clipped to them). All times are seconds; ``now`` is the
-    controller's clock."""
+    or glitched stream's slopes are clipped to them); ``jump_speed = (v, ω)`` (m/s, rad/s; None:
+    no jumps): a sample the flange would have to reach from the one before faster than that is a
+    jump (module doc). All times are seconds; ``now`` is the controller's clock."""
 
     def __init__(self, stop_acceleration, stop_jerk, stale_timeout: float = STALE_TIMEOUT, window: int = WINDOW,
-                 lookahead: float = 0.0, velocity_cap=math.inf, acceleration_cap=math.inf):
+                 lookahead: float = 0.0, velocity_cap=math.inf, acceleration_cap=math.inf,
+                 jump_speed: tuple[float, float] | None = None):
         self.stop_acceleration = np.broadcast_to(np.asarray(stop_acceleration, dtype=float), (6,)).copy()
         self.stop_jerk = np.broadcast_to(np.asarray(stop_jerk, dtype=float), (6,)).copy()
         self.velocity_cap = np.broadcast_to(np.asarray(velocity_cap, dtype=float), (6,)).copy()
@@ -286,6 +300,8 @@ class TargetStream:
         if not (math.isfinite(lookahead) and lookahead >= 0):
             raise ValueError(f"lookahead must be a non-negative number of seconds, got {lookahead!r}")
         self.lookahead = lookahead
+        self.jump_speed = jump_speed
+        self._piece = -math.inf  # stamp of the newest jump (relative to _stamp0): no knot before it
         self.stale_timeout = stale_timeout
         self.window = window
         self.counts = StreamCounts()
@@ -377,7 +393,7 @@ class TargetStream:
             return SampleResult.HELD
         if self._segment is not None and self.status(now) == StreamStatus.STALE:  # a new stream
             self._stamps.clear(), self._poses.clear(), self._lags.clear()
-            self._shift = None
+            self._shift, self._piece = None, -math.inf
         if self._stamps:
             newest = self._stamps[-1]
             if s == newest:
@@ -395,8 +411,31 @@ class TargetStream:
         self._lags.append(now - s)
         self._last_arrival = now
         self._period = self._estimate_period()
-        self._plan(now)
+        if len(self._stamps) > 1 and self._segment is not None and self._is_jump():
+            self.counts.jumps += 1
+            self._piece = s
+            self._rest_on(pose, now)
+        else:
+            self._plan(now)
         return SampleResult.NEW
+
+    def _is_jump(self) -> bool:
+        """The newest sample is further from the one before than ``jump_speed`` covers in their
+        stamp interval (:func:`qpik.paths.jump_intervals`, the rule path files are read by)."""
+        if self.jump_speed is None:
+            return False
+        from qpik.paths import jump_intervals
+
+        stamps = np.array([self._stamps[-2], self._stamps[-1]])
+        return len(jump_intervals(stamps, np.array([self._poses[-2], self._poses[-1]]), self.jump_speed)) > 0
+
+    def _rest_on(self, pose: np.ndarray, now: float) -> None:
+        """The output rests on ``pose`` from ``now`` (the very first sample, or a jump: aimed at
+        directly, the controller's reference shapes the jump)."""
+        x = np.r_[pose[:3, 3], 0, 0, 0]
+        self._segment = _Segment(now, MIN_SEGMENT, quintic(x, np.zeros(6), np.zeros(6), x, np.zeros(6), np.zeros(6),
+                                                           MIN_SEGMENT), pose[:3, :3].copy())
+        self._stopping = True
 
     def _plan(self, now: float) -> None:
         pose = self._poses[-1]
@@ -404,9 +443,7 @@ class TargetStream:
             self.counts.streams += len(self._stamps) < 2
             self._stopping = True  # at rest on the sample until one that gives the stream a rate arrives
             if self._segment is None:  # the very first sample: aimed at directly (the reference shapes the jump)
-                x = np.r_[pose[:3, 3], 0, 0, 0]
-                self._segment = _Segment(now, MIN_SEGMENT, quintic(x, np.zeros(6), np.zeros(6), x, np.zeros(6),
-                                                                    np.zeros(6), MIN_SEGMENT), pose[:3, :3].copy())
+                self._rest_on(pose, now)
                 return
             # a stream resuming after going stale: a stop segment from the output's state onto its first sample
             x0, v0, a0, anchor = self._current_state(now)
@@ -443,11 +480,12 @@ class TargetStream:
     def _knots(self) -> list[int]:
         """Indices (oldest first) of the samples the newest one's derivatives are fitted through:
         the newest and up to KNOT_SAMPLES − 1 before it, each at least KNOT_GAP periods before
-        the next knot (a near-duplicate stamp makes the polynomial's slope arbitrary)."""
+        the next knot (a near-duplicate stamp makes the polynomial's slope arbitrary), none
+        before the newest jump (a different motion)."""
         gap = KNOT_GAP * (self.period or 0.0)
         knots = [len(self._stamps) - 1]
         for i in range(len(self._stamps) - 2, -1, -1):
-            if len(knots) == KNOT_SAMPLES:
+            if len(knots) == KNOT_SAMPLES or self._stamps[i] < self._piece:
                 break
             if self._stamps[knots[-1]] - self._stamps[i] >= gap:
                 knots.append(i)

@@ -268,6 +268,110 @@ def test_near_duplicate_noisy_samples_keep_the_output_next_to_the_samples():
     assert worst < 0.02, worst
 
 
+def _step_stream(rate, step, rest=0.3, after=1.5):
+    """Stamps and poses of a ``rate`` Hz stream resting at moving_pose(0), then at that pose
+    moved by ``step`` (m), from the first sample after ``rest`` s."""
+    stamps = np.arange(0.0, rest + after, 1.0 / rate)
+    start = moving_pose(0.0)
+    goal = start.copy()
+    goal[:3, 3] += step
+    return stamps, [start if t < rest else goal for t in stamps]
+
+
+def test_a_sample_faster_than_the_jump_speed_is_a_jump_the_output_rests_on_from_its_arrival():
+    """0.3 m between two 30 Hz samples (9 m/s) is a new goal: the output is the sample from the
+    tick it arrives and never passes it. Interpolated (no jump_speed) the sample got the
+    largest slope the caps allow and the output ran past it."""
+    stamps, poses = _step_stream(30.0, (0.3, 0.0, 0.0))
+    limits = ReferenceLimits.for_robot(Robot.load("fr3"))
+    caps = dict(velocity_cap=limits.velocity, acceleration_cap=limits.acceleration)
+    jumping = TargetStream(ACC, JERK, jump_speed=(3.0, 2.5), **caps)
+    out = run_stream(jumping, stamps, stamps, lambda t: poses[int(round(t * 30.0))], 2000)
+    first = next(i for i, T in enumerate(poses) if T is not poses[0])
+    k = int(np.ceil(stamps[first] / DT - 1e-9))  # the first goal sample arrives at this tick
+    x = np.array([T[0, 3] for T in out]) - poses[0][0, 3]
+    assert np.all(np.abs(x[:k]) < 1e-12) and np.all(np.abs(x[k:] - 0.3) < 1e-12)
+    assert jumping.counts.jumps == 1
+    smooth = TargetStream(ACC, JERK, **caps)
+    x = np.array([T[0, 3] for T in run_stream(smooth, stamps, stamps, lambda t: poses[int(round(t * 30.0))], 2000)])
+    assert x.max() - poses[0][0, 3] > 0.31 and smooth.counts.jumps == 0  # what the rule is for
+
+
+def test_after_a_jump_the_stream_is_interpolated_from_the_jump_sample_on():
+    """A 100 Hz stream that jumps 0.2 m and goes on moving: the samples after the jump are
+    fitted through the jump sample and later ones only (the knots restart), so the output
+    passes through every later sample (run_stream checks each segment's end) at the path's
+    speed (≤ 0.3 m/s here). With the knots reaching back across the jump it ran at 24 m/s.
+    (Its acceleration right after the jump is the rest-to-path-speed start of one period,
+    ~40 m/s²: the reference shapes that, as any jump.)"""
+    stamps = np.arange(0.0, 1.0, 0.01)
+    shifted = lambda t: moving_pose(t) if t < 0.5 else _moved(moving_pose(t), (0.0, 0.2, 0.0))  # noqa: E731
+    stream = TargetStream(ACC, JERK, jump_speed=(3.0, 2.5))
+    out = run_stream(stream, stamps, stamps, shifted, 1200)
+    assert stream.counts.jumps == 1
+    (v, _), _, _ = differences(out[502:990])  # from the tick after the jump on
+    assert np.abs(v).max() < 1.0
+
+
+def _moved(T, offset):
+    T = T.copy()
+    T[:3, 3] += offset
+    return T
+
+
+def test_a_still_target_recomputed_every_tick_is_still_for_the_reference(fr3):
+    """A held pose that a stream recomputes each tick differs by ~1e-16 between ticks. The
+    reference approached such a jumped-to target as a moving one (catching up with its locked
+    bounds) and the arm ran 21 mm past it; now it is approached as the exact one, to rounding."""
+    from qpik.reference import CartesianReference
+
+    start = home_pose(fr3)
+    goal = _moved(start, (0.0, 0.0, -0.25))
+    rng = np.random.default_rng(5)
+    exact, noisy = (CartesianReference(start, ReferenceLimits.for_robot(fr3)) for _ in range(2))
+    worst = 0.0
+    for _ in range(1500):
+        exact.update(goal)
+        jittered = goal.copy()
+        jittered[:3, 3] += rng.uniform(-1e-16, 1e-16, 3)
+        noisy.update(jittered)
+        worst = max(worst, np.abs(exact.position - noisy.position).max())
+    assert worst < 1e-12, worst
+    assert np.abs(exact.position - goal[:3, 3]).max() < 1e-9
+
+
+def test_a_stamped_step_from_rest_is_a_planned_joint_move_without_overshoot(fr3):
+    """A 0.25 m step in a 100 Hz stamped stream: the arm is at rest when the jump arrives, so
+    StreamingIK plans a joint-space move to it; the flange never passes the goal by 1 mm
+    (through the interpolated jump sample it ran 5–66 mm past such goals) and every command
+    passes the validator."""
+    q0 = home_configuration(fr3)
+    start = fr3.fk(q0)
+    goal = _moved(start, (0.05, 0.2, -0.14))
+    stamps = np.arange(0.0, 2.0, 0.01)
+    ik = StreamingIK(fr3, q0)
+    commands, planned, k = [], False, 0
+    for tick in range(2100):
+        if k < len(stamps) and stamps[k] <= tick * DT + 1e-12:
+            cmd = ik.step(start if stamps[k] < 0.3 else goal, stamp=float(stamps[k]))
+            k += 1
+        else:
+            cmd = ik.step()
+        planned = planned or "approaching it on a" in cmd.reason
+        commands.append(cmd.q)
+    ik.stop()
+    while not ik.at_rest:
+        commands.append(ik.step().q)
+    commands += [commands[-1]] * 2
+    assert planned
+    d = goal[:3, 3] - start[:3, 3]
+    along = np.array([(fr3.fk(q)[:3, 3] - start[:3, 3]) @ d / np.linalg.norm(d) for q in commands])
+    assert along.max() < np.linalg.norm(d) + 1e-3
+    assert np.linalg.norm(fr3.fk(commands[-1])[:3, 3] - goal[:3, 3]) < 1e-3
+    report = check_trajectory(fr3, np.array(commands), q0)
+    assert report.ok, report.table()
+
+
 def test_bad_stream_parameters_raise():
     with pytest.raises(ValueError, match="positive"):
         TargetStream(np.zeros(6), JERK)
