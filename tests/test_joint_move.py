@@ -220,7 +220,7 @@ before = [len(k.signatures) for k in kernels]
 goal = robot.fk(q0)
 goal[:3, 3] += (0.0, 0.3, 0.0)
 reasons = [ik.step(goal).reason for _ in range(40)]
-assert any("joint-space move" in r for r in reasons), reasons[-1]
+assert any("approaching it on a" in r for r in reasons), reasons[-1]
 print([k.__name__ for k, n in zip(kernels, before) if len(k.signatures) > n])
 """
 
