@@ -19,6 +19,7 @@ demo: $(STAMP)
 	$(PY) -m qpik demo
 
 test: $(STAMP)
+	$(PY) -m qpik.warm_up  # compile the kernels once, not in every test worker at once
 	$(PY) -m pytest -q -n 2 --dist loadgroup
 
 bench: $(STAMP)
