@@ -34,7 +34,7 @@ from benchmarks.step_response import random_steps  # noqa: E402
 from qpik.check import check_trajectory  # noqa: E402
 from qpik.geometry import pose_distance, so3_exp  # noqa: E402
 from qpik.paths import resample  # noqa: E402
-from qpik.playback import playback  # noqa: E402
+from qpik.playback import playback, playback_stamped  # noqa: E402
 from qpik.robot import Robot  # noqa: E402
 from qpik.stream import StreamingIK  # noqa: E402
 from qpik.timing import time_optimal_joint_move  # noqa: E402
@@ -66,23 +66,9 @@ def live(robot: Robot, q0: np.ndarray, stamps: np.ndarray, poses: np.ndarray) ->
     """The file's samples handed to StreamingIK as a live stream, each at its stamp's tick
     (``step(pose, stamp=t)``, :mod:`qpik.target_stream`), then its stop: (commands, ticks
     before the stop, whether a joint-space move was planned and followed)."""
-    ik = StreamingIK(robot, q0)
-    ticks = int(np.ceil(stamps[-1] / 1e-3)) + 1
-    due = np.ceil(stamps / 1e-3 - 1e-9).astype(int)
-    commands, planned, k = [], False, 0
-    for tick in range(ticks):
-        if k < len(stamps) and due[k] <= tick:
-            command = ik.step(poses[k], stamp=float(stamps[k]))
-            k += 1
-        else:
-            command = ik.step()
-        planned = planned or "approaching it on a" in command.reason
-        commands.append(command.q)
-    ik.stop()
-    while not ik.at_rest:
-        commands.append(ik.step().q)
-    commands += [commands[-1]] * 2
-    return np.array(commands), ticks, planned
+    run = playback_stamped(StreamingIK(robot, q0), poses, stamps)
+    ticks = len(run.outputs) - run.stop_ticks - 2
+    return run.commands, ticks, any("approaching it on a" in o.reason for o in run.outputs)
 
 
 def measure(robot: Robot, q0: np.ndarray, stamps: np.ndarray, poses: np.ndarray, t_jump: float,

@@ -30,6 +30,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from benchmarks.common import machine_info, print_machine, print_tables, write_markdown  # noqa: E402
 from benchmarks.fuzz import SCENE, random_rotation, random_start  # noqa: E402
 from qpik.check import check_trajectory  # noqa: E402
+from qpik.playback import playback_stamped  # noqa: E402
 from qpik.robot import Robot  # noqa: E402
 from qpik.stream import StreamingIK  # noqa: E402
 
@@ -78,22 +79,11 @@ def run(robot: Robot, seed: int) -> dict:
     stamps, poses = samples(robot, q0, rng)
     arrival = np.maximum.accumulate(stamps - stamps[0] + 0.002 + rng.exponential(0.001, len(stamps)))
     ik = StreamingIK(robot, q0, scene=SCENE)
-    commands, statuses, moves, k = [], Counter(), 0, 0
-    for tick in range(int(arrival[-1] / 1e-3) + 500):
-        if k < len(stamps) and arrival[k] <= tick * 1e-3:
-            command = ik.step(poses[k], stamp=float(stamps[k]))
-            k += 1
-        else:
-            command = ik.step()
-        moves += "approaching it on a" in command.reason
-        statuses[command.status.value] += 1
-        commands.append(command.q)
-    ik.stop()
-    while not ik.at_rest:
-        commands.append(ik.step().q)
-    commands += [commands[-1]] * 2
-    report = check_trajectory(robot, np.array(commands), q0, scene=SCENE)
-    return {"ok": report.ok, "failed": [c.name for c in report.conditions if not c.passed], "ticks": len(commands),
+    run = playback_stamped(ik, poses, stamps, arrival, ticks=int(arrival[-1] / 1e-3) + 500)
+    statuses = Counter(c.status.value for c in run.outputs)
+    moves = sum("approaching it on a" in c.reason for c in run.outputs)
+    report = check_trajectory(robot, run.commands, q0, scene=SCENE)
+    return {"ok": report.ok, "failed": [c.name for c in report.conditions if not c.passed], "ticks": len(run.commands),
             "moves": moves, "jumps": ik.stream.counts.jumps, "statuses": statuses}
 
 

@@ -5,14 +5,15 @@ extrapolates the last command at constant acceleration, reports the extrapolated
 state and a 2 ms period on the next call), stops at a given tick, and after the targets
 keeps stepping until the arm is at rest, plus ``hold_ticks`` identical commands. The result
 holds the 1 kHz command sequence the robot saw (extrapolated ticks included), which is what
-``qpik.check.check_trajectory`` must accept.
+``qpik.check.check_trajectory`` must accept. ``playback_stamped`` does the same for a stamped
+stream (:mod:`qpik.target_stream`): each sample handed in with its stamp on the tick it arrives.
 """
 
 from __future__ import annotations
 
 from collections import Counter
 from dataclasses import dataclass, field
-from typing import Iterable
+from typing import Iterable, Sequence
 
 import numpy as np
 
@@ -92,3 +93,32 @@ def playback(ik: StreamingIK, targets: Iterable, stop_at: int | None = None, los
     for _ in range(hold_ticks):
         tick(None)
     return Playback(q_start, np.array(seen), outputs, lost_ticks, stop_ticks, ik.at_rest and outputs[-1].status == Status.AT_REST)
+
+
+def playback_stamped(ik: StreamingIK, poses: Sequence, stamps: Sequence[float], arrivals: Sequence[float] | None = None,
+                     ticks: int | None = None, hold_ticks: int = 2) -> Playback:
+    """Run a stamped stream: ``poses[k]`` is handed in as ``step(pose, stamp=stamps[k])`` on
+    the first tick at or after ``arrivals[k]`` (s on the controller's clock, default the
+    stamps; tick n is at n·dt), ``step()`` on the ticks between; ``ticks`` ticks in all
+    (default: up to the last arrival), then the stop to rest and ``hold_ticks`` identical
+    commands."""
+    stamps = np.asarray(stamps, dtype=float)
+    due = np.ceil(np.asarray(stamps if arrivals is None else arrivals, dtype=float) / ik.dt - 1e-9).astype(int)
+    ticks = int(due[-1]) + 1 if ticks is None else int(ticks)
+    q_start = ik.q
+    outputs: list[Command] = []
+    k = 0
+    for n in range(ticks):
+        if k < len(stamps) and due[k] <= n:
+            outputs.append(ik.step(poses[k], stamp=float(stamps[k])))
+            k += 1
+        else:
+            outputs.append(ik.step())
+    ik.stop()
+    stop_ticks = 0
+    while not ik.at_rest and stop_ticks < MAX_STOP_TICKS:
+        outputs.append(ik.step())
+        stop_ticks += 1
+    outputs += [ik.step() for _ in range(hold_ticks)]
+    return Playback(q_start, np.array([c.q for c in outputs]), outputs, [], stop_ticks,
+                    ik.at_rest and outputs[-1].status == Status.AT_REST)

@@ -14,6 +14,7 @@ from qpik.franka import run_path
 from qpik.geometry import so3_exp, so3_log
 from qpik.live import PolicyThread, run_simulated
 from qpik.paths import home_configuration, home_pose, ramped_figure_eight_at
+from qpik.playback import playback_stamped
 from qpik.reference import ReferenceLimits
 from qpik.robot import Robot
 from qpik.sim import Simulator
@@ -349,26 +350,14 @@ def test_a_stamped_step_from_rest_is_a_planned_joint_move_without_overshoot(fr3)
     start = fr3.fk(q0)
     goal = _moved(start, (0.05, 0.2, -0.14))
     stamps = np.arange(0.0, 2.0, 0.01)
-    ik = StreamingIK(fr3, q0)
-    commands, planned, k = [], False, 0
-    for tick in range(2100):
-        if k < len(stamps) and stamps[k] <= tick * DT + 1e-12:
-            cmd = ik.step(start if stamps[k] < 0.3 else goal, stamp=float(stamps[k]))
-            k += 1
-        else:
-            cmd = ik.step()
-        planned = planned or "approaching it on a" in cmd.reason
-        commands.append(cmd.q)
-    ik.stop()
-    while not ik.at_rest:
-        commands.append(ik.step().q)
-    commands += [commands[-1]] * 2
-    assert planned
+    run = playback_stamped(StreamingIK(fr3, q0), [start if t < 0.3 else goal for t in stamps], stamps, ticks=2100)
+    commands = run.commands
+    assert any("approaching it on a" in c.reason for c in run.outputs) and run.reached_rest
     d = goal[:3, 3] - start[:3, 3]
     along = np.array([(fr3.fk(q)[:3, 3] - start[:3, 3]) @ d / np.linalg.norm(d) for q in commands])
     assert along.max() < np.linalg.norm(d) + 1e-3
     assert np.linalg.norm(fr3.fk(commands[-1])[:3, 3] - goal[:3, 3]) < 1e-3
-    report = check_trajectory(fr3, np.array(commands), q0)
+    report = check_trajectory(fr3, commands, q0)
     assert report.ok, report.table()
 
 
