@@ -202,6 +202,33 @@ MUTANTS = [
     Mutant("jump: the move's timing not verified", "qpik/joint_move.py",
            "        if factor <= 1.0:\n            return q\n", "        return q\n", ("tests/test_joint_move.py",),
            "the phase-plane timing alone: its Cartesian velocity, acceleration and jerk are not checked"),
+    # ------------------------------------------------------------------ jumps while the arm moves (fifteenth session)
+    Mutant("moving jump: the QP runs while the move is planned", "qpik/stream.py",
+           "        if self._planning is not None and self._planning_moving:\n            return self._brake_for_plan()\n",
+           "", ("tests/test_joint_move.py",),
+           "the planning ticks are not the certified stop's brake: the plan's first commands are not what was emitted"),
+    Mutant("moving jump: the reference not held on the plan", "qpik/stream.py",
+           "                guide.hold_reference(k, ref)\n", "                pass\n", ("tests/test_joint_move.py",),
+           "an arm a little off a moving plan (its brake meets the recommended torque rate) unlocks the reference, "
+           "which then approaches the plan's poses at its gentle bounds: off the plan by up to 0.07 rad"),
+    Mutant("moving jump: a target the arm lags taken for a jump", "qpik/stream.py",
+           "        if not resting and not _far(self._target, self._previous_target):\n", "        if False:\n",
+           ("tests/test_joint_move.py",),
+           "a fast target the arm falls 10 mm behind is planned for on every new target tick"),
+    Mutant("moving jump: the brake's own share not exempt", "qpik/joint_move.py",
+           "        room[:len(brake)] = np.maximum(SHARE, brake[:len(moved)])\n", "",
+           ("tests/test_joint_move.py",),
+           "the brake under the move may use the full bounds the certified stop verified: counted against 0.9 of "
+           "them, the move is slowed or not planned"),
+    Mutant("lost packet: no stop verified at the spec limits", "qpik/stream.py",
+           "                if self.certified.rescue(self._spec_stop, s.q, s.v, s.a, before.q, before.a, history_before):\n",
+           "                if False:\n", ("tests/test_stream.py",),
+           "after a lost packet that leaves no stop within the safe jerk, the kept plan reverses a joint in the FR3's "
+           "zero-velocity zone"),
+    Mutant("lost packet: the controller's own extrapolated position kept", "qpik/stream.py",
+           "            self.state.q[:] = q_d\n", "            pass\n", ("tests/test_stream.py",),
+           "the robot's extrapolated position differs in its last digit: a stop that ends exactly at rest inside the "
+           "zero-velocity zone shows a -1e-13 rad/s velocity to the robot"),
     # ------------------------------------------------------------------ jumps in files and stamped streams
     Mutant("files: no jump cut in the resampling", "qpik/paths.py",
            "    starts = [0] + [int(k) + 1 for k in jump_intervals(times, poses, jump_speed)] if jump_speed is not None else [0]\n",

@@ -28,6 +28,17 @@ joint-space move. :class:`JumpPlan` is that move, built once, on the tick the ta
 3. **Clearance**: every 10th configuration of the move keeps the self-collision and scene
    margins, else no plan (a straight approach keeps the distance rows' shape instead).
 
+**From a moving arm** (a target that jumps in one tick while the arm moves): the move is
+superposed on the certified stop's plan, the brake b(t) the controller keeps verified after
+every command (:mod:`qpik.limits.certified_stop`), which ends at rest at q_b:
+q(t) = b(t) + s(t − d) Δ with Δ = q_goal − q_b (s = 0 before its start). The controller
+follows b itself, exactly, while the move is planned (the d ticks of the stages), so the plan's
+first d commands are the commands it emits; s is timed as above on the line q_b + s Δ and
+the sum is checked and slowed (s only) the same way, from the arm's state (joint and Cartesian
+velocity and acceleration) at the jump. The brake takes out the velocity the arm had while s
+already drives it towards the goal, instead of the reference's straight line, which first has
+to turn the flange's motion round at the Cartesian bounds.
+
 The streaming controller follows the plan as it follows a :class:`qpik.preview.Preview` (the
 plan's commands as its posture, the plan's pose as the aim): every row and the certified stop
 are unchanged, so a plan that meets a limit the check above did not see costs lag, never a
@@ -36,6 +47,7 @@ limit. Units: rad, rad/s, rad/s², rad/s³, s; poses 4×4 in the base frame.
 
 from __future__ import annotations
 
+import copy
 import math
 from collections.abc import Generator
 from typing import TYPE_CHECKING, Any
@@ -44,7 +56,7 @@ import numba
 import numpy as np
 
 from qpik.geometry import relative_rotation_log
-from qpik.limits.certified_stop import _rotation_step
+from qpik.limits.certified_stop import REST_ACCELERATION, REST_VELOCITY, MAX_TICKS, _rotation_step, brake_step
 from qpik.limits.chain import chain_pose
 from qpik.limits.kernels import velocity_bound
 from qpik.preview import P_SHARE, PREVIEW_ROWS, _write_table
@@ -60,15 +72,22 @@ GOAL_TOLERANCE = (1e-7, 1e-6)  # m, rad: the goal's pose error when the IK has c
 GOAL_ROOM = 0.01  # rad: a goal joint stays this far inside the controller's range
 LIMIT_ZONE = 0.3  # rad: inside this distance from a position limit the goal is pushed out
 GRID = 250  # phase-plane samples of s
+SPEED_STRIDE = 5  # the end effector's speed bound is evaluated on cells of this many of them
 CLEARANCE_STRIDE = 10  # every this many commands of the move are checked for distances
 MAX_DURATION = 10.0  # s: a longer move is not planned
 MAX_SLOWDOWNS = 6
+#: from a moving arm: the ticks of the brake before the move's own timing starts when the first
+#: timing passes (the jump's tick and the timing's; each slow-down adds one)
+PLANNING_SHIFT = 2
+BRAKE_SHARE = 0.2  # of the acceleration limits: the brake under a move from a moving arm, after the planning ticks
 
 
-def goal_configuration(ik: "StreamingIK", target: np.ndarray) -> np.ndarray | None:
-    """The IK goal of ``target`` for the controller ``ik`` from its current q (module doc, 1)."""
+def goal_configuration(ik: "StreamingIK", target: np.ndarray, q_from: np.ndarray | None = None) -> np.ndarray | None:
+    """The IK goal of ``target`` for the controller ``ik`` from ``q_from`` (default its current
+    q; module doc, 1)."""
     b, chain = ik.bounds, ik.certified.chain
-    q = _solve_goal(ik.state.q.copy(), ik.posture.copy(), np.ascontiguousarray(target, dtype=float), b.position_min,
+    q_from = ik.state.q if q_from is None else q_from
+    q = _solve_goal(np.array(q_from, dtype=float), ik.posture.copy(), np.ascontiguousarray(target, dtype=float), b.position_min,
                     b.position_max, chain.placements, chain.axes, chain.frame)
     return q if np.all(np.isfinite(q)) else None
 
@@ -157,14 +176,124 @@ def _pose_jacobian(q, placements, axes, frame, pose, J):
 def synchronised_move(ik: "StreamingIK", q0: np.ndarray, q1: np.ndarray) -> np.ndarray | None:
     """The 1 kHz commands (n+1, 7) of the move from rest at q0 to rest at q1, row 0 = q0
     (module doc, 2); None when it would last more than MAX_DURATION."""
-    return _run(_move_stages(ik, q0, q1))
+    return _run(_move_stages(ik, MoveStart.at_rest(q0), q1))
 
 
-def _move_stages(ik: "StreamingIK", q0: np.ndarray, q1: np.ndarray) -> Generator[None, None, np.ndarray | None]:
-    """:func:`synchronised_move` as stages: it yields before every timing and its verification
-    (~0.3–0.4 ms each), so that a streaming controller spreads the work over ticks."""
-    yield
+class MoveStart:
+    """Where a move starts: the arm's joint state ``q``, ``velocity``, ``acceleration`` (7,;
+    zeros from rest) and, from a moving arm, the brake the move is superposed on (module doc):
+    ``caps`` (A; J) (2, 7) of the certified stop's plan, which the controller follows for the
+    first ``shift`` ticks (the planning ticks, at least PLANNING_SHIFT); after them the brake
+    eases to BRAKE_SHARE of the acceleration limits (it gives the move room; the kept caps
+    where that would leave the joint range). The move's check counts only the commands after
+    the first ``shift``, whose backward differences need no state before the start: from rest
+    they start from zeros, from a moving arm they are the controller's own."""
+
+    def __init__(self, q, velocity, acceleration, caps=None, shift=0):
+        self.q = np.array(q, dtype=float)
+        self.velocity, self.acceleration = np.array(velocity, dtype=float), np.array(acceleration, dtype=float)
+        self.caps, self.shift = caps, shift
+
+    @property
+    def moving(self) -> bool:
+        return self.caps is not None
+
+    @classmethod
+    def at_rest(cls, q0: np.ndarray) -> "MoveStart":
+        return cls(q0, np.zeros(7), np.zeros(7))
+
+    @classmethod
+    def from_motion(cls, ik: "StreamingIK", shift: int) -> "MoveStart":
+        """From ``ik``'s state and the brake its certified stop keeps (module doc)."""
+        s = ik.state
+        return cls(s.q, s.v, s.a, ik.certified.caps.copy(), shift)
+
+    def base(self, ik: "StreamingIK") -> np.ndarray:
+        """The commands (m+1, 7) the move is superposed on, row 0 = q, ending at rest: q itself
+        from rest; from a moving arm the kept brake for ``shift`` ticks, then the eased one."""
+        if not self.moving:
+            return self.q[None]
+        A, J = self.caps
+        b = ik.bounds
+        eased = np.minimum(A, BRAKE_SHARE * b.acceleration)
+        for caps in (eased, A):
+            base = _brake(self.q.copy(), self.velocity.copy(), self.acceleration.copy(), A, J, caps, self.shift, ik.dt)
+            if np.all(base >= b.position_min) and np.all(base <= b.position_max):
+                return base
+        return base
+
+    @staticmethod
+    def commands(base: np.ndarray, s: np.ndarray, delta: np.ndarray, shift: int) -> np.ndarray:
+        """b(k) + s(k − shift) Δ at every tick k (module doc), as long as the longer of the two."""
+        n = max(len(base), shift + len(s))
+        out = np.empty((n, 7))
+        m = min(len(base), n)
+        out[:m] = base[:m]
+        out[m:] = base[-1]
+        out[shift:shift + len(s)] += s[:, None] * delta
+        out[shift + len(s):] += delta
+        return out
+
+
+@numba.njit(cache=True)
+def _brake(q, v, a, A, J, eased, shift, dt):
+    """The commands (m+1, 7) of the brake from (q, v, a) until rest (the certified stop's rest
+    thresholds; at most MAX_TICKS), row 0 = q: ``shift`` ticks with caps (A, J) — what the
+    controller emits when it follows its certified stop (``CertifiedStop.follow``) — then with
+    the acceleration caps ``eased``."""
+    out = np.empty((MAX_TICKS + 1, q.shape[0]))
+    out[0] = q
+    n = 0
+    while n < MAX_TICKS:
+        if n >= shift and np.all(np.abs(v) <= REST_VELOCITY) and np.all(np.abs(a) <= REST_ACCELERATION):
+            break
+        brake_step(q, v, a, A if n < shift else eased, J, dt)
+        n += 1
+        out[n] = q
+    return out[:n + 1].copy()
+
+
+def _move_stages(ik: "StreamingIK", start: MoveStart, q1: np.ndarray) -> Generator[None, None, np.ndarray | None]:
+    """:func:`synchronised_move` as stages: the phase-plane bounds, then it yields before every
+    timing and its verification (~0.5 ms each), so that a streaming controller spreads the work
+    over ticks. From a moving ``start`` each slow-down costs one more tick of its kept brake
+    before the move's own timing starts (``start.shift`` on return is the one used; the bounds
+    and the brake's own ratios are those of the first shift: a tick more of the kept brake
+    moves q_b by little, and Δ is recomputed exactly), and a command outside the joint range
+    ends the search."""
     b, dt = ik.bounds, ik.dt
+    chain = ik.certified.chain
+    base = start.base(ik)
+    timing = _timing_bounds(ik, base[-1], q1)
+    if timing is None:
+        return None
+    speed, accel, jerk, s_grid, delta = timing
+    brake = _tick_ratios(ik, base, chain) if start.moving else None
+    slow = 1.0
+    for attempt in range(MAX_SLOWDOWNS):
+        yield
+        if attempt and start.moving:
+            start.shift += 1
+            base = start.base(ik)
+            delta = q1 - base[-1]
+        s = _timing(s_grid, speed / slow, accel / slow**2, jerk / slow**3, dt)
+        if s is None or len(s) * dt > MAX_DURATION:
+            return None
+        q = start.commands(base, s, delta, start.shift)
+        if start.moving and (np.any(q < b.position_min) or np.any(q > b.position_max)):
+            return None
+        ratio = _worst_ratios(ik, q, chain, start, brake)
+        factor = max(ratio[0], math.sqrt(ratio[1]), ratio[2] ** (1.0 / 3.0))
+        if factor <= 1.0:
+            return q
+        slow *= factor * 1.01
+    return None
+
+
+def _timing_bounds(ik: "StreamingIK", q0: np.ndarray, q1: np.ndarray):
+    """The phase-plane bounds of the line q0 + s (q1 − q0) (module doc, 2): (ṡ_max on the grid,
+    s̈_max, s⃛_max, the grid, Δ); None when q1 is q0."""
+    b = ik.bounds
     delta = q1 - q0
     span = np.maximum(np.abs(delta), 1e-12)
     if np.max(np.abs(delta)) < 1e-9:
@@ -172,26 +301,48 @@ def _move_stages(ik: "StreamingIK", q0: np.ndarray, q1: np.ndarray) -> Generator
     s_grid = np.linspace(0.0, 1.0, GRID)
     lower, upper = _velocity_bounds(ik, q0 + s_grid[:, None] * delta)
     along = np.where(delta > 0, upper, -lower)  # (GRID, 7): the bound in the direction of motion
-    speed = SHARE * np.min(along / span, axis=1)
+    speed = SHARE * np.minimum(np.min(along / span, axis=1), _cartesian_speed_bound(ik, q0, delta, s_grid))
     accel = SHARE * np.min(b.acceleration / span)
     mass = np.maximum(np.abs(ik.kin.mass_matrix(q0) @ delta), np.abs(ik.kin.mass_matrix(q1) @ delta))
     jerk = min(SHARE * np.min(b.jerk / span),
                TORQUE_RATE_SHARE * np.min(ik.robot.safe_joint_limits.torque_rate_max / np.maximum(mass, 1e-12)))
-    chain = ik.certified.chain
-    slow = 1.0
-    for attempt in range(MAX_SLOWDOWNS):
-        if attempt:
-            yield
-        s = _timing(s_grid, speed / slow, accel / slow**2, jerk / slow**3, dt)
-        if s is None or len(s) * dt > MAX_DURATION:
-            return None
-        q = q0 + s[:, None] * delta
-        ratio = _worst_ratios(ik, q, chain)
-        factor = max(ratio[0], math.sqrt(ratio[1]), ratio[2] ** (1.0 / 3.0))
-        if factor <= 1.0:
-            return q
-        slow *= factor * 1.01
-    return None
+    return speed, accel, jerk, s_grid, delta
+
+
+def _cartesian_speed_bound(ik: "StreamingIK", q0: np.ndarray, delta: np.ndarray, s_grid: np.ndarray) -> np.ndarray:
+    """ṡ_max(s) (1/s) of the end effector's speed on the line q0 + s Δ: the reference's locked
+    speed bounds (m/s, rad/s) over the end effector's chord speed per unit of s (m, rad) between
+    poses every SPEED_STRIDE grid points, each grid point given its cell's. The chord
+    underestimates the speed where the path curves within a cell; the check of the timed move
+    sees what it misses (before, only that check saw the Cartesian speed, and slowed the whole
+    move by its worst ratio)."""
+    table, chain = ik.cartesian_table, ik.certified.chain
+    samples = np.unique(np.append(np.arange(0, len(s_grid), SPEED_STRIDE), len(s_grid) - 1))
+    Q = np.ascontiguousarray(q0 + s_grid[samples, None] * delta)
+    cells = _chord_bound(Q, s_grid[samples], table[R_VELOCITY, 0], table[R_VELOCITY, 3], chain.placements,
+                         chain.axes, chain.frame)
+    which = np.clip(np.searchsorted(samples, np.arange(len(s_grid)), side="right") - 1, 0, len(cells) - 1)
+    return cells[which]
+
+
+@numba.njit(cache=True)
+def _chord_bound(Q, s, v_max, w_max, placements, axes, frame):
+    """Per cell between consecutive rows of Q (at path parameters s): min(v_max/‖Δp‖, w_max/‖Δθ‖)·Δs
+    (1/s), Δp and Δθ the end effector's translation and rotation (base frame) over the cell."""
+    pose, before = np.empty((4, 4)), np.empty((4, 4))
+    step = np.empty(6)
+    out = np.empty(Q.shape[0] - 1)
+    chain_pose(Q[0], placements, axes, frame, before)
+    for k in range(1, Q.shape[0]):
+        chain_pose(Q[k], placements, axes, frame, pose)
+        ds = s[k] - s[k - 1]
+        linear = math.sqrt((pose[0, 3] - before[0, 3]) ** 2 + (pose[1, 3] - before[1, 3]) ** 2
+                           + (pose[2, 3] - before[2, 3]) ** 2)
+        _rotation_step(pose, before[:3, :3], step)
+        angular = math.sqrt(step[3] ** 2 + step[4] ** 2 + step[5] ** 2)
+        out[k - 1] = min(v_max * ds / max(linear, 1e-15), w_max * ds / max(angular, 1e-15))
+        before[:, :] = pose
+    return out
 
 
 def _run(stages: Generator[None, None, Any]) -> Any:
@@ -253,42 +404,60 @@ def _timing(s_grid: np.ndarray, speed: np.ndarray, accel: float, jerk: float, dt
     return smooth[max(first, 0):last + 1]
 
 
-def _worst_ratios(ik: "StreamingIK", q: np.ndarray, chain) -> np.ndarray:
+def _worst_ratios(ik: "StreamingIK", q: np.ndarray, chain, start: MoveStart, brake: np.ndarray | None) -> np.ndarray:
     """The move's worst share (velocity, acceleration, jerk) of SHARE × its bounds, on the
     validator's 1 kHz backward differences: joints (the position-dependent velocity bounds at
     each command) and end effector — its speed against the reference's locked bound, its
     acceleration and jerk per base axis against the Cartesian rows' cube (what the QP keeps:
-    a norm bound of L/√3 would cost a move along one axis √3 more than the rows ask)."""
+    a norm bound of L/√3 would cost a move along one axis √3 more than the rows ask); the
+    differences start from ``start``'s velocities and accelerations. The commands the
+    controller emits itself (the first ``start.shift``) do not count, and where the brake
+    alone (under a move from a moving arm; ``brake``: its :func:`_tick_ratios`) uses more than
+    SHARE of a bound at a tick, the move may use as much as it does there: the arm is already
+    doing that."""
+    moved = _tick_ratios(ik, q, chain)
+    if brake is not None:
+        room = np.full(moved.shape, SHARE)
+        room[:len(brake)] = np.maximum(SHARE, brake[:len(moved)])
+    else:
+        room = SHARE
+    return np.max((moved / room)[start.shift + 1:], axis=0, initial=0.0)
+
+
+def _tick_ratios(ik: "StreamingIK", q: np.ndarray, chain) -> np.ndarray:
+    """Per command (n, 3): its largest ratio of velocity, acceleration and jerk to the bounds of
+    :func:`_worst_ratios`, differenced from rest before q[0] (row 0: zeros)."""
     b = ik.bounds
     lower, upper = _velocity_bounds(ik, q)
     table = ik.cartesian_table
     limits = np.array([table[R_VELOCITY, 0], table[R_VELOCITY, 3]])
     return _ratios(q, lower, upper, b.acceleration, b.jerk, chain.placements, chain.axes, chain.frame, limits,
-                   table[C_ACCELERATION], table[C_JERK], ik.dt) / SHARE
+                   table[C_ACCELERATION], table[C_JERK], ik.dt)
 
 
 @numba.njit(cache=True)
 def _ratios(q, lower, upper, acceleration, jerk, placements, axes, frame, speed, cube_acceleration, cube_jerk, dt):
-    """(velocity, acceleration, jerk): the largest ratio of each to its bound over the joints
-    and the end effector: translation and rotation speed (norms) against ``speed`` (2,),
-    acceleration and jerk per base axis against ``cube_acceleration`` and ``cube_jerk`` (6,:
-    per axis, translation then rotation)."""
-    worst = np.zeros(3)
+    """Per command (n, 3): (velocity, acceleration, jerk), the largest ratio of each to its
+    bound over the joints and the end effector: translation and rotation speed (norms) against
+    ``speed`` (2,), acceleration and jerk per base axis against ``cube_acceleration`` and
+    ``cube_jerk`` (6,: per axis, translation then rotation). The differences start from rest."""
     n = q.shape[0]
+    worst = np.zeros((n, 3))
     pose = np.empty((4, 4))
     chain_pose(q[0], placements, axes, frame, pose)
     position, rotation = pose[:3, 3].copy(), pose[:3, :3].copy()
     step, velocity, accel, jk = np.empty(6), np.zeros(6), np.zeros(6), np.zeros(6)
     v_prev, a_prev = np.zeros(7), np.zeros(7)
     for k in range(1, n):
+        w = worst[k]
         for i in range(7):
             v = (q[k, i] - q[k - 1, i]) / dt
             a = (v - v_prev[i]) / dt
             # the bounds at the previous and the new position, as the certified stop checks them
             bound = min(upper[k - 1, i], upper[k, i]) if v > 0.0 else max(lower[k - 1, i], lower[k, i])
-            worst[0] = max(worst[0], v / bound)
-            worst[1] = max(worst[1], abs(a) / acceleration[i])
-            worst[2] = max(worst[2], abs(a - a_prev[i]) / dt / jerk[i])
+            w[0] = max(w[0], v / bound)
+            w[1] = max(w[1], abs(a) / acceleration[i])
+            w[2] = max(w[2], abs(a - a_prev[i]) / dt / jerk[i])
             v_prev[i], a_prev[i] = v, a
         chain_pose(q[k], placements, axes, frame, pose)
         for r in range(3):
@@ -302,10 +471,10 @@ def _ratios(q, lower, upper, acceleration, jerk, placements, axes, frame, speed,
                 jk[r] = (acc - accel[r]) / dt
                 sv += vel * vel
                 velocity[r], accel[r] = vel, acc
-            worst[0] = max(worst[0], math.sqrt(sv) / speed[g])
+            w[0] = max(w[0], math.sqrt(sv) / speed[g])
             for r in range(3 * g, 3 * g + 3):
-                worst[1] = max(worst[1], abs(accel[r]) / cube_acceleration[r])
-                worst[2] = max(worst[2], abs(jk[r]) / cube_jerk[r])
+                w[1] = max(w[1], abs(accel[r]) / cube_acceleration[r])
+                w[2] = max(w[2], abs(jk[r]) / cube_jerk[r])
         position[:] = pose[:3, 3]
         rotation[:, :] = pose[:3, :3]
     return worst
@@ -333,11 +502,13 @@ def _poses(q, placements, axes, frame):
 
 class JumpPlan:
     """The joint-space move to a jumped target (module doc), followed from ``start_time`` (s,
-    the controller's clock at the step that built it, whose command is the move's command 1).
+    the controller's clock at the step whose command is the move's command 1).
 
     ``q`` (n+1, 7): the commands, row 0 the start; ``v``, ``a``, ``jerk``: their backward
-    differences (as :class:`qpik.preview.Preview`); ``poses`` (n+1, 4, 4): the end effector's
-    pose at each; ``target``: the jumped-to pose."""
+    differences (as :class:`qpik.preview.Preview`), from rest before row 0 — from a moving
+    arm the rows the controller uses come after the brake's first ticks, whose differences are
+    its own; ``poses`` (n+1, 4, 4): the end effector's pose at each; ``target``: the
+    jumped-to pose."""
 
     def __init__(self, commands: np.ndarray, poses: np.ndarray, target: np.ndarray, start_time: float, dt: float):
         self.q = commands
@@ -349,6 +520,7 @@ class JumpPlan:
         self.jerk[1:] = np.diff(self.a, axis=0) / dt
         self.poses, self.target, self.start_time, self.dt = poses, target.copy(), start_time, dt
         self.ticks = len(commands)
+        self._velocity, self._acceleration = np.empty(6), np.empty(6)
 
     @property
     def duration(self) -> float:
@@ -362,16 +534,22 @@ class JumpPlan:
         return _run(cls.stages(ik, target))
 
     @classmethod
-    def stages(cls, ik: "StreamingIK", target: np.ndarray) -> Generator[None, None, "JumpPlan | None"]:
+    def stages(cls, ik: "StreamingIK", target: np.ndarray,
+               moving: bool = False) -> Generator[None, None, "JumpPlan | None"]:
         """:meth:`build` as stages of ≤ ~0.4 ms each, one per tick of the controller, which holds
-        the arm meanwhile: the goal; a timing and its check (once more per slow-down, usually
-        once or twice); the clearance and the poses. The plan starts at the controller's clock
-        of the last stage, whose step emits its command 1 (so a jump waits 3–4 ms)."""
-        q0 = ik.state.q.copy()
+        the arm meanwhile — or, ``moving``, follows its certified stop (module doc): the goal
+        (and the brake); a timing and its check (once more per slow-down, usually once or
+        twice); the clearance and the poses. From rest the plan starts at the controller's clock
+        of the last stage, whose step emits its command 1 (so a jump waits 3–4 ms); from a
+        moving arm at the clock of the jump, whose step emitted the brake's first command: the
+        brake's commands so far are the plan's (None if the ticks counted differ, e.g. after a
+        lost packet)."""
+        clock = ik.time
+        start = MoveStart.from_motion(ik, PLANNING_SHIFT) if moving else MoveStart.at_rest(ik.state.q)
         goal = goal_configuration(ik, target)
         if goal is None:
             return None
-        commands = yield from _move_stages(ik, q0, goal)
+        commands = yield from _move_stages(ik, start, goal)
         if commands is None:
             return None
         yield
@@ -379,7 +557,11 @@ class JumpPlan:
             return None
         chain = ik.certified.chain
         poses = _poses(commands, chain.placements, chain.axes, chain.frame)
-        return cls(commands, poses, target, ik.time, ik.dt)
+        if not moving:
+            return cls(commands, poses, target, ik.time, ik.dt)
+        if int(round((ik.time - clock) / ik.dt)) != start.shift:
+            return None
+        return cls(commands, poses, target, clock, ik.dt)
 
     def index(self, time: float) -> int:
         """The plan's command that the step at controller clock ``time`` (s) should emit (lost
@@ -392,6 +574,54 @@ class JumpPlan:
         _write_table(k, self.q, self.v, self.a, self.jerk, out)
         out[P_SHARE] = 1.0
         aim[:, :] = self.poses[k] if k < self.ticks else target
+
+
+    def hold_reference(self, k: int, reference) -> None:
+        """Put ``reference`` (:class:`qpik.reference.CartesianReference`) on the plan's command
+        k − 1, locked, before step k (while k − 1 is a command of the plan): its update then
+        lands on the plan's pose k, which the plan's check keeps within the locked bounds. The
+        reference follows the plan, not the arm: an arm a little off the plan (a torque row, a
+        refused command) is led back onto it, where a reference left to itself would unlock and
+        approach the plan's poses at its gentle bounds, falling further behind (a move from a
+        moving arm, whose brake can meet the recommended torque rate, lagged its plan by
+        0.07 rad that way)."""
+        j = k - 1
+        if j < 0 or j >= self.ticks:
+            return
+        pose = self.poses[j]
+        _motion_at(self.poses, j, self.dt, self._velocity, self._acceleration)
+        reference.position[:], reference.rotation[:, :] = pose[:3, 3], pose[:3, :3]
+        reference.velocity[:], reference.acceleration[:] = self._velocity, self._acceleration
+        reference.last_target[:, :] = pose
+        reference.target_velocity[:] = self._velocity
+        reference.has_last, reference.locked = True, True
+
+
+@numba.njit(cache=True)
+def _motion_at(poses, j, dt, velocity, acceleration):
+    """The backward differences at pose j of the poses (n, 4, 4) into ``velocity`` and
+    ``acceleration`` (6: [m/s; rad/s], [m/s²; rad/s²], rotation in the base frame, as the
+    validator takes them), from rest before pose 0."""
+    velocity[:] = 0.0
+    acceleration[:] = 0.0
+    if j == 0:
+        return
+    before = np.zeros(6)
+    if j >= 2:
+        _difference(poses[j - 1], poses[j - 2], dt, before)
+    _difference(poses[j], poses[j - 1], dt, velocity)
+    for r in range(6):
+        acceleration[r] = (velocity[r] - before[r]) / dt
+
+
+@numba.njit(cache=True)
+def _difference(pose, previous, dt, out):
+    """[Δp; log(R R₋ᵀ)]/dt of two 4×4 poses into out (6)."""
+    for r in range(3):
+        out[r] = (pose[r, 3] - previous[r, 3]) / dt
+    _rotation_step(pose, previous[:3, :3], out)
+    for r in range(3, 6):
+        out[r] /= dt
 
 
 def _clear(ik: "StreamingIK", Q: np.ndarray) -> bool:
@@ -430,3 +660,6 @@ def warm_up_jump_kernels(ik: "StreamingIK") -> None:
         _clear(ik, commands[::CLEARANCE_STRIDE])
         plan = JumpPlan(commands, poses, poses[-1], ik.time, ik.dt)
         plan.write(1, poses[-1], np.zeros((PREVIEW_ROWS, 7)), np.eye(4))
+        for k in (1, 2, 3):
+            plan.hold_reference(k, copy.deepcopy(ik.reference))
+    MoveStart.from_motion(ik, PLANNING_SHIFT).base(ik)

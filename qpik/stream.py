@@ -42,7 +42,7 @@ from typing import Any
 import numpy as np
 
 from qpik import tick_kernel as tk
-from qpik.geometry import pose_problem, validate_pose
+from qpik.geometry import pose_problem, relative_rotation_log, validate_pose
 from qpik.limits.cartesian import CARTESIAN_ROWS as C
 from qpik.limits.cartesian import CartesianHistory, CartesianRows
 from qpik.limits.certified_stop import CertifiedStop
@@ -64,13 +64,15 @@ ELBOW_REQUEST_WEIGHT = 100.0  # joint 3's posture weight relative to the others 
 EXPLAINED = tk.INCONSISTENT | tk.RESTRICTED | tk.CARTESIAN_CONTRADICT  # status bits that add a reason
 NEW_TARGET_DISTANCE = 1e-3  # a target differing from the last by more (any entry) restarts the progress count
 BLENDED = "of the way from the certified stop's"  # in the reason of a refused command's verified blend
+RESCUE = "following a stop verified at the spec limits"  # after a lost packet (CertifiedStop.rescue)
 RESERVE = 0.9  # the fallback's stopping envelope brakes at this share of the acceleration and jerk limits
-#: a target this far (m, rad) from a resting arm's pose is approached on a joint-space move
-#: (``jump_approach="joint"``, :mod:`qpik.joint_move`); "line": on the reference's straight line
+#: a target this far (m, rad) from the arm's pose — the arm at rest, or the target moved this far
+#: in one tick (a jump, not motion) — is approached on a joint-space move (``jump_approach="joint"``,
+#: :mod:`qpik.joint_move`; from a moving arm over its certified stop); "line": on the reference's straight line
 JUMP_DISTANCE = (0.01, 0.1)
 JUMP_HOLD = 1e-4  # a target whose entries move this far from the jumped-to pose drops the move
-JUMP_REST = (1e-4, 1e-2)
-SQRT3 = math.sqrt(3.0)  # rad/s, rad/s²: an arm this slow counts as resting (the move starts from rest)
+JUMP_REST = (1e-4, 1e-2)  # rad/s, rad/s²: an arm this slow counts as resting (the move starts from rest)
+SQRT3 = math.sqrt(3.0)
 JUMP_APPROACHES = ("joint", "line")
 
 
@@ -218,6 +220,11 @@ class StreamingIK:
         self._extra_rows = 0 if self._distance is None else self._distance.max_rows
         self.certified = CertifiedStop(self.bounds, robot.safe_cartesian_limits, self.kin, self._frame_id, dt, RESERVE,
                                        self._distance if certify_distances else None)
+        # the same check at the spec limits: the rescue after a lost packet (CertifiedStop.rescue)
+        self._spec_stop = CertifiedStop(JointMotionBounds(robot, q_start, dt, elbow_flip_margin=elbow_flip_margin,
+                                                          spec=True),
+                                        robot.cartesian_limits, self.kin, self._frame_id, dt, RESERVE,
+                                        self._distance if certify_distances else None)
         self.solver = make_solver(solver, 2 * N, N + C + N + self._extra_rows, N)
         self.backup_solver = make_solver("osqp" if solver == "daqp" else "daqp", 2 * N, N + C + N + self._extra_rows, N)
         self.state = JointState(q_start.copy(), np.zeros(N), np.zeros(N))
@@ -226,6 +233,8 @@ class StreamingIK:
         self.torque_prev = np.zeros(N)
         self.reference = CartesianReference(pose, reference_limits or ReferenceLimits.for_robot(robot), dt)
         self._target = pose.copy()  # the last valid target (a copy: callers may reuse their array)
+        self._previous_target = pose.copy()  # the one before it
+        self._planning_moving = False  # the move being planned starts from a moving arm (it brakes meanwhile)
         lim = self.reference.limits  # stamped targets (qpik.target_stream): stops within half the reference's
         # bounds, the samples' slopes within its locked bounds (the reference could not follow more)
         c = robot.cartesian_limits  # a sample faster than these from the one before is a jump
@@ -329,7 +338,8 @@ class StreamingIK:
             problem = pose_problem(target)
             if problem is None:
                 rearm, self._rearm = self._rearm, False
-                if tk.hold_target(np.ascontiguousarray(target, dtype=float), self._target, NEW_TARGET_DISTANCE):
+                if tk.hold_target(np.ascontiguousarray(target, dtype=float), self._target, self._previous_target,
+                                  NEW_TARGET_DISTANCE):
                     self._best_error, self._stalled_ticks = np.inf, 0  # a new target: progress restarts
                     self._new_target(reasons)
                 elif rearm:
@@ -369,16 +379,20 @@ class StreamingIK:
 
     def _new_target(self, reasons: list[str]) -> None:
         """A target that moved: the joint-space move to the old one is dropped; one to this one
-        is planned when it jumped far from a resting arm (:mod:`qpik.joint_move`)."""
+        is planned when it is far from the arm's pose and either the arm rests or the target
+        jumped there in this one tick (a moving target the arm lags is no jump; :mod:`qpik.joint_move`)."""
         self._drop_jump()
+        if self.jump_approach != "joint" or self.preview is not None:
+            return
         s = self.state
         resting = np.all(np.abs(s.v) <= JUMP_REST[0]) and np.all(np.abs(s.a) <= JUMP_REST[1])
-        if self.jump_approach != "joint" or self.preview is not None or not resting:
+        if not resting and not _far(self._target, self._previous_target):
             return
         jump, turn = jump_size(self, self._target)
         if jump < JUMP_DISTANCE[0] and turn < JUMP_DISTANCE[1]:
             return
-        self._planning = JumpPlan.stages(self, self._target)
+        self._planning = JumpPlan.stages(self, self._target, moving=not resting)
+        self._planning_moving = not resting
         self._jumped = f"target jumped {jump * 1e3:.0f} mm / {np.degrees(turn):.0f}°"
 
     def _advance_planning(self, reasons: list[str]) -> None:
@@ -386,7 +400,8 @@ class StreamingIK:
         last, whose step emits the move's first command."""
         try:
             next(self._planning)
-            reasons.append(f"{self._jumped}: planning a joint-space move to it (holding)")
+            meanwhile = "following the certified stop meanwhile" if self._planning_moving else "holding"
+            reasons.append(f"{self._jumped}: planning a joint-space move to it ({meanwhile})")
         except StopIteration as done:
             self._planning, self._jump = None, done.value
             if self._jump is not None:
@@ -438,6 +453,8 @@ class StreamingIK:
         if guide is not None:
             guide.write(k, self._target, self._preview_table, self._aim)
             aim = self._aim
+            if guide is self._jump:
+                guide.hold_reference(k, ref)
         pose0, J, M, tau_free = self.kin.prediction_terms(self._q0, self._v0, s.a, self._frame_id)
         flags = tk.prepare_tick(mode, s.q, s.v, s.a, pose0, J, M, tau_free, self.torque_prev, aim,
                                 ref.position, ref.rotation, ref.velocity, ref.acceleration, ref.last_target,
@@ -539,6 +556,8 @@ class StreamingIK:
         if not solved:
             s.q[:], s.v[:], s.a[:] = q_prev, v_prev, a_prev
             stop.follow(s.q, s.v, s.a)
+            if stop.rescued:
+                reasons.append(RESCUE)
             self._relaxed[:] = False
             return False, solve_time, sol.iterations
         if self._distance is not None and self._distance.count:
@@ -565,6 +584,8 @@ class StreamingIK:
         return sol
 
     def _track_tick(self, reasons: list[str]):
+        if self._planning is not None and self._planning_moving:
+            return self._brake_for_plan()
         flags = self._prepare(tk.TRACK, reasons)
         ref = self.reference
         ref.has_last, ref.locked = True, bool(flags & tk.LOCKED)
@@ -580,6 +601,15 @@ class StreamingIK:
             if not ref.locked:
                 reasons.append("target moves faster than the reference limits; approaching smoothly")
         return status, solve_time, iterations, flags
+
+    def _brake_for_plan(self):
+        """While a move from the moving arm is planned on top of the certified stop's brake
+        (:mod:`qpik.joint_move`): follow the brake exactly — verified by construction, and its
+        commands are the plan's first."""
+        s = self.state
+        self.certified.follow(s.q, s.v, s.a)
+        self._relaxed[:] = False
+        return Status.LIMITED, 0.0, 0, 0
 
     def _brake_tick(self, reasons: list[str]):
         """After stop(): follow the joints' brake as closely as every constraint allows; once
@@ -724,13 +754,21 @@ class StreamingIK:
             before, history_before = self.state, copy.deepcopy(self.history)
             self.state = self.state.advanced(np.zeros(N), self.dt)
             self.history.push(self.kin.fk(self.state.q, self.frame), self.dt)
+        gap, speed_gap = np.max(np.abs(self.state.q - q_d)), np.max(np.abs(self.state.v - dq_d))
+        if gap <= 1e-9 and speed_gap <= 1e-6:
+            # the position the robot holds, bit for bit (its extrapolation's last digits differ from
+            # ours): the next command's difference is then what the robot computes — a stop that
+            # ends exactly at rest in a zero-velocity zone (FR3 joint 6 above q_min) stays at rest
+            self.state.q[:] = q_d
         if missed:
             reasons.append(f"{missed} tick(s) lost; continuing from the robot's extrapolation")
             # the kept plan started from a state the robot has left: verify a stop from where it is
             s = self.state
             if self.certified.check(s.q, s.v, s.a, before.q, before.a, history_before)[0]:
-                reasons.append("no verified stop from the robot's extrapolation; the kept plan continues from it")
-        gap, speed_gap = np.max(np.abs(self.state.q - q_d)), np.max(np.abs(self.state.v - dq_d))
+                if self.certified.rescue(self._spec_stop, s.q, s.v, s.a, before.q, before.a, history_before):
+                    reasons.append(f"no verified stop from the robot's extrapolation at the safe limits; {RESCUE}")
+                else:
+                    reasons.append("no verified stop from the robot's extrapolation; the kept plan continues from it")
         if gap > 1e-9 or speed_gap > 1e-6:
             if gap > REPORTED_GAP[0] or speed_gap > REPORTED_GAP[1]:
                 reasons.append(f"robot-reported desired state is {gap:.3g} rad, {speed_gap:.3g} rad/s off the last command; "
@@ -757,6 +795,14 @@ def _make_preview(robot: Robot, q_start: np.ndarray, preview: "Preview | tuple[A
     except (TypeError, ValueError):
         raise ValueError("preview must be a qpik.preview.Preview or a timed path (times, poses)") from None
     return Preview.optimise(robot, q_start, times, poses, dt)
+
+
+def _far(target: np.ndarray, previous: np.ndarray) -> bool:
+    """Whether ``target`` is at least JUMP_DISTANCE (m, rad) from ``previous`` (4×4 poses): a
+    jump in one tick, ≥ 10 m/s or 100 rad/s, not motion."""
+    turn = np.linalg.norm(relative_rotation_log(np.ascontiguousarray(target[:3, :3]),
+                                                np.ascontiguousarray(previous[:3, :3])))
+    return bool(np.linalg.norm(target[:3, 3] - previous[:3, 3]) >= JUMP_DISTANCE[0] or turn >= JUMP_DISTANCE[1])
 
 
 def _distance_rows(robot: Robot, scene, self_collision: bool, dt: float, row0: int):
@@ -798,7 +844,7 @@ def _warm_up_kernels(ik: "StreamingIK") -> None:
                         ref.has_last, ref.locked, *hist, ik._joint.copy(), b.sides, b.has_curve, b.tables, ENVELOPE_GRID,
                         ik._cartesian, ik._row_frames.copy(), ik._task_weights, ik._tuning, ik.enforce_torque, ik._preview_table.copy(), *arrays, lower, upper,
                         restricted)
-    tk.hold_target(ik._target.copy(), ik._target.copy(), NEW_TARGET_DISTANCE)
+    tk.hold_target(ik._target.copy(), ik._target.copy(), ik._target.copy(), NEW_TARGET_DISTANCE)
     tk.finish_tick(ik._no_solution, s.q, s.v, s.a, lower, upper, ik._joint, ik._tuning, ik.enforce_torque, relaxed)
     ik.certified.warm_up(s.q, s.v, s.a, *hist)
     warm_up_jump_kernels(ik)

@@ -64,13 +64,15 @@ N_TUNING = 14
 
 
 @numba.njit(cache=True)
-def hold_target(target, held, distance):
+def hold_target(target, held, previous, distance):
     """Copy the validated 4×4 ``target`` into ``held`` (the controller keeps its own copy: a
-    caller may reuse its array); return whether any entry moved by more than ``distance``."""
+    caller may reuse its array), what ``held`` was into ``previous``; return whether any entry
+    moved by more than ``distance``."""
     moved = False
     for r in range(4):
         for c in range(4):
             moved = moved or abs(target[r, c] - held[r, c]) > distance
+            previous[r, c] = held[r, c]
             held[r, c] = target[r, c]
     return moved
 

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from qpik.robot import Robot
-from qpik.stream import BLENDED
+from qpik.stream import BLENDED, RESCUE
 
 
 SEED_VARIABLE = "QPIK_HYPOTHESIS_SEED"
@@ -90,10 +90,11 @@ RELAXABLE_JOINT_CONDITIONS = ("joint_position", "joint_velocity", "joint_acceler
                               "elbow_acceleration", "start")
 STRICT_JOINT_CONDITIONS = ("joint_jerk", "elbow_jerk")
 # reasons with which StreamingIK declares that it did not keep a class of its own limits this tick
-JOINT_EXCEPTIONS = ("joint limits contradict",)
+# (a stop verified at the spec limits after a lost packet keeps the spec, not the safe limits)
+JOINT_EXCEPTIONS = ("joint limits contradict", RESCUE)
 # (a blend of a refused QP command with the certified stop's next one is the QP's no more: its
 # axes may leave the cube, its norms are verified like the stop's)
-CARTESIAN_EXCEPTIONS = ("Cartesian rows contradict", "following the certified stop", BLENDED)
+CARTESIAN_EXCEPTIONS = ("Cartesian rows contradict", "following the certified stop", BLENDED, RESCUE)
 # the Cartesian norm conditions at the SAFE limits hold on every tick, exceptions or not: the
 # certified stop (qpik/limits/certified_stop.py) verifies each emitted command against them
 CARTESIAN_NORM_CONDITIONS = tuple(f"cartesian_{kind}_{signal}" for kind in ("translation", "rotation")
@@ -132,6 +133,19 @@ def exempt_ticks(run, n: int) -> tuple[np.ndarray, np.ndarray]:
         joint[k] |= any(r in cmd.reason for r in JOINT_EXCEPTIONS)  # |=: keep the extrapolation ticks
         cartesian[k] |= any(r in cmd.reason for r in CARTESIAN_EXCEPTIONS)
     return joint, cartesian
+
+
+def reason_ticks(run, n: int, reasons) -> np.ndarray:
+    """Per tick of ``run.commands``: whether its step() output's reason names one of ``reasons``
+    (lost ticks: False)."""
+    mask = np.zeros(n, bool)
+    if run is None or not hasattr(run, "outputs"):
+        return mask
+    lost = set(getattr(run, "lost_ticks", ()))
+    ticks = [k for k in range(n) if k not in lost]
+    for k, cmd in zip(ticks, run.outputs):
+        mask[k] = any(r in cmd.reason for r in reasons)
+    return mask
 
 
 def cartesian_axis_ratios(robot, commands: np.ndarray, q_start: np.ndarray, dt: float = 1e-3,
@@ -184,7 +198,8 @@ def claim_violations(robot, commands, q_start, run=None, elbow_flip_margin: floa
     * each Cartesian axis within the safe norm limit / √3 (the rows' linearisation tolerances
       CARTESIAN_*_TOLERANCE; the norm limits follow);
     * the Cartesian norms within the safe limits on EVERY tick but the robot's extrapolations
-      (the certified stop's claim, exceptions included).
+      and the stops verified at the spec limits after them (the certified stop's claim,
+      exceptions included).
 
     Returns one line per broken claim (empty: every claim kept)."""
     from qpik.check import check_trajectory
@@ -227,8 +242,9 @@ def claim_violations(robot, commands, q_start, run=None, elbow_flip_margin: floa
         bad = np.flatnonzero((ratio > 1.0 + tolerance) & ~cart_exempt)
         if bad.size:
             problems.append(f"cube {name}: {bad.size} ticks, first {bad[0]}, worst ratio {ratio[bad].max():.12g}")
+    rescued = reason_ticks(run, n, (RESCUE,))  # those keep the spec, not the safe limits
     for name in CARTESIAN_NORM_CONDITIONS:
-        bad = np.flatnonzero(report.mask(name).any(axis=1) & ~lost)
+        bad = np.flatnonzero(report.mask(name).any(axis=1) & ~(lost | rescued))
         if bad.size:
             problems.append(f"safe {name}: {bad.size} ticks, first {bad[0]}, worst ratio {report[name].worst_ratio:.12g}")
     return problems

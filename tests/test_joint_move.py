@@ -132,7 +132,7 @@ def test_a_target_that_moves_on_drops_the_plan_and_the_stream_stays_compliant(fr
     assert_stream_ok(fr3, run)
 
 
-def test_no_plan_through_an_obstacle_or_from_a_moving_arm_or_when_asked_for_a_line(fr3):
+def test_no_plan_through_an_obstacle_or_for_a_target_the_moving_arm_lags_or_when_asked_for_a_line(fr3):
     q0, start, goal = _step(fr3, (0.0, 0.3, 0.0))
     below = start.copy()
     below[2, 3] = -0.05  # under the mounting plane: the goal itself is in the table
@@ -143,14 +143,74 @@ def test_no_plan_through_an_obstacle_or_from_a_moving_arm_or_when_asked_for_a_li
     line = playback(StreamingIK(fr3, q0, jump_approach="line"), [start] * 5 + [goal] * 1500)
     assert not any(PLANNED in c.reason for c in line.outputs)
     ik = StreamingIK(fr3, q0)
-    moving = [start.copy() for _ in range(200)]
-    for k, pose in enumerate(moving):
-        pose[1, 3] += 0.1 * k / 200
-    run = playback(ik, moving + [goal] * 1500)  # jumps while the arm still moves: the line
-    assert PLANNED not in run.outputs[200].reason
+    moving = [start.copy() for _ in range(400)]
+    for k, pose in enumerate(moving):  # 3 m/s from the first tick: the arm falls ≫ 10 mm behind,
+        pose[1, 3] += 0.003 * k  # but the target never jumps more than 3 mm in a tick
+    run = playback(ik, moving)
+    assert max(c.position_error for c in run.outputs[:400]) > 0.05
+    assert not any(PLANNED in c.reason for c in run.outputs)
     assert_stream_ok(fr3, run)
     with pytest.raises(ValueError, match="jump_approach"):
         StreamingIK(fr3, q0, jump_approach="straight")
+
+
+def _moving_then_jump(robot, velocity, jump, ticks=400):
+    """(q0, targets): from rest at home the target accelerates smoothly (0.2 s) to ``velocity``
+    (m/s) and moves on for ``ticks`` in all, then jumps by ``jump`` (m) from where it is and stays."""
+    q0 = home_configuration(robot)
+    start = robot.fk(q0)
+    t = np.arange(ticks) * 1e-3
+    ramp = 0.2
+    travel = np.where(t < ramp, t**3 / ramp**2 * (1 - t / (2 * ramp)), t - ramp / 2)
+    targets = [start.copy() for _ in t]
+    for pose, x in zip(targets, travel):
+        pose[:3, 3] += x * np.asarray(velocity)
+    goal = targets[-1].copy()
+    goal[:3, 3] += jump
+    return q0, targets + [goal] * 2000
+
+
+@pytest.mark.parametrize("name, velocity, jump, slack", [("fr3", (0.3, 0.0, 0.0), (0.0, 0.25, 0.0), 1.0),
+                                                         ("panda", (0.0, 0.4, 0.0), (0.0, -0.3, 0.0), 1.0),
+                                                         ("fr3", (0.0, 0.2, -0.2), (-0.15, 0.1, 0.1), 1.1)])
+def test_a_jump_while_the_arm_moves_is_approached_on_a_move_over_the_certified_brake(name, velocity, jump, slack,
+                                                                                     request):
+    """A target that jumps while the arm tracks it at speed: the controller follows its
+    certified stop exactly while it plans (the commands are the stop's, bit for bit), then a
+    move superposed on that brake (qpik.joint_move, "From a moving arm"), followed to rounding;
+    the arm is within 1 mm when the plan ends (+20 ms), sooner than on the line approach (the
+    only approach from a moving arm before) — except on the third, where the line was measured
+    3 % faster, so at most 1.1× it (``slack``) —
+    and every command passes the validator. The distribution over random jumps is
+    ``benchmarks/moving_jumps.py``'s."""
+    robot = request.getfixturevalue(name)
+    q0, targets = _moving_then_jump(robot, velocity, jump)
+    jump_tick = 400
+    ik = StreamingIK(robot, q0)
+    outputs, plan, off_plan = [], None, 0.0
+    for k, target in enumerate(targets):
+        if k >= jump_tick and plan is None:
+            expected = ik.state.q.copy(), ik.state.v.copy(), ik.state.a.copy()
+            ik.certified.follow(*expected)  # what following the certified stop emits next
+        outputs.append(ik.step(target))
+        if k >= jump_tick and plan is None:
+            if ik._jump is None:  # still planning: the brake itself
+                assert "following the certified stop meanwhile" in outputs[-1].reason
+                assert np.array_equal(outputs[-1].q, expected[0])
+            plan = ik._jump
+        if plan is not None and plan.index(ik.time) < plan.ticks:
+            pose = plan.poses[plan.index(ik.time)]
+            off_plan = max(off_plan, np.linalg.norm(robot.fk(outputs[-1].q)[:3, 3] - pose[:3, 3]))
+    assert plan is not None and plan.start_time == pytest.approx((jump_tick + 1) * 1e-3)
+    assert off_plan < 1e-6  # m: the end effector follows the plan (to the QP's tolerance)
+    err = np.array([c.position_error for c in outputs[jump_tick:]])
+    reached = (np.flatnonzero(err > 1e-3)[-1] + 2) * 1e-3
+    assert reached <= plan.duration + 0.02
+    line = playback(StreamingIK(robot, q0, jump_approach="line"), targets)
+    line_err = np.array([c.position_error for c in line.outputs[jump_tick:len(targets)]])
+    assert reached < slack * (np.flatnonzero(line_err > 1e-3)[-1] + 2) * 1e-3
+    assert_stream_ok(robot, None, q_start=q0, commands=np.array([c.q for c in outputs]), at_rest=False)
+    assert_stream_ok(robot, line)
 
 
 def test_a_stop_mid_move_brakes_and_resume_plans_again(panda):

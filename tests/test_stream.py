@@ -409,6 +409,26 @@ def test_a_solver_returning_garbage_never_reaches_the_robot(fr3, monkeypatch):
     assert check_trajectory(fr3, run.commands, q0).ok
 
 
+def test_a_lost_packet_that_leaves_no_safe_stop_is_followed_by_one_verified_at_the_spec_limits():
+    """A fresh hostile stream (hypothesis seed 428436674, fifteenth session): the FR3 starts with
+    joint 6 inside its safety margin above q_min, where the spec allows it no downward velocity
+    (q̇₆,min = 0 below 0.552 rad); the target flips its orientation and the packet of tick 7 is
+    lost while the controller brakes joint 6 at 9.8 rad/s². From the robot's
+    constant-acceleration extrapolation no stop verifies within the safe jerk (4900 rad/s³
+    sheds 4.9 rad/s² a tick: joint 6 then just reaches 0); the kept plan went on and joint 6
+    crossed zero by 2e-6 rad/s, which the robot refuses. Now a stop verified at the spec limits
+    is followed (``CertifiedStop.rescue``), from the robot's position bit for bit. (Lost at
+    ticks 8–10 instead, no stop verifies even at the spec: a known limit, see the README.)"""
+    from qpik.stream import RESCUE
+    from test_stream_hostile import ROBOTS, SCENE, TICKS, _fresh_segment, _start
+    robot = ROBOTS["fr3"]
+    q0 = _start(robot, np.zeros(7), (5, -1))
+    targets = _fresh_segment("flip", 1, (), robot.fk(q0))
+    run = playback(StreamingIK(robot, q0, scene=SCENE), (targets + [targets[-1]] * TICKS)[:TICKS], lost=[7])
+    assert any(RESCUE in c.reason for c in run.outputs)
+    assert_stream_ok(robot, run, q0, scene=SCENE)
+
+
 def test_envelope_against_cartesian_rows_is_resolved_without_a_violation():
     """Found by the hostile streams: joint 2, started inside the safety margin and pulled back
     towards its limit by an unreachable target, must brake at full jerk while the Cartesian

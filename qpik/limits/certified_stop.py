@@ -131,6 +131,7 @@ class CertifiedStop:
             self._distance_arguments = (True, d.dh, d.cap_frame, d.cap_geometry, d.pairs, d.lever, d.pair_margin,
                                         d.kinds, d.params, d.frames, d.w0, d.w1, d.work)
         self.pair = -1  # the pair of the last distance failure
+        self.rescued = False  # the plan is a stop verified at the spec limits (:meth:`rescue`)
         self.budget = np.array([WORK_BUDGET, EVALUATION_BUDGET], dtype=np.int64)  # left in this tick
         self.check_work = self.recover_work = 0  # simulated stop ticks of this tick's check and recovery
         self._plan = np.empty((3, 7))  # the plan's next command (q; v; a)
@@ -158,7 +159,23 @@ class CertifiedStop:
         if code == 0:
             self.caps[:] = self._candidate_caps
             self.entry = entry
+            self.rescued = False
         return code, tick
+
+    def rescue(self, spec_stop: "CertifiedStop", q, v, a, q_prev, a_prev, history) -> bool:
+        """After a lost packet, when no stop verifies from the robot's extrapolation (q, v, a) at
+        the safe limits: a stop verified by ``spec_stop`` (the same check at the robot's spec
+        limits, inside the safety margins) becomes the plan. The robot's constant-acceleration
+        extrapolation of a joint braking hard next to a range end can leave no stop within the
+        safe jerk (FR3 joint 6 inside its zero-velocity zone above q_min: braking at 9.8 rad/s²
+        when the packet was lost, it must shed 9.8 rad/s² within the next tick, which 4900 rad/s³
+        does not quite do and 5000 does); the validator judges at the spec. Returns whether one
+        verified (``rescued`` stays True until a command verifies at the safe limits again)."""
+        if spec_stop.check(q, v, a, q_prev, a_prev, history)[0]:
+            return False
+        self.caps[:] = spec_stop.caps
+        self.rescued = True
+        return True
 
     def recover(self, q, v, a, q_prev, v_prev, a_prev, history) -> float:
         """After :meth:`check` refused the command (q, v, a), which followed (q_prev, v_prev,

@@ -54,7 +54,8 @@ class JointState:
 
 
 class JointMotionBounds:
-    """Per-joint intervals on Δ, including the stopping envelope, from one robot's safe limits.
+    """Per-joint intervals on Δ, including the stopping envelope, from one robot's safe limits
+    (``spec``: its spec limits, for the rescue stop of :mod:`qpik.limits.certified_stop`).
 
     ``elbow_flip_margin`` (rad): joint 4 keeps this distance from ``q_elbow_flip`` on the
     side of ``q_start``; it never gets a range tighter than the start position allows.
@@ -64,10 +65,10 @@ class JointMotionBounds:
     Cartesian and torque-rate rows, and absorbs the discretisation of the brake."""
 
     def __init__(self, robot: Robot, q_start: np.ndarray, dt: float = 1e-3, elbow_flip_margin: float = 0.05,
-                 envelope_deceleration_fraction: float = 0.5, envelope_jerk_fraction: float = 0.2):
-        s = robot.safe_joint_limits
-        c = robot.safe_cartesian_limits
-        self.robot, self.dt = robot, dt
+                 envelope_deceleration_fraction: float = 0.5, envelope_jerk_fraction: float = 0.2, spec: bool = False):
+        s = robot.joint_limits if spec else robot.safe_joint_limits
+        c = robot.cartesian_limits if spec else robot.safe_cartesian_limits
+        self.robot, self.dt, self.spec = robot, dt, spec
         self.acceleration = s.acceleration_max.copy()
         self.jerk = s.jerk_max.copy()
         velocity_cap = s.velocity_max.copy()
@@ -103,7 +104,7 @@ class JointMotionBounds:
     def _brake_sides(self, robot: Robot) -> tuple[BrakeSide, BrakeSide]:
         model = robot.velocity_model
         if model.kind == "position_dependent":
-            shrink = robot.joint_limits.velocity_max - robot.safe_joint_limits.velocity_max
+            shrink = 0.0 if self.spec else robot.joint_limits.velocity_max - robot.safe_joint_limits.velocity_max
             offset, gain = model.offset + shrink, model.gain
             up_ref, low_ref = model.upper_reference, model.lower_reference
         else:
