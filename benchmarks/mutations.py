@@ -225,6 +225,10 @@ MUTANTS = [
            "                if False:\n", ("tests/test_stream.py",),
            "after a lost packet that leaves no stop within the safe jerk, the kept plan reverses a joint in the FR3's "
            "zero-velocity zone"),
+    Mutant("lost packet: the spec-limit stop at the spec itself", "qpik/limits/joint.py",
+           "SPEC_ROOM = 1.0 - 1e-6\n", "SPEC_ROOM = 1.0\n", ("tests/test_recorded_cases.py",),
+           "the certified stop's check allows 1e-9 of rounding on each bound: at the spec that is a violation "
+           "(fuzz seed 43040: 1 + 6.5e-12 of the joint acceleration limit)"),
     Mutant("lost packet: the controller's own extrapolated position kept", "qpik/stream.py",
            "            self.state.q[:] = q_d\n", "            pass\n", ("tests/test_stream.py",),
            "the robot's extrapolated position differs in its last digit: a stop that ends exactly at rest inside the "

@@ -455,7 +455,8 @@ def _ratios(q, lower, upper, acceleration, jerk, placements, axes, frame, speed,
             a = (v - v_prev[i]) / dt
             # the bounds at the previous and the new position, as the certified stop checks them
             bound = min(upper[k - 1, i], upper[k, i]) if v > 0.0 else max(lower[k - 1, i], lower[k, i])
-            w[0] = max(w[0], v / bound)
+            if v != 0.0:  # a zero bound (a joint at the end of the FR3's curve) admits no motion its way
+                w[0] = max(w[0], v / bound if bound != 0.0 else math.inf)
             w[1] = max(w[1], abs(a) / acceleration[i])
             w[2] = max(w[2], abs(a - a_prev[i]) / dt / jerk[i])
             v_prev[i], a_prev[i] = v, a

@@ -32,6 +32,7 @@ command (``at_rest``).
 from __future__ import annotations
 
 import copy
+import dataclasses
 import math
 import threading
 import time
@@ -48,7 +49,7 @@ from qpik.limits.cartesian import CartesianHistory, CartesianRows
 from qpik.limits.certified_stop import CertifiedStop
 from qpik.joint_move import JumpPlan, jump_size, warm_up_jump_kernels
 from qpik.preview import P_SHARE, PREVIEW_ROWS, Preview
-from qpik.limits.joint import ELBOW_JOINT, ENVELOPE_GRID, JointMotionBounds, JointState
+from qpik.limits.joint import ELBOW_JOINT, ENVELOPE_GRID, SPEC_ROOM, JointMotionBounds, JointState
 from qpik.qp import INFINITY, TickProblem, make_solver
 from qpik.reference import CartesianReference, ReferenceLimits
 from qpik.robot import Robot
@@ -223,7 +224,7 @@ class StreamingIK:
         # the same check at the spec limits: the rescue after a lost packet (CertifiedStop.rescue)
         self._spec_stop = CertifiedStop(JointMotionBounds(robot, q_start, dt, elbow_flip_margin=elbow_flip_margin,
                                                           spec=True),
-                                        robot.cartesian_limits, self.kin, self._frame_id, dt, RESERVE,
+                                        _scaled(robot.cartesian_limits, SPEC_ROOM), self.kin, self._frame_id, dt, RESERVE,
                                         self._distance if certify_distances else None)
         self.solver = make_solver(solver, 2 * N, N + C + N + self._extra_rows, N)
         self.backup_solver = make_solver("osqp" if solver == "daqp" else "daqp", 2 * N, N + C + N + self._extra_rows, N)
@@ -396,8 +397,9 @@ class StreamingIK:
         self._jumped = f"target jumped {jump * 1e3:.0f} mm / {np.degrees(turn):.0f}°"
 
     def _advance_planning(self, reasons: list[str]) -> None:
-        """One stage of the joint-space move being planned (≤ ~0.5 ms); the arm holds until the
-        last, whose step emits the move's first command."""
+        """One stage of the joint-space move being planned (≤ ~0.5 ms); the arm holds (or, from a
+        moving arm, follows its certified stop) until the last, whose step emits the move's first
+        command. step() never raises: a planner that fails costs the move, not the tick."""
         try:
             next(self._planning)
             meanwhile = "following the certified stop meanwhile" if self._planning_moving else "holding"
@@ -407,6 +409,10 @@ class StreamingIK:
             if self._jump is not None:
                 reasons.append(f"{self._jumped}: approaching it on a {self._jump.duration:.3f} s joint-space move")
                 self._widen_reference(True)
+        except Exception as error:  # noqa: BLE001 (the control loop's guarantee)
+            self._planning = None
+            reasons.append(f"{self._jumped}: planning a joint-space move failed ({type(error).__name__}: {error}); "
+                           "approaching it on the reference's line")
 
     def _widen_reference(self, planned: bool) -> None:
         """While a planned move is followed (``planned``), the reference's locked acceleration
@@ -795,6 +801,11 @@ def _make_preview(robot: Robot, q_start: np.ndarray, preview: "Preview | tuple[A
     except (TypeError, ValueError):
         raise ValueError("preview must be a qpik.preview.Preview or a timed path (times, poses)") from None
     return Preview.optimise(robot, q_start, times, poses, dt)
+
+
+def _scaled(limits, share: float):
+    """A copy of the Cartesian ``limits`` (:class:`qpik.robot.CartesianLimits`) with every bound × ``share``."""
+    return dataclasses.replace(limits, **{f.name: getattr(limits, f.name) * share for f in dataclasses.fields(limits)})
 
 
 def _far(target: np.ndarray, previous: np.ndarray) -> bool:

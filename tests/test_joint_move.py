@@ -296,3 +296,30 @@ def test_the_first_jump_of_a_process_compiles_or_loads_no_kernel():
                          timeout=600)
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip() == "[]", f"kernels given a new signature by the first jump: {out.stdout.strip()}"
+
+
+def test_a_joint_at_the_end_of_the_fr3_curve_under_a_moving_plan_divides_by_no_zero():
+    """A fresh hostile stream (fifteenth session): the FR3's joint 4 started at its lower end,
+    where its position-dependent velocity bound is 0, and a teleop target jumped while the arm
+    moved; the moving-arm plan's check divided a velocity by that 0 bound and step() raised
+    ZeroDivisionError."""
+    from test_stream_hostile import _check_fresh_stream
+    _check_fresh_stream("fr3", (0.0,) * 7, (3, -1), [("teleop", 4, (0.00390625, 3))], None, [])
+
+
+def test_a_planner_that_fails_costs_the_move_not_the_tick(fr3, monkeypatch):
+    """step() never raises: an exception inside the planning stages drops the move (the
+    reference's line takes over) and says why."""
+    import qpik.joint_move as joint_move
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("broken planner")
+        yield  # pragma: no cover (a generator)
+
+    monkeypatch.setattr(joint_move.JumpPlan, "stages", classmethod(lambda cls, *a, **k: broken()))
+    q0, start, goal = _step(fr3, (0.0, 0.3, 0.0))
+    run = playback(StreamingIK(fr3, q0), [start] * 5 + [goal] * 1500)
+    assert "planning a joint-space move failed (RuntimeError: broken planner)" in run.outputs[5].reason
+    assert not any("approaching it on a" in c.reason for c in run.outputs)
+    assert run.outputs[1400].position_error < 1e-3
+    assert_stream_ok(fr3, run)

@@ -7,7 +7,10 @@ plane, kept by the controller and judged by the validator; absent: none), ``lost
 indices whose packet is lost) and ``stop_at`` (−1 = none). ``fr3_cartesian_acceleration_case.npz`` is
 ``../shared/cases/``'s first recorded case (a QP infeasible while the envelope had two joints
 braking; the soft-Cartesian fallback of that time broke the Cartesian acceleration limit by 11.6 %);
-the others come from ``benchmarks/fuzz.py``. Replay: ``StreamingIK(robot, q_start)``, one
+the others come from ``benchmarks/fuzz.py`` (``panda_seed43040``, fifteenth session: after a
+lost packet the stop verified at the spec limits, with the check's 1e-9 allowance for
+rounding, reached 1 + 6.5e-12 of the spec joint acceleration: the spec-level bounds are now
+1e-6 inside the spec). Replay: ``StreamingIK(robot, q_start)``, one
 ``step`` per row, then ``stop()`` and step until at rest; every command must pass the
 validator and the stream must end at rest.
 """

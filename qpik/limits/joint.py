@@ -53,6 +53,11 @@ class JointState:
         return JointState(self.q.copy(), self.v.copy(), self.a.copy())
 
 
+#: the share of the spec limits the spec-level bounds use (``spec=True``): the certified stop's
+#: check allows 1e-9 of rounding on each bound, which at the spec itself the validator refuses
+SPEC_ROOM = 1.0 - 1e-6
+
+
 class JointMotionBounds:
     """Per-joint intervals on Δ, including the stopping envelope, from one robot's safe limits
     (``spec``: its spec limits, for the rescue stop of :mod:`qpik.limits.certified_stop`).
@@ -69,9 +74,10 @@ class JointMotionBounds:
         s = robot.joint_limits if spec else robot.safe_joint_limits
         c = robot.cartesian_limits if spec else robot.safe_cartesian_limits
         self.robot, self.dt, self.spec = robot, dt, spec
-        self.acceleration = s.acceleration_max.copy()
-        self.jerk = s.jerk_max.copy()
-        velocity_cap = s.velocity_max.copy()
+        room = SPEC_ROOM if spec else 1.0  # the spec bounds just inside, so rounding stays inside too
+        self.acceleration = s.acceleration_max * room
+        self.jerk = s.jerk_max * room
+        velocity_cap = s.velocity_max * room
         self.acceleration[ELBOW_JOINT] = min(self.acceleration[ELBOW_JOINT], c.elbow_acceleration_max)
         self.jerk[ELBOW_JOINT] = min(self.jerk[ELBOW_JOINT], c.elbow_jerk_max)
         velocity_cap[ELBOW_JOINT] = min(velocity_cap[ELBOW_JOINT], c.elbow_velocity_max)
@@ -79,8 +85,8 @@ class JointMotionBounds:
         self.reach = self.jerk * dt**3  # the furthest one tick of jerk moves a joint (rad)
         self.envelope_deceleration = self.acceleration * envelope_deceleration_fraction
         self.envelope_jerk = self.jerk * envelope_jerk_fraction
-        self.position_min = s.position_min.copy()
-        self.position_max = s.position_max.copy()
+        self.position_min = s.position_min + (1.0 - room) * (s.position_max - s.position_min)
+        self.position_max = s.position_max - (1.0 - room) * (s.position_max - s.position_min)
         self.flip_side = 1.0 if q_start[FLIP_JOINT] > robot.q_elbow_flip else -1.0
         if self.flip_side < 0:
             self.position_max[FLIP_JOINT] = max(min(self.position_max[FLIP_JOINT], robot.q_elbow_flip - elbow_flip_margin),
@@ -104,7 +110,8 @@ class JointMotionBounds:
     def _brake_sides(self, robot: Robot) -> tuple[BrakeSide, BrakeSide]:
         model = robot.velocity_model
         if model.kind == "position_dependent":
-            shrink = 0.0 if self.spec else robot.joint_limits.velocity_max - robot.safe_joint_limits.velocity_max
+            shrink = robot.joint_limits.velocity_max * ((1.0 - SPEC_ROOM) if self.spec else 0.0) + (
+                0.0 if self.spec else robot.joint_limits.velocity_max - robot.safe_joint_limits.velocity_max)
             offset, gain = model.offset + shrink, model.gain
             up_ref, low_ref = model.upper_reference, model.lower_reference
         else:
