@@ -40,6 +40,7 @@ BENCHMARKS: list[tuple[str, list[str], list[str], str | None]] = [
      ["--robots", "fr3", "--durations", "1", "--repeats", "1"], None),
     ("step_response.py", [], ["--quick"], "step_response.md"),
     ("path_file_steps.py", [], ["--cases", "3"], "path_file_steps.md"),
+    ("moving_jumps.py", [], ["--cases", "3"], "moving_jumps.md"),
     ("shuttle_paths.py", [], ["--seeds", "2"], "shuttle_paths.md"),
     ("stream_vs_offline.py", [], ["--robots", "fr3", "--no-offline"], "stream_vs_offline.md"),
     ("random_lag.py", [], ["--robots", "fr3", "--seeds", "3"], "random_lag.md"),
