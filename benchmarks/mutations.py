@@ -200,7 +200,7 @@ MUTANTS = [
            "the move is checked per axis against the rows' cube, but the reference's L/√3 norm bound refuses to lock "
            "onto it (FR3 +y): the arm falls behind its plan"),
     Mutant("jump: the move's timing not verified", "qpik/joint_move.py",
-           "        if factor <= 1.0:\n            return q\n", "        return q\n", ("tests/test_joint_move.py",),
+           "        if factor <= 1.0:\n            return q, poses\n", "        return q, poses\n", ("tests/test_joint_move.py",),
            "the phase-plane timing alone: its Cartesian velocity, acceleration and jerk are not checked"),
     # ------------------------------------------------------------------ jumps while the arm moves (fifteenth session)
     Mutant("moving jump: the QP runs while the move is planned", "qpik/stream.py",
@@ -220,6 +220,16 @@ MUTANTS = [
            ("tests/test_joint_move.py",),
            "the brake under the move may use the full bounds the certified stop verified: counted against 0.9 of "
            "them, the move is slowed or not planned"),
+    # ------------------------------------------------------------------ the moving plan's brake (sixteenth session)
+    Mutant("moving jump: the eased caps taken in one tick", "qpik/joint_move.py",
+           "                caps[i] = max(eased[i], min(A[i], abs(a[i]) - J[i] * dt))\n",
+           "                caps[i] = eased[i]\n", ("tests/test_joint_move.py",),
+           "the brake clips its acceleration to the lower cap at once: a joint jerk beyond the safe bound in the "
+           "plan (masked by the brake's own share), which the QP refuses, and the arm leaves the plan"),
+    Mutant("moving jump: no brake balancing", "qpik/joint_move.py",
+           "    balanced = not start.moving\n", "    balanced = True\n", ("tests/test_joint_move.py",),
+           "the brake under the move keeps 0.2 of the acceleration limits however fast a joint is: the plan ends "
+           "with the brake, well after the move"),
     Mutant("lost packet: no stop verified at the spec limits", "qpik/stream.py",
            "                if self.certified.rescue(self._spec_stop, s.q, s.v, s.a, before.q, before.a, history_before):\n",
            "                if False:\n", ("tests/test_stream.py",),

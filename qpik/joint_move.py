@@ -37,7 +37,12 @@ first d commands are the commands it emits; s is timed as above on the line q_b 
 the sum is checked and slowed (s only) the same way, from the arm's state (joint and Cartesian
 velocity and acceleration) at the jump. The brake takes out the velocity the arm had while s
 already drives it towards the goal, instead of the reference's straight line, which first has
-to turn the flange's motion round at the Cartesian bounds.
+to turn the flange's motion round at the Cartesian bounds. After the d ticks b eases from the
+certified stop's caps to a share of the acceleration limits (BRAKE_SHARE, raised per joint
+where the brake would outlast the move), its acceleration brought down at the stop's jerk cap,
+not in one tick. The recommended torque rate is not in the check: where b's jerk makes the
+arm exceed it, the QP keeps the torque rows and the arm leaves the plan a little (measured
+up to 1.6 mm on a recorded FR3 case; the reference, held on the plan, leads it back).
 
 The streaming controller follows the plan as it follows a :class:`qpik.preview.Preview` (the
 plan's commands as its posture, the plan's pose as the aim): every row and the certified stop
@@ -57,7 +62,7 @@ import numpy as np
 
 from qpik.geometry import relative_rotation_log
 from qpik.limits.certified_stop import REST_ACCELERATION, REST_VELOCITY, MAX_TICKS, _rotation_step, brake_step
-from qpik.limits.chain import chain_pose
+from qpik.limits.chain import advance_trig, chain_pose, chain_pose_trig
 from qpik.limits.kernels import velocity_bound
 from qpik.preview import P_SHARE, PREVIEW_ROWS, _write_table
 from qpik.tick_kernel import C_ACCELERATION, C_JERK, R_VELOCITY
@@ -76,10 +81,15 @@ SPEED_STRIDE = 5  # the end effector's speed bound is evaluated on cells of this
 CLEARANCE_STRIDE = 10  # every this many commands of the move are checked for distances
 MAX_DURATION = 10.0  # s: a longer move is not planned
 MAX_SLOWDOWNS = 6
+TRIG_STEP = 3e-3  # rad: a joint step up to this carries the sines and cosines of _ratios forward exactly
+TRIG_RESYNC = 64  # commands: _ratios recomputes them this often all the same (rounding does not accumulate)
 #: from a moving arm: the ticks of the brake before the move's own timing starts when the first
 #: timing passes (the jump's tick and the timing's; each slow-down adds one)
 PLANNING_SHIFT = 2
 BRAKE_SHARE = 0.2  # of the acceleration limits: the brake under a move from a moving arm, after the planning ticks
+#: … raised per joint, up to this, where the brake would outlast the move (MoveStart.balanced_share),
+#: with this room on the velocity each joint's brake must take out in the move's time
+BRAKE_SHARE_MAX, BALANCE_ROOM = 0.5, 1.1
 
 
 def goal_configuration(ik: "StreamingIK", target: np.ndarray, q_from: np.ndarray | None = None) -> np.ndarray | None:
@@ -176,7 +186,8 @@ def _pose_jacobian(q, placements, axes, frame, pose, J):
 def synchronised_move(ik: "StreamingIK", q0: np.ndarray, q1: np.ndarray) -> np.ndarray | None:
     """The 1 kHz commands (n+1, 7) of the move from rest at q0 to rest at q1, row 0 = q0
     (module doc, 2); None when it would last more than MAX_DURATION."""
-    return _run(_move_stages(ik, MoveStart.at_rest(q0), q1))
+    move = _run(_move_stages(ik, MoveStart.at_rest(q0), q1))
+    return None if move is None else move[0]
 
 
 class MoveStart:
@@ -184,7 +195,8 @@ class MoveStart:
     zeros from rest) and, from a moving arm, the brake the move is superposed on (module doc):
     ``caps`` (A; J) (2, 7) of the certified stop's plan, which the controller follows for the
     first ``shift`` ticks (the planning ticks, at least PLANNING_SHIFT); after them the brake
-    eases to BRAKE_SHARE of the acceleration limits (it gives the move room; the kept caps
+    eases to ``share`` of the acceleration limits (per joint: BRAKE_SHARE, raised where the
+    brake would outlast the move, :meth:`balanced_share`; it gives the move room; the kept caps
     where that would leave the joint range). The move's check counts only the commands after
     the first ``shift``, whose backward differences need no state before the start: from rest
     they start from zeros, from a moving arm they are the controller's own."""
@@ -193,6 +205,7 @@ class MoveStart:
         self.q = np.array(q, dtype=float)
         self.velocity, self.acceleration = np.array(velocity, dtype=float), np.array(acceleration, dtype=float)
         self.caps, self.shift = caps, shift
+        self.share = np.full(len(self.q), BRAKE_SHARE)  # of the acceleration limits, per joint, after shift
 
     @property
     def moving(self) -> bool:
@@ -208,6 +221,15 @@ class MoveStart:
         s = ik.state
         return cls(s.q, s.v, s.a, ik.certified.caps.copy(), shift)
 
+    def balanced_share(self, ik: "StreamingIK", duration: float) -> np.ndarray:
+        """The eased brake's share (per joint, of the acceleration limits) that takes out each
+        joint's velocity within ``duration`` (s, the move's): |vᵢ| / (Aᵢ · duration) ×
+        BALANCE_ROOM, within [``share``, BRAKE_SHARE_MAX]. A plan ends when the later of its
+        brake and its move does, and at BRAKE_SHARE a fast joint's brake outlasts the move
+        (measured: FR3 joint 1 at 2 rad/s, a 1.1 s brake under a 0.9 s move)."""
+        need = np.abs(self.velocity) / (ik.bounds.acceleration * max(duration, ik.dt)) * BALANCE_ROOM
+        return np.maximum(self.share, np.minimum(need, BRAKE_SHARE_MAX))
+
     def base(self, ik: "StreamingIK") -> np.ndarray:
         """The commands (m+1, 7) the move is superposed on, row 0 = q, ending at rest: q itself
         from rest; from a moving arm the kept brake for ``shift`` ticks, then the eased one."""
@@ -215,7 +237,7 @@ class MoveStart:
             return self.q[None]
         A, J = self.caps
         b = ik.bounds
-        eased = np.minimum(A, BRAKE_SHARE * b.acceleration)
+        eased = np.minimum(A, self.share * b.acceleration)
         for caps in (eased, A):
             base = _brake(self.q.copy(), self.velocity.copy(), self.acceleration.copy(), A, J, caps, self.shift, ik.dt)
             if np.all(base >= b.position_min) and np.all(base <= b.position_max):
@@ -240,27 +262,45 @@ def _brake(q, v, a, A, J, eased, shift, dt):
     """The commands (m+1, 7) of the brake from (q, v, a) until rest (the certified stop's rest
     thresholds; at most MAX_TICKS), row 0 = q: ``shift`` ticks with caps (A, J) — what the
     controller emits when it follows its certified stop (``CertifiedStop.follow``) — then with
-    the acceleration caps ``eased``."""
+    the acceleration caps ``eased``, reached at the jerk J: a joint braking harder than its
+    eased cap keeps the cap max(eased, |a| − J dt) until it is there (the brake clips its
+    acceleration to the cap in one tick, so a cap dropped at once made a jerk of up to
+    (|a| − eased)/dt: measured 1.6× the safe jerk bound on a recorded case, a command the
+    controller's rows refused, which took the arm 1.5 mm off the plan)."""
     out = np.empty((MAX_TICKS + 1, q.shape[0]))
     out[0] = q
+    caps = A.copy()
     n = 0
     while n < MAX_TICKS:
         if n >= shift and np.all(np.abs(v) <= REST_VELOCITY) and np.all(np.abs(a) <= REST_ACCELERATION):
             break
-        brake_step(q, v, a, A if n < shift else eased, J, dt)
+        if n >= shift:
+            for i in range(q.shape[0]):
+                caps[i] = max(eased[i], min(A[i], abs(a[i]) - J[i] * dt))
+        brake_step(q, v, a, caps, J, dt)
         n += 1
         out[n] = q
     return out[:n + 1].copy()
 
 
-def _move_stages(ik: "StreamingIK", start: MoveStart, q1: np.ndarray) -> Generator[None, None, np.ndarray | None]:
-    """:func:`synchronised_move` as stages: the phase-plane bounds, then it yields before every
-    timing and its verification (~0.5 ms each), so that a streaming controller spreads the work
-    over ticks. From a moving ``start`` each slow-down costs one more tick of its kept brake
-    before the move's own timing starts (``start.shift`` on return is the one used; the bounds
-    and the brake's own ratios are those of the first shift: a tick more of the kept brake
-    moves q_b by little, and Δ is recomputed exactly), and a command outside the joint range
-    ends the search."""
+def _move_stages(ik: "StreamingIK", start: MoveStart,
+                 q1: np.ndarray) -> Generator[None, None, tuple[np.ndarray, np.ndarray] | None]:
+    """:func:`synchronised_move` as stages, returning the commands and the end effector's pose
+    at each (n+1, 4, 4): the phase-plane bounds, then it yields before every timing and its
+    verification (~0.3 ms each), so that a streaming controller spreads the work over ticks.
+    From a moving ``start`` each slow-down costs one more tick of its kept brake before the
+    move's own timing starts (``start.shift`` on return is the one used; the bounds and the
+    brake's own ratios are those of the first checked shift: a tick more of the kept brake
+    moves q_b by little, and Δ is recomputed exactly; the brake's switch to its eased caps
+    moves with the shift, which changes its ratios little since the caps come down at the
+    jerk cap — measured: recomputing them for every shift left the ``benchmarks/moving_jumps.py``
+    tables of three seeds the same to two decimals and cost up to 0.5 ms per planning tick; with the caps
+    dropped in one tick, the jerk at the moved switch failed every slow-down of 4 of 20 moves),
+    and a command outside the joint range ends the search. When the first timing's move ends
+    before the brake does, that attempt is spent raising the brake's share
+    (:meth:`MoveStart.balanced_share`) instead: the plan would end with the brake (measured,
+    with the caps fix, on a fresh seed of ``benchmarks/moving_jumps.py``: the FR3's 90th
+    percentile of the time to the target over ruckig's from 1.58 to 1.34×; README table)."""
     b, dt = ik.bounds, ik.dt
     chain = ik.certified.chain
     base = start.base(ik)
@@ -268,8 +308,9 @@ def _move_stages(ik: "StreamingIK", start: MoveStart, q1: np.ndarray) -> Generat
     if timing is None:
         return None
     speed, accel, jerk, s_grid, delta = timing
-    brake = _tick_ratios(ik, base, chain) if start.moving else None
     slow = 1.0
+    balanced = not start.moving
+    brake = None  # the brake's own ratios (from a moving arm): those of the first checked shift's brake
     for attempt in range(MAX_SLOWDOWNS):
         yield
         if attempt and start.moving:
@@ -279,13 +320,22 @@ def _move_stages(ik: "StreamingIK", start: MoveStart, q1: np.ndarray) -> Generat
         s = _timing(s_grid, speed / slow, accel / slow**2, jerk / slow**3, dt)
         if s is None or len(s) * dt > MAX_DURATION:
             return None
+        if not balanced:  # a brake that outlasts the move: braked harder from the next tick on (once)
+            balanced = True
+            if len(base) > start.shift + len(s):
+                share = start.balanced_share(ik, (len(s) - 1) * dt)
+                if np.any(share > start.share):
+                    start.share = share
+                    continue
+        if start.moving and brake is None:
+            brake = _tick_ratios(ik, base, chain)[0]
         q = start.commands(base, s, delta, start.shift)
         if start.moving and (np.any(q < b.position_min) or np.any(q > b.position_max)):
             return None
-        ratio = _worst_ratios(ik, q, chain, start, brake)
+        ratio, poses = _worst_ratios(ik, q, chain, start, brake)
         factor = max(ratio[0], math.sqrt(ratio[1]), ratio[2] ** (1.0 / 3.0))
         if factor <= 1.0:
-            return q
+            return q, poses
         slow *= factor * 1.01
     return None
 
@@ -404,7 +454,8 @@ def _timing(s_grid: np.ndarray, speed: np.ndarray, accel: float, jerk: float, dt
     return smooth[max(first, 0):last + 1]
 
 
-def _worst_ratios(ik: "StreamingIK", q: np.ndarray, chain, start: MoveStart, brake: np.ndarray | None) -> np.ndarray:
+def _worst_ratios(ik: "StreamingIK", q: np.ndarray, chain, start: MoveStart,
+                  brake: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
     """The move's worst share (velocity, acceleration, jerk) of SHARE × its bounds, on the
     validator's 1 kHz backward differences: joints (the position-dependent velocity bounds at
     each command) and end effector — its speed against the reference's locked bound, its
@@ -414,44 +465,59 @@ def _worst_ratios(ik: "StreamingIK", q: np.ndarray, chain, start: MoveStart, bra
     controller emits itself (the first ``start.shift``) do not count, and where the brake
     alone (under a move from a moving arm; ``brake``: its :func:`_tick_ratios`) uses more than
     SHARE of a bound at a tick, the move may use as much as it does there: the arm is already
-    doing that."""
-    moved = _tick_ratios(ik, q, chain)
+    doing that. Also returns the end effector's poses at the commands (:func:`_tick_ratios`)."""
+    moved, poses = _tick_ratios(ik, q, chain)
     if brake is not None:
         room = np.full(moved.shape, SHARE)
         room[:len(brake)] = np.maximum(SHARE, brake[:len(moved)])
     else:
         room = SHARE
-    return np.max((moved / room)[start.shift + 1:], axis=0, initial=0.0)
+    return np.max((moved / room)[start.shift + 1:], axis=0, initial=0.0), poses
 
 
-def _tick_ratios(ik: "StreamingIK", q: np.ndarray, chain) -> np.ndarray:
+def _tick_ratios(ik: "StreamingIK", q: np.ndarray, chain) -> tuple[np.ndarray, np.ndarray]:
     """Per command (n, 3): its largest ratio of velocity, acceleration and jerk to the bounds of
-    :func:`_worst_ratios`, differenced from rest before q[0] (row 0: zeros)."""
+    :func:`_worst_ratios`, differenced from rest before q[0] (row 0: zeros); and the end
+    effector's pose (n, 4, 4) at each command."""
     b = ik.bounds
     lower, upper = _velocity_bounds(ik, q)
     table = ik.cartesian_table
     limits = np.array([table[R_VELOCITY, 0], table[R_VELOCITY, 3]])
-    return _ratios(q, lower, upper, b.acceleration, b.jerk, chain.placements, chain.axes, chain.frame, limits,
-                   table[C_ACCELERATION], table[C_JERK], ik.dt)
+    poses = np.empty((q.shape[0], 4, 4))
+    ratios = _ratios(q, lower, upper, b.acceleration, b.jerk, chain.placements, chain.axes, chain.frame, limits,
+                     table[C_ACCELERATION], table[C_JERK], ik.dt, poses)
+    return ratios, poses
 
 
 @numba.njit(cache=True)
-def _ratios(q, lower, upper, acceleration, jerk, placements, axes, frame, speed, cube_acceleration, cube_jerk, dt):
+def _ratios(q, lower, upper, acceleration, jerk, placements, axes, frame, speed, cube_acceleration, cube_jerk, dt,
+            poses):
     """Per command (n, 3): (velocity, acceleration, jerk), the largest ratio of each to its
     bound over the joints and the end effector: translation and rotation speed (norms) against
     ``speed`` (2,), acceleration and jerk per base axis against ``cube_acceleration`` and
-    ``cube_jerk`` (6,: per axis, translation then rotation). The differences start from rest."""
+    ``cube_jerk`` (6,: per axis, translation then rotation). The differences start from rest.
+    The end effector's pose at each command goes to ``poses`` (n, 4, 4); the joints' sines and
+    cosines are carried from command to command by angle addition (:func:`advance_trig`, exact
+    to rounding for steps ≤ TRIG_STEP rad) and recomputed every TRIG_RESYNC commands and after
+    a larger step (measured: 0.18 ms for a 625-command move with its poses, 0.24 ms without
+    them when each pose was evaluated directly; ratios within 5e-10 of the direct evaluation's)."""
     n = q.shape[0]
     worst = np.zeros((n, 3))
-    pose = np.empty((4, 4))
-    chain_pose(q[0], placements, axes, frame, pose)
+    sin, cos, dq = np.empty(7), np.empty(7), np.empty(7)
+    for i in range(7):
+        sin[i], cos[i] = math.sin(q[0, i]), math.cos(q[0, i])
+    pose = poses[0]
+    chain_pose_trig(sin, cos, placements, axes, frame, pose)
     position, rotation = pose[:3, 3].copy(), pose[:3, :3].copy()
     step, velocity, accel, jk = np.empty(6), np.zeros(6), np.zeros(6), np.zeros(6)
     v_prev, a_prev = np.zeros(7), np.zeros(7)
     for k in range(1, n):
         w = worst[k]
+        exact = k % TRIG_RESYNC == 0
         for i in range(7):
-            v = (q[k, i] - q[k - 1, i]) / dt
+            dq[i] = q[k, i] - q[k - 1, i]
+            exact = exact or abs(dq[i]) > TRIG_STEP
+            v = dq[i] / dt
             a = (v - v_prev[i]) / dt
             # the bounds at the previous and the new position, as the certified stop checks them
             bound = min(upper[k - 1, i], upper[k, i]) if v > 0.0 else max(lower[k - 1, i], lower[k, i])
@@ -460,7 +526,13 @@ def _ratios(q, lower, upper, acceleration, jerk, placements, axes, frame, speed,
             w[1] = max(w[1], abs(a) / acceleration[i])
             w[2] = max(w[2], abs(a - a_prev[i]) / dt / jerk[i])
             v_prev[i], a_prev[i] = v, a
-        chain_pose(q[k], placements, axes, frame, pose)
+        if exact:
+            for i in range(7):
+                sin[i], cos[i] = math.sin(q[k, i]), math.cos(q[k, i])
+        else:
+            advance_trig(sin, cos, dq)
+        pose = poses[k]
+        chain_pose_trig(sin, cos, placements, axes, frame, pose)
         for r in range(3):
             step[r] = pose[r, 3] - position[r]
         _rotation_step(pose, rotation, step)
@@ -490,15 +562,6 @@ def _phase_plane(u, accel, ds):
     for k in range(u.shape[0] - 2, -1, -1):  # backward: brake at most accel
         u[k] = min(u[k], u[k + 1] + 2.0 * accel * ds)
     return u
-
-
-@numba.njit(cache=True)
-def _poses(q, placements, axes, frame):
-    """The end effector's pose (n, 4, 4) at every row of q (n, 7)."""
-    out = np.empty((q.shape[0], 4, 4))
-    for k in range(q.shape[0]):
-        chain_pose(q[k], placements, axes, frame, out[k])
-    return out
 
 
 class JumpPlan:
@@ -537,7 +600,7 @@ class JumpPlan:
     @classmethod
     def stages(cls, ik: "StreamingIK", target: np.ndarray,
                moving: bool = False) -> Generator[None, None, "JumpPlan | None"]:
-        """:meth:`build` as stages of ≤ ~0.4 ms each, one per tick of the controller, which holds
+        """:meth:`build` as stages of ~0.2–0.8 ms each, one per tick of the controller, which holds
         the arm meanwhile — or, ``moving``, follows its certified stop (module doc): the goal
         (and the brake); a timing and its check (once more per slow-down, usually once or
         twice); the clearance and the poses. From rest the plan starts at the controller's clock
@@ -550,14 +613,13 @@ class JumpPlan:
         goal = goal_configuration(ik, target)
         if goal is None:
             return None
-        commands = yield from _move_stages(ik, start, goal)
-        if commands is None:
+        move = yield from _move_stages(ik, start, goal)
+        if move is None:
             return None
+        commands, poses = move
         yield
         if not _clear(ik, commands[::CLEARANCE_STRIDE]):
             return None
-        chain = ik.certified.chain
-        poses = _poses(commands, chain.placements, chain.axes, chain.frame)
         if not moving:
             return cls(commands, poses, target, ik.time, ik.dt)
         if int(round((ik.time - clock) / ik.dt)) != start.shift:
@@ -654,10 +716,9 @@ def warm_up_jump_kernels(ik: "StreamingIK") -> None:
     q = ik.state.q.copy()
     goal_configuration(ik, ik.kin.fk(q, ik.frame))
     lim = ik.bounds
-    commands = synchronised_move(ik, q, np.clip(q + 0.01, lim.position_min, lim.position_max))
-    if commands is not None:
-        chain = ik.certified.chain
-        poses = _poses(commands, chain.placements, chain.axes, chain.frame)
+    move = _run(_move_stages(ik, MoveStart.at_rest(q), np.clip(q + 0.01, lim.position_min, lim.position_max)))
+    if move is not None:
+        commands, poses = move
         _clear(ik, commands[::CLEARANCE_STRIDE])
         plan = JumpPlan(commands, poses, poses[-1], ik.time, ik.dt)
         plan.write(1, poses[-1], np.zeros((PREVIEW_ROWS, 7)), np.eye(4))

@@ -397,7 +397,7 @@ class StreamingIK:
         self._jumped = f"target jumped {jump * 1e3:.0f} mm / {np.degrees(turn):.0f}°"
 
     def _advance_planning(self, reasons: list[str]) -> None:
-        """One stage of the joint-space move being planned (≤ ~0.5 ms); the arm holds (or, from a
+        """One stage of the joint-space move being planned (~0.2–0.8 ms); the arm holds (or, from a
         moving arm, follows its certified stop) until the last, whose step emits the move's first
         command. step() never raises: a planner that fails costs the move, not the tick."""
         try:

@@ -6,6 +6,7 @@ from __future__ import annotations
 import re
 import subprocess
 import sys
+import types
 from pathlib import Path
 
 import numpy as np
@@ -211,6 +212,63 @@ def test_a_jump_while_the_arm_moves_is_approached_on_a_move_over_the_certified_b
     assert reached < slack * (np.flatnonzero(line_err > 1e-3)[-1] + 2) * 1e-3
     assert_stream_ok(robot, None, q_start=q0, commands=np.array([c.q for c in outputs]), at_rest=False)
     assert_stream_ok(robot, line)
+
+
+@pytest.mark.parametrize("name, followed", [("fr3", 2e-3), ("panda", 1e-6)])
+def test_a_move_that_needs_slow_downs_from_a_moving_arm_is_checked_against_its_own_brake(name, followed, request):
+    """Each slow-down of a plan from a moving arm adds a tick of the kept brake, which moves the
+    brake's switch to its eased caps. Two recorded ``benchmarks/moving_jumps.py`` cases (seed
+    5, FR3 case 6, Panda case 9) whose moves need slow-downs. Before, the switch dropped the
+    acceleration caps in one tick: a joint jerk of 1.6× the safe bound at the switch, which
+    grows the later the switch; the check (the brake's own share taken from the first checked
+    shift) failed every slow-down on it and the move was dropped — and where the spike was
+    the brake's own share it passed into the plan, which the QP refused. Now the move is
+    planned after slow-downs, its own commands keep the safe jerk bound, the arm follows it —
+    to rounding on the Panda; on the FR3 within 2 mm (``followed``, measured 1.6 mm: the
+    plan's brake exceeds the recommended torque rate, which the QP keeps, and the reference
+    held on the plan leads the arm back) — and ends on the target."""
+    robot = request.getfixturevalue(name)
+    case = np.load(Path(__file__).parent / "jump_cases" / f"{name}_moving_jump_shifted_brake.npz")
+    targets = list(case["targets"]) + [case["goal"]] * 2500
+    jump_tick = len(case["targets"])
+    ik = StreamingIK(robot, case["q0"])
+    outputs, plan, off_plan = [], None, 0.0
+    for target in targets:
+        outputs.append(ik.step(target))
+        plan = plan or ik._jump
+        if plan is not None and plan.index(ik.time) < plan.ticks:
+            pose = plan.poses[plan.index(ik.time)]
+            off_plan = max(off_plan, np.linalg.norm(robot.fk(outputs[-1].q)[:3, 3] - pose[:3, 3]))
+    planning = sum("planning a joint-space move" in c.reason for c in outputs[jump_tick:jump_tick + 20])
+    assert plan is not None, "the move was dropped"
+    assert planning >= 3  # the jump's tick, the first timing, at least one slow-down: the brake's own commands
+    own = np.abs(plan.jerk[planning + 1:]) / robot.safe_joint_limits.jerk_max
+    assert own.max() <= 1.0 + 1e-9
+    assert off_plan < followed  # m
+    assert outputs[-1].position_error < 1e-4
+    # the brake followed while planning may leave the Cartesian rows' cube (its norms are verified)
+    assert_stream_ok(robot, types.SimpleNamespace(outputs=outputs), q_start=case["q0"],
+                     commands=np.array([c.q for c in outputs]), at_rest=False)
+
+
+def test_a_fast_joint_brakes_harder_under_the_move_so_the_plan_does_not_end_with_the_brake(fr3):
+    """A recorded ``benchmarks/moving_jumps.py`` case (seed 5, FR3 case 0): joint 6 at 1.2 rad/s
+    and joint 4 at 0.9 rad/s when the target jumps 0.12 m. At 0.2 of the acceleration limits
+    their brake outlasts the move and the plan ends with it (within 1 mm after 0.534 s; ruckig's
+    move from that state: 0.39 s); braking those joints harder (``MoveStart.balanced_share``)
+    ends it with the move: within 1 mm after 0.44 s."""
+    case = np.load(Path(__file__).parent / "jump_cases" / "fr3_moving_jump_fast_brake.npz")
+    targets = list(case["targets"]) + [case["goal"]] * 2500
+    jump_tick = len(case["targets"])
+    ik = StreamingIK(fr3, case["q0"])
+    outputs = [ik.step(target) for target in targets]
+    assert any(re.search(r"approaching it on a [0-9.]+ s joint-space move", c.reason)
+               for c in outputs[jump_tick:jump_tick + 20])
+    err = np.array([c.position_error for c in outputs[jump_tick:]])
+    reached = (np.flatnonzero(err > 1e-3)[-1] + 2) * 1e-3
+    assert reached < 0.49  # s
+    assert_stream_ok(fr3, types.SimpleNamespace(outputs=outputs), q_start=case["q0"],
+                     commands=np.array([c.q for c in outputs]), at_rest=False)
 
 
 def test_a_stop_mid_move_brakes_and_resume_plans_again(panda):

@@ -470,9 +470,14 @@ def test_a_staircase_at_policy_rate_settles_on_its_last_target(name, request):
     """A figure-eight sampled at 30 Hz and held between samples (no stamps: every sample is a
     jump), then its last sample held for 2 s: the arm ends on that target (0.1 mm) and
     settles — the flange of commands 4000–4500 within 10 nm of each other (an earlier
-    reference setting kept it drifting at ~3 cm/s here), and the joints of the last 500
-    within 10 µrad: the null space's return to the posture, slow while the flange moved
-    (Weights.posture_return), finishes at the full bandwidth once it is still."""
+    reference setting kept it drifting at ~3 cm/s here), and the joints converge: the null
+    space's return to the posture, slow while the flange moved (Weights.posture_return),
+    finishes at the full bandwidth once it is still — over the last second each 100 ticks'
+    largest joint step at most 0.7 of the 100 before (measured 0.52–0.54), the last ones
+    below 1e-7 rad. (The amplitude depends on where the planned moves left the null space:
+    this asserted the last 500 commands within 10 µrad, 5.9 µrad measured on the Panda, and
+    46 µrad once moves that had been dropped were planned, sixteenth session, with the same
+    decay.)"""
     from qpik.paths import ramped_figure_eight_at
 
     robot = request.getfixturevalue(name)
@@ -483,8 +488,9 @@ def test_a_staircase_at_policy_rate_settles_on_its_last_target(name, request):
     assert run.outputs[4499].position_error < 1e-4
     flange = np.array([robot.kinematics.fk(q, robot.ee_frame)[:3, 3] for q in run.commands[4000:4500]])
     assert np.max(np.abs(flange - flange[-1])) < 1e-8
-    held = run.commands[4500:5000]
-    assert np.max(np.abs(held - held[-1])) < 1e-5
+    steps = np.abs(np.diff(run.commands[3999:5000], axis=0)).max(axis=1).reshape(10, 100).max(axis=1)
+    assert np.all(steps[1:] <= 0.7 * steps[:-1] + 1e-12)
+    assert steps[-1] < 1e-7
     assert_stream_ok(robot, run)
 
 
