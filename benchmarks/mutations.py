@@ -200,7 +200,7 @@ MUTANTS = [
            "the move is checked per axis against the rows' cube, but the reference's L/√3 norm bound refuses to lock "
            "onto it (FR3 +y): the arm falls behind its plan"),
     Mutant("jump: the move's timing not verified", "qpik/joint_move.py",
-           "        if factor <= 1.0:\n            return q, poses\n", "        return q, poses\n", ("tests/test_joint_move.py",),
+           "        if factor <= 1.0 + RATIO_TOLERANCE:\n            return q, poses\n", "        return q, poses\n", ("tests/test_joint_move.py",),
            "the phase-plane timing alone: its Cartesian velocity, acceleration and jerk are not checked"),
     # ------------------------------------------------------------------ jumps while the arm moves (fifteenth session)
     Mutant("moving jump: the QP runs while the move is planned", "qpik/stream.py",
@@ -222,7 +222,7 @@ MUTANTS = [
            "them, the move is slowed or not planned"),
     # ------------------------------------------------------------------ the moving plan's brake (sixteenth session)
     Mutant("moving jump: the eased caps taken in one tick", "qpik/joint_move.py",
-           "                caps[i] = max(eased[i], min(A[i], abs(a[i]) - J[i] * dt))\n",
+           "                caps[i] = max(eased[i], min(A[i], abs(a[i]) - eased_jerk[i] * dt))\n",
            "                caps[i] = eased[i]\n", ("tests/test_joint_move.py",),
            "the brake clips its acceleration to the lower cap at once: a joint jerk beyond the safe bound in the "
            "plan (masked by the brake's own share), which the QP refuses, and the arm leaves the plan"),
@@ -230,6 +230,20 @@ MUTANTS = [
            "    balanced = not start.moving\n", "    balanced = True\n", ("tests/test_joint_move.py",),
            "the brake under the move keeps 0.2 of the acceleration limits however fast a joint is: the plan ends "
            "with the brake, well after the move"),
+    # ------------------------------------------------------------------ the moving plan's timing (seventeenth session)
+    Mutant("moving jump: the eased brake's jerk not scaled to the torque rate", "qpik/joint_move.py",
+           "            self.eased_jerk = J * min(1.0, float(np.min(rate / np.maximum(mass, 1e-12))))\n",
+           "            self.eased_jerk = J.copy()\n", ("tests/test_joint_move.py",),
+           "the brake under the move eases and stops at the certified stop's jerk caps: M(q) times that jerk "
+           "exceeds the recommended torque rate, the QP keeps its torque rows and the arm leaves the plan"),
+    Mutant("moving jump: the move's timing blind to its brake", "qpik/joint_move.py",
+           "            forward, backward = _brake_aware_acceleration(ik, s_grid, speed / slow, delta, base, start, slow)\n",
+           "            forward = backward = accel / slow**2\n", ("tests/test_joint_move.py",),
+           "the move is timed at SHARE of the bounds as if there were no brake: the first check fails (0.9 + 0.2 "
+           "of a bound) and each slow-down costs a planning tick"),
+    Mutant("moving jump: no rounding tolerance on the move's check", "qpik/joint_move.py",
+           "        if factor <= 1.0 + RATIO_TOLERANCE:\n", "        if factor <= 1.0:\n", ("tests/test_joint_move.py",),
+           "a move whose s̈ sits exactly on its bound fails by 1e-10 and is slowed down (a planning tick) or dropped"),
     Mutant("lost packet: no stop verified at the spec limits", "qpik/stream.py",
            "                if self.certified.rescue(self._spec_stop, s.q, s.v, s.a, before.q, before.a, history_before):\n",
            "                if False:\n", ("tests/test_stream.py",),

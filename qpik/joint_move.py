@@ -39,10 +39,14 @@ velocity and acceleration) at the jump. The brake takes out the velocity the arm
 already drives it towards the goal, instead of the reference's straight line, which first has
 to turn the flange's motion round at the Cartesian bounds. After the d ticks b eases from the
 certified stop's caps to a share of the acceleration limits (BRAKE_SHARE, raised per joint
-where the brake would outlast the move), its acceleration brought down at the stop's jerk cap,
-not in one tick. The recommended torque rate is not in the check: where b's jerk makes the
-arm exceed it, the QP keeps the torque rows and the arm leaves the plan a little (measured
-up to 1.6 mm on a recorded FR3 case; the reference, held on the plan, leads it back).
+where the brake would outlast the move or leave the joint range), its acceleration brought
+down, and at rest, at the stop's jerk caps scaled so that |M(q)| J keeps TORQUE_RATE_SHARE of
+the recommended torque rate (M at the jump: unscaled, b's jerk alone made the arm exceed it,
+the QP kept its torque rows and the arm left the plan — by 1.6 mm on a recorded FR3 case, and
+where the reference then unlocked the plan was lost: 0.60 s to a target it now reaches in
+0.37 s). The timing of s knows the brake: while joint i's brake acts, the move's s̈ leaves it
+SHARE − shareᵢ of its bound where both push the same way (:func:`_brake_aware_acceleration`),
+so the first timing usually passes its check instead of being slowed down once or twice.
 
 The streaming controller follows the plan as it follows a :class:`qpik.preview.Preview` (the
 plan's commands as its posture, the plan's pose as the aim): every row and the certified stop
@@ -81,6 +85,16 @@ SPEED_STRIDE = 5  # the end effector's speed bound is evaluated on cells of this
 CLEARANCE_STRIDE = 10  # every this many commands of the move are checked for distances
 MAX_DURATION = 10.0  # s: a longer move is not planned
 MAX_SLOWDOWNS = 6
+#: a move whose worst ratio to SHARE of a bound exceeds 1 by at most this passes: the phase plane
+#: puts s̈ exactly on its bound, and rounding made such a move fail by 1e-10 and be slowed down
+#: or dropped (measured, ``benchmarks/moving_jumps.py`` seed 5, FR3 case 6: no plan); 1e-6 of
+#: SHARE is far inside the 10 % the rows keep
+RATIO_TOLERANCE = 1e-6
+#: a slow-down that leaves the check's factor above this power of the previous one ends the search
+#: (no plan, the line takes over): slowing s by f takes a factor the move causes to 1/1.01, so
+#: what stays is the brake's own at its switch (measured, FR3 seed 5 case 8 of
+#: ``benchmarks/moving_jumps.py``: 1.0057 → 1.0056 → … over six slow-downs of 1.0–1.7 ms each)
+STALLED = 0.75
 TRIG_STEP = 3e-3  # rad: a joint step up to this carries the sines and cosines of _ratios forward exactly
 TRIG_RESYNC = 64  # commands: _ratios recomputes them this often all the same (rounding does not accumulate)
 #: from a moving arm: the ticks of the brake before the move's own timing starts when the first
@@ -90,6 +104,11 @@ BRAKE_SHARE = 0.2  # of the acceleration limits: the brake under a move from a m
 #: … raised per joint, up to this, where the brake would outlast the move (MoveStart.balanced_share),
 #: with this room on the velocity each joint's brake must take out in the move's time
 BRAKE_SHARE_MAX, BALANCE_ROOM = 0.5, 1.1
+#: the brake's own ratios (the room it leaves the move where it alone uses more than SHARE of a
+#: bound) are evaluated over this many commands after the planning ticks, beyond them SHARE: the
+#: excess is at the switch to the eased caps and while the arm is still fast, and a 1.4 s brake's
+#: ratios cost its planning tick 0.56 ms (measured, FR3) — a shorter window only makes the check stricter
+BRAKE_RATIO_TICKS = 250
 
 
 def goal_configuration(ik: "StreamingIK", target: np.ndarray, q_from: np.ndarray | None = None) -> np.ndarray | None:
@@ -196,8 +215,9 @@ class MoveStart:
     ``caps`` (A; J) (2, 7) of the certified stop's plan, which the controller follows for the
     first ``shift`` ticks (the planning ticks, at least PLANNING_SHIFT); after them the brake
     eases to ``share`` of the acceleration limits (per joint: BRAKE_SHARE, raised where the
-    brake would outlast the move, :meth:`balanced_share`; it gives the move room; the kept caps
-    where that would leave the joint range). The move's check counts only the commands after
+    brake would outlast the move, :meth:`balanced_share`, and doubled, up to BRAKE_SHARE_MAX,
+    where it would leave the joint range; it gives the move room; past that the kept caps) at
+    the jerk caps ``eased_jerk`` (module doc). The move's check counts only the commands after
     the first ``shift``, whose backward differences need no state before the start: from rest
     they start from zeros, from a moving arm they are the controller's own."""
 
@@ -206,6 +226,7 @@ class MoveStart:
         self.velocity, self.acceleration = np.array(velocity, dtype=float), np.array(acceleration, dtype=float)
         self.caps, self.shift = caps, shift
         self.share = np.full(len(self.q), BRAKE_SHARE)  # of the acceleration limits, per joint, after shift
+        self.eased_jerk = None  # the jerk caps of the eased brake (base())
 
     @property
     def moving(self) -> bool:
@@ -232,17 +253,29 @@ class MoveStart:
 
     def base(self, ik: "StreamingIK") -> np.ndarray:
         """The commands (m+1, 7) the move is superposed on, row 0 = q, ending at rest: q itself
-        from rest; from a moving arm the kept brake for ``shift`` ticks, then the eased one."""
+        from rest; from a moving arm the kept brake for ``shift`` ticks, then the eased one
+        (measured: at BRAKE_SHARE a joint near its range end made the eased brake leave the range,
+        and the kept caps, full acceleration, left the move no room — six slow-downs of 1–2 ms
+        each and no plan on a Panda case of ``benchmarks/moving_jumps.py`` seed 5)."""
         if not self.moving:
             return self.q[None]
         A, J = self.caps
         b = ik.bounds
-        eased = np.minimum(A, self.share * b.acceleration)
-        for caps in (eased, A):
-            base = _brake(self.q.copy(), self.velocity.copy(), self.acceleration.copy(), A, J, caps, self.shift, ik.dt)
-            if np.all(base >= b.position_min) and np.all(base <= b.position_max):
+        if self.eased_jerk is None:
+            mass = np.abs(ik.kin.mass_matrix(self.q)) @ J
+            rate = TORQUE_RATE_SHARE * ik.robot.safe_joint_limits.torque_rate_max
+            self.eased_jerk = J * min(1.0, float(np.min(rate / np.maximum(mass, 1e-12))))
+        while True:
+            eased = np.minimum(A, self.share * b.acceleration)
+            base = _brake(self.q.copy(), self.velocity.copy(), self.acceleration.copy(), A, J, eased,
+                          self.eased_jerk, self.shift, ik.dt)
+            outside = np.any(base < b.position_min, axis=0) | np.any(base > b.position_max, axis=0)
+            if not np.any(outside):
                 return base
-        return base
+            if np.all(self.share[outside] >= BRAKE_SHARE_MAX):
+                break
+            self.share[outside] = np.minimum(2.0 * self.share[outside], BRAKE_SHARE_MAX)
+        return _brake(self.q.copy(), self.velocity.copy(), self.acceleration.copy(), A, J, A, J, self.shift, ik.dt)
 
     @staticmethod
     def commands(base: np.ndarray, s: np.ndarray, delta: np.ndarray, shift: int) -> np.ndarray:
@@ -258,12 +291,13 @@ class MoveStart:
 
 
 @numba.njit(cache=True)
-def _brake(q, v, a, A, J, eased, shift, dt):
+def _brake(q, v, a, A, J, eased, eased_jerk, shift, dt):
     """The commands (m+1, 7) of the brake from (q, v, a) until rest (the certified stop's rest
     thresholds; at most MAX_TICKS), row 0 = q: ``shift`` ticks with caps (A, J) — what the
     controller emits when it follows its certified stop (``CertifiedStop.follow``) — then with
-    the acceleration caps ``eased``, reached at the jerk J: a joint braking harder than its
-    eased cap keeps the cap max(eased, |a| − J dt) until it is there (the brake clips its
+    the acceleration caps ``eased`` and the jerk caps ``eased_jerk`` (≤ J), reached at that
+    jerk: a joint braking harder than its eased cap keeps the cap max(eased, |a| − J̃ dt) until
+    it is there (the brake clips its
     acceleration to the cap in one tick, so a cap dropped at once made a jerk of up to
     (|a| − eased)/dt: measured 1.6× the safe jerk bound on a recorded case, a command the
     controller's rows refused, which took the arm 1.5 mm off the plan)."""
@@ -276,8 +310,8 @@ def _brake(q, v, a, A, J, eased, shift, dt):
             break
         if n >= shift:
             for i in range(q.shape[0]):
-                caps[i] = max(eased[i], min(A[i], abs(a[i]) - J[i] * dt))
-        brake_step(q, v, a, caps, J, dt)
+                caps[i] = max(eased[i], min(A[i], abs(a[i]) - eased_jerk[i] * dt))
+        brake_step(q, v, a, caps, eased_jerk if n >= shift else J, dt)
         n += 1
         out[n] = q
     return out[:n + 1].copy()
@@ -296,7 +330,8 @@ def _move_stages(ik: "StreamingIK", start: MoveStart,
     jerk cap — measured: recomputing them for every shift left the ``benchmarks/moving_jumps.py``
     tables of three seeds the same to two decimals and cost up to 0.5 ms per planning tick; with the caps
     dropped in one tick, the jerk at the moved switch failed every slow-down of 4 of 20 moves),
-    and a command outside the joint range ends the search. When the first timing's move ends
+    and a command outside the joint range, or a slow-down that leaves the check's factor above
+    the previous factor to the power STALLED, ends the search. When the first timing's move ends
     before the brake does, that attempt is spent raising the brake's share
     (:meth:`MoveStart.balanced_share`) instead: the plan would end with the brake (measured,
     with the caps fix, on a fresh seed of ``benchmarks/moving_jumps.py``: the FR3's 90th
@@ -311,13 +346,18 @@ def _move_stages(ik: "StreamingIK", start: MoveStart,
     slow = 1.0
     balanced = not start.moving
     brake = None  # the brake's own ratios (from a moving arm): those of the first checked shift's brake
+    last = math.inf  # the previous check's factor
     for attempt in range(MAX_SLOWDOWNS):
         yield
         if attempt and start.moving:
             start.shift += 1
             base = start.base(ik)
             delta = q1 - base[-1]
-        s = _timing(s_grid, speed / slow, accel / slow**2, jerk / slow**3, dt)
+        if start.moving:
+            forward, backward = _brake_aware_acceleration(ik, s_grid, speed / slow, delta, base, start, slow)
+        else:
+            forward = backward = accel / slow**2
+        s = _timing(s_grid, speed / slow, forward, backward, jerk / slow**3, dt)
         if s is None or len(s) * dt > MAX_DURATION:
             return None
         if not balanced:  # a brake that outlasts the move: braked harder from the next tick on (once)
@@ -328,14 +368,17 @@ def _move_stages(ik: "StreamingIK", start: MoveStart,
                     start.share = share
                     continue
         if start.moving and brake is None:
-            brake = _tick_ratios(ik, base, chain)[0]
+            brake = _tick_ratios(ik, base[:start.shift + BRAKE_RATIO_TICKS + 1], chain)[0]
         q = start.commands(base, s, delta, start.shift)
         if start.moving and (np.any(q < b.position_min) or np.any(q > b.position_max)):
             return None
         ratio, poses = _worst_ratios(ik, q, chain, start, brake)
         factor = max(ratio[0], math.sqrt(ratio[1]), ratio[2] ** (1.0 / 3.0))
-        if factor <= 1.0:
+        if factor <= 1.0 + RATIO_TOLERANCE:
             return q, poses
+        if factor > last ** STALLED:  # the slow-down did not help: the excess is not the move's
+            return None
+        last = factor
         slow *= factor * 1.01
     return None
 
@@ -422,29 +465,31 @@ def _bounds_many(Q, cap, sides, has_curve, lower, upper):
             upper[k, i] = velocity_bound(0, i, Q[k, i], cap, sides[1], sides[2], sides[3], has_curve)
 
 
-def _timing(s_grid: np.ndarray, speed: np.ndarray, accel: float, jerk: float, dt: float) -> np.ndarray | None:
-    """s at every tick (n+1,), 0 → 1 from rest to rest: the phase-plane profile under ṡ ≤ speed(s)
-    and |s̈| ≤ accel, its acceleration smoothed to |s⃛| ≤ jerk by a moving average.
+def _timing(s_grid: np.ndarray, speed: np.ndarray, forward: float | np.ndarray, backward: float | np.ndarray,
+            jerk: float, dt: float) -> np.ndarray | None:
+    """s at every tick (n+1,), 0 → 1 from rest to rest: the phase-plane profile under ṡ ≤ speed(s),
+    s̈ ≤ forward and −s̈ ≤ backward (1/s², one bound or one per grid cell), its acceleration
+    smoothed to |s⃛| ≤ jerk by a moving average.
 
     Between grid points u = ṡ² is linear in s, so s̈ = (u₊ − u)/(2 Δs) is constant there: each
     cell lasts 2 Δs/(ṡ + ṡ₊) and s is sampled on it exactly (a quadratic in time). The
     sampled s̈ is piecewise constant with |s̈| ≤ accel, so the moving average of w ticks has
     |s⃛| ≤ 2 accel/(w dt) ≤ jerk."""
     ds = s_grid[1] - s_grid[0]
-    u = _phase_plane(speed**2, accel, ds)  # ṡ²
-    rate = np.sqrt(np.maximum(u, 0.0))
-    if np.any(rate[1:] + rate[:-1] <= 0.0):
+    cells = len(s_grid) - 1
+    forward, backward = (np.broadcast_to(np.asarray(x, dtype=float), (cells,)) for x in (forward, backward))
+    u, t_grid = _profile(s_grid, speed, forward, backward)
+    if u is None:
         return None
-    cell = 2.0 * ds / (rate[1:] + rate[:-1])
-    t_grid = np.concatenate([[0.0], np.cumsum(cell)])
+    rate = np.sqrt(u)
     n = int(math.ceil(t_grid[-1] / dt))
     t = np.minimum(np.arange(n + 1) * dt, t_grid[-1])
-    i = np.clip(np.searchsorted(t_grid, t, side="right") - 1, 0, len(cell) - 1)
+    i = np.clip(np.searchsorted(t_grid, t, side="right") - 1, 0, len(s_grid) - 2)
     tau = t - t_grid[i]
     s = s_grid[i] + rate[i] * tau + 0.5 * (u[i + 1] - u[i]) / (2.0 * ds) * tau**2
     s = np.minimum(s, 1.0)
     s[-1] = 1.0
-    width = max(1, int(math.ceil(2.0 * accel / (jerk * dt))))
+    width = max(1, int(math.ceil(2.0 * max(np.max(forward), np.max(backward)) / (jerk * dt))))
     padded = np.concatenate([np.zeros(width), s, np.ones(width)])
     smooth = np.convolve(padded, np.ones(width) / width, mode="valid")
     smooth[smooth < 1e-15] = 0.0  # the average of equal entries is not always bit-exact
@@ -452,6 +497,59 @@ def _timing(s_grid: np.ndarray, speed: np.ndarray, accel: float, jerk: float, dt
     first = int(np.argmax(smooth > 0.0)) - 1
     last = len(smooth) - int(np.argmax(smooth[::-1] < 1.0))
     return smooth[max(first, 0):last + 1]
+
+
+def _profile(s_grid: np.ndarray, speed: np.ndarray, forward: np.ndarray,
+             backward: np.ndarray) -> tuple[np.ndarray | None, np.ndarray]:
+    """The phase-plane pass of :func:`_timing`: (ṡ² on the grid, the time at each grid point (s));
+    (None, …) when ṡ is zero inside (a speed bound of zero)."""
+    ds = s_grid[1] - s_grid[0]
+    u = np.maximum(_phase_plane(speed**2, np.ascontiguousarray(forward), np.ascontiguousarray(backward), ds), 0.0)
+    rate = np.sqrt(u)
+    if np.any(rate[1:] + rate[:-1] <= 0.0):
+        return None, s_grid
+    return u, np.concatenate([[0.0], np.cumsum(2.0 * ds / (rate[1:] + rate[:-1]))])
+
+
+def _brake_aware_acceleration(ik: "StreamingIK", s_grid: np.ndarray, speed: np.ndarray, delta: np.ndarray,
+                              base: np.ndarray, start: MoveStart, slow: float) -> tuple[np.ndarray, np.ndarray]:
+    """(s̈_max, −s̈_min) per grid cell (1/s²) of a move superposed on the brake ``base`` (module doc),
+    slowed by ``slow``: each joint may use SHARE of its acceleration bound Aᵢ, less the brake's
+    share where the two push the same way — joint i's brake accelerates against its velocity vᵢ
+    until it rests at Tᵢ, the move along sign(Δᵢ) while s̈ > 0 and against it while s̈ < 0 — so
+    on a cell the move reaches before Tᵢ (timed by a first pass with every such joint reduced)
+    s̈ ≤ (SHARE − shareᵢ) Aᵢ/|Δᵢ| when sign(vᵢ) = −sign(Δᵢ), −s̈ ≤ the same when sign(vᵢ) =
+    sign(Δᵢ), and SHARE Aᵢ/|Δᵢ| otherwise. Measured on ``benchmarks/moving_jumps.py`` seed 13:
+    with SHARE Aᵢ throughout nearly every move needed one or two slow-downs (a planning tick
+    each), its first check 1.22× over (0.9 + 0.2 of a bound); with the reduced bound throughout,
+    moves were up to 13 % slower where the brake is over or pushes the other way; with the
+    brake's acceleration tick by tick instead of its share (its switch and its stop included),
+    the moves of two seeds were 0.4–2.7 % slower in all."""
+    b, dt, k0 = ik.bounds, ik.dt, start.shift
+    span = np.maximum(np.abs(delta), 1e-12)
+    full = SHARE * b.acceleration / span / slow**2
+    reduced = (SHARE - start.share) * b.acceleration / span / slow**2
+    rests = _rest_ticks(base, k0) * dt  # Tᵢ (s)
+    way = np.sign(base[min(k0 + 1, len(base) - 1)] - base[k0]) * np.sign(delta)  # −1: the brake pushes along Δ
+    along, against = np.where(way < 0, reduced, full), np.where(way > 0, reduced, full)
+    cells = len(s_grid) - 1
+    u, t_grid = _profile(s_grid, speed, np.full(cells, along.min()), np.full(cells, against.min()))
+    if u is None:
+        return np.full(cells, full.min()), np.full(cells, full.min())
+    braking = t_grid[:-1, None] < rests[None, :]  # (cells, 7)
+    return np.where(braking, along, full).min(axis=1), np.where(braking, against, full).min(axis=1)
+
+
+@numba.njit(cache=True)
+def _rest_ticks(base, k0):
+    """Per joint: the ticks after command ``k0`` of ``base`` (m+1, 7) until its last step."""
+    rests = np.zeros(base.shape[1])
+    for i in range(base.shape[1]):
+        for k in range(base.shape[0] - 1, k0, -1):
+            if base[k, i] != base[k - 1, i]:
+                rests[i] = k - k0
+                break
+    return rests
 
 
 def _worst_ratios(ik: "StreamingIK", q: np.ndarray, chain, start: MoveStart,
@@ -554,13 +652,14 @@ def _ratios(q, lower, upper, acceleration, jerk, placements, axes, frame, speed,
 
 
 @numba.njit(cache=True)
-def _phase_plane(u, accel, ds):
-    """ṡ² on the grid: from rest to rest, at most ``u`` (in place), |d(ṡ²)/ds| ≤ 2 accel."""
+def _phase_plane(u, forward, backward, ds):
+    """ṡ² on the grid: from rest to rest, at most ``u`` (in place), d(ṡ²)/ds ≤ 2 forward[k] and
+    −d(ṡ²)/ds ≤ 2 backward[k] on cell k (between grid points k and k + 1)."""
     u[0] = u[-1] = 0.0
-    for k in range(1, u.shape[0]):  # forward: accelerate at most accel
-        u[k] = min(u[k], u[k - 1] + 2.0 * accel * ds)
-    for k in range(u.shape[0] - 2, -1, -1):  # backward: brake at most accel
-        u[k] = min(u[k], u[k + 1] + 2.0 * accel * ds)
+    for k in range(1, u.shape[0]):  # forward: accelerate at most forward
+        u[k] = min(u[k], u[k - 1] + 2.0 * forward[k - 1] * ds)
+    for k in range(u.shape[0] - 2, -1, -1):  # backward: brake at most backward
+        u[k] = min(u[k], u[k + 1] + 2.0 * backward[k] * ds)
     return u
 
 
@@ -724,4 +823,4 @@ def warm_up_jump_kernels(ik: "StreamingIK") -> None:
         plan.write(1, poses[-1], np.zeros((PREVIEW_ROWS, 7)), np.eye(4))
         for k in (1, 2, 3):
             plan.hold_reference(k, copy.deepcopy(ik.reference))
-    MoveStart.from_motion(ik, PLANNING_SHIFT).base(ik)
+    _rest_ticks(MoveStart.from_motion(ik, PLANNING_SHIFT).base(ik), PLANNING_SHIFT)

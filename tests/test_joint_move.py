@@ -214,19 +214,16 @@ def test_a_jump_while_the_arm_moves_is_approached_on_a_move_over_the_certified_b
     assert_stream_ok(robot, line)
 
 
-@pytest.mark.parametrize("name, followed", [("fr3", 2e-3), ("panda", 1e-6)])
-def test_a_move_that_needs_slow_downs_from_a_moving_arm_is_checked_against_its_own_brake(name, followed, request):
-    """Each slow-down of a plan from a moving arm adds a tick of the kept brake, which moves the
-    brake's switch to its eased caps. Two recorded ``benchmarks/moving_jumps.py`` cases (seed
-    5, FR3 case 6, Panda case 9) whose moves need slow-downs. Before, the switch dropped the
-    acceleration caps in one tick: a joint jerk of 1.6× the safe bound at the switch, which
-    grows the later the switch; the check (the brake's own share taken from the first checked
-    shift) failed every slow-down on it and the move was dropped — and where the spike was
-    the brake's own share it passed into the plan, which the QP refused. Now the move is
-    planned after slow-downs, its own commands keep the safe jerk bound, the arm follows it —
-    to rounding on the Panda; on the FR3 within 2 mm (``followed``, measured 1.6 mm: the
-    plan's brake exceeds the recommended torque rate, which the QP keeps, and the reference
-    held on the plan leads the arm back) — and ends on the target."""
+@pytest.mark.parametrize("name", ["fr3", "panda"])
+def test_a_move_from_a_moving_arm_is_timed_around_its_brake_and_followed_exactly(name, request):
+    """Two recorded ``benchmarks/moving_jumps.py`` cases (seed 5, FR3 case 6, Panda case 9).
+    The move's timing knows the brake under it (``_brake_aware_acceleration``), so its first
+    timing passes the check: two planning ticks (the jump's and the timing's), where a timing
+    against the full bounds needed two slow-downs on both (four ticks, and a 1.6× jerk spike
+    at the brake's switch to its eased caps before the sixteenth session). The eased brake's
+    jerk keeps the recommended torque rate, so the arm follows the plan to rounding: unscaled,
+    the FR3's brake exceeded it on 29 ticks, the QP kept its torque rows and the arm left the
+    plan by 1.6 mm. The plan's own commands keep the safe jerk bound, and it ends on the target."""
     robot = request.getfixturevalue(name)
     case = np.load(Path(__file__).parent / "jump_cases" / f"{name}_moving_jump_shifted_brake.npz")
     targets = list(case["targets"]) + [case["goal"]] * 2500
@@ -239,12 +236,14 @@ def test_a_move_that_needs_slow_downs_from_a_moving_arm_is_checked_against_its_o
         if plan is not None and plan.index(ik.time) < plan.ticks:
             pose = plan.poses[plan.index(ik.time)]
             off_plan = max(off_plan, np.linalg.norm(robot.fk(outputs[-1].q)[:3, 3] - pose[:3, 3]))
-    planning = sum("planning a joint-space move" in c.reason for c in outputs[jump_tick:jump_tick + 20])
+    after = outputs[jump_tick:]
+    planning = sum("planning a joint-space move" in c.reason for c in after[:20])
     assert plan is not None, "the move was dropped"
-    assert planning >= 3  # the jump's tick, the first timing, at least one slow-down: the brake's own commands
+    assert planning == 2  # the jump's tick and the first timing: no slow-down
     own = np.abs(plan.jerk[planning + 1:]) / robot.safe_joint_limits.jerk_max
     assert own.max() <= 1.0 + 1e-9
-    assert off_plan < followed  # m
+    assert not any("torque-rate limit relaxed" in c.reason for c in after)
+    assert off_plan < 1e-6  # m
     assert outputs[-1].position_error < 1e-4
     # the brake followed while planning may leave the Cartesian rows' cube (its norms are verified)
     assert_stream_ok(robot, types.SimpleNamespace(outputs=outputs), q_start=case["q0"],
