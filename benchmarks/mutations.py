@@ -200,7 +200,8 @@ MUTANTS = [
            "the move is checked per axis against the rows' cube, but the reference's L/√3 norm bound refuses to lock "
            "onto it (FR3 +y): the arm falls behind its plan"),
     Mutant("jump: the move's timing not verified", "qpik/joint_move.py",
-           "        if factor <= 1.0 + RATIO_TOLERANCE:\n            return q, poses\n", "        return q, poses\n", ("tests/test_joint_move.py",),
+           "    return max(ratio[0], math.sqrt(ratio[1]), ratio[2] ** (1.0 / 3.0))\n", "    return 1.0\n",
+           ("tests/test_joint_move.py",),
            "the phase-plane timing alone: its Cartesian velocity, acceleration and jerk are not checked"),
     # ------------------------------------------------------------------ jumps while the arm moves (fifteenth session)
     Mutant("moving jump: the QP runs while the move is planned", "qpik/stream.py",
@@ -216,7 +217,7 @@ MUTANTS = [
            ("tests/test_joint_move.py",),
            "a fast target the arm falls 10 mm behind is planned for on every new target tick"),
     Mutant("moving jump: the brake's own share not exempt", "qpik/joint_move.py",
-           "        room[:len(brake)] = np.maximum(SHARE, brake[:len(moved)])\n", "",
+           "    room[offset:] = np.maximum(SHARE, brake)\n", "    room[offset:] = SHARE\n",
            ("tests/test_joint_move.py",),
            "the brake under the move may use the full bounds the certified stop verified: counted against 0.9 of "
            "them, the move is slowed or not planned"),
@@ -241,8 +242,29 @@ MUTANTS = [
            "            forward = backward = accel / slow**2\n", ("tests/test_joint_move.py",),
            "the move is timed at SHARE of the bounds as if there were no brake: the first check fails (0.9 + 0.2 "
            "of a bound) and each slow-down costs a planning tick"),
+    Mutant("moving jump: the move not delayed behind its brake's switch", "qpik/joint_move.py",
+           "            s = np.concatenate([np.zeros(_switch_delay(ik, start, base, s, delta, room)), s])\n", "",
+           ("tests/test_joint_move.py",),
+           "the move's s̈ ramps up while the brake still comes down from the certified stop's caps: the sum "
+           "exceeds 0.9 of joint 4's bound and the end effector the brake's own ratio (recorded FR3 case)"),
+    Mutant("moving jump: the brake's window timed by the slow first pass only", "qpik/joint_move.py",
+           "    braking |= t_fast[:-1, None] < rests[None, :]\n", "", ("tests/test_joint_move.py",),
+           "a cell the move reaches before the brake rests gets the full bound (recorded Panda case: "
+           "second half 1.073x over, plan lost)"),
+    Mutant("moving jump: a joint moving away from its goal braked gently", "qpik/joint_move.py",
+           "        if moving:\n            start.aim(goal)\n", "", ("tests/test_joint_move.py",),
+           "a joint moving away from its goal brakes at 0.2: its rest is further away and the move longer"),
+    Mutant("jump: the goal's iterations in one tick", "qpik/joint_move.py",
+           "GOAL_CHUNK = 10  ", "GOAL_CHUNK = 30  ", ("tests/test_joint_move.py",),
+           "a goal that does not converge spends its 30 iterations (~0.5 ms) in the jump's tick"),
+    Mutant("moving jump: the brake's room not moved with the shift", "qpik/joint_move.py",
+           "            room = _room(brake, start.shift - brake_shift)\n", "            room = _room(brake, 0)\n",
+           ("tests/test_joint_move.py",),
+           "after a slow-down the brake's own ratios are those of the earlier shift: its switch is two ticks "
+           "off, so the room is where the brake is not"),
     Mutant("moving jump: no rounding tolerance on the move's check", "qpik/joint_move.py",
-           "        if factor <= 1.0 + RATIO_TOLERANCE:\n", "        if factor <= 1.0:\n", ("tests/test_joint_move.py",),
+           "        factor = _factor(ratio)\n        if factor <= 1.0 + RATIO_TOLERANCE:\n            yield\n",
+           "        factor = _factor(ratio)\n        if factor <= 1.0:\n            yield\n", ("tests/test_joint_move.py",),
            "a move whose s̈ sits exactly on its bound fails by 1e-10 and is slowed down (a planning tick) or dropped"),
     Mutant("lost packet: no stop verified at the spec limits", "qpik/stream.py",
            "                if self.certified.rescue(self._spec_stop, s.q, s.v, s.a, before.q, before.a, history_before):\n",

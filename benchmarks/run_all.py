@@ -41,6 +41,7 @@ BENCHMARKS: list[tuple[str, list[str], list[str], str | None]] = [
     ("step_response.py", [], ["--quick"], "step_response.md"),
     ("path_file_steps.py", [], ["--cases", "3"], "path_file_steps.md"),
     ("moving_jumps.py", [], ["--cases", "3"], "moving_jumps.md"),
+    ("planning_ticks.py", [], ["--cases", "2", "--repeats", "1"], "planning_ticks.md"),
     ("shuttle_paths.py", [], ["--seeds", "2"], "shuttle_paths.md"),
     ("stream_vs_offline.py", [], ["--robots", "fr3", "--no-offline"], "stream_vs_offline.md"),
     ("random_lag.py", [], ["--robots", "fr3", "--seeds", "3"], "random_lag.md"),

@@ -77,6 +77,7 @@ if TYPE_CHECKING:
 SHARE = 0.9  # of every joint and Cartesian bound the plan may use (the rest is the rows' room)
 TORQUE_RATE_SHARE = 0.75  # of the recommended torque rate the M·Δ·s⃛ estimate may use
 GOAL_ITERATIONS = 30
+GOAL_CHUNK = 10  # Gauss–Newton iterations per planning tick (_goal_stages)
 GOAL_TOLERANCE = (1e-7, 1e-6)  # m, rad: the goal's pose error when the IK has converged
 GOAL_ROOM = 0.01  # rad: a goal joint stays this far inside the controller's range
 LIMIT_ZONE = 0.3  # rad: inside this distance from a position limit the goal is pushed out
@@ -98,63 +99,87 @@ STALLED = 0.75
 TRIG_STEP = 3e-3  # rad: a joint step up to this carries the sines and cosines of _ratios forward exactly
 TRIG_RESYNC = 64  # commands: _ratios recomputes them this often all the same (rounding does not accumulate)
 #: from a moving arm: the ticks of the brake before the move's own timing starts when the first
-#: timing passes (the jump's tick and the timing's; each slow-down adds one)
-PLANNING_SHIFT = 2
+#: timing passes — the jump's (goal and brake), the bounds', the timing's and its check's, each
+#: ~0.2–0.6 ms of work beside the controller's own tick (measured pinned, ``benchmarks/planning_ticks.py``:
+#: with the four in two ticks a planning tick took up to 1.9 ms, more than the 1 ms period); each
+#: slow-down adds two (its timing's and its check's), a brake raised to outlast the move one
+PLANNING_SHIFT = 4
 BRAKE_SHARE = 0.2  # of the acceleration limits: the brake under a move from a moving arm, after the planning ticks
 #: … raised per joint, up to this, where the brake would outlast the move (MoveStart.balanced_share),
 #: with this room on the velocity each joint's brake must take out in the move's time
 BRAKE_SHARE_MAX, BALANCE_ROOM = 0.5, 1.1
+#: of the acceleration limits: the eased brake of a joint moving away from the goal (MoveStart.aim).
+#: Measured on ``benchmarks/moving_jumps.py`` seeds 5 and 13 (development seeds), the sum of the
+#: times to the target over 0.2 (BRAKE_SHARE) / 0.3 / 0.35 / 0.4 / 0.5 / 0.8: FR3 21.71 / 21.33 /
+#: 21.32 / 21.56 / 21.72 / 22.95 s, Panda 21.26 / 21.10 / 21.12 / 21.17 / 21.32 / 22.34 s (an FR3
+#: case whose joint 1 at 2 rad/s, 0.9 rad from its goal, braked at 0.2: a 1.9 rad move, 1.34 s, where the line took 0.93)
+REVERSAL_SHARE = 0.3
 #: the brake's own ratios (the room it leaves the move where it alone uses more than SHARE of a
 #: bound) are evaluated over this many commands after the planning ticks, beyond them SHARE: the
 #: excess is at the switch to the eased caps and while the arm is still fast, and a 1.4 s brake's
 #: ratios cost its planning tick 0.56 ms (measured, FR3) — a shorter window only makes the check stricter
 BRAKE_RATIO_TICKS = 250
+#: the longest delay (ticks) of a moving plan's move behind its brake's switch (:func:`_switch_delay`)
+SWITCH_DELAY_MAX = 30
+SWITCH_RAMP_MAX = 200  # ticks: the brake's switch ramp is looked for this far after the shift
 
 
 def goal_configuration(ik: "StreamingIK", target: np.ndarray, q_from: np.ndarray | None = None) -> np.ndarray | None:
     """The IK goal of ``target`` for the controller ``ik`` from ``q_from`` (default its current
     q; module doc, 1)."""
+    return _run(_goal_stages(ik, target, q_from))
+
+
+def _goal_stages(ik: "StreamingIK", target: np.ndarray,
+                 q_from: np.ndarray | None = None) -> Generator[None, None, np.ndarray | None]:
+    """:func:`goal_configuration` as stages of at most GOAL_CHUNK Gauss–Newton iterations each
+    (~0.15 ms), so that a goal that does not converge (up to 2 × GOAL_ITERATIONS: ~0.5 ms each
+    GOAL_ITERATIONS, measured pinned: the jump's tick took 1.0–1.1 ms where the target was out
+    of reach) spreads over ticks. Minimise ½‖q − q_p‖² s.t. fk(q) = target; if that converges
+    outside the range, a second pass from the solution clamped into it: every joint that was
+    outside (or that a step would take past its range end, less GOAL_ROOM) is held there and the
+    task solved with the others (its Jacobian column zeroed). None when neither converges within
+    GOAL_ITERATIONS (converged goals took 4–29 iterations over 800 random 0.1–0.8 m targets
+    from random starts, 4–7 on the moving jumps of ``benchmarks/moving_jumps.py``)."""
     b, chain = ik.bounds, ik.certified.chain
-    q_from = ik.state.q if q_from is None else q_from
-    q = _solve_goal(np.array(q_from, dtype=float), ik.posture.copy(), np.ascontiguousarray(target, dtype=float), b.position_min,
-                    b.position_max, chain.placements, chain.axes, chain.frame)
-    return q if np.all(np.isfinite(q)) else None
-
-
-@numba.njit(cache=True)
-def _solve_goal(q, posture, target, q_min, q_max, placements, axes, frame):
-    """Gauss–Newton on min ½‖q − q_p‖² s.t. fk(q) = target (module doc, 1). If it converges
-    outside the range, a second pass from that solution clamped into the range: every joint
-    that was outside (or that a step would take past its range end, less GOAL_ROOM) is held
-    there and the task solved with the others (its Jacobian column zeroed). NaNs when neither
-    converges within GOAL_ITERATIONS."""
-    low, high = q_min + GOAL_ROOM, q_max - GOAL_ROOM
+    q = np.array(ik.state.q if q_from is None else q_from, dtype=float)
+    posture, target = ik.posture.copy(), np.ascontiguousarray(target, dtype=float)
+    low, high = b.position_min + GOAL_ROOM, b.position_max - GOAL_ROOM
     held = np.zeros(7, dtype=np.bool_)
-    q, converged = _goal_pass(q, posture, target, q_min, q_max, low, high, held, False, placements, axes, frame)
-    if converged and np.all(q > q_min) and np.all(q < q_max):
-        return q
-    if not converged:
-        return np.full(7, np.nan)
-    for i in range(7):
-        held[i] = q[i] < low[i] or q[i] > high[i]
-        q[i] = min(max(q[i], low[i]), high[i])
-    q, converged = _goal_pass(q, posture, target, q_min, q_max, low, high, held, True, placements, axes, frame)
-    return q if converged else np.full(7, np.nan)
+    for clamp in (False, True):
+        done = 0
+        while True:
+            q, status = _goal_pass(q, posture, target, b.position_min, b.position_max, low, high, held, clamp,
+                                   chain.placements, chain.axes, chain.frame, GOAL_CHUNK)
+            done += GOAL_CHUNK
+            if status != 0 or done >= GOAL_ITERATIONS:
+                break
+            yield
+        if status != 1:
+            return None
+        if np.all(q > b.position_min) and np.all(q < b.position_max):
+            return q
+        if clamp:
+            return None
+        held[:] = (q < low) | (q > high)
+        q = np.clip(q, low, high)
+    return None
 
 
 @numba.njit(cache=True)
-def _goal_pass(q, posture, target, q_min, q_max, low, high, held, clamp, placements, axes, frame):
-    """One Gauss–Newton pass of :func:`_solve_goal` (``clamp``: with held joints); returns
-    (q, converged)."""
+def _goal_pass(q, posture, target, q_min, q_max, low, high, held, clamp, placements, axes, frame, iterations):
+    """Up to ``iterations`` Gauss–Newton steps of :func:`_goal_stages`'s pass (``clamp``: with held
+    joints, ``held`` updated in place); returns (q, status): 1 converged, −1 diverged (not
+    finite), 0 neither yet."""
     pose, J = np.empty((4, 4)), np.empty((6, 7))
     e = np.empty(6)
-    for _ in range(GOAL_ITERATIONS):
+    for _ in range(iterations):
         _pose_jacobian(q, placements, axes, frame, pose, J)
         e[:3] = target[:3, 3] - pose[:3, 3]
         e[3:] = relative_rotation_log(np.ascontiguousarray(target[:3, :3]), np.ascontiguousarray(pose[:3, :3]))
         if (math.sqrt(e[0] ** 2 + e[1] ** 2 + e[2] ** 2) < GOAL_TOLERANCE[0]
                 and math.sqrt(e[3] ** 2 + e[4] ** 2 + e[5] ** 2) < GOAL_TOLERANCE[1]):
-            return q, True
+            return q, 1
         for i in range(7):
             if held[i]:
                 J[:, i] = 0.0
@@ -169,8 +194,8 @@ def _goal_pass(q, posture, target, q_min, q_max, low, high, held, clamp, placeme
                 step[i] = min(max(q[i] + step[i], low[i]), high[i]) - q[i]
         q = q + step
         if not np.all(np.isfinite(q)):
-            return q, False
-    return q, False
+            return q, -1
+    return q, 0
 
 
 @numba.njit(cache=True)
@@ -251,6 +276,14 @@ class MoveStart:
         need = np.abs(self.velocity) / (ik.bounds.acceleration * max(duration, ik.dt)) * BALANCE_ROOM
         return np.maximum(self.share, np.minimum(need, BRAKE_SHARE_MAX))
 
+    def aim(self, goal: np.ndarray) -> None:
+        """Raise the eased brake's share to REVERSAL_SHARE for the joints whose velocity points
+        away from ``goal``: their brake and the move push the same way, and a gentle brake
+        carries them further away first (its rest beyond the goal by vᵢ²/(2 shareᵢ Aᵢ), which the
+        move must then cover at its own velocity bound)."""
+        away = self.velocity * (goal - self.q) < 0.0
+        self.share[away] = np.maximum(self.share[away], REVERSAL_SHARE)
+
     def base(self, ik: "StreamingIK") -> np.ndarray:
         """The commands (m+1, 7) the move is superposed on, row 0 = q, ending at rest: q itself
         from rest; from a moving arm the kept brake for ``shift`` ticks, then the eased one
@@ -317,28 +350,33 @@ def _brake(q, v, a, A, J, eased, eased_jerk, shift, dt):
     return out[:n + 1].copy()
 
 
-def _move_stages(ik: "StreamingIK", start: MoveStart,
-                 q1: np.ndarray) -> Generator[None, None, tuple[np.ndarray, np.ndarray] | None]:
+def _move_stages(ik: "StreamingIK", start: MoveStart, q1: np.ndarray, base: np.ndarray | None = None,
+                 tick: int = 1, clearance: bool = False) -> Generator[None, None, tuple[np.ndarray, np.ndarray] | None]:
     """:func:`synchronised_move` as stages, returning the commands and the end effector's pose
-    at each (n+1, 4, 4): the phase-plane bounds, then it yields before every timing and its
-    verification (~0.3 ms each), so that a streaming controller spreads the work over ticks.
-    From a moving ``start`` each slow-down costs one more tick of its kept brake before the
-    move's own timing starts (``start.shift`` on return is the one used; the bounds and the
-    brake's own ratios are those of the first checked shift: a tick more of the kept brake
-    moves q_b by little, and Δ is recomputed exactly; the brake's switch to its eased caps
-    moves with the shift, which changes its ratios little since the caps come down at the
-    jerk cap — measured: recomputing them for every shift left the ``benchmarks/moving_jumps.py``
-    tables of three seeds the same to two decimals and cost up to 0.5 ms per planning tick; with the caps
-    dropped in one tick, the jerk at the moved switch failed every slow-down of 4 of 20 moves),
-    and a command outside the joint range, or a slow-down that leaves the check's factor above
-    the previous factor to the power STALLED, ends the search. When the first timing's move ends
-    before the brake does, that attempt is spent raising the brake's share
-    (:meth:`MoveStart.balanced_share`) instead: the plan would end with the brake (measured,
-    with the caps fix, on a fresh seed of ``benchmarks/moving_jumps.py``: the FR3's 90th
-    percentile of the time to the target over ruckig's from 1.58 to 1.34×; README table)."""
+    at each (n+1, 4, 4), one stage per tick of a streaming controller (each ~0.1–0.4 ms pinned;
+    ``benchmarks/planning_ticks.py``): the phase-plane bounds (on ``base``, ``start.base(ik)``
+    if not given); per attempt, the timing; the check of the first half of its commands; the
+    check of the second half (a failed half is the attempt's last stage); with ``clearance``,
+    each half's every CLEARANCE_STRIDE-th command is also checked for distances once it passes
+    (None if one is too close: module doc, 3). ``tick`` is the planning tick of the bounds'
+    stage (JumpPlan.stages: the goal's came first).
+
+    From a moving ``start`` the controller follows the kept brake while it plans, so an attempt
+    timed in tick t is superposed on the brake kept for ``start.shift`` = t + 2 ticks (its
+    plan is returned in tick t + 2); each slow-down thus costs two or three ticks more of it.
+    The brake's own ratios are computed once and moved with the shift (:func:`_room`: its
+    switch to the eased caps moves with it; measured: recomputing them for every shift left the
+    ``benchmarks/moving_jumps.py`` tables of three seeds the same to two decimals and cost up
+    to 0.5 ms per planning tick), Δ is recomputed exactly, and the move starts behind the
+    brake's switch by :func:`_switch_delay`. A command outside the joint range, or a slow-down
+    that leaves a half's factor above its previous factor to the power STALLED, ends the
+    search. When the first timing's move ends before the brake does, that attempt is spent
+    raising the brake's share (:meth:`MoveStart.balanced_share`) instead: the plan would end
+    with the brake (measured on a fresh seed of ``benchmarks/moving_jumps.py``: the FR3's 90th
+    percentile of the time to the target over ruckig's from 1.58 to 1.34×)."""
     b, dt = ik.bounds, ik.dt
     chain = ik.certified.chain
-    base = start.base(ik)
+    base = start.base(ik) if base is None else base
     timing = _timing_bounds(ik, base[-1], q1)
     if timing is None:
         return None
@@ -346,11 +384,13 @@ def _move_stages(ik: "StreamingIK", start: MoveStart,
     slow = 1.0
     balanced = not start.moving
     brake = None  # the brake's own ratios (from a moving arm): those of the first checked shift's brake
-    last = math.inf  # the previous check's factor
-    for attempt in range(MAX_SLOWDOWNS):
+    last = [math.inf, math.inf]  # the previous failed check's factor, per half of the commands
+    # ``tick``: the planning tick that computes the bounds (JumpPlan.stages: the goal's ticks came before)
+    for _ in range(MAX_SLOWDOWNS):
         yield
-        if attempt and start.moving:
-            start.shift += 1
+        tick += 1  # the timing's tick; its check's is the next, the plan is returned in the one after
+        if start.moving and start.shift != tick + 2:
+            start.shift = tick + 2
             base = start.base(ik)
             delta = q1 - base[-1]
         if start.moving:
@@ -367,20 +407,45 @@ def _move_stages(ik: "StreamingIK", start: MoveStart,
                 if np.any(share > start.share):
                     start.share = share
                     continue
-        if start.moving and brake is None:
-            brake = _tick_ratios(ik, base[:start.shift + BRAKE_RATIO_TICKS + 1], chain)[0]
+        yield
+        tick += 1
+        if start.moving:
+            if brake is None:
+                brake = _tick_ratios(ik, base[:start.shift + BRAKE_RATIO_TICKS + 1], chain)[0]
+                brake_shift = start.shift
+            room = _room(brake, start.shift - brake_shift)
+            s = np.concatenate([np.zeros(_switch_delay(ik, start, base, s, delta, room)), s])
+        else:
+            room = None
         q = start.commands(base, s, delta, start.shift)
         if start.moving and (np.any(q < b.position_min) or np.any(q > b.position_max)):
             return None
-        ratio, poses = _worst_ratios(ik, q, chain, start, brake)
-        factor = max(ratio[0], math.sqrt(ratio[1]), ratio[2] ** (1.0 / 3.0))
+        middle = len(q) // 2  # the check's second half (and its clearance) runs in the next tick
+        half = 0
+        ratio, first = _worst_ratios(ik, q, chain, start, room, 0, middle)
+        factor = _factor(ratio)
         if factor <= 1.0 + RATIO_TOLERANCE:
-            return q, poses
-        if factor > last ** STALLED:  # the slow-down did not help: the excess is not the move's
+            if clearance and not _clear(ik, q[0:middle:CLEARANCE_STRIDE]):
+                return None
+            yield
+            tick += 1
+            half = 1
+            ratio, second = _worst_ratios(ik, q, chain, start, room, middle, len(q))
+            factor = _factor(ratio)
+            if factor <= 1.0 + RATIO_TOLERANCE:
+                if clearance and not _clear(ik, q[middle + (-middle) % CLEARANCE_STRIDE::CLEARANCE_STRIDE]):
+                    return None
+                return q, np.concatenate([first, second])
+        if factor > last[half] ** STALLED:  # the slow-down did not help: the excess is not the move's
             return None
-        last = factor
+        last[half] = factor
         slow *= factor * 1.01
     return None
+
+
+def _factor(ratio: np.ndarray) -> float:
+    """The slow-down of s that brings worst ratios (velocity, acceleration, jerk) to 1."""
+    return max(ratio[0], math.sqrt(ratio[1]), ratio[2] ** (1.0 / 3.0))
 
 
 def _timing_bounds(ik: "StreamingIK", q0: np.ndarray, q1: np.ndarray):
@@ -527,8 +592,9 @@ def _brake_aware_acceleration(ik: "StreamingIK", s_grid: np.ndarray, speed: np.n
     the moves of two seeds were 0.4–2.7 % slower in all."""
     b, dt, k0 = ik.bounds, ik.dt, start.shift
     span = np.maximum(np.abs(delta), 1e-12)
-    full = SHARE * b.acceleration / span / slow**2
-    reduced = (SHARE - start.share) * b.acceleration / span / slow**2
+    scale = b.acceleration / span / slow**2
+    full = SHARE * scale
+    reduced = (SHARE - start.share) * scale
     rests = _rest_ticks(base, k0) * dt  # Tᵢ (s)
     way = np.sign(base[min(k0 + 1, len(base) - 1)] - base[k0]) * np.sign(delta)  # −1: the brake pushes along Δ
     along, against = np.where(way < 0, reduced, full), np.where(way > 0, reduced, full)
@@ -537,7 +603,74 @@ def _brake_aware_acceleration(ik: "StreamingIK", s_grid: np.ndarray, speed: np.n
     if u is None:
         return np.full(cells, full.min()), np.full(cells, full.min())
     braking = t_grid[:-1, None] < rests[None, :]  # (cells, 7)
+    forward, backward = np.where(braking, along, full).min(axis=1), np.where(braking, against, full).min(axis=1)
+    # the first pass (every braking joint reduced throughout) is slower than the move these bounds
+    # time, which reaches a cell sooner, while the brake still acts: the cells the second pass
+    # reaches before Tᵢ are braking too (measured: a Panda move decelerated joint 2 at 0.6 of its
+    # bound, with its brake at 0.37, 18 ms before that brake rested — the check 1.073× over)
+    u, t_fast = _profile(s_grid, speed, forward, backward)
+    if u is None:
+        return forward, backward
+    braking |= t_fast[:-1, None] < rests[None, :]
     return np.where(braking, along, full).min(axis=1), np.where(braking, against, full).min(axis=1)
+
+
+def _switch_delay(ik: "StreamingIK", start: MoveStart, base: np.ndarray, s: np.ndarray, delta: np.ndarray,
+                  room: np.ndarray) -> int:
+    """The ticks (≥ 0) by which the move s (its first command at ``base``'s command k0 =
+    ``start.shift``) must start later so that its commands pass the check (:func:`_worst_ratios`,
+    ``room``: its room per command of ``base``) while the brake's acceleration comes down from
+    the certified stop's caps to its eased ones after k0 (at the eased jerk, ~10–30 ms from up to
+    the full bound). The move's timing leaves a braking joint SHARE − shareᵢ, which is its room
+    once the brake is at its eased cap, not during that ramp, and does not see the end effector's
+    acceleration there. Measured: with four planning ticks of the kept brake (0.92 of joint 4's
+    bound at the switch) a recorded FR3 move used 0.996 of it 17 ms in and the end effector
+    exceeded the brake's own acceleration ratio 5 ms in (the check 1.106× over, no plan after a
+    slow-down). The first d from 0 up whose commands over the ramp pass; if none up to
+    SWITCH_DELAY_MAX does, the one that comes closest (the check then slows the move down)."""
+    A, dt, k0 = ik.bounds.acceleration, ik.dt, start.shift
+    if k0 < 3 or len(base) < k0 + 2:
+        return 0
+    end = min(len(base), k0 + SWITCH_RAMP_MAX)
+    brake = np.abs(base[k0:end] - 2.0 * base[k0 - 1:end - 1] + base[k0 - 2:end - 2]) / dt**2 / A  # at k0, k0+1, …
+    eased = brake <= start.share * (1.0 + RATIO_TOLERANCE)
+    ramp = int(np.max(np.where(eased.any(axis=0), np.argmax(eased, axis=0), len(brake))))
+    if ramp == 0:
+        return 0
+    window = ramp + 3
+    segment = np.empty((window + 3, 7))
+    m = min(len(base), k0 + window) - (k0 - 3)
+    segment[:m] = base[k0 - 3:k0 - 3 + m]
+    segment[m:] = base[-1]
+    limit = np.full((window, 3), SHARE)
+    inside = max(0, min(window, len(room) - k0))
+    limit[:inside] = room[k0:k0 + inside]
+    chain = ik.certified.chain
+    best, least = 0, math.inf
+    for d in range(SWITCH_DELAY_MAX + 1):
+        q = segment.copy()
+        n = min(window - d, len(s))
+        if n > 0:
+            q[3 + d:3 + d + n] += s[:n, None] * delta
+            q[3 + d + n:] += s[n - 1] * delta if n < len(s) else delta
+        worst = float(np.max(_tick_ratios(ik, q, chain)[0][3:] / limit))
+        if worst <= 1.0 + RATIO_TOLERANCE:
+            return d
+        if worst < least:
+            best, least = d, worst
+    return best
+    accel = np.abs(base[k0:] - 2.0 * base[k0 - 1:-1] + base[k0 - 2:-2]) / dt**2  # at commands k0, k0+1, …
+    over = np.maximum(accel - eased, 0.0)
+    down = np.argmax(over <= 1e-9, axis=0)  # per joint: the first tick at its eased cap
+    ramp = int(down.max())
+    if ramp == 0:
+        return out
+    over[np.arange(len(over))[:, None] >= down[None, :]] = 0.0
+    first = np.floor(t_grid[:-1] / dt).astype(int)
+    last = np.ceil(t_grid[1:] / dt).astype(int)
+    for c in np.flatnonzero(first < ramp):
+        out[c] = over[first[c]:min(last[c], ramp) + 1].max(axis=0)
+    return out
 
 
 @numba.njit(cache=True)
@@ -552,8 +685,19 @@ def _rest_ticks(base, k0):
     return rests
 
 
-def _worst_ratios(ik: "StreamingIK", q: np.ndarray, chain, start: MoveStart,
-                  brake: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
+def _room(brake: np.ndarray, offset: int) -> np.ndarray:
+    """The room per command (n, 3: velocity, acceleration, jerk; of the bounds, ≥ SHARE) that
+    :func:`_worst_ratios` leaves a move superposed on a brake whose own ratios
+    (:func:`_tick_ratios`) are ``brake``, computed for a shift ``offset`` ticks earlier: the kept
+    brake's switch to its eased caps moves with the shift, and so do its ratios after it (the
+    ticks before the shift are the controller's own, never checked)."""
+    room = np.full((len(brake) + offset, 3), SHARE)
+    room[offset:] = np.maximum(SHARE, brake)
+    return room
+
+
+def _worst_ratios(ik: "StreamingIK", q: np.ndarray, chain, start: MoveStart, room: np.ndarray | None,
+                  lo: int = 0, hi: int | None = None) -> tuple[np.ndarray, np.ndarray]:
     """The move's worst share (velocity, acceleration, jerk) of SHARE × its bounds, on the
     validator's 1 kHz backward differences: joints (the position-dependent velocity bounds at
     each command) and end effector — its speed against the reference's locked bound, its
@@ -561,16 +705,21 @@ def _worst_ratios(ik: "StreamingIK", q: np.ndarray, chain, start: MoveStart,
     a norm bound of L/√3 would cost a move along one axis √3 more than the rows ask); the
     differences start from ``start``'s velocities and accelerations. The commands the
     controller emits itself (the first ``start.shift``) do not count, and where the brake
-    alone (under a move from a moving arm; ``brake``: its :func:`_tick_ratios`) uses more than
-    SHARE of a bound at a tick, the move may use as much as it does there: the arm is already
-    doing that. Also returns the end effector's poses at the commands (:func:`_tick_ratios`)."""
-    moved, poses = _tick_ratios(ik, q, chain)
-    if brake is not None:
-        room = np.full(moved.shape, SHARE)
-        room[:len(brake)] = np.maximum(SHARE, brake[:len(moved)])
-    else:
-        room = SHARE
-    return np.max((moved / room)[start.shift + 1:], axis=0, initial=0.0), poses
+    alone (under a move from a moving arm; ``room``: :func:`_room`) uses more than SHARE of a
+    bound at a tick, the move may use as much as it does there: the arm is already doing that.
+    Also returns the end effector's poses at the commands (:func:`_tick_ratios`). Only commands
+    ``lo`` to ``hi`` (default all) are checked and posed: the differences of command lo need the
+    three before it, which are evaluated but not counted."""
+    hi = len(q) if hi is None else hi
+    before = min(lo, 3)
+    moved, poses = _tick_ratios(ik, q[lo - before:hi], chain)
+    moved, poses = moved[before:], poses[before:]
+    limit = np.full(moved.shape, SHARE)
+    if room is not None and len(room) > lo:
+        inside = min(len(room), hi) - lo
+        limit[:inside] = room[lo:lo + inside]
+    counted = max(start.shift + 1 - lo, 0)
+    return np.max((moved / limit)[counted:], axis=0, initial=0.0), poses
 
 
 def _tick_ratios(ik: "StreamingIK", q: np.ndarray, chain) -> tuple[np.ndarray, np.ndarray]:
@@ -699,26 +848,37 @@ class JumpPlan:
     @classmethod
     def stages(cls, ik: "StreamingIK", target: np.ndarray,
                moving: bool = False) -> Generator[None, None, "JumpPlan | None"]:
-        """:meth:`build` as stages of ~0.2–0.8 ms each, one per tick of the controller, which holds
+        """:meth:`build` as stages of ~0.1–0.5 ms each, one per tick of the controller, which holds
         the arm meanwhile — or, ``moving``, follows its certified stop (module doc): the goal
-        (and the brake); a timing and its check (once more per slow-down, usually once or
-        twice); the clearance and the poses. From rest the plan starts at the controller's clock
-        of the last stage, whose step emits its command 1 (so a jump waits 3–4 ms); from a
-        moving arm at the clock of the jump, whose step emitted the brake's first command: the
+        (GOAL_CHUNK iterations per tick) and the brake; the phase-plane bounds; a timing; the
+        check and clearance of the first half of its commands; of the second (the last three
+        once more per slow-down, usually none; :func:`_move_stages`). From rest the plan starts at the
+        controller's clock of the last stage, whose step emits its command 1 (so a jump waits
+        5–6 ms, more per slow-down); from a moving arm at the clock of the jump, whose step emitted the brake's first command: the
         brake's commands so far are the plan's (None if the ticks counted differ, e.g. after a
         lost packet)."""
         clock = ik.time
         start = MoveStart.from_motion(ik, PLANNING_SHIFT) if moving else MoveStart.at_rest(ik.state.q)
-        goal = goal_configuration(ik, target)
+        goal_stages, goal_ticks = _goal_stages(ik, target), 1  # 1 unless the goal takes more iterations
+        while True:
+            try:
+                next(goal_stages)
+            except StopIteration as done:
+                goal = done.value
+                break
+            goal_ticks += 1
+            yield
         if goal is None:
             return None
-        move = yield from _move_stages(ik, start, goal)
+        start.shift += goal_ticks - 1
+        if moving:
+            start.aim(goal)
+        base = start.base(ik)
+        yield
+        move = yield from _move_stages(ik, start, goal, base, tick=goal_ticks, clearance=True)
         if move is None:
             return None
         commands, poses = move
-        yield
-        if not _clear(ik, commands[::CLEARANCE_STRIDE]):
-            return None
         if not moving:
             return cls(commands, poses, target, ik.time, ik.dt)
         if int(round((ik.time - clock) / ik.dt)) != start.shift:

@@ -21,7 +21,8 @@ from qpik.scene import Scene
 from qpik.stream import StreamingIK
 from qpik.timing import time_optimal_joint_move
 
-PLANNED = "joint-space move"
+PLANNED = "joint-space move"  # planning one, or following it
+ADOPTED = "s joint-space move"  # "approaching it on a 0.642 s joint-space move": a plan is followed
 
 
 def _plan_of(run) -> tuple[int, float]:
@@ -93,7 +94,7 @@ def test_a_jumped_target_is_reached_on_the_plan_within_a_quarter_above_the_joint
     run = playback(ik, [start] * 10 + [goal] * 1500)
     assert PLANNED in run.outputs[10].reason
     start_tick, duration = _plan_of(run)
-    assert start_tick <= 14  # planned within four ticks of holding (one per stage)
+    assert start_tick <= 16  # planned within six ticks of holding (one per stage, one slow-down)
     err = np.array([c.position_error for c in run.outputs[10:]])
     reached = (np.flatnonzero(err > 1e-3)[-1] + 2) * 1e-3
     assert reached <= duration + (start_tick - 10) * 1e-3 + 0.02
@@ -139,7 +140,8 @@ def test_no_plan_through_an_obstacle_or_for_a_target_the_moving_arm_lags_or_when
     below[2, 3] = -0.05  # under the mounting plane: the goal itself is in the table
     ik = StreamingIK(fr3, q0, scene=Scene.default())
     run = playback(ik, [start] * 5 + [below] * 800, hold_ticks=3)
-    assert not any(PLANNED in c.reason for c in run.outputs)
+    assert not any(ADOPTED in c.reason for c in run.outputs)
+    assert sum(PLANNED in c.reason for c in run.outputs) == 2  # its goal's 30 iterations take three ticks
     assert_stream_ok(fr3, run, scene=Scene.default())
     line = playback(StreamingIK(fr3, q0, jump_approach="line"), [start] * 5 + [goal] * 1500)
     assert not any(PLANNED in c.reason for c in line.outputs)
@@ -215,15 +217,21 @@ def test_a_jump_while_the_arm_moves_is_approached_on_a_move_over_the_certified_b
 
 
 @pytest.mark.parametrize("name", ["fr3", "panda"])
-def test_a_move_from_a_moving_arm_is_timed_around_its_brake_and_followed_exactly(name, request):
+def test_a_move_from_a_moving_arm_is_timed_around_its_brake_and_followed_to_microns(name, request):
     """Two recorded ``benchmarks/moving_jumps.py`` cases (seed 5, FR3 case 6, Panda case 9).
     The move's timing knows the brake under it (``_brake_aware_acceleration``), so its first
-    timing passes the check: two planning ticks (the jump's and the timing's), where a timing
-    against the full bounds needed two slow-downs on both (four ticks, and a 1.6× jerk spike
+    timing passes the check: four planning ticks (the jump's, the bounds', the timing's and its
+    check's), where a timing against the full bounds needed two slow-downs on both (four more
+    ticks, and a 1.6× jerk spike
     at the brake's switch to its eased caps before the sixteenth session). The eased brake's
-    jerk keeps the recommended torque rate, so the arm follows the plan to rounding: unscaled,
+    jerk keeps the recommended torque rate, so the arm follows the plan within 2 µm: unscaled,
     the FR3's brake exceeded it on 29 ticks, the QP kept its torque rows and the arm left the
-    plan by 1.6 mm. The plan's own commands keep the safe jerk bound, and it ends on the target."""
+    plan by 1.6 mm. (Not to rounding on the FR3: in the first ticks after the switch to its
+    eased caps the brake's end-effector acceleration is still up to 1.12× the QP's per-axis
+    cube — the certified stop verifies its norm — and the QP follows it 1.4 µm off.) On the FR3
+    the move starts behind the brake's switch (``_switch_delay``): with the four planning ticks
+    of the kept brake its check was 1.106× over and no plan. The plan's own commands keep the
+    safe jerk bound, and it ends on the target."""
     robot = request.getfixturevalue(name)
     case = np.load(Path(__file__).parent / "jump_cases" / f"{name}_moving_jump_shifted_brake.npz")
     targets = list(case["targets"]) + [case["goal"]] * 2500
@@ -239,11 +247,11 @@ def test_a_move_from_a_moving_arm_is_timed_around_its_brake_and_followed_exactly
     after = outputs[jump_tick:]
     planning = sum("planning a joint-space move" in c.reason for c in after[:20])
     assert plan is not None, "the move was dropped"
-    assert planning == 2  # the jump's tick and the first timing: no slow-down
+    assert planning == 4  # the jump's tick, the bounds, the first timing and its check: no slow-down
     own = np.abs(plan.jerk[planning + 1:]) / robot.safe_joint_limits.jerk_max
     assert own.max() <= 1.0 + 1e-9
     assert not any("torque-rate limit relaxed" in c.reason for c in after)
-    assert off_plan < 1e-6  # m
+    assert off_plan < 2e-6  # m
     assert outputs[-1].position_error < 1e-4
     # the brake followed while planning may leave the Cartesian rows' cube (its norms are verified)
     assert_stream_ok(robot, types.SimpleNamespace(outputs=outputs), q_start=case["q0"],
@@ -267,6 +275,30 @@ def test_a_fast_joint_brakes_harder_under_the_move_so_the_plan_does_not_end_with
     reached = (np.flatnonzero(err > 1e-3)[-1] + 2) * 1e-3
     assert reached < 0.49  # s
     assert_stream_ok(fr3, types.SimpleNamespace(outputs=outputs), q_start=case["q0"],
+                     commands=np.array([c.q for c in outputs]), at_rest=False)
+
+
+def test_a_move_decelerating_beside_a_late_brake_passes_its_first_check(panda):
+    """A recorded ``benchmarks/moving_jumps.py`` case (seed 13, Panda case 5): joint 2's brake,
+    raised to 0.37 of its acceleration limit, acts for 0.37 s; the move decelerates joint 2
+    the same way near its end. The brake-aware timing's first pass (every braking joint
+    reduced throughout) reaches that cell later than the move does, after the brake has
+    rested, so the move was allowed 0.9 of joint 2's bound there: its check's second half
+    1.073× over, two slow-downs, and the plan was lost (0.62 s to within 1 mm). With the cells
+    the faster pass reaches before the brake rests counted as braking, the first timing passes
+    (five planning ticks, one of them raising the brake's share) and the target is reached
+    within 0.47 s (ruckig: 0.42 s)."""
+    case = np.load(Path(__file__).parent / "jump_cases" / "panda_moving_jump_brake_window.npz")
+    targets = list(case["targets"]) + [case["goal"]] * 2500
+    jump_tick = len(case["targets"])
+    ik = StreamingIK(panda, case["q0"])
+    outputs = [ik.step(target) for target in targets]
+    after = outputs[jump_tick:]
+    assert sum(PLANNED in c.reason for c in after[:20]) == 6  # five planning ticks, then the plan
+    assert ADOPTED in after[5].reason
+    err = np.array([c.position_error for c in after])
+    assert (np.flatnonzero(err > 1e-3)[-1] + 2) * 1e-3 < 0.47  # s
+    assert_stream_ok(panda, types.SimpleNamespace(outputs=outputs), q_start=case["q0"],
                      commands=np.array([c.q for c in outputs]), at_rest=False)
 
 
