@@ -364,11 +364,12 @@ def _move_stages(ik: "StreamingIK", start: MoveStart, q1: np.ndarray, base: np.n
     From a moving ``start`` the controller follows the kept brake while it plans, so an attempt
     timed in tick t is superposed on the brake kept for ``start.shift`` = t + 2 ticks (its
     plan is returned in tick t + 2); each slow-down thus costs two or three ticks more of it.
-    The brake's own ratios are computed once and moved with the shift (:func:`_room`: its
-    switch to the eased caps moves with it; measured: recomputing them for every shift left the
-    ``benchmarks/moving_jumps.py`` tables of three seeds the same to two decimals and cost up
-    to 0.5 ms per planning tick), Δ is recomputed exactly, and the move starts behind the
-    brake's switch by :func:`_switch_delay`. A command outside the joint range, or a slow-down
+    The brake's own ratios (over BRAKE_RATIO_TICKS after the shift, ~0.1 ms) are computed again
+    for every shift: its switch to the eased caps moves with it, from deeper in the kept brake
+    (measured: the ratios of the first shift moved by the shift's change put 0.9 as the room at
+    the new switch, where the brake alone used 0.93–0.97 of a bound, so every slow-down failed
+    there and the plan was dropped — 22 of 400 moving jumps of seeds 30–39). Δ is recomputed
+    exactly, and the move starts behind the brake's switch by :func:`_switch_delay`. A command outside the joint range, or a slow-down
     that leaves a half's factor above its previous factor to the power STALLED, ends the
     search. When the first timing's move ends before the brake does, that attempt is spent
     raising the brake's share (:meth:`MoveStart.balanced_share`) instead: the plan would end
@@ -383,7 +384,7 @@ def _move_stages(ik: "StreamingIK", start: MoveStart, q1: np.ndarray, base: np.n
     speed, accel, jerk, s_grid, delta = timing
     slow = 1.0
     balanced = not start.moving
-    brake = None  # the brake's own ratios (from a moving arm): those of the first checked shift's brake
+    brake, brake_shift = None, -1  # the brake's own ratios (from a moving arm) and the shift they are for
     last = [math.inf, math.inf]  # the previous failed check's factor, per half of the commands
     # ``tick``: the planning tick that computes the bounds (JumpPlan.stages: the goal's ticks came before)
     for _ in range(MAX_SLOWDOWNS):
@@ -410,10 +411,10 @@ def _move_stages(ik: "StreamingIK", start: MoveStart, q1: np.ndarray, base: np.n
         yield
         tick += 1
         if start.moving:
-            if brake is None:
+            if brake is None or brake_shift != start.shift:
                 brake = _tick_ratios(ik, base[:start.shift + BRAKE_RATIO_TICKS + 1], chain)[0]
                 brake_shift = start.shift
-            room = _room(brake, start.shift - brake_shift)
+            room = _room(brake)
             s = np.concatenate([np.zeros(_switch_delay(ik, start, base, s, delta, room)), s])
         else:
             room = None
@@ -685,15 +686,11 @@ def _rest_ticks(base, k0):
     return rests
 
 
-def _room(brake: np.ndarray, offset: int) -> np.ndarray:
+def _room(brake: np.ndarray) -> np.ndarray:
     """The room per command (n, 3: velocity, acceleration, jerk; of the bounds, ≥ SHARE) that
     :func:`_worst_ratios` leaves a move superposed on a brake whose own ratios
-    (:func:`_tick_ratios`) are ``brake``, computed for a shift ``offset`` ticks earlier: the kept
-    brake's switch to its eased caps moves with the shift, and so do its ratios after it (the
-    ticks before the shift are the controller's own, never checked)."""
-    room = np.full((len(brake) + offset, 3), SHARE)
-    room[offset:] = np.maximum(SHARE, brake)
-    return room
+    (:func:`_tick_ratios`) are ``brake``: the brake's own where it uses more than SHARE."""
+    return np.maximum(SHARE, brake)
 
 
 def _worst_ratios(ik: "StreamingIK", q: np.ndarray, chain, start: MoveStart, room: np.ndarray | None,

@@ -302,6 +302,47 @@ def test_a_move_decelerating_beside_a_late_brake_passes_its_first_check(panda):
                      commands=np.array([c.q for c in outputs]), at_rest=False)
 
 
+def test_a_joint_moving_away_from_its_goal_brakes_harder_under_the_move(fr3):
+    """A recorded ``benchmarks/moving_jumps.py`` case (seed 5, FR3 case 8): joints 1 and 7 at
+    ~2 rad/s when the target jumps 0.35 m, the goal ~0.9 rad the other way for joint 1. Braked
+    at 0.2 of its acceleration limit, joint 1 comes to rest 1.9 rad from its goal, and the
+    planned move is 1.34 s long (within 1 mm after 1.28 s; the line: 0.93 s). Braked at 0.3
+    (``MoveStart.aim``), the move is 0.98 s long and the target within 1 mm after 0.95 s."""
+    case = np.load(Path(__file__).parent / "jump_cases" / "fr3_moving_jump_reversal.npz")
+    targets = list(case["targets"]) + [case["goal"]] * 2500
+    jump_tick = len(case["targets"])
+    ik = StreamingIK(fr3, case["q0"])
+    outputs = [ik.step(target) for target in targets]
+    move = [re.search(r"approaching it on a ([0-9.]+) s joint-space move", c.reason)
+            for c in outputs[jump_tick:jump_tick + 30]]
+    durations = [float(m.group(1)) for m in move if m]
+    assert durations and durations[0] < 1.05  # s
+    err = np.array([c.position_error for c in outputs[jump_tick:]])
+    assert (np.flatnonzero(err > 1e-3)[-1] + 2) * 1e-3 < 1.0  # s
+    assert_stream_ok(fr3, types.SimpleNamespace(outputs=outputs), q_start=case["q0"],
+                     commands=np.array([c.q for c in outputs]), at_rest=False)
+
+
+def test_a_slowed_down_move_is_checked_against_the_brake_of_its_own_shift(fr3):
+    """A ``benchmarks/moving_jumps.py`` case (seed 30, FR3 case 12): the first timing fails its
+    check by 0.1 %, and the slow-down's move sits on a brake kept two ticks longer, whose switch
+    to its eased caps comes from deeper in the certified stop's braking (0.93–0.97 of a bound).
+    Checked against the brake ratios of the first shift moved by two ticks, the room at the new
+    switch was 0.9 and the slow-down failed there (1.0315×): plan dropped, the line's 0.93 s to
+    within 1 mm. Against its own brake's ratios it passes: six planning ticks, 0.755 s."""
+    case = np.load(Path(__file__).parent / "jump_cases" / "fr3_moving_jump_slowed_switch.npz")
+    targets = list(case["targets"]) + [case["goal"]] * 2500
+    jump_tick = len(case["targets"])
+    ik = StreamingIK(fr3, case["q0"])
+    outputs = [ik.step(target) for target in targets]
+    after = outputs[jump_tick:]
+    assert ADOPTED in after[6].reason
+    err = np.array([c.position_error for c in after])
+    assert (np.flatnonzero(err > 1e-3)[-1] + 2) * 1e-3 < 0.8  # s
+    assert_stream_ok(fr3, types.SimpleNamespace(outputs=outputs), q_start=case["q0"],
+                     commands=np.array([c.q for c in outputs]), at_rest=False)
+
+
 def test_a_stop_mid_move_brakes_and_resume_plans_again(panda):
     q0, start, goal = _step(panda, (0.0, 0.3, 0.0))
     ik = StreamingIK(panda, q0)

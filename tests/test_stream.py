@@ -412,19 +412,22 @@ def test_a_solver_returning_garbage_never_reaches_the_robot(fr3, monkeypatch):
 def test_a_lost_packet_that_leaves_no_safe_stop_is_followed_by_one_verified_at_the_spec_limits():
     """A fresh hostile stream (hypothesis seed 428436674, fifteenth session): the FR3 starts with
     joint 6 inside its safety margin above q_min, where the spec allows it no downward velocity
-    (q̇₆,min = 0 below 0.552 rad); the target flips its orientation and the packet of tick 7 is
-    lost while the controller brakes joint 6 at 9.8 rad/s². From the robot's
-    constant-acceleration extrapolation no stop verifies within the safe jerk (4900 rad/s³
-    sheds 4.9 rad/s² a tick: joint 6 then just reaches 0); the kept plan went on and joint 6
-    crossed zero by 2e-6 rad/s, which the robot refuses. Now a stop verified at the spec limits
-    is followed (``CertifiedStop.rescue``), from the robot's position bit for bit. (Lost at
-    ticks 8–10 instead, no stop verifies even at the spec: a known limit, see the README.)"""
+    (q̇₆,min = 0 below 0.552 rad), and the target flips its orientation. The packet lost then
+    (tick 7 in the fifteenth session, while the controller braked joint 6 at 9.8 rad/s²) left
+    no stop verified within the safe jerk from the robot's constant-acceleration
+    extrapolation; the kept plan went on and joint 6 crossed zero by 2e-6 rad/s, which the
+    robot refuses. Now a stop verified at the spec limits is followed (``CertifiedStop.rescue``),
+    from the robot's position bit for bit. Since the eighteenth session the flip's joint-space
+    move is planned over more ticks (holding meanwhile), so the stream's timeline moved: the
+    packet lost at tick 99 (also 102, 105: joint 6 creeping up 2 mrad inside its margin) needs
+    the rescue, and none of ticks 0–39 does. (Lost at ticks 22–24, no stop verifies even at the
+    spec: a known limit, see the README; on the fifteenth session's timeline ticks 8–10 and 26–27.)"""
     from qpik.stream import RESCUE
     from test_stream_hostile import ROBOTS, SCENE, TICKS, _fresh_segment, _start
     robot = ROBOTS["fr3"]
     q0 = _start(robot, np.zeros(7), (5, -1))
     targets = _fresh_segment("flip", 1, (), robot.fk(q0))
-    run = playback(StreamingIK(robot, q0, scene=SCENE), (targets + [targets[-1]] * TICKS)[:TICKS], lost=[7])
+    run = playback(StreamingIK(robot, q0, scene=SCENE), (targets + [targets[-1]] * TICKS)[:TICKS], lost=[99])
     assert any(RESCUE in c.reason for c in run.outputs)
     assert_stream_ok(robot, run, q0, scene=SCENE)
 
