@@ -258,24 +258,30 @@ def test_a_move_from_a_moving_arm_is_timed_around_its_brake_and_followed_to_micr
                      commands=np.array([c.q for c in outputs]), at_rest=False)
 
 
+def _replay_recorded(robot, name: str) -> tuple[list, float]:
+    """Replay the recorded moving jump ``tests/jump_cases/<name>.npz`` (the targets up to the
+    jump, then its goal held 2.5 s) through a fresh StreamingIK; assert every command passes the
+    validator (not from rest: the recording starts with the arm already moving). Returns the
+    outputs from the jump's tick on and the time (s) to within 1 mm of the goal for good."""
+    case = np.load(Path(__file__).parent / "jump_cases" / f"{name}.npz")
+    ik = StreamingIK(robot, case["q0"])
+    outputs = [ik.step(target) for target in list(case["targets"]) + [case["goal"]] * 2500]
+    assert_stream_ok(robot, types.SimpleNamespace(outputs=outputs), q_start=case["q0"],
+                     commands=np.array([c.q for c in outputs]), at_rest=False)
+    after = outputs[len(case["targets"]):]
+    err = np.array([c.position_error for c in after])
+    return after, float((np.flatnonzero(err > 1e-3)[-1] + 2) * 1e-3)
+
+
 def test_a_fast_joint_brakes_harder_under_the_move_so_the_plan_does_not_end_with_the_brake(fr3):
     """A recorded ``benchmarks/moving_jumps.py`` case (seed 5, FR3 case 0): joint 6 at 1.2 rad/s
     and joint 4 at 0.9 rad/s when the target jumps 0.12 m. At 0.2 of the acceleration limits
     their brake outlasts the move and the plan ends with it (within 1 mm after 0.534 s; ruckig's
     move from that state: 0.39 s); braking those joints harder (``MoveStart.balanced_share``)
     ends it with the move: within 1 mm after 0.44 s."""
-    case = np.load(Path(__file__).parent / "jump_cases" / "fr3_moving_jump_fast_brake.npz")
-    targets = list(case["targets"]) + [case["goal"]] * 2500
-    jump_tick = len(case["targets"])
-    ik = StreamingIK(fr3, case["q0"])
-    outputs = [ik.step(target) for target in targets]
-    assert any(re.search(r"approaching it on a [0-9.]+ s joint-space move", c.reason)
-               for c in outputs[jump_tick:jump_tick + 20])
-    err = np.array([c.position_error for c in outputs[jump_tick:]])
-    reached = (np.flatnonzero(err > 1e-3)[-1] + 2) * 1e-3
+    after, reached = _replay_recorded(fr3, "fr3_moving_jump_fast_brake")
+    assert any(ADOPTED in c.reason for c in after[:20])
     assert reached < 0.49  # s
-    assert_stream_ok(fr3, types.SimpleNamespace(outputs=outputs), q_start=case["q0"],
-                     commands=np.array([c.q for c in outputs]), at_rest=False)
 
 
 def test_a_move_decelerating_beside_a_late_brake_passes_its_first_check(panda):
@@ -288,18 +294,10 @@ def test_a_move_decelerating_beside_a_late_brake_passes_its_first_check(panda):
     the faster pass reaches before the brake rests counted as braking, the first timing passes
     (five planning ticks, one of them raising the brake's share) and the target is reached
     within 0.47 s (ruckig: 0.42 s)."""
-    case = np.load(Path(__file__).parent / "jump_cases" / "panda_moving_jump_brake_window.npz")
-    targets = list(case["targets"]) + [case["goal"]] * 2500
-    jump_tick = len(case["targets"])
-    ik = StreamingIK(panda, case["q0"])
-    outputs = [ik.step(target) for target in targets]
-    after = outputs[jump_tick:]
+    after, reached = _replay_recorded(panda, "panda_moving_jump_brake_window")
     assert sum(PLANNED in c.reason for c in after[:20]) == 6  # five planning ticks, then the plan
     assert ADOPTED in after[5].reason
-    err = np.array([c.position_error for c in after])
-    assert (np.flatnonzero(err > 1e-3)[-1] + 2) * 1e-3 < 0.47  # s
-    assert_stream_ok(panda, types.SimpleNamespace(outputs=outputs), q_start=case["q0"],
-                     commands=np.array([c.q for c in outputs]), at_rest=False)
+    assert reached < 0.47  # s
 
 
 def test_a_joint_moving_away_from_its_goal_brakes_harder_under_the_move(fr3):
@@ -308,19 +306,11 @@ def test_a_joint_moving_away_from_its_goal_brakes_harder_under_the_move(fr3):
     at 0.2 of its acceleration limit, joint 1 comes to rest 1.9 rad from its goal, and the
     planned move is 1.34 s long (within 1 mm after 1.28 s; the line: 0.93 s). Braked at 0.3
     (``MoveStart.aim``), the move is 0.98 s long and the target within 1 mm after 0.95 s."""
-    case = np.load(Path(__file__).parent / "jump_cases" / "fr3_moving_jump_reversal.npz")
-    targets = list(case["targets"]) + [case["goal"]] * 2500
-    jump_tick = len(case["targets"])
-    ik = StreamingIK(fr3, case["q0"])
-    outputs = [ik.step(target) for target in targets]
-    move = [re.search(r"approaching it on a ([0-9.]+) s joint-space move", c.reason)
-            for c in outputs[jump_tick:jump_tick + 30]]
+    after, reached = _replay_recorded(fr3, "fr3_moving_jump_reversal")
+    move = [re.search(r"approaching it on a ([0-9.]+) s joint-space move", c.reason) for c in after[:30]]
     durations = [float(m.group(1)) for m in move if m]
     assert durations and durations[0] < 1.05  # s
-    err = np.array([c.position_error for c in outputs[jump_tick:]])
-    assert (np.flatnonzero(err > 1e-3)[-1] + 2) * 1e-3 < 1.0  # s
-    assert_stream_ok(fr3, types.SimpleNamespace(outputs=outputs), q_start=case["q0"],
-                     commands=np.array([c.q for c in outputs]), at_rest=False)
+    assert reached < 1.0  # s
 
 
 def test_a_slowed_down_move_is_checked_against_the_brake_of_its_own_shift(fr3):
@@ -330,17 +320,9 @@ def test_a_slowed_down_move_is_checked_against_the_brake_of_its_own_shift(fr3):
     Checked against the brake ratios of the first shift moved by two ticks, the room at the new
     switch was 0.9 and the slow-down failed there (1.0315×): plan dropped, the line's 0.93 s to
     within 1 mm. Against its own brake's ratios it passes: six planning ticks, 0.755 s."""
-    case = np.load(Path(__file__).parent / "jump_cases" / "fr3_moving_jump_slowed_switch.npz")
-    targets = list(case["targets"]) + [case["goal"]] * 2500
-    jump_tick = len(case["targets"])
-    ik = StreamingIK(fr3, case["q0"])
-    outputs = [ik.step(target) for target in targets]
-    after = outputs[jump_tick:]
+    after, reached = _replay_recorded(fr3, "fr3_moving_jump_slowed_switch")
     assert ADOPTED in after[6].reason
-    err = np.array([c.position_error for c in after])
-    assert (np.flatnonzero(err > 1e-3)[-1] + 2) * 1e-3 < 0.8  # s
-    assert_stream_ok(fr3, types.SimpleNamespace(outputs=outputs), q_start=case["q0"],
-                     commands=np.array([c.q for c in outputs]), at_rest=False)
+    assert reached < 0.8  # s
 
 
 def test_a_stop_mid_move_brakes_and_resume_plans_again(panda):
